@@ -1,0 +1,252 @@
+"""Node declarations: typed ports, documented params with defaults and ranges, a version.
+
+A declaration is a thin wrapper around a plain function. The function receives its inputs by
+port name and its params by name as keyword arguments (a param whose name is a Python keyword,
+such as ``lambda``, arrives as ``lambda_``), plus ``ctx`` (a :class:`graph.context.Context`) if it
+asks for it. It returns the value of its only output, or a dict (or tuple in declared order) of
+all outputs::
+
+    @declare("subtract", version="1",
+             inputs=[In("a", "normals"), In("b", "normals")],
+             outputs=[Out("normals", "normals")])
+    def subtract_node(a, b):
+        "Deviation a (-) b."
+        return ominus(a, b)
+"""
+
+from __future__ import annotations
+
+import keyword
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from .errors import ParamError
+from .types import TYPES
+
+
+@dataclass(frozen=True)
+class Port:
+    name: str
+    type: str
+    optional: bool = False
+    doc: str = ""
+
+    def __post_init__(self):
+        if self.type not in TYPES:
+            raise ValueError(f"port {self.name!r}: unknown type {self.type!r}")
+
+
+def In(name: str, type: str, optional: bool = False, doc: str = "") -> Port:  # noqa: N802
+    return Port(name, type, optional, doc)
+
+
+def Out(name: str, type: str, doc: str = "") -> Port:  # noqa: N802
+    return Port(name, type, False, doc)
+
+
+_KINDS = ("float", "int", "bool", "str", "choice", "path", "list")
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter. ``kind`` is one of float, int, bool, str, choice, path, list.
+
+    ``ge``/``gt``/``le``/``lt`` bound numbers (and list items); ``choices`` lists the values of a
+    choice; ``length`` fixes a list's length and ``item`` its items' kind (float or int);
+    ``nullable`` admits ``null``; ``required`` means there is no default.
+    """
+
+    name: str
+    kind: str
+    default: Any = None
+    doc: str = ""
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    choices: tuple = ()
+    length: int | tuple[int, ...] | None = None
+    item: str = "float"
+    nullable: bool = False
+    required: bool = False
+
+    def __post_init__(self):
+        if self.kind not in _KINDS:
+            raise ValueError(f"param {self.name!r}: unknown kind {self.kind!r}")
+        if not self.required and self.default is not None:
+            self.check(self.default)  # a declaration's own default must be valid
+
+    @property
+    def pyname(self) -> str:
+        return self.name + "_" if keyword.iskeyword(self.name) else self.name
+
+    def range_text(self) -> str:
+        bits = []
+        for op, bound in ((">=", self.ge), (">", self.gt), ("<=", self.le), ("<", self.lt)):
+            if bound is not None:
+                bits.append(f"{op} {bound:g}")
+        if self.choices:
+            bits.append("one of " + ", ".join(map(str, self.choices)))
+        return ", ".join(bits)
+
+    def _number(self, value, kind):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(f"expected a number ({kind}), got {value!r}")
+        if kind == "int":
+            if isinstance(value, float) and not value.is_integer():
+                raise ParamError(f"expected a whole number, got {value!r}")
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ParamError(f"expected a finite number, got {value!r}")
+        for op, bound, ok in (
+            (">=", self.ge, lambda v, b: v >= b),
+            (">", self.gt, lambda v, b: v > b),
+            ("<=", self.le, lambda v, b: v <= b),
+            ("<", self.lt, lambda v, b: v < b),
+        ):
+            if bound is not None and not ok(value, bound):
+                raise ParamError(f"{value!r} is out of range: must be {op} {bound:g}")
+        return value
+
+    def check(self, value):
+        """Return ``value`` in canonical form, or raise :class:`ParamError` saying why not."""
+        if value is None:
+            if self.nullable or (self.kind == "path" and not self.required):
+                return None
+            raise ParamError("a value is required" if self.required else "null is not allowed")
+        kind = self.kind
+        if kind in ("float", "int"):
+            return self._number(value, kind)
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ParamError(f"expected true or false, got {value!r}")
+            return value
+        if kind in ("str", "path"):
+            if not isinstance(value, str) or (kind == "path" and not value):
+                raise ParamError(f"expected a {'file path' if kind == 'path' else 'string'}, "
+                                 f"got {value!r}")
+            return value
+        if kind == "choice":
+            if value not in self.choices:
+                from .errors import did_you_mean
+                raise ParamError(f"{value!r} is not one of {', '.join(map(str, self.choices))}"
+                                 + did_you_mean(value, self.choices))
+            return value
+        # list
+        if not isinstance(value, (list, tuple)):
+            raise ParamError(f"expected a list, got {value!r}")
+        lengths = (self.length,) if isinstance(self.length, int) else self.length
+        if lengths is not None and len(value) not in lengths:
+            raise ParamError(f"expected a list of {' or '.join(map(str, lengths))} items, "
+                             f"got {len(value)}")
+        return [self._number(v, self.item) for v in value]
+
+    def describe(self) -> dict:
+        d = {"default": self.default, "doc": self.doc, "kind": self.kind}
+        if self.required:
+            d["required"] = True
+        if self.range_text():
+            d["range"] = self.range_text()
+        if self.choices:
+            d["choices"] = list(self.choices)
+        return d
+
+
+def Float(name, default, doc="", **kw) -> Param:  # noqa: N802
+    return Param(name, "float", default, doc, **kw)
+
+
+def Int(name, default, doc="", **kw) -> Param:  # noqa: N802
+    return Param(name, "int", default, doc, **kw)
+
+
+def Bool(name, default, doc="") -> Param:  # noqa: N802
+    return Param(name, "bool", default, doc)
+
+
+def Str(name, default, doc="", **kw) -> Param:  # noqa: N802
+    return Param(name, "str", default, doc, **kw)
+
+
+def Choice(name, default, choices, doc="") -> Param:  # noqa: N802
+    return Param(name, "choice", default, doc, choices=tuple(choices))
+
+
+def Path(name, doc="", required=False) -> Param:  # noqa: N802
+    """A file path; relative paths resolve against the recipe's folder. The file's bytes enter
+    the node's cache key."""
+    return Param(name, "path", None, doc, required=required)
+
+
+def List(name, default, doc="", item="float", length=None, **kw) -> Param:  # noqa: N802
+    return Param(name, "list", default, doc, item=item, length=length, **kw)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    type: str
+    func: Callable
+    inputs: tuple[Port, ...]
+    outputs: tuple[Port, ...]
+    params: tuple[Param, ...]
+    version: str
+    doc: str
+    same_size: bool = True  # all map inputs must share one H x W
+    wants_ctx: bool = False
+    module: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def input(self, name: str) -> Port | None:
+        return next((p for p in self.inputs if p.name == name), None)
+
+    def output(self, name: str) -> Port | None:
+        return next((p for p in self.outputs if p.name == name), None)
+
+    def param(self, name: str) -> Param | None:
+        return next((p for p in self.params if p.name == name), None)
+
+    def describe(self) -> dict:
+        return {
+            "doc": self.doc,
+            "version": self.version,
+            "inputs": {p.name: {"type": p.type, "optional": p.optional, "doc": p.doc}
+                       for p in self.inputs},
+            "outputs": {p.name: p.type for p in self.outputs},
+            "params": {p.name: p.describe() for p in self.params},
+        }
+
+
+_DECLARED: list[NodeSpec] = []
+
+
+def declare(type: str, *, version: str, inputs=(), outputs=(), params=(), doc: str | None = None,
+            same_size: bool = True):
+    """Decorator declaring ``func`` as the implementation of node ``type``."""
+    import inspect
+
+    def wrap(func):
+        text = doc or (inspect.getdoc(func) or "").strip().split("\n\n")[0]
+        spec = NodeSpec(
+            type=type, func=func, inputs=tuple(inputs), outputs=tuple(outputs),
+            params=tuple(params), version=str(version), doc=" ".join(text.split()),
+            same_size=same_size, wants_ctx="ctx" in inspect.signature(func).parameters,
+            module=func.__module__,
+        )
+        if not spec.outputs:
+            raise ValueError(f"node {type!r} declares no outputs")
+        names = [p.name for p in spec.inputs] + [p.name for p in spec.params]
+        if len(set(names)) != len(names):
+            raise ValueError(f"node {type!r}: port and param names must be distinct")
+        _DECLARED.append(spec)
+        func.spec = spec
+        return func
+
+    return wrap
+
+
+def declared() -> list[NodeSpec]:
+    """Every declaration made so far, in the order they were made."""
+    return list(_DECLARED)

@@ -1,0 +1,128 @@
+"""The value types that flow along the edges of a graph.
+
+Each port of a node declaration names one of these types. A type knows how to check a value
+(shape and dtype), how to tell its picture size (so that the engine can refuse maps of different
+sizes meeting in one node) and how to turn a value into plain arrays and back (so that the
+cache can store it as ``.npy`` files without pickle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh: ``vertices`` (V x 3 float64) and ``faces`` (F x 3 int64, counter-clockwise
+    seen from outside)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    def __post_init__(self):
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        f = np.ascontiguousarray(self.faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            raise ValueError(f"mesh arrays must be V x 3 and F x 3, got {v.shape} and {f.shape}")
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+
+@dataclass(frozen=True)
+class PortType:
+    """A named value type: ``coerce`` checks a value (raising ``TypeError`` with a reason) and
+    returns it in canonical form."""
+
+    name: str
+    doc: str
+    coerce: Callable[[object], object]
+    is_map: bool = True  # an H x W picture whose size must agree with its neighbours'
+
+    def size(self, value) -> tuple[int, int] | None:
+        return tuple(value.shape[:2]) if self.is_map else None
+
+    def to_arrays(self, value) -> dict[str, np.ndarray]:
+        if isinstance(value, Mesh):
+            return {"vertices": value.vertices, "faces": value.faces}
+        return {"": np.asarray(value)}
+
+    def from_arrays(self, arrays: dict[str, np.ndarray]):
+        if self.name == "mesh":
+            return Mesh(arrays["vertices"], arrays["faces"])
+        return arrays[""]
+
+
+def _array(value, dtype, ndims, channels=None, what=""):
+    if not isinstance(value, np.ndarray):
+        raise TypeError(f"expected a numpy array for {what}, got {type(value).__name__}")
+    if value.ndim not in ndims:
+        raise TypeError(f"{what} must have {' or '.join(map(str, ndims))} dimensions, "
+                        f"got shape {value.shape}")
+    if channels is not None and value.ndim == 3 and value.shape[2] not in channels:
+        raise TypeError(f"{what} must have {' or '.join(map(str, channels))} channels, "
+                        f"got shape {value.shape}")
+    if value.shape[0] < 1 or value.shape[1] < 1:
+        raise TypeError(f"{what} is empty: shape {value.shape}")
+    return np.ascontiguousarray(value, dtype=dtype)
+
+
+def _float_map(channels, name):
+    def coerce(value):
+        arr = _array(value, np.float32, (3,) if channels else (2,), channels and (channels,), name)
+        return arr
+    return coerce
+
+
+def _image(value):
+    arr = _array(value, np.float32, (2, 3), (3,), "image")
+    return arr
+
+
+def _mask(value):
+    if isinstance(value, np.ndarray) and value.dtype != bool:
+        raise TypeError(f"mask must be boolean, got {value.dtype}")
+    return _array(value, bool, (2,), None, "mask")
+
+
+def _labels(value):
+    if isinstance(value, np.ndarray) and not np.issubdtype(value.dtype, np.integer):
+        raise TypeError(f"labels must be integers, got {value.dtype}")
+    return _array(value, np.int32, (2,), None, "labels")
+
+
+def _mesh(value):
+    if not isinstance(value, Mesh):
+        raise TypeError(f"expected a Mesh, got {type(value).__name__}")
+    return value
+
+
+TYPES: dict[str, PortType] = {
+    t.name: t
+    for t in [
+        PortType("normals", "H x W x 3 float32 unit vectors; background = (0, 0, 0)",
+                 _float_map(3, "normals")),
+        PortType("height", "H x W float32 height field in pixel units", _float_map(0, "height")),
+        PortType("gradient", "H x W x 2 float32 (dz/dx, dz/dy)", _float_map(2, "gradient")),
+        PortType("mask", "H x W bool, true = foreground", _mask),
+        PortType("labels", "H x W int32 labels 0..K-1", _labels),
+        PortType("image", "H x W x 3 or H x W float32 in [0, 1]", _image),
+        PortType("mesh", "triangle mesh in millimetres", _mesh, is_map=False),
+    ]
+}
+
+
+def port_type(name: str) -> PortType:
+    return TYPES[name]
+
+
+def freeze(value):
+    """Make a value read-only in place (arrays, and the arrays of a mesh); returns it."""
+    if isinstance(value, Mesh):
+        value.vertices.setflags(write=False)
+        value.faces.setflags(write=False)
+    elif isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    return value
