@@ -1,0 +1,416 @@
+"""The relief as a printable solid: a watertight triangle mesh in millimetres.
+
+The height field z (pixel units) becomes the top of a solid standing on a base plate. Geometry:
+
+- One pixel spacing is ``s = width_mm / W`` millimetres. Pixel (row r, column c) covers the
+  square ``[c s, (c+1) s] x [(H-r-1) s, (H-r) s]`` (x right, y up, row 0 at the top, as in the
+  SPEC); the plate therefore spans exactly ``[0, width_mm] x [0, H s]``: X is ``width_mm``, Y
+  follows the picture's aspect.
+- The vertex grid sits at PIXEL CENTRES (one vertex per sample, no resampling), plus one ring of
+  vertices on the picture's outer edge that repeats the nearest pixel's height (so the plate
+  covers whole pixels, not just the span between the outer pixel centres).
+- Heights map linearly: ``Z = base_mm + depth_mm * (z - z0) / (z1 - z0)`` with
+  ``z0 = min(0, min z)`` and ``z1 = max z`` over the used pixels. Flat case (``z1 == z0``, e.g. an
+  all-zero field): every top vertex sits at ``base_mm`` (a plain plate of that thickness).
+- ``crop="plate"``: the whole rectangle. With a mask, background pixels are set to height 0 (the
+  relief's ground level) and may hold NaN.
+- ``crop="mask"``: the solid is cut along the silhouette. The mask is sampled at the vertices
+  (pixel centres); the cut runs through the midpoints of grid edges joining a foreground and a
+  background sample (marching squares, diagonal-only contacts kept apart), so its extents are
+  exactly those of the mask's pixel squares; a cut point takes the height of its foreground end.
+  Walls drop vertically from the cut to the bottom at Z = 0.
+- The bottom is the plane Z = 0; all triangles are counter-clockwise seen from outside.
+
+The topology is built directly with numpy and is closed (every edge shared by exactly two
+triangles with opposite directions) by construction. Simplification (``simplify_mm > 0``) uses
+manifold3d's edge-collapse simplification and then MEASURES the vertical error of the new top
+surface at every pixel centre against the unsimplified one, tightening manifold3d's tolerance
+until the measured error is within ``simplify_mm``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from graph.errors import InputDataError
+from graph.node import Choice, Float, In, Out, declare
+from graph.types import Mesh
+
+# Local point ids of a grid cell: corners 0..3 counter-clockwise seen from above starting at the
+# bottom-left, then the midpoints of the edges 0-1 (4), 1-2 (5), 2-3 (6), 3-0 (7).
+_WALK = (0, 4, 1, 5, 2, 6, 3, 7)
+
+
+def _case_tables():
+    """Triangles and cut (wall) segments of each of the 16 marching-squares cases."""
+    tris, walls = [], []
+    for case in range(16):
+        inside = [(case >> k) & 1 for k in range(4)]
+        if case in (5, 10):  # saddle: the two inside corners stay apart
+            polys = [[k, 4 + k, 4 + (k + 3) % 4] for k in range(4) if inside[k]]
+        else:
+            poly = []
+            for p in _WALK:
+                if p < 4:
+                    if inside[p]:
+                        poly.append(p)
+                elif inside[p - 4] != inside[(p - 3) % 4]:
+                    poly.append(p)
+            polys = [poly] if poly else []
+        t, w = [], []
+        for poly in polys:
+            t += [(poly[0], poly[k], poly[k + 1]) for k in range(1, len(poly) - 1)]
+            w += [(a, b) for a, b in zip(poly, poly[1:] + poly[:1]) if a >= 4 and b >= 4]
+        tris.append(np.array(t, dtype=np.int64).reshape(-1, 3))
+        walls.append(np.array(w, dtype=np.int64).reshape(-1, 2))
+    return tris, walls
+
+
+_CASE_TRIS, _CASE_WALLS = _case_tables()
+
+
+def map_heights(z: np.ndarray, base_mm: float, depth_mm: float) -> np.ndarray:
+    """Map heights linearly so that min(0, min z) -> base_mm and max z -> base_mm + depth_mm.
+
+    A flat field (max z == min(0, min z)) maps to base_mm everywhere.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    if z.size == 0:
+        return z.copy()
+    z0 = min(0.0, float(z.min()))
+    z1 = float(z.max())
+    if not z1 > z0:
+        return np.full(z.shape, float(base_mm))
+    return base_mm + depth_mm * (z - z0) / (z1 - z0)
+
+
+def _grid_coords(h: int, w: int, spacing: float):
+    """x of the padded columns and y of the padded rows, in mm (ring on the picture's edge)."""
+    xs = np.concatenate([[0.0], (np.arange(w) + 0.5), [float(w)]]) * spacing
+    ys = np.concatenate([[float(h)], (h - np.arange(h) - 0.5), [0.0]]) * spacing
+    return xs, ys
+
+
+def _border_pairs(hp: int, wp: int):
+    """The padded grid's outer edges in counter-clockwise order (seen from above).
+
+    Returns (p, q) flat vertex indices and (kind, index) of the edge's midpoint: kind 0 = a
+    horizontal edge (flat index into the hp x (wp-1) array), 1 = a vertical edge ((hp-1) x wp).
+    """
+    j = np.arange(wp - 1)
+    i = np.arange(hp - 1)
+    last_r, last_c = hp - 1, wp - 1
+    # bottom row left to right
+    p0 = last_r * wp + j
+    q0 = p0 + 1
+    m0 = last_r * (wp - 1) + j
+    # right column bottom to top
+    rr = last_r - i
+    p1 = rr * wp + last_c
+    q1 = (rr - 1) * wp + last_c
+    m1 = (rr - 1) * wp + last_c
+    # top row right to left
+    cc = last_c - j
+    p2 = cc
+    q2 = cc - 1
+    m2 = cc - 1
+    # left column top to bottom
+    p3 = i * wp
+    q3 = (i + 1) * wp
+    m3 = i * wp
+    p = np.concatenate([p0, p1, p2, p3])
+    q = np.concatenate([q0, q1, q2, q3])
+    kind = np.concatenate([np.zeros_like(m0), np.ones_like(m1), np.zeros_like(m2),
+                           np.ones_like(m3)])
+    m = np.concatenate([m0, m1, m2, m3])
+    return p, q, kind, m
+
+
+def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: float = 100.0,
+                depth_mm: float = 5.0, base_mm: float = 2.0, crop: str = "plate") -> Mesh:
+    """Closed solid of a height field on a base plate (no simplification).
+
+    Parameters
+    ----------
+    height : (H, W) array
+        The relief z in pixel units (+z toward the viewer), e.g. the solution of equation
+        (energy) of the paper. Must be finite wherever it is used.
+    mask : (H, W) bool array, optional
+        Foreground. With ``crop="plate"`` the background is set to z = 0; with ``crop="mask"``
+        the solid is cut along its outline.
+    width_mm, depth_mm, base_mm : float
+        X extent, relief depth above the plate and plate thickness (> 0).
+    crop : {"plate", "mask"}
+
+    Returns
+    -------
+    Mesh
+        Vertices in mm, faces counter-clockwise seen from outside; closed and oriented.
+    """
+    z = np.asarray(height, dtype=np.float64)
+    if z.ndim != 2 or min(z.shape) < 1:
+        raise InputDataError(f"height must be a non-empty H x W map, got shape {z.shape}",
+                             field="height")
+    h, w = z.shape
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != z.shape:
+            raise InputDataError(f"mask is {mask.shape[1]}x{mask.shape[0]} but height is {w}x{h}",
+                                 field="mask")
+    if crop not in ("plate", "mask"):
+        raise InputDataError(f"unknown crop {crop!r}", field="crop")
+    if not base_mm > 0:
+        raise InputDataError("base_mm must be > 0 (the solid needs a bottom)", field="base_mm")
+    use_mask = crop == "mask" and mask is not None
+    if use_mask:
+        if not mask.any():
+            raise InputDataError("the mask is empty: there is nothing to cut out", field="mask")
+        used = mask
+    else:
+        if mask is not None:
+            z = np.where(mask, z, 0.0)  # background: the relief's ground level
+        used = np.ones(z.shape, dtype=bool)
+    bad = ~np.isfinite(z) & used
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise InputDataError(f"height holds {int(bad.sum())} non-finite value(s) inside the "
+                             f"solid (first at row {r}, column {c})", field="height")
+    zmm = np.empty_like(z)
+    zmm[used] = map_heights(z[used], base_mm, depth_mm)
+    zmm[~used] = 0.0
+
+    spacing = width_mm / w
+    xs, ys = _grid_coords(h, w, spacing)
+    zp = np.pad(zmm, 1, mode="edge")
+    inside = np.pad(used, 1, mode="edge") if use_mask else np.ones(zp.shape, dtype=bool)
+    hp, wp = zp.shape
+
+    # global ids: inside grid vertices, then cut midpoints of horizontal, then vertical edges
+    gid = np.full(hp * wp, -1, dtype=np.int64)
+    flat_in = inside.ravel()
+    n_grid = int(flat_in.sum())
+    gid[flat_in] = np.arange(n_grid)
+    gid = gid.reshape(hp, wp)
+    hcut = inside[:, :-1] != inside[:, 1:]
+    vcut = inside[:-1, :] != inside[1:, :]
+    n_h, n_v = int(hcut.sum()), int(vcut.sum())
+    hid = np.full(hcut.shape, -1, dtype=np.int64)
+    hid[hcut] = n_grid + np.arange(n_h)
+    vid = np.full(vcut.shape, -1, dtype=np.int64)
+    vid[vcut] = n_grid + n_h + np.arange(n_v)
+    n_top = n_grid + n_h + n_v
+
+    X, Y = np.meshgrid(xs, ys)
+    top = np.empty((n_top, 3))
+    top[:n_grid, 0] = X[inside]
+    top[:n_grid, 1] = Y[inside]
+    top[:n_grid, 2] = zp[inside]
+    if n_h:
+        r, c = np.nonzero(hcut)
+        top[n_grid:n_grid + n_h, 0] = 0.5 * (xs[c] + xs[c + 1])
+        top[n_grid:n_grid + n_h, 1] = ys[r]
+        top[n_grid:n_grid + n_h, 2] = np.where(inside[r, c], zp[r, c], zp[r, c + 1])
+    if n_v:
+        r, c = np.nonzero(vcut)
+        top[n_grid + n_h:, 0] = xs[c]
+        top[n_grid + n_h:, 1] = 0.5 * (ys[r] + ys[r + 1])
+        top[n_grid + n_h:, 2] = np.where(inside[r, c], zp[r, c], zp[r + 1, c])
+
+    # cells: corner flags -> case
+    case = (inside[1:, :-1].astype(np.uint8) | (inside[1:, 1:] << 1)
+            | (inside[:-1, 1:] << 2) | (inside[:-1, :-1] << 3))
+    full = case == 15
+    c0, c1, c2, c3 = (gid[1:, :-1][full], gid[1:, 1:][full], gid[:-1, 1:][full],
+                      gid[:-1, :-1][full])
+    faces = [np.stack([c0, c1, c2], 1), np.stack([c0, c2, c3], 1)]
+    faces = [np.stack([faces[0], faces[1]], 1).reshape(-1, 3)]
+    walls = []
+    partial = (case != 0) & ~full
+    if partial.any():
+        ci, cj = np.nonzero(partial)
+        local = np.stack([gid[ci + 1, cj], gid[ci + 1, cj + 1], gid[ci, cj + 1], gid[ci, cj],
+                          hid[ci + 1, cj], vid[ci, cj + 1], hid[ci, cj], vid[ci, cj]], 1)
+        kcase = case[ci, cj]
+        tri_parts, wall_parts = [], []
+        order = np.argsort(kcase, kind="stable")
+        local, kcase = local[order], kcase[order]
+        for k in range(1, 15):
+            sel = kcase == k
+            if not sel.any():
+                continue
+            rows = local[sel]
+            t = rows[:, _CASE_TRIS[k]]  # n x ntri x 3
+            tri_parts.append(t.reshape(-1, 3))
+            wl = rows[:, _CASE_WALLS[k]]
+            wall_parts.append(wl.reshape(-1, 2))
+        faces += tri_parts
+        walls += wall_parts
+    # the outer edge of the grid (ring) where it belongs to the solid
+    p, q, kind, m = _border_pairs(hp, wp)
+    fi = inside.ravel()
+    gflat = gid.ravel()
+    mid = np.where(kind == 0, hid.ravel()[np.minimum(m, hid.size - 1)],
+                   vid.ravel()[np.minimum(m, vid.size - 1)])
+    pin, qin = fi[p], fi[q]
+    a = np.where(pin, gflat[p], mid)
+    b = np.where(qin, gflat[q], mid)
+    keep = pin | qin
+    border = np.stack([a[keep], b[keep]], 1)
+    walls = [border] + walls
+    top_faces = np.concatenate(faces)
+    seg = np.concatenate(walls)
+
+    if use_mask:
+        # bottom: the top's triangulation mirrored onto Z = 0
+        bottom = top.copy()
+        bottom[:, 2] = 0.0
+        verts = np.concatenate([top, bottom])
+        bot_faces = top_faces[:, ::-1] + n_top
+        wa, wb = seg[:, 0], seg[:, 1]
+        wall_faces = np.concatenate([np.stack([wa + n_top, wb + n_top, wb], 1),
+                                     np.stack([wa + n_top, wb, wa], 1)])
+    else:
+        # bottom: a fan from the plate's centre over the ring (convex, one loop in order)
+        ring = seg[:, 0]
+        n_ring = len(ring)
+        bottom = np.empty((n_ring + 1, 3))
+        bottom[:n_ring, :2] = top[ring, :2]
+        bottom[:n_ring, 2] = 0.0
+        bottom[n_ring] = (0.5 * width_mm, 0.5 * h * spacing, 0.0)
+        verts = np.concatenate([top, bottom])
+        bi = n_top + np.arange(n_ring)
+        bj = n_top + (np.arange(n_ring) + 1) % n_ring
+        centre = np.full(n_ring, n_top + n_ring)
+        bot_faces = np.stack([centre, bj, bi], 1)
+        wa, wb = seg[:, 0], seg[:, 1]
+        wall_faces = np.concatenate([np.stack([bi, bj, wb], 1), np.stack([bi, wb, wa], 1)])
+    faces = np.concatenate([top_faces, wall_faces, bot_faces])
+    return Mesh(verts, faces)
+
+
+@numba.njit(cache=True)
+def _raster_top(verts, faces, x0, y0, spacing, h, w, out):
+    for f in range(faces.shape[0]):
+        ax, ay, az = verts[faces[f, 0], 0], verts[faces[f, 0], 1], verts[faces[f, 0], 2]
+        bx, by, bz = verts[faces[f, 1], 0], verts[faces[f, 1], 1], verts[faces[f, 1], 2]
+        cx, cy, cz = verts[faces[f, 2], 0], verts[faces[f, 2], 1], verts[faces[f, 2], 2]
+        det = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if det <= 1e-12 * spacing * spacing:
+            continue  # walls, bottom and degenerate triangles
+        cmin = int(np.ceil((min(ax, bx, cx) - x0) / spacing - 1e-9))
+        cmax = int(np.floor((max(ax, bx, cx) - x0) / spacing + 1e-9))
+        # row r has y = y0 - r * spacing
+        rmin = int(np.ceil((y0 - max(ay, by, cy)) / spacing - 1e-9))
+        rmax = int(np.floor((y0 - min(ay, by, cy)) / spacing + 1e-9))
+        cmin, rmin = max(cmin, 0), max(rmin, 0)
+        cmax, rmax = min(cmax, w - 1), min(rmax, h - 1)
+        tol = -1e-9 * det
+        for r in range(rmin, rmax + 1):
+            py = y0 - r * spacing
+            for c in range(cmin, cmax + 1):
+                px = x0 + c * spacing
+                l1 = ((px - ax) * (cy - ay) - (cx - ax) * (py - ay))
+                l2 = ((bx - ax) * (py - ay) - (px - ax) * (by - ay))
+                if l1 < tol or l2 < tol or det - l1 - l2 < tol:
+                    continue
+                zz = az + (l1 * (bz - az) + l2 * (cz - az)) / det
+                if zz > out[r, c]:
+                    out[r, c] = zz
+
+
+def top_surface(mesh: Mesh, shape: tuple[int, int], width_mm: float) -> np.ndarray:
+    """Height (mm) of a solid's upward-facing surface sampled at the pixel centres.
+
+    The highest upward-facing triangle over each pixel centre of an H x W picture laid out as in
+    :func:`build_solid`; NaN where no such triangle covers the centre.
+    """
+    h, w = shape
+    spacing = width_mm / w
+    out = np.full((h, w), -np.inf)
+    _raster_top(np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+                np.ascontiguousarray(mesh.faces, dtype=np.int64),
+                0.5 * spacing, (h - 0.5) * spacing, spacing, h, w, out)
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def _to_manifold(mesh: Mesh):
+    import manifold3d
+
+    return manifold3d.Manifold(manifold3d.Mesh64(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        np.ascontiguousarray(mesh.faces, dtype=np.uint64)))
+
+
+def check_solid(mesh: Mesh) -> None:
+    """Raise ``ValueError`` unless manifold3d accepts ``mesh`` as a closed oriented 2-manifold."""
+    import manifold3d
+
+    m = _to_manifold(mesh)
+    if m.status() != manifold3d.Error.NoError:
+        raise ValueError(f"not a closed oriented solid: {m.status()}")
+
+
+def simplify_solid(mesh: Mesh, simplify_mm: float, reference: np.ndarray, region: np.ndarray,
+                   width_mm: float, tries: int = 6) -> tuple[Mesh, float]:
+    """Reduce the triangles of a solid keeping its top within ``simplify_mm`` vertically.
+
+    manifold3d's simplification bounds how far surfaces move (in 3D); the vertical error on steep
+    slopes can be larger, so the result's top is measured at every pixel centre of ``region``
+    against ``reference`` (the unsimplified top in mm) and the tolerance is tightened until the
+    measured maximum is within ``simplify_mm``. Returns the mesh and the measured deviation.
+    """
+    m = _to_manifold(mesh)
+    tol = float(simplify_mm)
+    for _ in range(tries):
+        out = m.simplify(tol).to_mesh64()
+        res = Mesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+        top = top_surface(res, reference.shape, width_mm)
+        err = np.abs(top - reference)[region]
+        dev = float(np.nanmax(err)) if err.size else 0.0
+        if np.isnan(err).any():
+            dev = float("inf")
+        if dev <= simplify_mm:
+            return res, dev
+        tol *= 0.5 if not np.isfinite(dev) else max(0.25, min(0.9, 0.9 * simplify_mm / dev))
+    return mesh, 0.0
+
+
+def relief_mesh(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: float = 100.0,
+                depth_mm: float = 5.0, base_mm: float = 2.0, crop: str = "plate",
+                simplify_mm: float = 0.0) -> Mesh:
+    """Watertight solid of a relief: :func:`build_solid`, then optional simplification.
+
+    ``simplify_mm > 0`` reduces the triangle count while the top surface stays within
+    ``simplify_mm`` (vertically, measured at the pixel centres) of the full-resolution one.
+    """
+    solid = build_solid(height, mask, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm,
+                        crop=crop)
+    if simplify_mm > 0:
+        h, w = np.shape(height)
+        region = np.ones((h, w), dtype=bool) if crop != "mask" or mask is None else \
+            np.asarray(mask, dtype=bool)
+        reference = top_surface(solid, (h, w), width_mm)
+        solid, _ = simplify_solid(solid, simplify_mm, reference, region, width_mm)
+    return solid
+
+
+@declare("mesh", version="1",
+         inputs=[In("height", "height", doc="relief heights in pixel units"),
+                 In("mask", "mask", optional=True, doc="foreground; crop: mask cuts along it")],
+         outputs=[Out("mesh", "mesh", doc="watertight solid in mm")],
+         params=[Float("width_mm", 100.0, "X extent of the solid in mm (Y follows the aspect)",
+                       gt=0),
+                 Float("depth_mm", 5.0, "relief depth above the plate in mm", ge=0),
+                 Float("base_mm", 2.0, "thickness of the base plate in mm", gt=0),
+                 Choice("crop", "plate", ("plate", "mask"),
+                        "plate: the whole rectangle; mask: cut along the mask's outline"),
+                 Float("simplify_mm", 0.0, "largest vertical deviation of a simplified top "
+                       "(0 = keep every sample)", ge=0)])
+def mesh_node(height, mask, width_mm, depth_mm, base_mm, crop, simplify_mm, ctx=None):
+    """Watertight, outward-facing solid: the relief on a base plate, in millimetres."""
+    if crop == "mask" and mask is None and ctx is not None:
+        ctx.warn("crop: mask without a mask input: the whole rectangle is used")
+    return relief_mesh(height, mask, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm,
+                       crop=crop, simplify_mm=simplify_mm)

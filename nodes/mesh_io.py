@@ -1,0 +1,217 @@
+"""File writers for meshes: STL (binary), OBJ, PLY (binary), 3MF and GLB.
+
+Small own writers, vectorised with numpy, so that the same mesh always gives the same bytes
+(no timestamps, no random identifiers, fixed number formatting and zip entry dates).
+
+Units and axes: STL, OBJ, PLY and 3MF hold the mesh as it is, in millimetres, z up from the base
+plate (3MF declares ``unit="millimeter"``; the others have no unit field, millimetres being what
+slicers assume). GLB follows glTF 2.0, whose unit is the metre and whose up axis is +y: its
+positions are ``(x, z, -y) / 1000`` (a rotation, so the outward winding is kept).
+
+``meta`` (text key/values, e.g. the recipe hash) goes where the format has room for it: STL's
+80-byte header (shortened), OBJ and PLY comments, 3MF metadata in a project namespace, glTF
+``asset.extras``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import numpy as np
+
+from graph.registry import writer
+from graph.types import Mesh
+
+_APP = "reliefgraph"
+
+
+def _clean(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _meta_items(meta) -> list[tuple[str, str]]:
+    return [(_clean(k), _clean(v)) for k, v in sorted((meta or {}).items(), key=lambda kv: str(kv[0]))]
+
+
+def _arrays(mesh: Mesh):
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    return v, f
+
+
+def _face_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def stl_bytes(mesh: Mesh, meta=None) -> bytes:
+    """Binary STL: 80-byte header, triangle count, then normal, 3 vertices, attribute per face."""
+    v, f = _arrays(mesh)
+    text = f"{_APP} binary STL, units mm"
+    for k, val in _meta_items(meta):
+        text += f"; {k}={val}"
+    header = text.encode("ascii", "replace")[:80].ljust(80, b" ")
+    rec = np.zeros(len(f), dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                           ("a", "<u2")]))
+    rec["n"] = _face_normals(v, f)
+    rec["v"] = v[f]
+    return header + np.uint32(len(f)).astype("<u4").tobytes() + rec.tobytes()
+
+
+def _format_rows(prefix: str, arr: np.ndarray, fmt: str) -> bytes:
+    """Lines ``prefix a b c`` for the rows of ``arr`` (numpy's own formatting, deterministic)."""
+    if len(arr) == 0:
+        return b""
+    buf = io.BytesIO()
+    np.savetxt(buf, arr, fmt=f"{prefix} {fmt} {fmt} {fmt}", newline="\n")
+    return buf.getvalue()
+
+
+def obj_bytes(mesh: Mesh, meta=None) -> bytes:
+    """Wavefront OBJ: ``v x y z`` lines (mm, 6 decimals) and 1-based ``f a b c`` lines."""
+    v, f = _arrays(mesh)
+    head = f"# {_APP} mesh, units mm\n"
+    head += "".join(f"# {k}: {val}\n" for k, val in _meta_items(meta))
+    head += f"# {len(v)} vertices, {len(f)} triangles\no relief\n"
+    return head.encode() + _format_rows("v", v, "%.6f") + _format_rows("f", f + 1, "%d")
+
+
+def ply_bytes(mesh: Mesh, meta=None) -> bytes:
+    """Binary little-endian PLY with float32 x, y, z and uchar/int32 vertex index lists."""
+    v, f = _arrays(mesh)
+    lines = ["ply", "format binary_little_endian 1.0", f"comment {_APP} mesh, units mm"]
+    lines += [f"comment {k}: {val}" for k, val in _meta_items(meta)]
+    lines += [f"element vertex {len(v)}", "property float x", "property float y",
+              "property float z", f"element face {len(f)}",
+              "property list uchar int vertex_indices", "end_header"]
+    head = ("\n".join(lines) + "\n").encode("ascii", "replace")
+    rec = np.zeros(len(f), dtype=np.dtype([("n", "u1"), ("i", "<i4", 3)]))
+    rec["n"] = 3
+    rec["i"] = f
+    return head + v.astype("<f4").tobytes() + rec.tobytes()
+
+
+_3MF_CORE = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
+_3MF_META_NS = "https://reliefgraph.invalid/3mf/metadata"
+_CONTENT_TYPES = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">'
+    '<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
+    '<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
+    "</Types>\n")
+_RELS = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">'
+    '<Relationship Target="/3D/3dmodel.model" Id="rel0" '
+    'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/>'
+    "</Relationships>\n")
+
+
+def _xml_attr(text: str) -> str:
+    return (text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;"))
+
+
+def threemf_model(mesh: Mesh, meta=None) -> bytes:
+    """The 3D/3dmodel.model part of a 3MF package (unit millimetre, one object)."""
+    v, f = _arrays(mesh)
+    head = ['<?xml version="1.0" encoding="UTF-8"?>\n',
+            f'<model unit="millimeter" xml:lang="en-US" xmlns="{_3MF_CORE}" '
+            f'xmlns:rg="{_3MF_META_NS}">\n',
+            f'<metadata name="Application">{_APP}</metadata>\n']
+    head += [f'<metadata name="rg:{_xml_attr(k)}">{_xml_attr(val)}</metadata>\n'
+             for k, val in _meta_items(meta) if k.replace("_", "").replace("-", "").isalnum()]
+    head.append('<resources>\n<object id="1" type="model">\n<mesh>\n<vertices>\n')
+    body = io.BytesIO()
+    body.write("".join(head).encode("utf-8"))
+    if len(v):
+        np.savetxt(body, v, fmt='<vertex x="%.6f" y="%.6f" z="%.6f"/>', newline="\n")
+    body.write(b"</vertices>\n<triangles>\n")
+    if len(f):
+        np.savetxt(body, f, fmt='<triangle v1="%d" v2="%d" v3="%d"/>', newline="\n")
+    body.write(b'</triangles>\n</mesh>\n</object>\n</resources>\n'
+               b'<build>\n<item objectid="1"/>\n</build>\n</model>\n')
+    return body.getvalue()
+
+
+def threemf_bytes(mesh: Mesh, meta=None) -> bytes:
+    """A 3MF package: a zip with fixed entry dates and order, deflate-compressed."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in (("[Content_Types].xml", _CONTENT_TYPES.encode()),
+                           ("_rels/.rels", _RELS.encode()),
+                           ("3D/3dmodel.model", threemf_model(mesh, meta))):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            info.create_system = 3
+            z.writestr(info, data, compresslevel=6)
+    return buf.getvalue()
+
+
+def glb_bytes(mesh: Mesh, meta=None) -> bytes:
+    """Binary glTF 2.0: one mesh, float32 positions (metres, +y up), uint32 indices."""
+    v, f = _arrays(mesh)
+    pos = (np.stack([v[:, 0], v[:, 2], -v[:, 1]], 1) / 1000.0).astype("<f4")
+    idx = f.astype("<u4").ravel()
+    pos_b, idx_b = pos.tobytes(), idx.tobytes()
+    pad = (-len(pos_b)) % 4
+    blob = pos_b + b"\0" * pad + idx_b
+    blob += b"\0" * ((-len(blob)) % 4)
+    lo = pos.min(axis=0).tolist() if len(pos) else [0.0, 0.0, 0.0]
+    hi = pos.max(axis=0).tolist() if len(pos) else [0.0, 0.0, 0.0]
+    doc = {
+        "asset": {"version": "2.0", "generator": _APP,
+                  "extras": {"units": "metres, +y up (mm source / 1000)",
+                             **{k: val for k, val in _meta_items(meta)}}},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "name": "relief"}],
+        "meshes": [{"name": "relief",
+                    "primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": int(len(pos)), "type": "VEC3",
+             "min": lo, "max": hi},
+            {"bufferView": 1, "componentType": 5125, "count": int(idx.size), "type": "SCALAR"},
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": len(pos_b), "target": 34962},
+            {"buffer": 0, "byteOffset": len(pos_b) + pad, "byteLength": len(idx_b),
+             "target": 34963},
+        ],
+        "buffers": [{"byteLength": len(blob)}],
+    }
+    js = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
+    js += b" " * ((-len(js)) % 4)
+    total = 12 + 8 + len(js) + 8 + len(blob)
+    out = [np.array([0x46546C67, 2, total], dtype="<u4").tobytes(),
+           np.array([len(js), 0x4E4F534A], dtype="<u4").tobytes(), js,
+           np.array([len(blob), 0x004E4942], dtype="<u4").tobytes(), blob]
+    return b"".join(out)
+
+
+_FORMATS = {"stl": stl_bytes, "obj": obj_bytes, "ply": ply_bytes, "3mf": threemf_bytes,
+            "glb": glb_bytes}
+
+
+def mesh_bytes(mesh: Mesh, ext: str, meta=None) -> bytes:
+    """The file contents of ``mesh`` in the format named by ``ext`` (stl, obj, ply, 3mf, glb)."""
+    return _FORMATS[ext.lower().lstrip(".")](mesh, meta)
+
+
+def _writer(ext):
+    def write(path, value, meta):
+        with open(path, "wb") as fh:
+            fh.write(mesh_bytes(value, ext, meta))
+    write.__name__ = f"write_{ext}"
+    write.__doc__ = f"Write a mesh as .{ext}."
+    return write
+
+
+for _ext, _doc in (("stl", "binary STL, mm"), ("obj", "Wavefront OBJ, mm"),
+                   ("ply", "binary PLY, mm"), ("3mf", "3MF, unit millimetre"),
+                   ("glb", "binary glTF 2.0, metres, +y up")):
+    writer("mesh", _ext, doc=_doc)(_writer(_ext))

@@ -1,0 +1,175 @@
+"""A contact sheet: one labelled picture with a thumbnail of every map of a run.
+
+``contact_sheet(items)`` lays the thumbnails out in a grid, each with its label written under it,
+so that a user sees every intermediate layer at a glance. How each port type is drawn:
+
+- normals: RGB = (n + 1) / 2, background (zero vectors) black;
+- height: Lambert shading (light from the top-left) mixed with the normalised height;
+- gradient: drawn as the normals it stands for, normalize(-gx, -gy, 1), as RGB;
+- mask: white foreground on black; labels: one distinct colour per label;
+- image: as it is (grey repeated to RGB), clipped to [0, 1];
+- mesh: a small top view: the highest upward-facing surface, shaded.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from .shade import lambert_shade
+
+_BG = 24  # cell background grey (8 bit)
+
+
+def _normalise(a: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    a = np.nan_to_num(np.asarray(a, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    sel = a if valid is None else a[valid]
+    if sel.size == 0:
+        return np.zeros_like(a)
+    lo, hi = float(sel.min()), float(sel.max())
+    return (a - lo) / (hi - lo) if hi > lo else np.zeros_like(a)
+
+
+def _rgb(a: np.ndarray) -> np.ndarray:
+    a = np.clip(np.nan_to_num(np.asarray(a, dtype=np.float64)), 0.0, 1.0)
+    if a.ndim == 2:
+        a = np.repeat(a[:, :, None], 3, axis=2)
+    return (a[:, :, :3] * 255.0 + 0.5).astype(np.uint8)
+
+
+def _shaded_height(z: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    z = np.nan_to_num(np.asarray(z, dtype=np.float64))
+    out = 0.6 * lambert_shade(z) + 0.4 * _normalise(z, valid)
+    if valid is not None:
+        out = np.where(valid, out, 0.0)
+    return out
+
+
+def _label_colours(labels: np.ndarray) -> np.ndarray:
+    lab = np.asarray(labels, dtype=np.int64)
+    k = np.arange(int(lab.max()) + 1 if lab.size else 1)
+    hue = (k * 0.6180339887) % 1.0  # golden-ratio hues: neighbours differ
+    hsv = np.stack([hue * 180.0, np.full_like(hue, 200.0), np.full_like(hue, 230.0)], 1)
+    palette = cv2.cvtColor(hsv.astype(np.uint8)[None], cv2.COLOR_HSV2RGB)[0]
+    palette[0] = (40, 40, 40) if len(palette) > 1 else palette[0]
+    return palette[np.clip(lab, 0, len(palette) - 1)]
+
+
+def _mesh_top_view(mesh, size: int) -> np.ndarray | None:
+    from .mesh import _raster_top
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(v) == 0 or len(f) == 0:
+        return None
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    ext = hi[:2] - lo[:2]
+    if not np.all(np.isfinite(ext)) or ext.max() <= 0:
+        return None
+    spacing = ext.max() / size
+    w = max(1, int(math.ceil(ext[0] / spacing)))
+    h = max(1, int(math.ceil(ext[1] / spacing)))
+    out = np.full((h, w), -np.inf)
+    _raster_top(v, f, lo[0] + 0.5 * spacing, hi[1] - 0.5 * spacing, spacing, h, w, out)
+    valid = np.isfinite(out)
+    z = np.where(valid, out, lo[2]) / spacing  # pixel units for the shading
+    return _rgb(_shaded_height(z, valid))
+
+
+def thumbnail_rgb(port_type: str, value) -> np.ndarray | None:
+    """Full-size RGB uint8 picture of one value (None where the type cannot be drawn)."""
+    if port_type == "mesh":
+        return _mesh_top_view(value, 256)
+    a = np.asarray(value)
+    if port_type == "normals":
+        a = np.nan_to_num(a.astype(np.float64))
+        bg = ~np.any(a != 0, axis=2)
+        rgb = (a + 1.0) / 2.0
+        rgb[bg] = 0.0
+        return _rgb(rgb)
+    if port_type == "height":
+        return _rgb(_shaded_height(a))
+    if port_type == "gradient":
+        g = np.nan_to_num(a.astype(np.float64))
+        n = np.dstack([-g[..., 0], -g[..., 1], np.ones(g.shape[:2])])
+        n /= np.linalg.norm(n, axis=2, keepdims=True)
+        return _rgb((n + 1.0) / 2.0)
+    if port_type == "mask":
+        return _rgb(a.astype(np.float64))
+    if port_type == "labels":
+        return _label_colours(a)
+    if port_type == "image":
+        return _rgb(a)
+    return None
+
+
+def _fit(rgb: np.ndarray, thumb: int) -> np.ndarray:
+    h, w = rgb.shape[:2]
+    scale = thumb / max(h, w)
+    nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_NEAREST
+    small = cv2.resize(rgb, (nw, nh), interpolation=interp)
+    cell = np.full((thumb, thumb, 3), _BG, dtype=np.uint8)
+    y0, x0 = (thumb - nh) // 2, (thumb - nw) // 2
+    cell[y0:y0 + nh, x0:x0 + nw] = small
+    return cell
+
+
+def _text(img: np.ndarray, text: str, x: int, y: int, width: int, scale: float, colour):
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    text = text.encode("ascii", "replace").decode()
+    while text and cv2.getTextSize(text, font, scale, 1)[0][0] > width:
+        text = text[:-2] + "~" if len(text) > 2 else ""
+    cv2.putText(img, text, (x, y), font, scale, colour, 1, cv2.LINE_AA)
+
+
+def contact_sheet(items, columns: int | None = None, thumb: int = 256) -> np.ndarray:
+    """One picture holding a labelled thumbnail of each item.
+
+    Parameters
+    ----------
+    items : list of (label, port_type_name, value)
+        The maps of a run, e.g. ``("split.detail", "normals", array)``. Items whose type cannot be
+        drawn are skipped; meshes appear as a small shaded top view.
+    columns : int, optional
+        Thumbnails per row (default: about the square root of their number).
+    thumb : int
+        Side of a thumbnail in pixels.
+
+    Returns
+    -------
+    (H, W, 3) uint8 array
+        RGB picture (black background, grey cells, white labels).
+    """
+    thumb = max(16, int(thumb))
+    cells = []
+    for label, ptype, value in items:
+        try:
+            rgb = thumbnail_rgb(str(ptype), value)
+        except (ValueError, TypeError, IndexError):
+            rgb = None
+        if rgb is None:
+            continue
+        cells.append((str(label), str(ptype), _fit(rgb, thumb)))
+    scale = 0.45 * thumb / 256
+    band = int(math.ceil(44 * thumb / 256))
+    if not cells:
+        img = np.zeros((thumb + band, thumb, 3), dtype=np.uint8)
+        _text(img, "nothing to show", 4, thumb // 2, thumb - 8, scale, (200, 200, 200))
+        return img
+    n = len(cells)
+    cols = int(columns) if columns else int(math.ceil(math.sqrt(n)))
+    cols = max(1, min(cols, n))
+    rows = int(math.ceil(n / cols))
+    gap = max(2, thumb // 32)
+    ch, cw = thumb + band, thumb
+    img = np.zeros((rows * ch + (rows + 1) * gap, cols * cw + (cols + 1) * gap, 3), np.uint8)
+    for k, (label, ptype, cell) in enumerate(cells):
+        r, c = divmod(k, cols)
+        y, x = gap + r * (ch + gap), gap + c * (cw + gap)
+        img[y:y + thumb, x:x + thumb] = cell
+        _text(img, label, x + 2, y + thumb + int(band * 0.45), cw - 4, scale, (255, 255, 255))
+        _text(img, ptype, x + 2, y + thumb + int(band * 0.9), cw - 4, scale * 0.8, (160, 160, 160))
+    return img
