@@ -1,0 +1,323 @@
+"""The ``relief`` command line (also ``python cli.py ...`` from the repository root).
+
+Exit codes: 0 done; 2 the user's mistake (one ``error:`` line naming file, node and field; no
+traceback unless ``--debug``); 1 an internal fault.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import traceback
+
+ROOT = pathlib.Path(__file__).resolve().parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+PRESET_DIR = ROOT / "graphs" / "presets"
+
+
+class _Usage(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one ``error:`` line and exit code 2."""
+
+    def error(self, message):
+        raise _Usage(message)
+
+
+def _say(msg: str):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _registry():
+    from graph.registry import default_registry
+
+    return default_registry()
+
+
+def _store(args, warn):
+    from graph.cache import DiskStore, NullStore, default_cache_dir
+
+    if getattr(args, "no_cache", False):
+        return NullStore()
+    root = pathlib.Path(args.cache_dir).expanduser() if args.cache_dir else default_cache_dir()
+    return DiskStore(root, warn=warn)
+
+
+def _prepare(args, check_files=True):
+    from graph.runner import prepare
+
+    return prepare(args.recipe, _registry(), presets=getattr(args, "preset", None) or [],
+                   sets=getattr(args, "set", None) or [], preset_search=[PRESET_DIR],
+                   check_files=check_files)
+
+
+# -- commands ------------------------------------------------------------------------------
+
+def cmd_run(args) -> int:
+    from graph.context import Context
+    from graph.runner import run_plan
+
+    quiet = args.quiet
+    warnings_seen = []
+
+    def warn(msg):
+        warnings_seen.append(msg)
+        _say(f"warning: {msg}")
+
+    ctx = Context(quiet=quiet, max_pixels=args.max_pixels, on_warning=warn)
+    store = _store(args, ctx.warn)
+    try:
+        plan = _prepare(args)
+    except Exception:
+        if args.report:
+            _failed_report(args)
+        raise
+    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / plan.recipe.name
+
+    sheet_items = []
+    on_done = None
+    if args.sheet:
+        from nodes.sheet import thumbnail_source
+
+        def on_done(step, result, values):
+            for port in step.spec.outputs:
+                item = thumbnail_source(f"{step.id}.{port.name}", port.type, values[port.name])
+                if item is not None:
+                    sheet_items.append(item)
+
+    def on_start(step):
+        if not quiet and sys.stderr.isatty():
+            print(f"  {step.id} ({step.spec.type}) ...", end="\r", file=sys.stderr, flush=True)
+
+    outcome = run_plan(plan, store, ctx, out_dir, on_start=on_start, on_done=on_done,
+                       report_path=args.report)
+    if outcome.error is not None:
+        raise outcome.error
+    if args.sheet:
+        _write_sheet(args.sheet, sheet_items, plan.recipe.name)
+    if not quiet:
+        _summary(outcome.report, args.verbose)
+    return 0
+
+
+def _failed_report(args):
+    """A report for a run that failed before planning completed."""
+    from graph.report import build_report, write_report
+
+    exc = sys.exc_info()[1]
+    from graph.errors import UserError
+
+    msg = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
+    node = exc.node if isinstance(exc, UserError) else None
+    try:
+        write_report(build_report(recipe_path=args.recipe, name=None,
+                                  error={"message": msg, "node": node}), args.report)
+    except OSError:
+        pass
+
+
+def _write_sheet(path, items, title):
+    from graph.outputs import atomic_path
+    from nodes.sheet import contact_sheet, write_sheet_png
+
+    with atomic_path(path) as tmp:
+        write_sheet_png(str(tmp), contact_sheet(items, title=title))
+
+
+def _summary(report, verbose):
+    rows = report["nodes"]
+    width = max((len(n) for n in rows), default=4)
+    total = 0.0
+    for nid, r in rows.items():
+        total += r["seconds"]
+        key = f"  {r['key'][:12]}" if verbose and r.get("key") else ""
+        _say(f"  {nid:<{width}}  {r['type']:<18} {r['status']:<9} {r['seconds']:8.3f} s{key}")
+    counts = {}
+    for r in rows.values():
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    _say("  " + ", ".join(f"{n} {s}" for s, n in counts.items()) + f"; {total:.2f} s in nodes")
+    for name, o in report["outputs"].items():
+        _say(f"  wrote {o['path']}")
+
+
+def cmd_validate(args) -> int:
+    plan = _prepare(args)
+    if not args.quiet:
+        print(f"ok: {args.recipe}: {len(plan.recipe.nodes)} nodes, {len(plan.steps)} to run, "
+              f"{len(plan.outputs)} outputs")
+    return 0
+
+
+def cmd_nodes(args) -> int:
+    reg = _registry()
+    desc = reg.describe()
+    if args.type:
+        reg.get(args.type)  # unknown type -> error with a suggestion
+        desc = {args.type: desc[args.type]}
+    if args.json:
+        print(json.dumps(desc, indent=2, default=str))
+        return 0
+    for name, d in desc.items():
+        ins = ", ".join(f"{p}{'?' if v['optional'] else ''}: {v['type']}"
+                        for p, v in d["inputs"].items())
+        outs = ", ".join(f"{p}: {t}" for p, t in d["outputs"].items())
+        print(f"{name} ({ins or 'no inputs'}) -> {outs}   [version {d['version']}]")
+        print(f"    {d['doc']}")
+        for pname, p in d["params"].items():
+            extra = f"; {p['range']}" if p.get("range") else ""
+            default = "(required)" if p.get("required") else json.dumps(p["default"])
+            print(f"    {pname} = {default}  ({p['kind']}{extra})  {p['doc']}")
+        if args.type is None:
+            print()
+    return 0
+
+
+def cmd_presets(args) -> int:
+    from graph.params import available_presets, load_preset
+
+    reg = _registry()
+    found = available_presets([PRESET_DIR])
+    if not found:
+        print("no presets found")
+    for name, path in found.items():
+        pr = load_preset(str(path), [], pathlib.Path.cwd(), reg)
+        sets = "; ".join(f"{t}: " + ", ".join(f"{k}={v}" for k, v in ps.items())
+                         for t, ps in pr.params.items())
+        print(f"{name}: {pr.description}")
+        print(f"    {sets}")
+    return 0
+
+
+def cmd_graph(args) -> int:
+    from graph.plan import to_dot, to_mermaid
+
+    plan = _prepare(args, check_files=False)
+    print(to_mermaid(plan) if args.format == "mermaid" else to_dot(plan), end="")
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from graph.cache import evict
+
+    store = _store(args, lambda m: _say(f"warning: {m}"))
+    if args.action == "info":
+        i = evict.info(store)
+        print(f"{i['path']}: {i['entries']} entries, {i['bytes']} bytes "
+              f"({i['bytes'] / 2**20:.1f} MiB)")
+    elif args.action == "clear":
+        n = evict.clear(store)
+        print(f"removed {n} entries from {store.root}")
+    else:
+        if args.max_bytes is None:
+            raise _Usage("cache prune needs --max-bytes N")
+        removed, kept = evict.prune(store, args.max_bytes)
+        print(f"removed {removed} entries; {kept} bytes kept in {store.root}")
+    return 0
+
+
+def cmd_samples(args) -> int:
+    from nodes.samples import write_samples
+
+    for path in write_samples(args.dir):
+        print(path)
+    return 0
+
+
+# -- parsing -------------------------------------------------------------------------------
+
+def _parser() -> argparse.ArgumentParser:
+    from graph.context import DEFAULT_MAX_PIXELS
+
+    p = _Parser(prog="relief", description="Bas-reliefs from normal images, 3D models, depth "
+                "maps and photographs, as YAML node graphs.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    def cache_dir(sp):
+        sp.add_argument("--cache-dir", help="cache folder (default $RELIEF_CACHE_DIR, else "
+                        "~/.cache/relief)")
+
+    r = sub.add_parser("run", help="run a recipe")
+    r.add_argument("recipe")
+    r.add_argument("--set", action="append", metavar="ID.PARAM=VALUE",
+                   help="override one param (VALUE is YAML); repeatable")
+    r.add_argument("--preset", action="append", metavar="NAME", help="apply a preset; repeatable")
+    r.add_argument("--out", help="output folder (default out/<recipe name>)")
+    cache_dir(r)
+    r.add_argument("--no-cache", action="store_true", help="compute everything, store nothing")
+    r.add_argument("--report", metavar="FILE", help="write the JSON run report here")
+    r.add_argument("--sheet", metavar="FILE.png", help="write a contact sheet of every map")
+    r.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
+                   help=f"largest input image decoded (default {DEFAULT_MAX_PIXELS})")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    r.add_argument("-v", "--verbose", action="store_true", help="show cache keys")
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check a recipe without computing")
+    v.add_argument("recipe")
+    v.add_argument("--set", action="append", metavar="ID.PARAM=VALUE")
+    v.add_argument("--preset", action="append", metavar="NAME")
+    v.add_argument("-q", "--quiet", action="store_true")
+    v.set_defaults(func=cmd_validate)
+
+    n = sub.add_parser("nodes", help="list the node vocabulary")
+    n.add_argument("type", nargs="?")
+    n.add_argument("--json", action="store_true")
+    n.set_defaults(func=cmd_nodes)
+
+    pr = sub.add_parser("presets", help="list the style presets")
+    pr.set_defaults(func=cmd_presets)
+
+    g = sub.add_parser("graph", help="print a recipe's graph")
+    g.add_argument("recipe")
+    g.add_argument("--format", choices=["mermaid", "dot"], default="mermaid")
+    g.set_defaults(func=cmd_graph)
+
+    c = sub.add_parser("cache", help="inspect or trim the cache")
+    c.add_argument("action", choices=["info", "clear", "prune"])
+    c.add_argument("--max-bytes", type=int)
+    cache_dir(c)
+    c.set_defaults(func=cmd_cache)
+
+    s = sub.add_parser("samples", help="write the embedded sample scenes as mesh files")
+    s.add_argument("dir")
+    s.set_defaults(func=cmd_samples)
+    return p
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv
+    try:
+        args = _parser().parse_args(argv)
+        return args.func(args)
+    except _Usage as exc:
+        _say(f"error: {exc}")
+        return 2
+    except KeyboardInterrupt:
+        _say("error: interrupted")
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the one place where faults become exit codes
+        from graph.errors import UserError
+        from graph.execute import NodeFailed
+
+        if debug:
+            traceback.print_exception(exc.original if isinstance(exc, NodeFailed) else exc)
+        if isinstance(exc, UserError):
+            _say(f"error: {exc}")
+            return 2
+        _say(f"internal error: {exc}" + ("" if debug else " (run with --debug for details)"))
+        return 1
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONDONTWRITEBYTECODE", "1")
+    sys.exit(main())

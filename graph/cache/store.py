@@ -1,0 +1,199 @@
+"""The on-disk store: one folder per entry, ``.npy`` files and a checksummed manifest.
+
+Layout: ``<root>/v<scheme>/<key[:2]>/<key>/`` holding ``manifest.json`` and one ``.npy`` file per
+array. An entry is assembled in ``<root>/tmp/`` and moved into place with one ``os.rename`` of
+its folder, so readers see a whole entry or none, and two processes writing the same entry
+both succeed (the second finds it present and drops its copy). Every file is verified against
+the manifest's size and xxh3-128 checksum on read; a damaged entry is reported, removed and
+recomputed by the caller. Arrays are parsed straight from the bytes read (no pickle, no copy)
+and handed out read-only.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pathlib
+import shutil
+import time
+import uuid
+
+import numpy as np
+import xxhash
+
+from ..types import TYPES
+from .keys import KEY_SCHEME
+
+_FMT = np.lib.format
+
+
+def default_cache_dir() -> pathlib.Path:
+    """``$RELIEF_CACHE_DIR``, else ``$XDG_CACHE_HOME/relief``, else ``~/.cache/relief``."""
+    env = os.environ.get("RELIEF_CACHE_DIR")
+    if env:
+        return pathlib.Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = pathlib.Path(xdg).expanduser() if xdg else pathlib.Path.home() / ".cache"
+    return base / "relief"
+
+
+def _checksum(data: bytes) -> str:
+    return xxhash.xxh3_128_hexdigest(data)
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes:
+    bio = io.BytesIO()
+    _FMT.write_array(bio, np.ascontiguousarray(arr), allow_pickle=False)
+    return bio.getvalue()
+
+
+def _parse_npy(data: bytes) -> np.ndarray:
+    head = io.BytesIO(data[:65536])
+    version = _FMT.read_magic(head)
+    read_header = _FMT.read_array_header_1_0 if version == (1, 0) else _FMT.read_array_header_2_0
+    shape, fortran, dtype = read_header(head)
+    if dtype.hasobject:
+        raise ValueError("object arrays are not stored")
+    count = int(np.prod(shape, dtype=np.int64))
+    arr = np.frombuffer(data, dtype=dtype, offset=head.tell(), count=count)
+    return arr.reshape(shape, order="F" if fortran else "C")
+
+
+class DamagedEntry(Exception):
+    pass
+
+
+class NullStore:
+    """No cache: every node computes (``--no-cache``)."""
+
+    enabled = False
+    root = None
+
+    def get(self, key: str, ports: dict[str, str]):
+        return None
+
+    def put(self, key: str, ports: dict[str, str], values: dict):
+        pass
+
+
+class DiskStore:
+    enabled = True
+
+    def __init__(self, root, warn=None):
+        self.root = pathlib.Path(root).expanduser()
+        self.entries = self.root / f"v{KEY_SCHEME}"
+        self.tmp = self.root / "tmp"
+        self.warn = warn or (lambda msg: None)
+
+    def path_of(self, key: str) -> pathlib.Path:
+        return self.entries / key[:2] / key
+
+    # -- reading ---------------------------------------------------------------------------
+    def _read(self, folder: pathlib.Path, ports: dict[str, str]) -> dict:
+        try:
+            manifest = json.loads((folder / "manifest.json").read_bytes())
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise DamagedEntry(f"manifest unreadable ({exc})") from None
+        if not isinstance(manifest, dict) or manifest.get("scheme") != KEY_SCHEME:
+            raise DamagedEntry("manifest of another scheme")
+        stored = manifest.get("outputs", {})
+        values = {}
+        for port, ptype in ports.items():
+            info = stored.get(port)
+            if not isinstance(info, dict) or info.get("type") != ptype:
+                raise DamagedEntry(f"output '{port}' missing from the manifest")
+            arrays = {}
+            for part, meta in info.get("arrays", {}).items():
+                data = (folder / meta["file"]).read_bytes()
+                if len(data) != meta["bytes"] or _checksum(data) != meta["xxh3_128"]:
+                    raise DamagedEntry(f"file {meta['file']} fails its checksum")
+                try:
+                    arrays[part] = _parse_npy(data)
+                except Exception as exc:  # noqa: BLE001 - any parse failure is damage
+                    raise DamagedEntry(f"file {meta['file']} is not a valid array ({exc})") from None
+            try:
+                values[port] = TYPES[ptype].from_arrays(arrays)
+            except Exception as exc:  # noqa: BLE001
+                raise DamagedEntry(f"output '{port}' cannot be rebuilt ({exc})") from None
+        return values
+
+    def get(self, key: str, ports: dict[str, str]):
+        """The stored values ``{port: value}`` of entry ``key``, or None (absent or damaged)."""
+        folder = self.path_of(key)
+        if not folder.is_dir():
+            return None
+        try:
+            values = self._read(folder, ports)
+        except FileNotFoundError:
+            return None  # removed under us (prune or repair by another process): a miss
+        except (DamagedEntry, KeyError, OSError) as exc:
+            self.warn(f"cache entry {key[:12]} is damaged ({exc}); recomputing")
+            self.remove(key)
+            return None
+        try:
+            os.utime(folder / "manifest.json")  # least-recently-used order for prune
+        except OSError:
+            pass
+        return values
+
+    # -- writing ---------------------------------------------------------------------------
+    def put(self, key: str, ports: dict[str, str], values: dict):
+        final = self.path_of(key)
+        if final.is_dir():
+            return
+        work = self.tmp / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        try:
+            work.mkdir(parents=True)
+            manifest = {"scheme": KEY_SCHEME, "key": key, "created": time.time(), "outputs": {}}
+            for port, ptype in ports.items():
+                arrays = TYPES[ptype].to_arrays(values[port])
+                info = {"type": ptype, "arrays": {}}
+                for part, arr in arrays.items():
+                    name = f"{port}.{part}.npy" if part else f"{port}.npy"
+                    data = _npy_bytes(arr)
+                    (work / name).write_bytes(data)
+                    info["arrays"][part] = {"file": name, "bytes": len(data),
+                                            "xxh3_128": _checksum(data)}
+                manifest["outputs"][port] = info
+            (work / "manifest.json").write_text(json.dumps(manifest, sort_keys=True))
+            final.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.rename(work, final)
+            except OSError:
+                if not final.is_dir():
+                    raise
+                # another process stored the same entry first: keep theirs
+        except OSError as exc:
+            self.warn(f"could not store cache entry {key[:12]} ({exc}); continuing without it")
+        finally:
+            if work.exists():
+                shutil.rmtree(work, ignore_errors=True)
+
+    def remove(self, key: str):
+        folder = self.path_of(key)
+        trash = self.tmp / f"trash.{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        try:
+            trash.parent.mkdir(parents=True, exist_ok=True)
+            os.rename(folder, trash)
+        except OSError:
+            return
+        shutil.rmtree(trash, ignore_errors=True)
+
+    # -- inspection --------------------------------------------------------------------------
+    def entries_info(self) -> list[tuple[str, float, int]]:
+        """``(key, last used, bytes)`` of every complete entry."""
+        out = []
+        if not self.entries.is_dir():
+            return out
+        for shard in self.entries.iterdir():
+            if not shard.is_dir():
+                continue
+            for folder in shard.iterdir():
+                try:
+                    used = (folder / "manifest.json").stat().st_mtime
+                    size = sum(f.stat().st_size for f in folder.iterdir())
+                except OSError:
+                    continue
+                out.append((folder.name, used, size))
+        return out

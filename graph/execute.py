@@ -1,0 +1,159 @@
+"""Execution: run the plan's steps in order, each result keyed, reused from the store when
+its key is there, otherwise computed and stored.
+
+A step's key depends on its node type, implementation version and code, resolved params,
+input files' bytes and the keys of its inputs (:func:`graph.cache.keys.node_key`), so a result
+computed by any recipe is found again by any other with the same upstream work.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .cache.keys import node_key
+from .context import Context
+from .errors import InputDataError, UserError
+from .plan import Plan, Step
+from .types import TYPES, freeze
+
+
+@dataclass
+class NodeResult:
+    id: str
+    type: str
+    status: str  # computed | cached | skipped | failed
+    seconds: float = 0.0
+    key: str | None = None
+
+
+@dataclass
+class Execution:
+    results: dict[str, NodeResult] = field(default_factory=dict)
+    outputs: dict[tuple[str, str], object] = field(default_factory=dict)  # values for writers
+    keys: dict[str, str] = field(default_factory=dict)
+
+
+class NodeFailed(Exception):
+    """An internal fault inside a node's function (not a user error)."""
+
+    def __init__(self, node: str, original: BaseException):
+        super().__init__(f"node '{node}' failed: {type(original).__name__}: {original}")
+        self.node = node
+        self.original = original
+
+
+def _check_sizes(step: Step, inputs: dict):
+    sizes = {}
+    for port, value in inputs.items():
+        decl = step.spec.input(port)
+        if value is not None and TYPES[decl.type].is_map:
+            sizes[port] = TYPES[decl.type].size(value)
+    if len(set(sizes.values())) > 1:
+        text = ", ".join(f"{p} is {w}x{h}" for p, (h, w) in sizes.items())
+        raise InputDataError(f"inputs of different sizes meet here ({text}, width x height)",
+                             field="in")
+
+
+def _normalise_outputs(step: Step, result) -> dict:
+    names = [p.name for p in step.spec.outputs]
+    if isinstance(result, dict):
+        missing = [n for n in names if n not in result]
+        if missing:
+            raise TypeError(f"returned no value for output(s) {', '.join(missing)}")
+        values = {n: result[n] for n in names}
+    elif isinstance(result, tuple) and len(names) > 1:
+        if len(result) != len(names):
+            raise TypeError(f"returned {len(result)} values for {len(names)} outputs")
+        values = dict(zip(names, result))
+    elif len(names) == 1:
+        values = {names[0]: result}
+    else:
+        raise TypeError(f"must return a dict of its outputs {', '.join(names)}")
+    out = {}
+    for port in step.spec.outputs:
+        try:
+            out[port.name] = freeze(TYPES[port.type].coerce(values[port.name]))
+        except TypeError as exc:
+            raise TypeError(f"output '{port.name}': {exc}") from None
+    return out
+
+
+def run_step(step: Step, inputs: dict, ctx: Context) -> dict:
+    """Call one node's function on its inputs and params; returns checked, read-only outputs."""
+    if step.spec.same_size:
+        _check_sizes(step, inputs)
+    kwargs = {p.name: inputs.get(p.name) for p in step.spec.inputs}
+    for decl in step.spec.params:
+        kwargs[decl.pyname] = step.params[decl.name]
+    if step.spec.wants_ctx:
+        kwargs["ctx"] = ctx
+    result = step.spec.func(**kwargs)
+    return _normalise_outputs(step, result)
+
+
+def execute(plan: Plan, store, ctx: Context, *,
+            on_start: Callable[[Step], None] | None = None,
+            on_done: Callable[[Step, NodeResult, dict], None] | None = None) -> Execution:
+    """Run ``plan``; values needed by the plan's outputs are kept in ``Execution.outputs``.
+
+    ``on_done(step, result, values)`` sees every step's output values as soon as they exist.
+    Intermediate values are released as soon as their last consumer has run.
+    """
+    ex = Execution()
+    for nid in plan.skipped:
+        ex.results[nid] = NodeResult(nid, plan.recipe.nodes[nid].type, "skipped")
+    wanted = {(o.source.node, o.source.port) for o in plan.outputs}
+    consumers: Counter = Counter()
+    for step in plan.steps:
+        for src in step.inputs.values():
+            consumers[(src.node, src.port)] += 1
+    live: dict[tuple[str, str], object] = {}
+    file = plan.recipe.file
+
+    for step in plan.steps:
+        input_keys = {port: f"{ex.keys[src.node]}/{src.port}" for port, src in
+                      step.inputs.items()}
+        result = NodeResult(step.id, step.spec.type, "failed")
+        ex.results[step.id] = result
+        t0 = time.perf_counter()
+        try:
+            key = node_key(step.spec, step.params, input_keys)
+        except OSError as exc:
+            raise UserError(f"cannot read an input file: {exc}", file=file, node=step.id) from None
+        result.key = key
+        ex.keys[step.id] = key
+        ports = {p.name: p.type for p in step.spec.outputs}
+        if on_start:
+            on_start(step)
+        values = store.get(key, ports)
+        if values is not None:
+            result.status = "cached"
+        else:
+            inputs = {port: live[(src.node, src.port)] for port, src in step.inputs.items()}
+            try:
+                values = run_step(step, inputs, ctx.for_node(step.id))
+            except UserError as exc:
+                exc.located(file=file, node=step.id)
+                raise
+            except (KeyboardInterrupt, MemoryError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - an internal fault, reported with its node
+                raise NodeFailed(step.id, exc) from exc
+            store.put(key, ports, values)
+            result.status = "computed"
+        result.seconds = time.perf_counter() - t0
+        if on_done:
+            on_done(step, result, values)
+        for port, value in values.items():
+            if consumers[(step.id, port)] or (step.id, port) in wanted:
+                live[(step.id, port)] = value
+            if (step.id, port) in wanted:
+                ex.outputs[(step.id, port)] = value
+        for src in step.inputs.values():
+            consumers[(src.node, src.port)] -= 1
+            if consumers[(src.node, src.port)] <= 0 and (src.node, src.port) not in wanted:
+                live.pop((src.node, src.port), None)
+    return ex

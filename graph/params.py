@@ -1,0 +1,202 @@
+"""Parameter resolution: defaults < recipe presets < recipe params < ``--preset`` < ``--set``.
+
+Presets set params by node type; ``--set ID.PARAM=VALUE`` sets one node's param, VALUE read as
+YAML. Every value is checked against its declaration; unknown names get a did-you-mean.
+Relative ``path`` params resolve against the folder of the file that set them (the recipe's or
+the preset's); a ``--set`` path resolves against the working folder.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from dataclasses import dataclass
+
+from .errors import (OverrideError, ParamError, PresetError, RecipeSyntaxError,
+                     UnknownNodeTypeError, did_you_mean)
+from .recipe import ID_RE, Recipe, load_yaml, read_text
+from .registry import Registry
+
+
+@dataclass
+class Preset:
+    name: str
+    path: pathlib.Path
+    description: str
+    params: dict  # node type -> {param: value}
+    lines: dict  # (type, param) -> line
+
+
+def find_preset(name: str, search: list[pathlib.Path], base: pathlib.Path) -> pathlib.Path | None:
+    """A preset given as a path (relative to ``base``) or as a NAME in the search folders."""
+    if name.endswith((".yaml", ".yml")) or "/" in name or os.sep in name:
+        p = pathlib.Path(name).expanduser()
+        p = p if p.is_absolute() else base / p
+        return p if p.is_file() else None
+    for folder in search:
+        for ext in (".yaml", ".yml"):
+            p = folder / f"{name}{ext}"
+            if p.is_file():
+                return p
+    return None
+
+
+def available_presets(search: list[pathlib.Path]) -> dict[str, pathlib.Path]:
+    found: dict[str, pathlib.Path] = {}
+    for folder in search:
+        if folder.is_dir():
+            for p in sorted(folder.glob("*.y*ml")):
+                found.setdefault(p.stem, p)
+    return found
+
+
+def load_preset(name: str, search: list[pathlib.Path], base: pathlib.Path,
+                registry: Registry, *, file: str | None = None, line: int | None = None,
+                field: str = "presets") -> Preset:
+    path = find_preset(name, search, base)
+    if path is None:
+        names = available_presets(search)
+        raise PresetError(f"unknown preset '{name}'" + did_you_mean(name, names)
+                          + (f"; available: {', '.join(names)}" if names else ""),
+                          file=file, line=line, field=field)
+    pfile = str(path)
+    text, _ = read_text(path, "preset")
+    doc = load_yaml(text, pfile)
+    if not isinstance(doc, dict) or not isinstance(doc.get("params", {}), dict):
+        raise PresetError("a preset is a mapping {description: ..., params: {TYPE: {PARAM: "
+                          "VALUE}}}", file=pfile, line=1)
+    for key in doc:
+        if key not in ("description", "params"):
+            raise PresetError(f"unknown key '{key}'" + did_you_mean(key, ("description", "params")),
+                              file=pfile, line=doc.line_of(key), field=str(key))
+    params, lines = {}, {}
+    raw = doc.get("params") or {}
+    for ntype, values in raw.items():
+        tline = raw.line_of(ntype)
+        try:
+            spec = registry.get(ntype)
+        except UnknownNodeTypeError as exc:
+            raise exc.located(file=pfile, line=tline, field=f"params.{ntype}")
+        if not isinstance(values, dict):
+            raise PresetError(f"params of '{ntype}' must be a mapping", file=pfile, line=tline,
+                              field=f"params.{ntype}")
+        for pname, value in values.items():
+            pline = values.line_of(pname)
+            decl = spec.param(pname)
+            if decl is None:
+                raise ParamError(f"node type '{ntype}' has no param '{pname}'"
+                                 + did_you_mean(pname, [p.name for p in spec.params]),
+                                 file=pfile, line=pline, field=f"params.{ntype}.{pname}")
+            try:
+                decl.check(value)
+            except ParamError as exc:
+                raise exc.located(file=pfile, line=pline, field=f"params.{ntype}.{pname}")
+            lines[(ntype, pname)] = pline
+        params[ntype] = dict(values)
+    return Preset(name=path.stem, path=path, description=str(doc.get("description", "") or ""),
+                  params=params, lines=lines)
+
+
+@dataclass(frozen=True)
+class Override:
+    node: str
+    param: str
+    value: object
+    text: str
+
+
+def parse_set(text: str) -> Override:
+    """Parse one ``ID.PARAM=VALUE`` (VALUE is YAML)."""
+    if "=" not in text:
+        raise OverrideError(f"--set {text!r}: expected ID.PARAM=VALUE", field="--set")
+    lhs, rhs = text.split("=", 1)
+    parts = lhs.strip().split(".")
+    if len(parts) != 2 or not ID_RE.match(parts[0]) or not parts[1]:
+        raise OverrideError(f"--set {text!r}: expected ID.PARAM=VALUE", field="--set")
+    try:
+        value = load_yaml(rhs, "--set") if rhs.strip() else None
+    except RecipeSyntaxError as exc:
+        raise OverrideError(f"--set {text!r}: the value is not valid YAML ({exc.message})",
+                            field="--set") from None
+    return Override(parts[0], parts[1], value, text)
+
+
+@dataclass
+class Resolved:
+    """The resolved params of every node, and where each value came from."""
+
+    values: dict[str, dict]  # node id -> param -> value (paths absolute)
+    sources: dict[str, dict]  # node id -> param -> "default" | "preset NAME" | "recipe" | "--set"
+    presets: list[Preset]
+
+
+def _absolute(value, base: pathlib.Path):
+    if value is None:
+        return None
+    p = pathlib.Path(value).expanduser()
+    return str(p if p.is_absolute() else (base / p))
+
+
+def resolve(recipe: Recipe, registry: Registry, *, cli_presets=(), sets=(),
+            preset_search: list[pathlib.Path] = (), cwd: pathlib.Path | None = None) -> Resolved:
+    cwd = cwd or pathlib.Path.cwd()
+    file = recipe.file
+    search = [recipe.folder / "presets", *preset_search]
+    recipe_presets = [load_preset(n, search, recipe.folder, registry, file=file,
+                                  line=recipe.presets_line) for n in recipe.presets]
+    cli = [load_preset(n, search, cwd, registry, file=file, field=f"--preset {n}")
+           for n in cli_presets]
+    overrides = [parse_set(s) if isinstance(s, str) else s for s in sets]
+
+    for ov in overrides:
+        if ov.node not in recipe.nodes:
+            raise OverrideError(f"--set {ov.text}: no node '{ov.node}' in the recipe"
+                                + did_you_mean(ov.node, recipe.nodes), file=file, node=ov.node,
+                                field="--set")
+
+    values: dict[str, dict] = {}
+    sources: dict[str, dict] = {}
+    for nid, entry in recipe.nodes.items():
+        try:
+            spec = registry.get(entry.type)
+        except UnknownNodeTypeError as exc:
+            raise exc.located(file=file, line=entry.line, node=nid, field="type")
+        v: dict = {}
+        src: dict = {}
+        for p in spec.params:
+            v[p.name] = p.default
+            src[p.name] = "default"
+        layers = [(pr.params.get(entry.type, {}), f"preset {pr.name}", pr.path.parent,
+                   pr.path) for pr in recipe_presets]
+        layers.append((entry.params, "recipe", recipe.folder, None))
+        layers += [(pr.params.get(entry.type, {}), f"preset {pr.name}", pr.path.parent, pr.path)
+                   for pr in cli]
+        layers.append(({ov.param: ov.value for ov in overrides if ov.node == nid}, "--set", cwd,
+                       None))
+        for params, label, base, pfile in layers:
+            for pname, value in params.items():
+                decl = spec.param(pname)
+                where = dict(file=file, node=nid, field=f"params.{pname}",
+                             line=entry.param_lines.get(pname, entry.line))
+                if label == "--set":
+                    where = dict(file=file, node=nid, field=f"--set {nid}.{pname}")
+                if decl is None:
+                    cls = OverrideError if label == "--set" else ParamError
+                    raise cls(f"node type '{entry.type}' has no param '{pname}'"
+                              + did_you_mean(pname, [p.name for p in spec.params]), **where)
+                try:
+                    value = decl.check(value)
+                except ParamError as exc:
+                    raise exc.located(**where)
+                if decl.kind == "path":
+                    value = _absolute(value, base)
+                v[pname] = value
+                src[pname] = label
+        for p in spec.params:
+            if p.required and v[p.name] is None:
+                raise ParamError(f"required param '{p.name}' is not set", file=file, node=nid,
+                                 field=f"params.{p.name}", line=entry.line)
+        values[nid] = v
+        sources[nid] = src
+    return Resolved(values=values, sources=sources, presets=recipe_presets + cli)
+

@@ -1,0 +1,112 @@
+"""One run, start to end: recipe -> resolved params -> plan -> execution -> outputs -> report.
+
+Data flows one way; each stage only reads what the previous one produced.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from dataclasses import dataclass, field
+
+from .context import Context
+from .errors import UserError
+from .execute import Execution, NodeFailed, execute
+from .outputs import write_outputs
+from .params import resolve
+from .plan import Plan, build_plan
+from .recipe import load_recipe
+from .registry import Registry
+from .report import build_report, write_report
+
+
+def prepare(recipe_path, registry: Registry, *, presets=(), sets=(), preset_search=(),
+            check_files: bool = True) -> Plan:
+    """Everything that can be checked without computing; raises :class:`UserError`."""
+    recipe = load_recipe(recipe_path)
+    resolved = resolve(recipe, registry, cli_presets=list(presets), sets=list(sets),
+                       preset_search=[pathlib.Path(p) for p in preset_search])
+    return build_plan(recipe, resolved, registry, check_files=check_files)
+
+
+def _display_params(plan: Plan) -> dict:
+    """Resolved params for metadata: paths relative to the recipe's folder where they are
+    inside it, so that the bytes written do not depend on where the project is checked out."""
+    folder = plan.recipe.folder
+    out = {}
+    for step in plan.steps:
+        vals = {}
+        for decl in step.spec.params:
+            v = step.params[decl.name]
+            if decl.kind == "path" and v is not None:
+                p = pathlib.Path(v).resolve()
+                try:
+                    v = p.relative_to(folder).as_posix()
+                except ValueError:
+                    v = p.name
+            vals[decl.name] = v
+        out[step.id] = {"type": step.spec.type, "params": vals}
+    return out
+
+
+@dataclass
+class RunOutcome:
+    report: dict
+    execution: Execution | None = None
+    error: BaseException | None = None
+    warnings: list = field(default_factory=list)
+
+
+def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done=None,
+             report_path=None) -> RunOutcome:
+    """Execute and write outputs; the report is built (and written) whatever happens."""
+    ex = None
+    outputs = {}
+    error = None
+    failure: BaseException | None = None
+    partial: dict = {}
+    try:
+        def done(step, result, values):
+            partial[step.id] = result
+            if on_done:
+                on_done(step, result, values)
+
+        ex = execute(plan, store, ctx, on_start=on_start, on_done=done)
+        params = _display_params(plan)
+        meta = {"relief:recipe": plan.recipe.name, "relief:recipe_sha256": plan.recipe.sha256,
+                "relief:params": json.dumps(params, sort_keys=True)}
+        outputs = (write_outputs(plan.outputs, ex.outputs, out_dir, meta, ex.keys)
+                   if plan.outputs else {})
+    except UserError as exc:
+        failure = exc
+        error = {"message": str(exc), "node": exc.node}
+    except NodeFailed as exc:
+        failure = exc
+        error = {"message": str(exc), "node": exc.node}
+    except Exception as exc:  # noqa: BLE001 - reported, then re-raised by the caller
+        failure = exc
+        error = {"message": f"{type(exc).__name__}: {exc}", "node": None}
+    results = dict(ex.results) if ex else _partial_results(plan, partial, error)
+    report = build_report(recipe_path=plan.recipe.file, name=plan.recipe.name, results=results,
+                          outputs=outputs, error=error, warnings=ctx.warnings,
+                          order=list(plan.recipe.nodes))
+    if report_path:
+        write_report(report, report_path)
+    return RunOutcome(report=report, execution=ex, error=failure, warnings=list(ctx.warnings))
+
+
+def _partial_results(plan: Plan, done: dict, error: dict | None) -> dict:
+    from .execute import NodeResult
+
+    results = {}
+    failed = error.get("node") if error else None
+    for step in plan.steps:
+        if step.id in done:
+            results[step.id] = done[step.id]
+        elif step.id == failed:
+            results[step.id] = NodeResult(step.id, step.spec.type, "failed")
+        else:
+            results[step.id] = NodeResult(step.id, step.spec.type, "skipped")
+    for nid in plan.skipped:
+        results[nid] = NodeResult(nid, plan.recipe.nodes[nid].type, "skipped")
+    return {nid: results[nid] for nid in plan.recipe.nodes if nid in results}

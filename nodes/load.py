@@ -1,0 +1,214 @@
+"""Loader nodes: normal maps, images, masks, label maps and height fields from files.
+
+Decoding follows the conventions of the contract (SPEC section 1): a normal-map PNG/TIFF
+decodes as n = 2 c / c_max - 1 with R = x, G = y (OpenGL; ``convention: directx`` flips G),
+B = z; EXR and NPY hold raw components. A pixel is background where the alpha is 0, where the
+decoded vector's length is outside [0.5, 1.5], where it is not finite, or where a mask file
+says so. Foreground normals are renormalised; background normals are (0, 0, 0).
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from graph.errors import InputFileError
+from graph.node import Bool, Choice, Float, Out, Path, Str, declare
+
+from .imageio import check_pixels, full_scale, grey, read_npz, read_raster, to_unit
+
+
+def _name(path) -> str:
+    return pathlib.Path(path).name
+
+
+def decode_normals(raw: np.ndarray, convention: str = "opengl") -> tuple[np.ndarray, np.ndarray]:
+    """Decode a normal-map array into unit normals and the foreground mask.
+
+    Parameters
+    ----------
+    raw : ndarray, H x W x 3 or H x W x 4
+        Integer codes (decoded as ``2 c / c_max - 1``) or raw float components. A fourth
+        channel is alpha: 0 marks background.
+    convention : {"opengl", "directx"}
+        ``directx`` maps have G pointing down; it is flipped to the y-up convention.
+
+    Returns
+    -------
+    normals : ndarray, H x W x 3 float32
+        Unit vectors on the foreground, zero on the background.
+    mask : ndarray, H x W bool
+    """
+    if raw.ndim != 3 or raw.shape[2] not in (3, 4):
+        got = 1 if raw.ndim == 2 else raw.shape[2]
+        raise InputFileError(f"a normal map needs 3 channels (RGB), got {got}")
+    cmax = full_scale(raw)
+    vec = raw[:, :, :3].astype(np.float32)
+    if cmax is not None:
+        vec = vec * np.float32(2.0 / cmax) - np.float32(1.0)
+    if convention == "directx":
+        vec[:, :, 1] *= -1
+    finite = np.isfinite(vec).all(axis=2)
+    vec[~finite] = 0
+    length = np.sqrt((vec.astype(np.float64) ** 2).sum(axis=2))
+    mask = finite & (length >= 0.5) & (length <= 1.5)
+    if raw.shape[2] == 4:
+        mask &= raw[:, :, 3] != 0
+    normals = np.zeros_like(vec)
+    normals[mask] = (vec[mask] / length[mask, None]).astype(np.float32)
+    return normals, mask
+
+
+def threshold_mask(raw: np.ndarray, threshold: float = 0.5, invert: bool = False) -> np.ndarray:
+    """Foreground where the grey level (0..1) exceeds ``threshold``; alpha 0 is background."""
+    unit = to_unit(raw)
+    mask = grey(unit) > threshold
+    if raw.ndim == 3 and raw.shape[2] in (2, 4):
+        mask &= raw[:, :, -1] != 0
+    return ~mask if invert else mask
+
+
+def _read_mask(path, shape, max_pixels, threshold=0.5, invert=False):
+    mask = threshold_mask(read_raster(path, max_pixels), threshold, invert)
+    if mask.shape != tuple(shape):
+        raise InputFileError(f"{_name(path)}: mask is {mask.shape[1]}x{mask.shape[0]} but the "
+                             f"map is {shape[1]}x{shape[0]}", field="mask")
+    return mask
+
+
+@declare("load_normals", version="1",
+         outputs=[Out("normals", "normals"), Out("mask", "mask")],
+         params=[Path("path", "normal map: PNG/TIFF (8 or 16 bit), EXR or NPY", required=True),
+                 Path("mask", "optional mask image: white = object"),
+                 Choice("convention", "opengl", ["opengl", "directx"],
+                        "directx maps have G pointing down; they are flipped")])
+def load_normals(path, mask, convention, ctx):
+    """Read a normal map; background where alpha is 0, the vector length is outside
+    [0.5, 1.5], or the mask file is black."""
+    max_pixels = ctx.max_pixels
+    try:
+        normals, fg = decode_normals(read_raster(path, max_pixels), convention)
+    except InputFileError as exc:
+        if exc.field is None and not exc.message.startswith(_name(path)):
+            exc.message = f"{_name(path)}: {exc.message}"
+        raise exc.located(field="path")
+    if mask is not None:
+        try:
+            fg &= _read_mask(mask, fg.shape, max_pixels)
+        except InputFileError as exc:
+            raise exc.located(field="mask")
+        normals[~fg] = 0
+    if not fg.any():
+        ctx.warn(f"{_name(path)}: no foreground pixel")
+    return {"normals": normals, "mask": fg}
+
+
+@declare("load_image", version="1",
+         outputs=[Out("image", "image")],
+         params=[Path("path", "PNG/JPG/TIFF/EXR/NPY image", required=True),
+                 Bool("gray", False, "convert to one grey channel (Rec. 601 luma)")])
+def load_image(path, gray, ctx):
+    """Read an image as float32 in [0, 1] (integer codes scaled by their full scale);
+    always H x W x 3, or H x W with ``gray``. Alpha is dropped."""
+    try:
+        raw = read_raster(path, ctx.max_pixels)
+    except InputFileError as exc:
+        raise exc.located(field="path")
+    if raw.ndim == 3 and raw.shape[2] not in (1, 2, 3, 4):
+        raise InputFileError(f"{_name(path)}: an image has 1 to 4 channels, got "
+                             f"{raw.shape[2]}", field="path")
+    if raw.ndim not in (2, 3):
+        raise InputFileError(f"{_name(path)}: expected a 2-D image, got shape {raw.shape}",
+                             field="path")
+    unit = to_unit(raw)
+    if not np.isfinite(unit).all():
+        raise InputFileError(f"{_name(path)}: the image holds non-finite values", field="path")
+    if gray:
+        return np.ascontiguousarray(grey(unit), dtype=np.float32)
+    if unit.ndim == 2:
+        return np.repeat(unit[:, :, None], 3, axis=2)
+    if unit.shape[2] in (1, 2):
+        return np.repeat(unit[:, :, :1], 3, axis=2)
+    return np.ascontiguousarray(unit[:, :, :3])
+
+
+@declare("load_mask", version="1",
+         outputs=[Out("mask", "mask")],
+         params=[Path("path", "mask image (white = object) or NPY", required=True),
+                 Float("threshold", 0.5, "grey level (0..1) above which a pixel is object",
+                       ge=0.0, le=1.0),
+                 Bool("invert", False, "swap object and background")])
+def load_mask(path, threshold, invert, ctx):
+    """Read a mask: object where the grey level exceeds ``threshold`` (alpha 0 = background)."""
+    try:
+        raw = read_raster(path, ctx.max_pixels)
+    except InputFileError as exc:
+        raise exc.located(field="path")
+    if raw.dtype == bool:
+        raw = raw.astype(np.uint8)
+    return threshold_mask(raw, threshold, invert)
+
+
+def relabel(values: np.ndarray) -> np.ndarray:
+    """Distinct values (or colours, for H x W x C) -> labels 0..K-1 in ascending order."""
+    if values.ndim == 3:
+        flat = values.reshape(-1, values.shape[2])
+        _, inverse = np.unique(flat, axis=0, return_inverse=True)
+    else:
+        _, inverse = np.unique(values.reshape(-1), return_inverse=True)
+    return inverse.reshape(values.shape[:2]).astype(np.int32)
+
+
+@declare("load_labels", version="1",
+         outputs=[Out("labels", "labels")],
+         params=[Path("path", "label image (PNG grey or colour, 8/16 bit) or NPY", required=True)])
+def load_labels(path, ctx):
+    """Read a label map: its distinct values become labels 0..K-1 in ascending order."""
+    try:
+        raw = read_raster(path, ctx.max_pixels)
+    except InputFileError as exc:
+        raise exc.located(field="path")
+    if raw.ndim == 3 and raw.shape[2] == 4:
+        raw = raw[:, :, :3]
+    if raw.dtype.kind == "f" and not np.isfinite(raw).all():
+        raise InputFileError(f"{_name(path)}: labels hold non-finite values", field="path")
+    return relabel(raw)
+
+
+@declare("load_height", version="1",
+         outputs=[Out("height", "height"), Out("mask", "mask")],
+         params=[Path("path", "height map: EXR, NPY, NPZ, TIFF or 16-bit PNG", required=True),
+                 Float("scale", 1.0, "multiplies every height (to pixel units)"),
+                 Str("key", None, "array name inside an NPZ file", nullable=True),
+                 Float("nodata", None, "a value that marks background (e.g. 0 for unknown "
+                       "disparity)", nullable=True)])
+def load_height(path, scale, key, nodata, ctx):
+    """Read a height field; NaN, non-finite (and ``nodata``) pixels become background with
+    height 0."""
+    try:
+        if pathlib.Path(path).suffix.lower() == ".npz":
+            check_pixels(path, ctx.max_pixels)
+            raw = read_npz(path, key)
+        else:
+            raw = read_raster(path, ctx.max_pixels)
+    except InputFileError as exc:
+        raise exc.located(field="key" if "'key'" in exc.message else "path")
+    if raw.ndim == 3 and raw.shape[2] == 1:
+        raw = raw[:, :, 0]
+    if raw.ndim != 2:
+        ch = raw.shape[2] if raw.ndim == 3 else raw.ndim
+        raise InputFileError(f"{_name(path)}: a height map has one channel, got "
+                             f"{ch if raw.ndim == 3 else f'{raw.ndim} dimensions'}",
+                             field="path")
+    z = raw.astype(np.float64)
+    mask = np.isfinite(z)
+    if nodata is not None:
+        mask &= z != nodata
+    if not mask.any():
+        ctx.warn(f"{_name(path)}: no valid height value")
+    z = np.where(mask, z * scale, 0.0)
+    if not np.isfinite(z).all():
+        raise InputFileError(f"{_name(path)}: heights overflow after scaling", field="scale")
+    return {"height": z.astype(np.float32), "mask": mask}
+
