@@ -136,6 +136,10 @@ def execute(plan: Plan, store, ctx: Context, *,
             try:
                 values = run_step(step, inputs, ctx.for_node(step.id))
             except UserError as exc:
+                if exc.field and step.spec.param(exc.field):
+                    exc.field = f"params.{exc.field}"
+                elif exc.field and step.spec.input(exc.field):
+                    exc.field = f"in.{exc.field}"
                 exc.located(file=file, node=step.id)
                 raise
             except (KeyboardInterrupt, MemoryError):

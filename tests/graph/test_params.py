@@ -1,0 +1,92 @@
+"""Parameter precedence: defaults < recipe presets < recipe params < --preset < --set."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+from graph.errors import OverrideError, ParamError
+from graph.params import parse_set, resolve
+from graph.recipe import load_recipe
+from graph.registry import default_registry
+from tests.helpers import write_recipe
+
+
+def _setup(tmp_path, recipe_param: bool):
+    presets = tmp_path / "presets"
+    presets.mkdir()
+    # recipe-level preset: sets sigma_c, sigma_s and pre_sigma_s
+    (presets / "low.yaml").write_text(
+        "description: recipe level\nparams:\n  bilateral_split: "
+        "{sigma_c: 4.0, sigma_s: 0.5, pre_sigma_s: 0.7}\n")
+    # command-line preset: sets sigma_c and sigma_s
+    (presets / "high.yaml").write_text(
+        "description: command line\nparams:\n  bilateral_split: {sigma_c: 6.0, sigma_s: 0.6}\n")
+    params = "{sigma_c: 5.0, sigma_s: 0.55, pre_sigma_c: 1.5}" if recipe_param else "{}"
+    return write_recipe(tmp_path, f"""
+        version: 1
+        presets: [low]
+        nodes:
+          src: {{type: load_normals, params: {{path: n.png}}}}
+          split: {{type: bilateral_split, in: {{normals: src}}, params: {params}}}
+        """)
+
+
+def test_all_five_levels(tmp_path):
+    path = _setup(tmp_path, recipe_param=True)
+    res = resolve(load_recipe(path), default_registry(), cli_presets=["high"],
+                  sets=["split.sigma_c=7"], cwd=tmp_path)
+    v, src = res.values["split"], res.sources["split"]
+    assert v["sigma_c"] == 7.0 and src["sigma_c"] == "--set"  # --set beats everything
+    assert v["sigma_s"] == 0.6 and src["sigma_s"] == "preset high"  # --preset beats the recipe
+    assert v["pre_sigma_c"] == 1.5 and src["pre_sigma_c"] == "recipe"  # recipe beats presets
+    assert v["pre_sigma_s"] == 0.7 and src["pre_sigma_s"] == "preset low"  # preset beats default
+    spec = default_registry().get("bilateral_split")
+    assert src.get("sigma_s") and all(
+        src[p.name] == "default" for p in spec.params
+        if p.name not in ("sigma_c", "sigma_s", "pre_sigma_c", "pre_sigma_s"))
+
+
+def test_recipe_preset_beneath_recipe_params(tmp_path):
+    path = _setup(tmp_path, recipe_param=True)
+    res = resolve(load_recipe(path), default_registry(), cwd=tmp_path)
+    assert res.values["split"]["sigma_c"] == 5.0
+    assert res.values["split"]["pre_sigma_s"] == 0.7
+
+
+def test_defaults_when_nothing_is_set(tmp_path):
+    path = _setup(tmp_path, recipe_param=False)
+    res = resolve(load_recipe(path), default_registry(), cwd=tmp_path)
+    assert res.values["split"]["sigma_c"] == 4.0  # the recipe's preset
+    spec = default_registry().get("bilateral_split")
+    assert res.values["split"]["pre_sigma_c"] == spec.param("pre_sigma_c").default
+
+
+def test_set_value_is_yaml(tmp_path):
+    ov = parse_set("patch.source=[0, 0, 64, 64]")
+    assert ov.node == "patch" and ov.param == "source" and ov.value == [0, 0, 64, 64]
+    assert parse_set("a.b=null").value is None
+    assert parse_set("a.b=yes").value is True
+    with pytest.raises(OverrideError):
+        parse_set("nodot=3")
+
+
+def test_path_params_resolve_against_their_file(tmp_path, monkeypatch):
+    path = _setup(tmp_path, recipe_param=False)
+    res = resolve(load_recipe(path), default_registry(), cwd=tmp_path)
+    assert pathlib.Path(res.values["src"]["path"]) == tmp_path / "n.png"
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    res = resolve(load_recipe(path), default_registry(), sets=["src.path=x.png"], cwd=other)
+    assert pathlib.Path(res.values["src"]["path"]) == other / "x.png"
+
+
+def test_int_and_float_checks():
+    spec = default_registry().get("bilateral_split")
+    p = spec.param("sigma_c")
+    assert p.check(3) == 3.0 and isinstance(p.check(3), float)
+    with pytest.raises(ParamError):
+        p.check(True)
+    with pytest.raises(ParamError):
+        p.check(float("nan"))
