@@ -168,7 +168,7 @@ def read_npz(path, key: str | None) -> np.ndarray:
         raise _fail(path, f"not a readable NPZ file ({_short(exc)})") from None
 
 
-_EXR_ORDER = ("R", "G", "B", "A", "Y", "Z", "X")
+_EXR_ORDER = ("R", "G", "B", "A", "X", "Y", "Z")
 
 
 def read_exr(path) -> np.ndarray:

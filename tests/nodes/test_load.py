@@ -1,0 +1,170 @@
+"""The loaders on real files from ../shared/data and on files made here with known content."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.io
+
+from graph.context import Context
+from graph.errors import InputFileError
+from nodes.imageio import write_exr, write_png
+from nodes.load import (decode_normals, load_height, load_image, load_labels, load_mask,
+                        load_normals)
+from tests.helpers import sphere_normals, write_normal_png
+
+CTX = Context(quiet=True)
+
+
+def _ctx(max_pixels=100_000_000):
+    return Context(quiet=True, max_pixels=max_pixels)
+
+
+@pytest.mark.parametrize("name", ["Fig5_owl", "Fig4_reading", "supp_vase", "diligent_cat"])
+def test_real_normal_maps_with_masks(shared_data, name):
+    folder = shared_data / "normals" / name
+    out = load_normals(str(folder / "normal_map.png"), str(folder / "mask.png"), "opengl", CTX)
+    n, m = out["normals"], out["mask"]
+    assert n.dtype == np.float32 and n.shape[:2] == m.shape
+    length = np.linalg.norm(n, axis=2)
+    np.testing.assert_allclose(length[m], 1.0, atol=1e-5)
+    assert (n[~m] == 0).all()
+    assert m.mean() > 0.05
+    # the maps face the viewer: nz is positive on the foreground on average
+    assert n[m, 2].mean() > 0.3
+    # independent decoding of one foreground pixel: c / c_max * 2 - 1 in RGB order (some of
+    # these maps are 8-bit, others 16-bit)
+    import cv2
+
+    raw = cv2.imread(str(folder / "normal_map.png"), cv2.IMREAD_UNCHANGED)[:, :, 2::-1]
+    iy, ix = np.argwhere(m)[len(np.argwhere(m)) // 2]
+    v = raw[iy, ix].astype(np.float64) / np.iinfo(raw.dtype).max * 2 - 1
+    np.testing.assert_allclose(n[iy, ix], v / np.linalg.norm(v), atol=1e-5)
+
+
+def test_directx_flips_green(tmp_path):
+    n, m = sphere_normals(16, 16)
+    write_normal_png(tmp_path / "n.png", n, bits=16)
+    gl = load_normals(str(tmp_path / "n.png"), None, "opengl", CTX)["normals"]
+    dx = load_normals(str(tmp_path / "n.png"), None, "directx", CTX)["normals"]
+    np.testing.assert_allclose(gl[..., 1], -dx[..., 1])
+    np.testing.assert_allclose(gl[m], n[m], atol=1e-4)  # 16-bit round trip
+
+
+def test_background_rules():
+    raw = np.zeros((1, 4, 4), np.uint8)
+    raw[0, 0] = [128, 128, 255, 255]  # +z, opaque: foreground
+    raw[0, 1] = [128, 128, 255, 0]  # transparent: background
+    raw[0, 2] = [128, 128, 128, 255]  # mid grey, length ~0: background
+    raw[0, 3] = [0, 0, 0, 255]  # black, length sqrt(3) > 1.5: background
+    n, m = decode_normals(raw)
+    assert m.tolist() == [[True, False, False, False]]
+    assert (n[0, 1:] == 0).all()
+
+
+def test_raw_float_normals_are_renormalised():
+    raw = np.zeros((2, 2, 3), np.float32)
+    raw[0, 0] = [0, 0, 1.2]
+    raw[1, 1] = [np.nan, 0, 1]
+    n, m = decode_normals(raw)
+    assert m.tolist() == [[True, False], [False, False]]
+    np.testing.assert_allclose(n[0, 0], [0, 0, 1])
+
+
+def test_photographs(shared_data):
+    img = load_image(str(shared_data / "images" / "astronaut.png"), False, CTX)
+    assert img.shape == (512, 512, 3) and img.dtype == np.float32
+    assert 0 <= img.min() and img.max() <= 1 and img.std() > 0.1
+    coins = load_image(str(shared_data / "images" / "coins.png"), False, CTX)
+    assert coins.shape == (303, 384, 3)
+    assert np.array_equal(coins[..., 0], coins[..., 2])  # grey file -> equal channels
+    grey = load_image(str(shared_data / "images" / "coffee.png"), True, CTX)
+    assert grey.shape == (400, 600)
+
+
+def test_silhouette_as_mask(shared_data):
+    m = load_mask(str(shared_data / "images" / "horse.png"), 0.5, False, CTX)
+    assert m.shape == (328, 400) and m.dtype == bool and 0.05 < m.mean() < 0.95
+    inv = load_mask(str(shared_data / "images" / "horse.png"), 0.5, True, CTX)
+    assert (inv == ~m).all()
+
+
+def test_middlebury_disparity_tiff(shared_data):
+    out = load_height(str(shared_data / "depth" / "Cones_LEFT_GT.tif"), 1.0, None, 0.0, CTX)
+    h, m = out["height"], out["mask"]
+    assert h.shape == (375, 450) and h.dtype == np.float32
+    assert 0.5 < m.mean() < 1.0  # 0 = unknown disparity became background
+    assert (h[~m] == 0).all() and h[m].min() > 0 and h.max() < 256
+
+
+def test_dem_npz(shared_data):
+    path = str(shared_data / "depth" / "jacksboro_fault_dem.npz")
+    out = load_height(path, 0.5, "elevation", None, CTX)
+    raw = np.load(path)["elevation"].astype(np.float32)
+    np.testing.assert_allclose(out["height"], raw * 0.5)
+    assert out["mask"].all()
+    # without a key, the only 2-D array of the archive is taken (the others are scalars)
+    auto = load_height(path, 0.5, None, None, CTX)
+    np.testing.assert_array_equal(auto["height"], out["height"])
+
+
+def test_npz_with_two_maps_needs_a_key(tmp_path):
+    np.savez(tmp_path / "two.npz", a=np.zeros((3, 3)), b=np.ones((3, 3)))
+    with pytest.raises(InputFileError, match="key"):
+        load_height(str(tmp_path / "two.npz"), 1.0, None, None, CTX)
+    with pytest.raises(InputFileError, match="no array 'c'"):
+        load_height(str(tmp_path / "two.npz"), 1.0, "c", None, CTX)
+    out = load_height(str(tmp_path / "two.npz"), 1.0, "b", None, CTX)
+    assert (out["height"] == 1).all()
+
+
+def test_diligent_depth_nan_is_background(shared_data):
+    out = load_height(str(shared_data / "normals" / "diligent_bear" / "depth_gt.npz"), 1.0,
+                      "depth_gt", None, CTX)
+    assert 0.05 < out["mask"].mean() < 0.9
+    assert np.isfinite(out["height"]).all() and (out["height"][~out["mask"]] == 0).all()
+
+
+def test_height_formats_agree(tmp_path):
+    z = (np.arange(12, dtype=np.float32).reshape(3, 4) - 3) * 0.25
+    np.save(tmp_path / "z.npy", z)
+    write_exr(tmp_path / "z.exr", {"Y": z})
+    write_png(tmp_path / "z.png", np.arange(12, dtype=np.uint16).reshape(3, 4) * 1000)
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "z.tif"), z)
+    for ext in ("npy", "exr", "tif"):
+        out = load_height(str(tmp_path / f"z.{ext}"), 2.0, None, None, CTX)
+        np.testing.assert_allclose(out["height"], 2 * z, err_msg=ext)
+    png = load_height(str(tmp_path / "z.png"), 1.0, None, None, CTX)["height"]
+    np.testing.assert_allclose(png, np.arange(12).reshape(3, 4) * 1000.0)
+
+
+def test_labels_are_ranked(tmp_path):
+    vals = np.array([[7, 7, 200], [3, 200, 3]], np.uint8)
+    write_png(tmp_path / "l.png", vals)
+    lab = load_labels(str(tmp_path / "l.png"), CTX)
+    assert lab.tolist() == [[1, 1, 2], [0, 2, 0]]
+    rgb = np.zeros((1, 3, 3), np.uint8)
+    rgb[0, 1] = [255, 0, 0]
+    rgb[0, 2] = [0, 0, 255]
+    write_png(tmp_path / "c.png", rgb)
+    assert load_labels(str(tmp_path / "c.png"), CTX).tolist() == [[0, 2, 1]]
+
+
+def test_pixel_limit_refused_before_decoding(tmp_path, monkeypatch):
+    write_normal_png(tmp_path / "n.png", sphere_normals(40, 40)[0])
+    import nodes.imageio as io
+
+    def no_decode(*a, **k):
+        raise AssertionError("decoded despite the limit")
+
+    monkeypatch.setattr(io.cv2, "imdecode", no_decode)
+    with pytest.raises(InputFileError, match="exceeds the limit"):
+        load_normals(str(tmp_path / "n.png"), None, "opengl", _ctx(max_pixels=1000))
+
+
+def test_vase_mat_is_readable(shared_data):
+    """The gradient data set used by the solve tests is where the loaders' tests expect it."""
+    data = scipy.io.loadmat(str(shared_data / "depth" / "vase.mat"))
+    assert {"p", "q", "u", "mask"} <= set(data)
