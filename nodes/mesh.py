@@ -338,9 +338,10 @@ def top_surface(mesh: Mesh, shape: tuple[int, int], width_mm: float) -> np.ndarr
 def _to_manifold(mesh: Mesh):
     import manifold3d
 
+    # manifold3d takes only writable C arrays (engine values are read-only)
     return manifold3d.Manifold(manifold3d.Mesh64(
-        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-        np.ascontiguousarray(mesh.faces, dtype=np.uint64)))
+        np.require(mesh.vertices, np.float64, ["C", "W"]),
+        np.require(mesh.faces, np.uint64, ["C", "W"])))
 
 
 def check_solid(mesh: Mesh) -> None:
@@ -365,7 +366,7 @@ def simplify_solid(mesh: Mesh, simplify_mm: float, reference: np.ndarray, region
     tol = float(simplify_mm)
     for _ in range(tries):
         out = m.simplify(tol).to_mesh64()
-        res = Mesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+        res = Mesh(np.array(out.vert_properties)[:, :3], np.array(out.tri_verts))
         top = top_surface(res, reference.shape, width_mm)
         err = np.abs(top - reference)[region]
         dev = float(np.nanmax(err)) if err.size else 0.0

@@ -153,8 +153,9 @@ def contact_sheet(items, columns: int | None = None, thumb: int = 256) -> np.nda
         if rgb is None:
             continue
         cells.append((str(label), str(ptype), _fit(rgb, thumb)))
-    scale = 0.45 * thumb / 256
-    band = int(math.ceil(44 * thumb / 256))
+    scale = max(0.35, 0.45 * thumb / 256)  # legible on small thumbnails too
+    (_, th), base = cv2.getTextSize("Ag", cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    band = int(math.ceil(2.2 * (th + base) + 4))
     if not cells:
         img = np.zeros((thumb + band, thumb, 3), dtype=np.uint8)
         _text(img, "nothing to show", 4, thumb // 2, thumb - 8, scale, (200, 200, 200))
@@ -170,6 +171,7 @@ def contact_sheet(items, columns: int | None = None, thumb: int = 256) -> np.nda
         r, c = divmod(k, cols)
         y, x = gap + r * (ch + gap), gap + c * (cw + gap)
         img[y:y + thumb, x:x + thumb] = cell
-        _text(img, label, x + 2, y + thumb + int(band * 0.45), cw - 4, scale, (255, 255, 255))
-        _text(img, ptype, x + 2, y + thumb + int(band * 0.9), cw - 4, scale * 0.8, (160, 160, 160))
+        _text(img, label, x + 2, y + thumb + 2 + th, cw - 4, scale, (255, 255, 255))
+        _text(img, ptype, x + 2, y + thumb + 4 + 2 * th + base, cw - 4, scale * 0.8,
+              (160, 160, 160))
     return img

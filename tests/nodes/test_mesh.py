@@ -1,0 +1,251 @@
+"""The mesh node: closed solids at the asked size, the silhouette cut, simplification, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from graph.errors import InputDataError
+from nodes.mesh import build_solid, check_solid, map_heights, mesh_node, relief_mesh
+
+
+def _tm(mesh):
+    return trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
+
+
+def _assert_solid(mesh):
+    t = _tm(mesh)
+    assert t.is_watertight
+    assert t.is_winding_consistent
+    assert t.volume > 0  # outward-facing: a positive signed volume
+    check_solid(mesh)  # manifold3d accepts it as a closed oriented 2-manifold
+    # every edge is used exactly once in each direction
+    e = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])
+    fwd = set(map(tuple, e.tolist()))
+    assert len(fwd) == len(e)
+    assert all((b, a) in fwd for a, b in fwd)
+    return t
+
+
+def _field(h=30, w=40):
+    yy, xx = np.mgrid[0:h, 0:w]
+    return (4 * np.sin(xx / 6.0) * np.cos(yy / 5.0) + 3).astype(np.float32)
+
+
+def _expected_top(z, base, depth):
+    """Independent statement of the SPEC's mapping."""
+    z = z.astype(np.float64)
+    lo, hi = min(0.0, z.min()), z.max()
+    return base + depth * (z - lo) / (hi - lo)
+
+
+def _sample_top(mesh, h, w, spacing):
+    """Top surface z at the pixel centres: highest upward triangle over each (independent of
+    the module's rasteriser)."""
+    px = (np.arange(w) + 0.5) * spacing
+    py = (h - np.arange(h) - 0.5) * spacing
+    X, Y = np.meshgrid(px, py)
+    out = np.full((h, w), -np.inf)
+    v = mesh.vertices
+    for a, b, c in mesh.faces:
+        A, B, C = v[a], v[b], v[c]
+        det = (B[0] - A[0]) * (C[1] - A[1]) - (C[0] - A[0]) * (B[1] - A[1])
+        if det <= 1e-12:
+            continue
+        lo = np.minimum(np.minimum(A, B), C)
+        hi = np.maximum(np.maximum(A, B), C)
+        sel = (X >= lo[0] - 1e-9) & (X <= hi[0] + 1e-9) & (Y >= lo[1] - 1e-9) & (Y <= hi[1] + 1e-9)
+        if not sel.any():
+            continue
+        x, y = X[sel], Y[sel]
+        l1 = ((x - A[0]) * (C[1] - A[1]) - (C[0] - A[0]) * (y - A[1])) / det
+        l2 = ((B[0] - A[0]) * (y - A[1]) - (x - A[0]) * (B[1] - A[1])) / det
+        ok = (l1 >= -1e-9) & (l2 >= -1e-9) & (1 - l1 - l2 >= -1e-9)
+        zz = np.where(ok, A[2] + l1 * (B[2] - A[2]) + l2 * (C[2] - A[2]), -np.inf)
+        cur = out[sel]
+        out[sel] = np.maximum(cur, zz)
+    return out
+
+
+def test_plate_is_closed_and_has_the_asked_size():
+    z = _field()
+    m = build_solid(z, width_mm=80.0, depth_mm=5.0, base_mm=2.0)
+    t = _assert_solid(m)
+    s = 80.0 / 40
+    lo, hi = t.bounds
+    np.testing.assert_allclose(lo, [0, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(hi, [80.0, 30 * s, 7.0], atol=1e-9)  # Y by the aspect
+
+
+def test_vertices_sit_at_pixel_centres_with_the_mapped_heights():
+    z = _field(12, 17)
+    m = build_solid(z, width_mm=34.0, depth_mm=6.0, base_mm=1.5)
+    s = 2.0
+    want = _expected_top(z, 1.5, 6.0)
+    top = _sample_top(m, 12, 17, s)
+    np.testing.assert_allclose(top, want, atol=1e-9)
+    # the grid vertices are exactly there
+    r, c = 4, 9
+    p = np.array([(c + 0.5) * s, (12 - r - 0.5) * s, want[r, c]])
+    assert np.min(np.linalg.norm(m.vertices - p, axis=1)) < 1e-9
+
+
+def test_negative_heights_sit_on_the_base_and_zero_is_kept_for_positive_fields():
+    z = np.linspace(-4, 6, 11 * 9, dtype=np.float32).reshape(9, 11)
+    m = build_solid(z, width_mm=22.0, depth_mm=5.0, base_mm=2.0)
+    top = _sample_top(m, 9, 11, 2.0)
+    assert top.min() == pytest.approx(2.0)
+    assert top.max() == pytest.approx(7.0)
+    # positive field: min(0, min z) = 0 -> a field from 5 to 10 starts halfway up the depth
+    z2 = np.linspace(5, 10, 99, dtype=np.float32).reshape(9, 11)
+    top2 = _sample_top(build_solid(z2, width_mm=22.0, depth_mm=4.0, base_mm=1.0), 9, 11, 2.0)
+    assert top2.min() == pytest.approx(1.0 + 4.0 * 0.5)
+    assert top2.max() == pytest.approx(5.0)
+
+
+def test_flat_field_is_a_plate_of_base_thickness():
+    for value in (0.0, -3.0):
+        m = build_solid(np.full((10, 20), value, np.float32), width_mm=40.0, base_mm=2.5)
+        t = _assert_solid(m)
+        assert t.volume == pytest.approx(40.0 * 20.0 * 2.5)
+    m = build_solid(np.full((10, 20), 3.0, np.float32), width_mm=40.0, depth_mm=5.0, base_mm=2.5)
+    assert _tm(m).volume == pytest.approx(40.0 * 20.0 * 7.5)  # 0 -> base, 3 = max -> top
+
+
+def test_volume_matches_an_independent_integral():
+    # a plane tilted in x: the top is exact on the pixel-centre grid; the border ring is flat
+    h, w = 20, 30
+    z = np.tile(np.arange(w, dtype=np.float32), (h, 1))
+    m = build_solid(z, width_mm=30.0, depth_mm=29.0, base_mm=1.0)  # Z = 1 + x_centre(px) - 0.5
+    s = 1.0
+    # columns: ring [0, 0.5] at Z=1, ramp from 0.5 to 29.5 (Z 1 -> 30), ring at Z=30
+    area_profile = 0.5 * 1.0 + 29.0 * (1.0 + 30.0) / 2 + 0.5 * 30.0
+    assert _tm(m).volume == pytest.approx(area_profile * h * s, rel=1e-9)
+
+
+def test_mask_crop_follows_the_silhouette():
+    h, w = 40, 60
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = ((xx - 28) / 18.0) ** 2 + ((yy - 21) / 12.0) ** 2 <= 1
+    z = np.where(mask, 5.0, 0.0).astype(np.float32)
+    m = build_solid(z, mask, width_mm=120.0, depth_mm=5.0, base_mm=2.0, crop="mask")
+    t = _assert_solid(m)
+    s = 2.0
+    rows, cols = np.nonzero(mask)
+    lo, hi = t.bounds
+    # pixel squares of the mask: columns c0..c1 cover [c0 s, (c1 + 1) s]
+    np.testing.assert_allclose([lo[0], hi[0]], [cols.min() * s, (cols.max() + 1) * s], atol=1e-9)
+    np.testing.assert_allclose([lo[1], hi[1]], [(h - rows.max() - 1) * s, (h - rows.min()) * s],
+                               atol=1e-9)
+    # footprint area: the pixel squares less half-pixel corner cuts along the outline
+    area = t.volume / 7.0
+    assert abs(area - mask.sum() * s * s) < 0.5 * s * s * (np.count_nonzero(
+        mask ^ np.roll(mask, 1, 0)) + np.count_nonzero(mask ^ np.roll(mask, 1, 1)))
+    assert area < mask.sum() * s * s
+    # heights inside the mask are the mapped ones
+    top = _sample_top(m, h, w, s)
+    np.testing.assert_allclose(top[mask], 7.0)
+    assert np.all(np.isinf(top[~mask]))
+
+
+def test_hard_masks_still_give_closed_solids():
+    h, w = 24, 24
+    mask = np.zeros((h, w), bool)
+    mask[0:10, 0:24] = True          # touches three borders
+    mask[3:6, 5:8] = False           # a hole
+    mask[14, 14] = mask[15, 15] = True  # diagonal contact only
+    mask[20:24, 20:24] = True        # corner island
+    mask[18, 2] = True               # single pixel
+    z = np.random.default_rng(1).random((h, w)).astype(np.float32) * 10
+    m = build_solid(z, mask, crop="mask", width_mm=48.0)
+    t = _assert_solid(m)
+    assert t.bounds[1][0] == pytest.approx(48.0)  # reaches the picture's right edge
+    assert len(trimesh.graph.connected_components(t.face_adjacency)) >= 4
+
+
+def test_background_of_plate_with_mask_is_ground_and_may_be_nan():
+    z = np.full((10, 10), np.nan, np.float32)
+    mask = np.zeros((10, 10), bool)
+    mask[3:7, 3:7] = True
+    z[mask] = 4.0
+    m = build_solid(z, mask, width_mm=10.0, depth_mm=4.0, base_mm=1.0, crop="plate")
+    t = _assert_solid(m)
+    top = _sample_top(m, 10, 10, 1.0)
+    assert top[0, 0] == pytest.approx(1.0) and top[5, 5] == pytest.approx(5.0)
+    assert t.bounds[1][:2] == pytest.approx([10.0, 10.0])
+
+
+def test_user_errors_are_input_data_errors():
+    z = _field(8, 8)
+    bad = z.copy()
+    bad[3, 4] = np.nan
+    with pytest.raises(InputDataError) as e:
+        relief_mesh(bad)
+    assert e.value.field == "height"
+    with pytest.raises(InputDataError) as e:
+        relief_mesh(z, np.zeros((8, 8), bool), crop="mask")
+    assert e.value.field == "mask"
+    inf = z.copy()
+    inf[0, 0] = np.inf
+    with pytest.raises(InputDataError):
+        relief_mesh(inf)
+    # NaN outside the mask is fine when cutting along it
+    mask = np.ones((8, 8), bool)
+    mask[3, 4] = False
+    _assert_solid(relief_mesh(bad, mask, crop="mask"))
+
+
+def test_simplification_keeps_the_solid_and_the_vertical_bound():
+    h, w = 48, 64
+    yy, xx = np.mgrid[0:h, 0:w]
+    z = (20 * np.exp(-((xx - 30) ** 2 + (yy - 22) ** 2) / 300.0)).astype(np.float32)
+    full = build_solid(z, width_mm=64.0, depth_mm=5.0, base_mm=2.0)
+    ref = _expected_top(z, 2.0, 5.0)
+    for tol in (0.02, 0.05):
+        m = relief_mesh(z, width_mm=64.0, depth_mm=5.0, base_mm=2.0, simplify_mm=tol)
+        t = _assert_solid(m)
+        assert len(m.faces) < 0.5 * len(full.faces)
+        top = _sample_top(m, h, w, 1.0)
+        assert np.all(np.isfinite(top))
+        assert np.max(np.abs(top - ref)) <= tol + 1e-9
+        assert t.bounds[1] == pytest.approx([64.0, 48.0, 7.0], abs=1.0)  # within a pixel
+        assert t.volume == pytest.approx(_tm(full).volume, rel=0.01)
+    # the same input gives the same mesh
+    a = relief_mesh(z, width_mm=64.0, simplify_mm=0.05)
+    b = relief_mesh(z, width_mm=64.0, simplify_mm=0.05)
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+
+
+def test_simplified_mask_crop():
+    h, w = 40, 40
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (xx - 20) ** 2 + (yy - 20) ** 2 < 15 ** 2
+    z = np.where(mask, np.sqrt(np.clip(15 ** 2 - (xx - 20) ** 2 - (yy - 20) ** 2, 0, None)),
+                 0).astype(np.float32)
+    full = build_solid(z, mask, width_mm=40.0, crop="mask")
+    m = relief_mesh(z, mask, width_mm=40.0, crop="mask", simplify_mm=0.05)
+    _assert_solid(m)
+    assert len(m.faces) < 0.5 * len(full.faces)
+    top = _sample_top(m, h, w, 1.0)
+    ref = _expected_top(np.where(mask, z, 0), 2.0, 5.0)
+    assert np.max(np.abs(top - ref)[mask]) <= 0.05 + 1e-9
+
+
+def test_map_heights():
+    np.testing.assert_allclose(map_heights(np.array([2.0, 4.0]), 1.0, 2.0), [2.0, 3.0])
+    np.testing.assert_allclose(map_heights(np.array([-1.0, 1.0]), 1.0, 2.0), [1.0, 3.0])
+    np.testing.assert_allclose(map_heights(np.array([0.0, 0.0]), 1.0, 2.0), [1.0, 1.0])
+
+
+def test_node_declaration_matches_the_spec():
+    spec = mesh_node.spec
+    assert spec.type == "mesh"
+    assert [p.name for p in spec.inputs] == ["height", "mask"]
+    assert spec.input("mask").optional
+    defaults = {p.name: p.default for p in spec.params}
+    assert defaults == {"width_mm": 100.0, "depth_mm": 5.0, "base_mm": 2.0, "crop": "plate",
+                        "simplify_mm": 0.0}
+    m = mesh_node(height=_field(6, 8), mask=None, width_mm=8.0, depth_mm=1.0, base_mm=1.0,
+                  crop="plate", simplify_mm=0.0)
+    _assert_solid(m)

@@ -1,0 +1,128 @@
+"""Mesh writers: every format read back by another library (trimesh) as the same closed solid."""
+
+from __future__ import annotations
+
+import json
+import struct
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+
+from graph.registry import default_registry
+from nodes.mesh import build_solid, relief_mesh
+from nodes.mesh_io import mesh_bytes
+
+EXTS = ["stl", "obj", "ply", "3mf", "glb"]
+META = {"recipe_hash": "9f2c01ab", "name": "owl test"}
+
+
+@pytest.fixture(scope="module")
+def solids():
+    h, w = 30, 45
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = ((xx - 22) / 18.0) ** 2 + ((yy - 15) / 12.0) ** 2 <= 1
+    z = (6 * np.exp(-((xx - 20) ** 2 + (yy - 14) ** 2) / 80.0)).astype(np.float32)
+    plate = build_solid(z, width_mm=90.0, depth_mm=4.0, base_mm=2.0)
+    cut = build_solid(z, mask, width_mm=90.0, depth_mm=4.0, base_mm=2.0, crop="mask")
+    simp = relief_mesh(z, width_mm=90.0, depth_mm=4.0, base_mm=2.0, simplify_mm=0.05)
+    return {"plate": (plate, (90.0, 60.0, 6.0)), "cut": (cut, None), "simplified": (simp, None)}
+
+
+def _read(path, ext):
+    if ext == "3mf":
+        pytest.importorskip("lxml")  # trimesh's 3MF reader needs it
+    t = trimesh.load(str(path), file_type=ext, force="mesh")
+    if ext == "glb":  # glTF: metres, +y up -> back to mm, z up
+        v = np.asarray(t.vertices) * 1000.0
+        t = trimesh.Trimesh(np.stack([v[:, 0], -v[:, 2], v[:, 1]], 1), t.faces)
+    return t
+
+
+@pytest.mark.parametrize("ext", EXTS)
+@pytest.mark.parametrize("which", ["plate", "cut", "simplified"])
+def test_written_file_reads_back_as_the_same_solid(tmp_path, solids, ext, which):
+    mesh, size = solids[which]
+    w = default_registry().writer_for("mesh", ext)
+    assert w is not None
+    path = tmp_path / f"solid.{ext}"
+    w.func(str(path), mesh, META)
+    t = _read(path, ext)
+    assert t.is_watertight
+    assert t.is_winding_consistent
+    ref = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    assert t.volume > 0
+    assert t.volume == pytest.approx(ref.volume, rel=1e-5)
+    assert len(t.faces) == len(mesh.faces)
+    spacing = 90.0 / 45
+    np.testing.assert_allclose(t.bounds, ref.bounds, atol=1e-4)
+    if size is not None:
+        np.testing.assert_allclose(t.extents, size, atol=spacing)
+        np.testing.assert_allclose(t.extents, size, atol=1e-4)
+
+
+@pytest.mark.parametrize("ext", EXTS)
+def test_bytes_are_deterministic(solids, ext):
+    mesh = solids["cut"][0]
+    a = mesh_bytes(mesh, ext, META)
+    b = mesh_bytes(mesh, ext, dict(reversed(list(META.items()))))
+    assert a == b
+    assert mesh_bytes(mesh, ext, {"recipe_hash": "other"}) != a  # meta is embedded
+
+
+def test_stl_layout_and_outward_normals(solids):
+    mesh = solids["plate"][0]
+    data = mesh_bytes(mesh, "stl", META)
+    assert not data.startswith(b"solid")  # never mistaken for ASCII STL
+    (n,) = struct.unpack("<I", data[80:84])
+    assert n == len(mesh.faces) and len(data) == 84 + 50 * n
+    rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                                   ("a", "<u2")]))
+    v = rec["v"].astype(np.float64)
+    cross = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    cross /= np.linalg.norm(cross, axis=1, keepdims=True)
+    assert np.all(np.sum(cross * rec["n"], axis=1) > 0.99)
+    # the bottom faces point down, the top up
+    centres = v.mean(axis=1)
+    assert np.all(rec["n"][centres[:, 2] == 0][:, 2] < -0.99)
+
+
+def test_3mf_package_declares_millimetres(solids):
+    import io
+
+    data = mesh_bytes(solids["cut"][0], "3mf", META)
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        names = z.namelist()
+        assert names == ["[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"]
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
+        root = ET.fromstring(z.read("3D/3dmodel.model"))
+    assert root.get("unit") == "millimeter"
+    ns = {"m": "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"}
+    verts = root.findall(".//m:vertex", ns)
+    tris = root.findall(".//m:triangle", ns)
+    assert len(verts) == len(solids["cut"][0].vertices)
+    assert len(tris) == len(solids["cut"][0].faces)
+    metas = {m.get("name"): m.text for m in root.findall("m:metadata", ns)}
+    assert metas["rg:recipe_hash"] == "9f2c01ab"
+
+
+def test_glb_structure_and_meta(solids):
+    data = mesh_bytes(solids["plate"][0], "glb", META)
+    magic, version, total = struct.unpack("<III", data[:12])
+    assert magic == 0x46546C67 and version == 2 and total == len(data)
+    jlen, jtype = struct.unpack("<II", data[12:20])
+    doc = json.loads(data[20:20 + jlen])
+    assert doc["asset"]["version"] == "2.0"
+    assert doc["asset"]["extras"]["recipe_hash"] == "9f2c01ab"
+    acc = doc["accessors"][0]
+    assert acc["max"][1] == pytest.approx(0.006, abs=1e-6)  # 6 mm high, +y up, in metres
+
+
+def test_obj_and_ply_carry_meta_as_comments(solids):
+    mesh = solids["plate"][0]
+    assert b"# recipe_hash: 9f2c01ab" in mesh_bytes(mesh, "obj", META)
+    assert b"comment recipe_hash: 9f2c01ab" in mesh_bytes(mesh, "ply", META)
+    # newlines in meta cannot break the headers
+    assert b"comment a: a b\n" in mesh_bytes(mesh, "ply", {"a": "a\nb"})
