@@ -1,0 +1,452 @@
+"""Tests of nodes/photo.py: photograph -> detail normals, sketch, base normals from strokes.
+
+The relief chain is checked with small helpers written here (rotation operators by Rodrigues'
+formula, the SPEC gradient, a sparse least-squares integration with z = 0 outside the image),
+independent of the project's own compose/gradient/solve.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from graph.context import Context, null_context
+from graph.errors import InputDataError
+from nodes import photo
+from nodes.photo import (SAMPLE_IMAGES, gvf, gvf_step_size, image_derivatives, image_to_normals,
+                         sample_image, sketch, sketch_to_base)
+
+# ----------------------------------------------------------------------------------------------
+# independent helpers
+
+
+def spec_gradient(n, alpha=1.0):
+    """SPEC: g = -(nx, ny) * nz^alpha."""
+    nz = np.clip(n[..., 2], 1e-6, None)
+    return -n[..., :2] * (nz ** alpha)[..., None]
+
+
+def integrate(g):
+    """Least squares min sum |grad z - g|^2 with forward differences between pixel centres (the
+    gradient averaged over each link), y up (toward row 0), z = 0 outside the image."""
+    h, w = g.shape[:2]
+    idx = np.arange(h * w).reshape(h, w)
+    gx, gy = g[..., 0].astype(np.float64), g[..., 1].astype(np.float64)
+    rows, cols, vals, rhs = [], [], [], []
+    k = 0
+
+    def links(plus, minus, target):
+        nonlocal k
+        m = target.size
+        r = k + np.arange(m)
+        if plus is not None:
+            rows.append(r), cols.append(plus.ravel()), vals.append(np.ones(m))
+        if minus is not None:
+            rows.append(r), cols.append(minus.ravel()), vals.append(-np.ones(m))
+        rhs.append(target.ravel())
+        k += m
+
+    links(idx[:, 1:], idx[:, :-1], 0.5 * (gx[:, 1:] + gx[:, :-1]))     # z(x+1) - z(x)
+    links(idx[:-1, :], idx[1:, :], 0.5 * (gy[:-1, :] + gy[1:, :]))     # z(row-1) - z(row)
+    links(idx[:, 0], None, gx[:, 0])                                    # z(0) - 0
+    links(None, idx[:, -1], gx[:, -1])                                  # 0 - z(w-1)
+    links(None, idx[0, :], gy[0, :])                                    # 0 - z(row 0)
+    links(idx[-1, :], None, gy[-1, :])                                  # z(last row) - 0
+    d = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(k, h * w))
+    z = spl.spsolve((d.T @ d).tocsc(), d.T @ np.concatenate(rhs))
+    return z.reshape(h, w)
+
+
+def _rotate_from_z(b, d):
+    """Q(z0, b) d by Rodrigues' formula with v = z0 x b (|v| = sin, bz = cos)."""
+    v = np.stack([-b[..., 1], b[..., 0], np.zeros_like(b[..., 0])], -1)
+    vd = np.cross(v, d)
+    return d + vd + np.cross(v, vd) / (1 + b[..., 2:3])
+
+
+def oplus(d, b):
+    return _rotate_from_z(b, d)
+
+
+def ominus(a, b):
+    return _rotate_from_z(b * np.array([-1, -1, 1], np.float32), a)
+
+
+def smooth_normals(n, sigma):
+    s = cv2.GaussianBlur(n, (0, 0), sigma)
+    return s / np.linalg.norm(s, axis=-1, keepdims=True)
+
+
+def circle_mask(size, radius, centre=None, thickness=1):
+    m = np.zeros((size, size), np.uint8)
+    c = centre or (size // 2, size // 2)
+    cv2.circle(m, c, radius, 1, thickness)
+    return m > 0
+
+
+# ----------------------------------------------------------------------------------------------
+# image_to_normals
+
+
+@pytest.mark.parametrize("ksize", [1, 3, 5, 7])
+def test_sobel_derivatives_are_true_slopes_with_y_up(ksize):
+    yy, xx = np.mgrid[0:40, 0:50].astype(np.float32)
+    a, b = 0.013, -0.007                         # slope per pixel along columns and rows
+    img = 0.5 + a * xx + b * yy
+    dx, dy = image_derivatives(img, ksize)
+    inner = (slice(5, -5), slice(5, -5))
+    np.testing.assert_allclose(dx[inner], a, rtol=1e-4)
+    np.testing.assert_allclose(dy[inner], -b, rtol=1e-4)   # y up = toward row 0
+
+
+def test_image_to_normals_matches_the_formula():
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.random((48, 64)).astype(np.float32), (0, 0), 2)
+    a1, a2, depth = 0.8, 1.4, 12.0
+    n = image_to_normals(img, alpha1=a1, alpha2=a2, ksize=1, depth=depth)
+    drow, dcol = np.gradient(img.astype(np.float64))      # central differences = Sobel ksize 1
+    dx, dy = depth * dcol, -depth * drow
+    dz = a1 * a2 ** np.hypot(dx, dy)
+    ref = np.stack([-dx, -dy, dz], -1)
+    ref /= np.linalg.norm(ref, axis=-1, keepdims=True)
+    np.testing.assert_allclose(n[1:-1, 1:-1], ref[1:-1, 1:-1], atol=2e-5)
+    assert n.dtype == np.float32 and np.all(n[..., 2] > 0)
+
+
+def test_colour_is_converted_to_grey():
+    rng = np.random.default_rng(1)
+    rgb = rng.random((20, 30, 3)).astype(np.float32)
+    grey = rgb @ np.array([0.299, 0.587, 0.114], np.float32)
+    np.testing.assert_allclose(image_to_normals(rgb), image_to_normals(grey), atol=1e-5)
+
+
+def test_bright_blob_becomes_a_bump():
+    yy, xx = np.mgrid[0:64, 0:64].astype(np.float32)
+    blob = np.exp(-((xx - 32) ** 2 + (yy - 32) ** 2) / (2 * 8.0 ** 2))
+    n = image_to_normals(blob, alpha2=1.0)
+    # normals lean away from the centre: right of it +x, above it (smaller row) +y
+    assert n[32, 40, 0] > 0.1 and abs(n[32, 40, 1]) < 1e-3
+    assert n[24, 32, 1] > 0.1 and abs(n[24, 32, 0]) < 1e-3
+    assert n[40, 32, 1] < -0.1 and n[32, 24, 0] < -0.1
+    z = integrate(spec_gradient(n, alpha=-1.0))
+    assert np.unravel_index(np.argmax(z), z.shape) == (32, 32)
+    # alpha2 = 1 is the plain height field of depth * grey: the bump has the blob's shape
+    assert np.corrcoef(z.ravel(), blob.ravel())[0, 1] > 0.99
+    assert z.max() - z.min() == pytest.approx(10.0, rel=0.15)
+
+
+def test_alpha2_above_one_tames_steep_edges():
+    img = np.zeros((20, 40), np.float32)
+    img[:, 20:] = 1.0                                   # hard step
+    soft = image_to_normals(img * 0.4)                  # a softer step: slope 0.2 px^-1
+    hard = image_to_normals(img)
+    tilt = lambda n: np.degrees(np.arccos(n[10, 19:21, 2])).max()  # noqa: E731
+    assert tilt(hard) < tilt(soft)                      # non-monotone: the cliff is tamed
+    plain = image_to_normals(img, alpha2=1.0)
+    assert tilt(plain) > 75
+
+
+def test_image_to_normals_node_refuses_bad_input():
+    with pytest.raises(InputDataError):
+        photo.image_to_normals_node(np.zeros((8, 8), np.float32), 1.0, 1.6, 4, 10.0)
+    bad = np.zeros((8, 8), np.float32)
+    bad[2, 2] = np.nan
+    with pytest.raises(InputDataError):
+        photo.image_to_normals_node(bad, 1.0, 1.6, 3, 10.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# sketch
+
+
+def _disc_image(size=96, radius=30, centre=(48, 48)):
+    img = np.zeros((size, size), np.float32)
+    cv2.circle(img, centre, radius, 1.0, -1)
+    return img
+
+
+def test_sketch_finds_the_outline_of_a_disc():
+    s = sketch(_disc_image())
+    assert s.dtype == bool and s.any()
+    yy, xx = np.nonzero(s)
+    r = np.hypot(xx - 48, yy - 48)
+    assert np.all(np.abs(r - 30) < 2.5)
+    assert s.sum() > 0.8 * 2 * np.pi * 30                # the whole circle is found
+
+
+def test_sketch_erase_removes_strokes_inside_the_mask():
+    img = _disc_image()
+    erase = np.zeros(img.shape, bool)
+    erase[:, :48] = True
+    full = sketch(img)
+    s = sketch(img, erase=erase)
+    assert not s[:, :48].any()
+    np.testing.assert_array_equal(s[:, 48:], full[:, 48:])
+
+
+def test_sketch_min_length_drops_short_strokes_8_connected():
+    img = _disc_image(128, 40, (64, 64))
+    cv2.circle(img, (12, 12), 3, 1.0, -1)               # a speck: short outline
+    cv2.circle(img, (115, 110), 4, 1.0, -1)
+    full = sketch(img, blur=0.0)
+    labels, k = ndi.label(full, structure=np.ones((3, 3)))
+    sizes = ndi.sum(full, labels, np.arange(1, k + 1))
+    assert k >= 3 and sizes.max() > 200 and sizes.min() < 40
+    kept = sketch(img, blur=0.0, min_length=50)
+    expect = np.isin(labels, 1 + np.nonzero(sizes >= 50)[0])
+    np.testing.assert_array_equal(kept, expect)
+    assert not kept[:30, :30].any() and kept.sum() == sizes.max()
+
+
+def test_sketch_thresholds_on_the_8_bit_scale():
+    img = np.zeros((40, 40), np.float32)
+    img[:, 20:] = 30 / 255.0                            # a step of 30 grey levels
+    assert sketch(img, low=20, high=40, blur=0).any()
+    assert not sketch(img, low=200, high=400, blur=0).any()
+    with pytest.raises(InputDataError):
+        sketch(img, low=100, high=50)
+
+
+# ----------------------------------------------------------------------------------------------
+# sketch_to_base
+
+
+def _roll_reference(ex, ey, omega, steps):
+    """The update written with np.roll, replicated border: f += tau (lap f - c (f - grad e))."""
+    c = omega * (ex ** 2 + ey ** 2)
+    tau = gvf_step_size(omega, float((ex ** 2 + ey ** 2).max()))
+
+    def lap(a):
+        p = np.pad(a, 1, mode="edge")
+        return p[:-2, 1:-1] + p[2:, 1:-1] + p[1:-1, :-2] + p[1:-1, 2:] - 4 * a
+
+    u, v = ex.astype(np.float64), ey.astype(np.float64)
+    for _ in range(steps):
+        u, v = u + tau * (lap(u) - c * (u - ex)), v + tau * (lap(v) - c * (v - ey))
+    return u, v
+
+
+@pytest.mark.parametrize("steps", [0, 1, 7, 30])
+def test_gvf_does_exactly_the_explicit_steps(steps):
+    rng = np.random.default_rng(2)
+    ex = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
+    ey = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
+    s = np.sqrt(ex ** 2 + ey ** 2).max()
+    ex, ey = ex / s, ey / s
+    u, v = gvf(ex, ey, 3.0, steps, chunk=4)
+    ru, rv = _roll_reference(ex, ey, 3.0, steps)
+    np.testing.assert_allclose(u, ru, atol=2e-5)
+    np.testing.assert_allclose(v, rv, atol=2e-5)
+
+
+def test_gvf_step_is_inside_the_stability_bound():
+    for omega in (0.0, 1.0, 10.0, 1000.0):
+        tau = gvf_step_size(omega)
+        assert 0 < tau <= 1 / (4 + omega)               # convex update: no overshoot
+    # many steps with a large omega stay bounded by the data
+    ex = np.zeros((30, 30), np.float32)
+    ex[10:20, 15] = 1.0
+    u, v = gvf(ex, np.zeros_like(ex), 1000.0, 300)
+    assert np.all(np.isfinite(u)) and np.abs(u).max() <= 1.0 + 1e-5
+
+
+def _dome_stats(n, stroke, radius):
+    z = integrate(spec_gradient(n))
+    size = z.shape[0]
+    yy, xx = np.mgrid[0:size, 0:size]
+    r = np.hypot(xx - size // 2, yy - size // 2)
+    centre = z[r < 2].mean()
+    rim = z[stroke].mean()
+    half = z[np.abs(r - radius / 2) < 1].mean()
+    inside = r < radius
+    # the steady state of the diffusion inside a circle is the linear field g ~ r: a paraboloid
+    dome = 1 - (r / radius) ** 2
+    gy, gx = np.gradient(z)
+    return dict(z=z, rise=centre - rim,
+                inner=(centre - half) / (centre - rim),    # share of the rise in the inner half
+                plateau=(np.hypot(gx, gy)[r < 0.9 * radius] < 0.05).mean(),  # flat-topped share
+                corr=np.corrcoef(z[inside], dome[inside])[0, 1])
+
+
+def test_closed_stroke_yields_a_dome_rounder_with_more_iterations():
+    stroke = circle_mask(128, 40)
+    few = _dome_stats(sketch_to_base(stroke, iterations=100, work_size=0), stroke, 40)
+    many = _dome_stats(sketch_to_base(stroke, iterations=1000, work_size=0), stroke, 40)
+    for s in (few, many):                               # centre higher than the stroke
+        assert s["rise"] > 2.0
+    # 100 steps only bend the surface near the stroke: a flat-topped plateau; 1000 reach the
+    # middle: the rise continues into the inner half and the profile is closer to a hemisphere
+    assert few["inner"] < 0.05 and many["inner"] > 0.2
+    assert few["plateau"] > 0.25 and many["plateau"] < 0.05
+    assert many["rise"] > 1.5 * few["rise"]
+    assert many["corr"] > 0.99 > 0.95 > few["corr"]
+    # the dome is symmetric: the centre is the highest point inside
+    z = many["z"]
+    peak = np.unravel_index(np.argmax(np.where(circle_mask(128, 39, thickness=-1), z, -np.inf)),
+                            z.shape)
+    assert np.hypot(peak[0] - 64, peak[1] - 64) <= 2
+
+
+def test_small_z_lifts_more():
+    stroke = circle_mask(96, 30)
+    lo = _dome_stats(sketch_to_base(stroke, iterations=300, z=0.25, work_size=0), stroke, 30)
+    hi = _dome_stats(sketch_to_base(stroke, iterations=300, z=1.0, work_size=0), stroke, 30)
+    assert lo["rise"] > 1.5 * hi["rise"] > 0
+
+
+def test_disconnected_strokes_work():
+    # a circle broken into four arcs, and a second, separate stroke far from it
+    stroke = np.zeros((128, 128), np.uint8)
+    for a0 in (10, 100, 190, 280):
+        cv2.ellipse(stroke, (48, 64), (30, 30), 0, a0, a0 + 70, 1, 1)
+    cv2.circle(stroke, (108, 20), 12, 1, 1)
+    stroke = stroke > 0
+    labels, k = ndi.label(stroke, structure=np.ones((3, 3)))
+    assert k == 5
+    n = sketch_to_base(stroke, iterations=600, work_size=0)
+    assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-5)
+    z = integrate(spec_gradient(n))
+    yy, xx = np.mgrid[0:128, 0:128]
+    r1 = np.hypot(xx - 48, yy - 64)
+    assert z[r1 < 2].mean() - z[stroke & (r1 < 35)].mean() > 2.0     # dome under the dashes
+    r2 = np.hypot(xx - 108, yy - 20)
+    assert z[r2 < 2].mean() - z[stroke & (r2 < 15)].mean() > 0.5     # and under the small one
+    # the broken circle gives nearly the dome of the unbroken one
+    whole = integrate(spec_gradient(sketch_to_base(circle_mask(128, 30, (48, 64)),
+                                                   iterations=600, work_size=0)))
+    inside = r1 < 28
+    assert np.corrcoef(z[inside], whole[inside])[0, 1] > 0.95
+
+
+def test_no_strokes_give_a_flat_base_and_a_warning():
+    empty = np.zeros((20, 30), bool)
+    n = sketch_to_base(empty)
+    np.testing.assert_array_equal(n, np.broadcast_to(np.float32([0, 0, 1]), (20, 30, 3)))
+    warnings = []
+    ctx = Context(quiet=True, on_warning=warnings.append)
+    photo.sketch_to_base_node(empty, 1.0, 500, 0.5, 2.0, 128, ctx)
+    assert warnings and "no strokes" in warnings[0]
+
+
+def test_work_grid_keeps_size_and_shape_of_the_base():
+    stroke = circle_mask(200, 70)
+    full = sketch_to_base(stroke, iterations=200, work_size=0)
+    coarse = sketch_to_base(stroke, iterations=200, work_size=100, edge_blur=1.0)
+    assert coarse.shape == full.shape and coarse.dtype == np.float32
+    assert np.allclose(np.linalg.norm(coarse, axis=-1), 1, atol=1e-5)
+    # on the half-size grid the same steps reach twice as far (in picture pixels)
+    zf = integrate(spec_gradient(full))
+    zc = integrate(spec_gradient(coarse))
+    rise = lambda z: z[98:102, 98:102].mean() - z[stroke].mean()  # noqa: E731
+    assert rise(zc) > rise(zf) > 0
+
+
+# ----------------------------------------------------------------------------------------------
+# sample_image and the whole chain
+
+
+@pytest.mark.parametrize("name", SAMPLE_IMAGES)
+def test_sample_images(name):
+    img = sample_image(name, 160)
+    assert img.dtype == np.float32 and img.ndim == 3 and img.shape[1] == 160
+    assert img.min() >= 0 and img.max() <= 1 and img.std() > 0.05
+    np.testing.assert_array_equal(img, sample_image(name, 160))      # deterministic
+    assert sketch(img, low=30, high=90, blur=2.0, min_length=20).sum() > 100
+
+
+def test_sample_image_node():
+    img = photo.sample_image_node("portrait", 64)
+    assert img.shape == (80, 64, 3)
+    with pytest.raises(InputDataError):
+        sample_image("nope", 64)
+
+
+def relief_from_photo(img, iterations=300):
+    """Fig. hulu with the helpers of this file: detail (normals (-) smoothed normals) planted on
+    the base from the sketch, gradient, integration."""
+    n = image_to_normals(img)
+    detail = ominus(n, smooth_normals(n, 3.0))
+    strokes = sketch(img, low=30, high=90, blur=2.0, min_length=20)
+    base = sketch_to_base(strokes, iterations=iterations, work_size=64)
+    merged = oplus(detail, base)
+    assert np.allclose(np.linalg.norm(merged, axis=-1), 1, atol=1e-4)
+    return integrate(spec_gradient(merged)), strokes
+
+
+def _photographs(folder):
+    for f in sorted(folder.glob("*.png")):
+        raw = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+        if raw.ndim == 3:
+            raw = cv2.cvtColor(raw[..., :3], cv2.COLOR_BGR2RGB)
+        img = raw.astype(np.float32) / (65535.0 if raw.dtype == np.uint16 else 255.0)
+        f_ = 96 / max(img.shape[:2])
+        yield f.stem, cv2.resize(img, None, fx=f_, fy=f_, interpolation=cv2.INTER_AREA)
+
+
+def test_full_chain_on_photographs(shared_data):
+    seen = 0
+    for name, img in _photographs(shared_data / "images"):
+        z, strokes = relief_from_photo(img)
+        assert np.all(np.isfinite(z)), name
+        assert strokes.any(), name
+        assert z.std() > 0.3 and np.ptp(z) > 2.0, name            # not flat
+        seen += 1
+    assert seen >= 4
+
+
+def _run_node(type_name, **kwargs):
+    """Call a declared node's function by its SPEC type name, params at their defaults unless
+    given (the way the engine calls it)."""
+    from graph.registry import default_registry
+
+    spec = default_registry().get(type_name)
+    args = {p.pyname: p.default for p in spec.params}
+    args.update({p.name: None for p in spec.inputs})
+    args.update(kwargs)
+    if spec.wants_ctx:
+        args["ctx"] = null_context()
+    out = spec.func(**args)
+    return out if not isinstance(out, dict) else out
+
+
+def test_full_chain_with_the_project_nodes(shared_data):
+    """Fig. hulu through the project's own bilateral_split, compose, gradient and solve, where
+    those are declared (they are written alongside this module)."""
+    try:
+        from graph.registry import default_registry
+
+        reg = default_registry()
+        for t in ("bilateral_split", "compose", "gradient", "solve"):
+            reg.get(t)
+    except Exception as exc:  # pragma: no cover - depends on the other modules' progress
+        pytest.skip(f"project nodes not available yet: {exc}")
+    for name, img in _photographs(shared_data / "images"):
+        n = _run_node("image_to_normals", image=img)
+        split = _run_node("bilateral_split", normals=n)
+        detail = split["detail"] if isinstance(split, dict) else split[1]
+        strokes = _run_node("sketch", image=img, low=30.0, high=90.0, blur=2.0, min_length=20)
+        base = _run_node("sketch_to_base", sketch=strokes, iterations=300, work_size=64)
+        merged = _run_node("compose", detail=detail, base=base)
+        g = _run_node("gradient", normals=merged)
+        z = _run_node("solve", gradient=g)
+        z = np.asarray(z["height"] if isinstance(z, dict) else z)
+        assert np.all(np.isfinite(z)) and z.std() > 0.3 and np.ptp(z) > 2.0, name
+        # and it agrees with the chain of this file's helpers
+        zr, _ = relief_from_photo(img)
+        assert np.corrcoef(z.ravel(), zr.ravel())[0, 1] > 0.8, name
+
+
+def test_nodes_are_declared():
+    from graph.node import declared
+    types = {s.type: s for s in declared()}
+    for t in ("image_to_normals", "sketch", "sketch_to_base", "sample_image"):
+        assert t in types and types[t].version == "1"
+    assert types["sketch_to_base"].param("iterations").default == 500
+    assert types["sketch"].param("low").default == 50 and types["sketch"].param("high").default == 150
+    assert types["image_to_normals"].param("alpha1").default == 1.0
+    assert types["sample_image"].param("name").default == "portrait"
