@@ -1,0 +1,271 @@
+"""The persistent cache: reuse across runs and recipes, invalidation, damage, concurrency,
+crashes and pruning."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from graph.cache import DiskStore
+from graph.cache import evict
+from graph.cache.keys import code_fingerprint, node_key
+from graph.registry import default_registry
+from tests.helpers import run_cli, sphere_normals, write_normal_png, write_recipe
+
+CHAIN = """
+version: 1
+name: chain
+nodes:
+  {src}: {{type: load_normals, params: {{path: n.png}}}}
+  {split}: {{type: bilateral_split, in: {{normals: {src}}}, params: {{sigma_c: 2}}}}
+  {tune}: {{type: tune_detail, in: {{detail: {split}.detail}}, params: {{beta: 1.0, gamma: 0.5}}}}
+  {merge}: {{type: compose, in: {{detail: {tune}, base: {split}.base}}}}
+outputs:
+  merged.npy: {merge}
+  merged.png: {merge}
+  detail.exr: {split}.detail
+"""
+IDS = dict(src="src", split="split", tune="tune", merge="merge")
+OTHER_IDS = dict(src="input", split="bands", tune="boost", merge="result")
+
+
+@pytest.fixture()
+def folder(tmp_path):
+    write_normal_png(tmp_path / "n.png", sphere_normals(40, 56)[0])
+    return tmp_path
+
+
+def _run(folder, capsys, *extra, ids=IDS, name="recipe.yaml", out="out"):
+    recipe = write_recipe(folder, CHAIN.format(**ids), name)
+    report = folder / f"{name}.report.json"
+    code, _, err = run_cli(["run", recipe, "--out", folder / out, "--cache-dir",
+                            folder / "cache", "--report", report, "-q", *extra], capsys)
+    assert code == 0, err
+    return json.loads(report.read_text()), err
+
+
+def _statuses(rep):
+    return {n: r["status"] for n, r in rep["nodes"].items()}
+
+
+def _hashes(rep):
+    return {n: o["sha256"] for n, o in rep["outputs"].items()}
+
+
+def test_second_run_is_all_cached_with_same_bytes(folder, capsys):
+    first, _ = _run(folder, capsys)
+    second, _ = _run(folder, capsys)
+    assert set(_statuses(first).values()) == {"computed"}
+    assert set(_statuses(second).values()) == {"cached"}
+    assert _hashes(first) == _hashes(second)
+    assert [r["key"] for r in first["nodes"].values()] == \
+        [r["key"] for r in second["nodes"].values()]
+
+
+def test_late_change_recomputes_only_what_follows(folder, capsys):
+    _run(folder, capsys)
+    rep, _ = _run(folder, capsys, "--set", "tune.gamma=2")
+    assert _statuses(rep) == {"src": "cached", "split": "cached", "tune": "computed",
+                              "merge": "computed"}
+    back, _ = _run(folder, capsys)  # the original value is still stored
+    assert set(_statuses(back).values()) == {"cached"}
+
+
+def test_other_recipe_with_other_ids_shares_results(folder, capsys):
+    first, _ = _run(folder, capsys)
+    other, _ = _run(folder, capsys, ids=OTHER_IDS, name="other.yaml", out="out2")
+    assert set(_statuses(other).values()) == {"cached"}
+    assert [r["key"] for r in first["nodes"].values()] == \
+        [r["key"] for r in other["nodes"].values()]
+    # the arrays are the same; PNG/EXR metadata names the recipe, so only .npy is compared
+    assert _hashes(first)["merged.npy"] == _hashes(other)["merged.npy"]
+
+
+def test_input_bytes_not_mtime_decide(folder, capsys):
+    _run(folder, capsys)
+    later = time.time() + 100
+    os.utime(folder / "n.png", (later, later))
+    rep, _ = _run(folder, capsys)
+    assert set(_statuses(rep).values()) == {"cached"}  # same bytes, new mtime: reused
+    write_normal_png(folder / "n.png", sphere_normals(40, 56, radius=15)[0])
+    rep, _ = _run(folder, capsys)
+    assert set(_statuses(rep).values()) == {"computed"}  # new bytes: all recompute
+
+
+def test_damaged_entries_are_recomputed_never_used(folder, capsys):
+    first, _ = _run(folder, capsys)
+    store = DiskStore(folder / "cache")
+    damaged = 0
+    for key, _, _ in store.entries_info():
+        for f in sorted(store.path_of(key).iterdir()):
+            data = bytearray(f.read_bytes())
+            if f.name == "manifest.json":
+                continue
+            data[len(data) // 2] ^= 0xFF  # flip a byte in the middle of every array file
+            f.write_bytes(bytes(data))
+            damaged += 1
+    assert damaged >= 5
+    rep, err = _run(folder, capsys)
+    assert _hashes(rep) == _hashes(first)
+    assert err.count("warning:") >= 1 and "damaged" in err
+    assert "computed" in _statuses(rep).values()
+    clean, err = _run(folder, capsys)  # the entries were replaced
+    assert set(_statuses(clean).values()) == {"cached"} and "warning" not in err
+
+
+def test_truncated_and_missing_manifest(folder, capsys):
+    first, _ = _run(folder, capsys)
+    store = DiskStore(folder / "cache")
+    entries = store.entries_info()
+    for i, (key, _, _) in enumerate(entries):
+        folder_ = store.path_of(key)
+        if i % 2:
+            (folder_ / "manifest.json").write_text("{trunc")
+        else:
+            arr = next(p for p in folder_.iterdir() if p.suffix == ".npy")
+            arr.write_bytes(arr.read_bytes()[:40])
+    rep, err = _run(folder, capsys)
+    assert _hashes(rep) == _hashes(first) and "damaged" in err
+
+
+def test_cached_values_are_read_only(folder, capsys):
+    _run(folder, capsys)
+    store = DiskStore(folder / "cache")
+    key, _, _ = store.entries_info()[0]
+    manifest = json.loads((store.path_of(key) / "manifest.json").read_text())
+    ports = {p: info["type"] for p, info in manifest["outputs"].items()}
+    values = store.get(key, ports)
+    for v in values.values():
+        assert not v.flags.writeable
+
+
+def test_prune_and_clear(folder, capsys):
+    _run(folder, capsys)
+    store = DiskStore(folder / "cache")
+    assert evict.info(store)["entries"] == 4
+    code, out, _ = run_cli(["cache", "info", "--cache-dir", folder / "cache"], capsys)
+    assert code == 0 and "4 entries" in out
+    # least recently used first: touch one entry, prune to its size, it survives
+    entries = sorted(store.entries_info(), key=lambda e: e[1])
+    keep_key, _, keep_size = entries[0]
+    os.utime(store.path_of(keep_key) / "manifest.json")
+    removed, kept = evict.prune(store, keep_size)
+    assert removed == 3 and kept == keep_size
+    assert [e[0] for e in store.entries_info()] == [keep_key]
+    code, out, _ = run_cli(["cache", "prune", "--max-bytes", "0", "--cache-dir",
+                            folder / "cache"], capsys)
+    assert code == 0 and evict.info(store)["entries"] == 0
+    rep, _ = _run(folder, capsys)
+    assert set(_statuses(rep).values()) == {"computed"}
+    code, out, _ = run_cli(["cache", "clear", "--cache-dir", folder / "cache"], capsys)
+    assert code == 0 and evict.info(store)["entries"] == 0
+
+
+def test_code_change_invalidates(monkeypatch):
+    spec = default_registry().get("compose")
+    params = {p.name: p.default for p in spec.params}
+    inputs = {"detail": "a/normals", "base": "b/normals"}
+    before = node_key(spec, params, inputs)
+    assert node_key(spec, params, inputs) == before
+    import dataclasses
+
+    bumped = dataclasses.replace(spec, version=spec.version + "-next")
+    assert node_key(bumped, params, inputs) != before
+    import graph.cache.keys as keys
+
+    monkeypatch.setattr(keys, "code_fingerprint", lambda module: "edited source")
+    assert node_key(spec, params, inputs) != before
+
+
+def test_fingerprint_follows_local_imports(monkeypatch):
+    # the loaders' module imports the file-format module: editing either changes the loaders'
+    # fingerprint, while the file-format module's own fingerprint ignores the loaders
+    import graph.cache.keys as keys
+
+    fp = code_fingerprint("nodes.load")
+    assert len(fp) == 64 and fp != code_fingerprint("nodes.imageio")
+    real = keys._module_file
+    edited = {}
+
+    def fake(name):
+        path = real(name)
+        if name == "nodes.imageio":
+            edited[name] = True
+        return path
+
+    code_fingerprint.cache_clear()
+    monkeypatch.setattr(keys, "_module_file", fake)
+    assert code_fingerprint("nodes.load") == fp and edited  # imageio's source was read
+    code_fingerprint.cache_clear()
+
+
+def test_env_var_selects_the_cache_folder(folder, capsys, monkeypatch):
+    monkeypatch.setenv("RELIEF_CACHE_DIR", str(folder / "envcache"))
+    recipe = write_recipe(folder, CHAIN.format(**IDS))
+    code, _, err = run_cli(["run", recipe, "--out", folder / "o", "-q"], capsys)
+    assert code == 0, err
+    assert evict.info(DiskStore(folder / "envcache"))["entries"] == 4
+
+
+# -- several processes ----------------------------------------------------------------------
+
+def _cli(repo_root, *args, **kw):
+    return subprocess.Popen([sys.executable, str(repo_root / "cli.py"), *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.fixture()
+def big(tmp_path):
+    write_normal_png(tmp_path / "n.png", sphere_normals(320, 320)[0])
+    write_recipe(tmp_path, CHAIN.format(**IDS).replace("sigma_c: 2", "sigma_c: 6"))
+    return tmp_path
+
+
+def test_two_concurrent_runs_share_one_cache(big, repo_root):
+    procs = [_cli(repo_root, "run", big / "recipe.yaml", "--out", big / f"out{i}", "--cache-dir",
+                  big / "cache", "--report", big / f"r{i}.json", "-q") for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    r0, r1 = (json.loads((big / f"r{i}.json").read_text()) for i in range(2))
+    assert _hashes(r0) == _hashes(r1)
+    for name in r0["outputs"]:
+        assert (big / "out0" / name).read_bytes() == (big / "out1" / name).read_bytes()
+    assert evict.info(DiskStore(big / "cache"))["entries"] == 4
+
+
+def test_sigkill_leaves_cache_usable(big, repo_root):
+    ref = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "ref", "--no-cache",
+               "--report", big / "ref.json", "-q")
+    assert ref.wait(timeout=300) == 0
+    for delay in (0.8, 1.6, 2.4):
+        p = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "out", "--cache-dir",
+                 big / "cache", "-q")
+        time.sleep(delay)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+        p.communicate()
+        for f in (big / "out").glob("*") if (big / "out").exists() else []:
+            # whatever exists in the output folder is complete: names are final or hidden tmp
+            assert f.name in ("merged.npy", "merged.png", "detail.exr") or ".tmp-" in f.name
+    clean = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "out", "--cache-dir",
+                 big / "cache", "--report", big / "clean.json", "-q")
+    _, err = clean.communicate(timeout=300)
+    assert clean.returncode == 0, err
+    assert "damaged" not in err
+    ref_rep = json.loads((big / "ref.json").read_text())
+    assert _hashes(json.loads((big / "clean.json").read_text())) == _hashes(ref_rep)
+    store = DiskStore(big / "cache")
+    for key, _, _ in store.entries_info():  # every entry verifies
+        manifest = json.loads((store.path_of(key) / "manifest.json").read_text())
+        ports = {p: info["type"] for p, info in manifest["outputs"].items()}
+        assert store.get(key, ports) is not None
+    np.testing.assert_array_equal(np.load(big / "out" / "merged.npy"),
+                                  np.load(big / "ref" / "merged.npy"))
