@@ -1,0 +1,106 @@
+"""The embedded sample scenes: watertight solids, rendered like render_mesh, analytic checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from nodes.render_mesh import load_mesh, render_mesh
+from nodes.samples import SAMPLES, build_manifold, build_sample, sample_node, write_samples
+
+VIEW = dict(up="y", yaw=0.0, pitch=0.0, roll=0.0, margin=0.05, smooth=True, crease=45.0)
+
+
+def pixel_xy(r):
+    """Model x, y of every pixel centre (default view: view = model coordinates)."""
+    rows, cols = r.mask.shape
+    x = r.view.x0 + (np.arange(cols) + 0.5) / r.view.scale
+    y = r.view.y_top - (np.arange(rows) + 0.5) / r.view.scale
+    return np.meshgrid(x, y)
+
+
+@pytest.mark.parametrize("name", SAMPLES)
+def test_samples_are_watertight_and_render(name):
+    import manifold3d
+
+    assert build_manifold(name).status() == manifold3d.Error.NoError
+    mesh = build_sample(name)
+    assert build_sample(name) is mesh  # built once per process
+    assert not mesh.vertices.flags.writeable
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
+    out = sample_node(name=name, size=128, **VIEW)
+    assert set(out) == {"normals", "height", "mask"} and out["mask"].shape[1] == 128
+    assert out["mask"].mean() > 0.3
+    n = out["normals"][out["mask"]]
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
+    assert (n[:, 2] >= 0).all() and not out["normals"][~out["mask"]].any()
+
+
+def test_torus_matches_its_formula():
+    mesh = build_sample("torus")
+    r = render_mesh(mesh.vertices, mesh.faces, size=192)
+    big, small = 30.0, 12.0
+    x, y = pixel_xy(r)
+    rho = np.hypot(x, y)
+    inside = np.abs(rho - big) < small
+    edge = np.abs(np.abs(rho - big) - small) < 1.5 / r.view.scale  # within 1.5 px of the outline
+    assert (r.mask == inside)[~edge].all()
+    m = r.mask & ~edge
+    z = np.sqrt(np.maximum(small ** 2 - (rho - big) ** 2, 0))
+    # Height: the analytic top surface in pixel units, up to the offset putting its minimum at 0.
+    diff = r.height[m] - z[m] * r.view.scale
+    assert np.abs(diff - np.median(diff)).max() < 0.15
+    radial = np.stack([x, y], axis=-1) / np.maximum(rho, 1e-9)[..., None]
+    n = np.concatenate([radial * ((rho - big) / small)[..., None], (z / small)[..., None]], -1)
+    cos = np.sum(n[m] * r.normals[m], axis=1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
+
+
+def test_golf_ball_has_dimples():
+    mesh = build_sample("golf")
+    r = render_mesh(mesh.vertices, mesh.faces, size=256)
+    radius = 21.335
+    x, y = pixel_xy(r)
+    area = r.mask.sum() / r.view.scale ** 2
+    assert math.pi * (radius - 0.5) ** 2 < area < math.pi * radius ** 2
+    # The dimples push the surface in: below the ideal sphere by up to a few tenths of a mm.
+    m = r.mask & (np.hypot(x, y) < 0.7 * radius)
+    z_sphere = np.sqrt(radius ** 2 - x[m] ** 2 - y[m] ** 2)
+    z = r.height[m] / r.view.scale + r.view.z0
+    dent = z_sphere - z
+    assert dent.min() > -0.02 and 0.15 < dent.max() < 0.6
+    assert np.mean(dent > 0.05) > 0.3  # dimples cover much of the ball
+    # ... and tilt the normals away from the sphere's.
+    n_sphere = np.stack([x[m], y[m], z_sphere], axis=1) / radius
+    tilt = np.degrees(np.arccos(np.clip(np.sum(n_sphere * r.normals[m], axis=1), -1, 1)))
+    assert np.percentile(tilt, 90) > 5
+
+
+def test_star_dome_star_stands_on_the_dome():
+    mesh = build_sample("star_dome")
+    r = render_mesh(mesh.vertices, mesh.faces, size=192)
+    x, y = pixel_xy(r)
+    rho = np.hypot(x, y)
+    assert (r.mask == (rho < 40.0))[np.abs(rho - 40.0) > 1.5 / r.view.scale].all()
+    i, j = np.unravel_index(np.argmax(r.height), r.height.shape)
+    assert math.hypot(x[i, j], y[i, j]) < 1.0  # the apex of the star is the highest point
+    dome = np.stack([x, y, np.sqrt(np.maximum(40.0 ** 2 - rho ** 2, 0))], -1) / 40.0
+    off = np.degrees(np.arccos(np.clip(np.sum(dome * r.normals, -1), -1, 1)))[r.mask]
+    assert 0.05 < np.mean(off > 5) < 0.4  # the star's facets, and nothing else
+
+
+def test_write_samples_round_trip(tmp_path):
+    paths = write_samples(tmp_path / "a", names=("torus", "scene"))
+    again = write_samples(tmp_path / "b", names=("torus", "scene"))
+    assert [p.name for p in paths] == ["torus.obj", "scene.obj"]
+    for p, q in zip(paths, again):
+        assert p.read_bytes() == q.read_bytes()  # deterministic files
+        v, f = load_mesh(p)
+        out = sample_node(name=p.stem, size=128, **VIEW)
+        r = render_mesh(v, f, size=128)
+        assert (r.mask == out["mask"]).mean() > 0.999
+        assert np.abs(r.normals - out["normals"]).max() < 1e-3
