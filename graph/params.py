@@ -25,6 +25,7 @@ class Preset:
     description: str
     params: dict  # node type -> {param: value}
     lines: dict  # (type, param) -> line
+    recipes: list  # the recipes (names) the preset is made for; informative
 
 
 def find_preset(name: str, search: list[pathlib.Path], base: pathlib.Path) -> pathlib.Path | None:
@@ -65,10 +66,15 @@ def load_preset(name: str, search: list[pathlib.Path], base: pathlib.Path,
     if not isinstance(doc, dict) or not isinstance(doc.get("params", {}), dict):
         raise PresetError("a preset is a mapping {description: ..., params: {TYPE: {PARAM: "
                           "VALUE}}}", file=pfile, line=1)
+    keys = ("description", "params", "recipes")
     for key in doc:
-        if key not in ("description", "params"):
-            raise PresetError(f"unknown key '{key}'" + did_you_mean(key, ("description", "params")),
+        if key not in keys:
+            raise PresetError(f"unknown key '{key}'" + did_you_mean(key, keys),
                               file=pfile, line=doc.line_of(key), field=str(key))
+    recipes = doc.get("recipes") or []
+    if not isinstance(recipes, list) or not all(isinstance(r, str) for r in recipes):
+        raise PresetError("recipes must be a list of recipe names", file=pfile,
+                          line=doc.line_of("recipes"), field="recipes")
     params, lines = {}, {}
     raw = doc.get("params") or {}
     for ntype, values in raw.items():
@@ -94,7 +100,7 @@ def load_preset(name: str, search: list[pathlib.Path], base: pathlib.Path,
             lines[(ntype, pname)] = pline
         params[ntype] = dict(values)
     return Preset(name=path.stem, path=path, description=str(doc.get("description", "") or ""),
-                  params=params, lines=lines)
+                  params=params, lines=lines, recipes=list(recipes))
 
 
 @dataclass(frozen=True)
