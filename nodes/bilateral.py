@@ -1,0 +1,387 @@
+"""The bilateral filter on normal images and the decomposition into base and detail layers.
+
+The filter is the paper's bilateral filter for normal images (section 4.1, the unnumbered
+equation before equation (nfilter)), exactly as SPEC section 3 fixes it::
+
+    N_S(p) = normalize( sum_q N(q) exp(-|p-q|^2 / 2 sigma_c^2) exp(-|N(p)-N(q)|^2 / 2 sigma_s^2) )
+
+over the foreground pixels q of the square window ``|p-q|_inf <= ceil(3 sigma_c)``, clipped at the
+image border, for foreground p only.
+
+How it is made fast (and why this way)
+--------------------------------------
+For unit vectors ``|N(p)-N(q)|^2 = 2 - 2 N(p).N(q)``, so the range weight is, up to a constant
+that the normalisation removes, ``f(x) = exp(s (x - 1))`` with ``x = N(p).N(q)`` in [-1, 1] and
+``s = 1 / sigma_s^2``. With the paper's sigma_s = 0.9 this kernel is very wide and smooth, so a
+Chebyshev polynomial ``P`` of low degree K matches it to ~1e-4 on the whole interval. Then
+
+    q_j P(p.q) = sum_{b, c} M[j, b, c] B_b(q) C_c(p)
+
+with B the polynomials of degree <= K+1 restricted to the sphere ((K+2)^2 of them, because
+x^2 + y^2 + z^2 = 1 makes higher powers of z redundant) and C those of degree <= K ((K+1)^2).
+The filter becomes (K+2)^2 Gaussian blurs of the images B_b(N) (times the foreground mask), a
+small matrix product and a contraction with C(N(p)) per pixel. The square (L-inf) window makes
+the truncated Gaussian exactly separable, so each blur is one ``cv2.sepFilter2D`` with a
+(2r+1)-tap kernel and zero borders (= the window clipped at the border): the only approximation
+left is P ~ f.
+
+Measured on this machine (1024 x 1024, sigma_c = 15, sigma_s = 0.9): degree 4 (36 blurs) gives
+0.01-0.03 degree maximum deviation from brute force on real normal maps, about 0.5 s against
+5 s for ``cv2.bilateralFilter(d=91)`` (which is not even this filter: it uses an L1 colour
+distance). A bilateral grid over the sphere was the other candidate; with trilinear
+interpolation its error falls only with the square of the cell size (a 5^3 grid already needs
+more blurs than the series and stays near 0.1-0.5 degree), so the series wins on both speed and
+accuracy for wide range kernels. For narrow range kernels (small sigma_s) the needed degree grows
+roughly like e*s/2; past ``MAX_DEGREE`` the filter switches to the direct sum (numba), which is
+exact but costs O(r^2) per pixel.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import cv2
+import numpy as np
+from numpy.polynomial import chebyshev as C
+
+from graph.node import Float, In, Out, Choice, declare
+
+#: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
+MAX_DEGREE = 10
+#: Largest absolute error of the series against exp(s (x - 1)) on [-1, 1]; chosen by measuring
+#: the angular deviation from brute force on the shared normal maps (it keeps that below
+#: ~0.03 degree for sigma_c 1..30 at sigma_s = 0.9, a 3x margin to the 0.1 degree contract).
+SERIES_TOL = 1e-4
+#: Pixels whose guaranteed error bound exceeds this angle (degrees) are recomputed exactly.
+CHECK_DEG = 0.05
+
+_FG_EPS = 1e-3  # vectors shorter than this are background
+
+
+def _foreground(normals: np.ndarray):
+    n = np.asarray(normals, dtype=np.float32)
+    length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
+    fg = length > _FG_EPS
+    unit = np.zeros_like(n)
+    unit[fg] = n[fg] / length[fg, None]
+    return unit, fg
+
+
+def series_degree(sigma_s: float, tol: float | None = None) -> tuple[int, np.ndarray, float]:
+    """Smallest Chebyshev degree K whose interpolant of exp(s (x-1)) on [-1, 1] has max error
+    <= ``tol`` (default ``SERIES_TOL``); returns (K, power-series coefficients a_0..a_K, max
+    error)."""
+    tol = SERIES_TOL if tol is None else tol
+    s = 1.0 / sigma_s ** 2
+    xs = np.linspace(-1.0, 1.0, 2001)
+    target = np.exp(s * (xs - 1.0))
+    for k in range(0, 64):
+        cheb = C.chebinterpolate(lambda x: np.exp(s * (x - 1.0)), k)
+        err = float(np.max(np.abs(C.chebval(xs, cheb) - target)))
+        if err <= tol:
+            return k, C.cheb2poly(cheb), err
+    return 64, C.cheb2poly(cheb), err
+
+
+def _sphere_exponents(degree: int) -> list[tuple[int, int, int]]:
+    """Exponents (a, b, c) of x^a y^b z^c with c <= 1 and a+b+c <= degree: a basis of the
+    polynomials of that degree restricted to the unit sphere ((degree+1)^2 of them)."""
+    out = []
+    for d in range(degree + 1):
+        for c in (0, 1):
+            for a in range(d - c, -1, -1):
+                b = d - c - a
+                if b >= 0:
+                    out.append((a, b, c))
+    return out
+
+
+def _eval_basis(v: np.ndarray, exps, out: np.ndarray | None = None) -> np.ndarray:
+    """Monomials x^a y^b z^c of ``v`` (3 x ...) channel-first: len(exps) x ..."""
+    top = max(max(e) for e in exps)
+    pw = []
+    for i in range(3):
+        p = [None, v[i]]
+        for k in range(2, top + 1):
+            p.append(p[-1] * v[i])
+        pw.append(p)
+    if out is None:
+        out = np.empty((len(exps),) + v.shape[1:], dtype=v.dtype)
+    for n, (a, b, c) in enumerate(exps):
+        terms = [t for t in (pw[0][a] if a else None, pw[1][b] if b else None,
+                             pw[2][c] if c else None) if t is not None]
+        if not terms:
+            out[n] = 1.0
+        elif len(terms) == 1:
+            out[n] = terms[0]
+        else:
+            np.multiply(terms[0], terms[1], out=out[n])
+            if len(terms) == 3:
+                out[n] *= terms[2]
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _series_tensor_cached(coeffs: tuple):
+    m, eb, ec = _series_tensor(np.array(coeffs))
+    m.setflags(write=False)
+    return m, eb, ec
+
+
+def _series_tensor(coeffs: np.ndarray):
+    """M (n_B x 3 n_C) with q_j P(p.q) = sum_{b,c} M[b, j*n_C + c] B_b(q) C_c(p) on the sphere.
+
+    Found by least squares on random unit samples: the identity is exact (the left side lies in
+    the span), so the residual is rounding only; it is checked."""
+    k = len(coeffs) - 1
+    eb, ec = _sphere_exponents(k + 1), _sphere_exponents(k)
+    rng = np.random.default_rng(12345)
+    n = 4 * len(eb) + 64
+    ps = rng.normal(size=(n, 3))
+    ps /= np.linalg.norm(ps, axis=1, keepdims=True)
+    qs = rng.normal(size=(n, 3))
+    qs /= np.linalg.norm(qs, axis=1, keepdims=True)
+    bq, cp = _eval_basis(qs.T, eb).T, _eval_basis(ps.T, ec).T
+    poly = np.polynomial.polynomial.polyval(qs @ ps.T, coeffs)  # n_q x n_p
+    bq_pinv, cp_pinv = np.linalg.pinv(bq), np.linalg.pinv(cp)
+    blocks = []
+    for j in range(3):
+        t = qs[:, j:j + 1] * poly
+        m = bq_pinv @ t @ cp_pinv.T  # n_B x n_C
+        resid = np.max(np.abs(bq @ m @ cp.T - t))
+        if resid > 1e-6 * max(1.0, np.max(np.abs(t))):
+            raise RuntimeError(f"series factorisation failed (residual {resid:g})")
+        blocks.append(m)
+    return np.concatenate(blocks, axis=1), eb, ec
+
+
+def _kernel(sigma_c: float) -> tuple[np.ndarray, int]:
+    r = int(math.ceil(3.0 * sigma_c))
+    i = np.arange(-r, r + 1, dtype=np.float64)
+    g = np.exp(-(i ** 2) / (2.0 * sigma_c ** 2))
+    return (g / g.sum()).astype(np.float32), r
+
+
+def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
+    """The series evaluation; returns (accumulated vectors, flat indices of the pixels whose
+    error bound exceeds ``CHECK_DEG``)."""
+    h, w = fg.shape
+    m, eb, ec = _series_tensor_cached(tuple(float(c) for c in coeffs))
+    mt = np.ascontiguousarray(m.T.astype(np.float32))  # 3 n_C x n_B
+    g, r = _kernel(sigma_c)
+    nb, nc = len(eb), len(ec)
+    acc = np.zeros((3, h * w), np.float32)
+    flagged = []
+    tol = math.radians(CHECK_DEG)
+    chan_first = np.ascontiguousarray(np.moveaxis(unit, -1, 0))  # 3 x H x W, zero background
+    fgf = fg.astype(np.float32)
+    # strips of rows (with a halo of r rows) keep the n_B blurred images within ~256 MB
+    rows = _strip_rows(h, w, nb, r)
+    buf = None
+    for s0 in range(0, h, rows):
+        s1 = min(h, s0 + rows)
+        sel = np.flatnonzero(fg[s0:s1].ravel())
+        if sel.size == 0:
+            if progress is not None:
+                progress.update(1)
+            continue
+        h0, h1 = max(0, s0 - r), min(h, s1 + r)
+        if buf is None or buf.shape[1] != h1 - h0:
+            buf = np.empty((nb, h1 - h0, w), np.float32)
+        basis = _eval_basis(chan_first[:, h0:h1], eb, out=buf)
+        basis[0] = fgf[h0:h1]  # the constant monomial, restricted to the foreground
+        blurred = np.empty((nb, sel.size), np.float32)
+        for b in range(nb):
+            res = cv2.sepFilter2D(basis[b], cv2.CV_32F, g, g, borderType=cv2.BORDER_CONSTANT)
+            blurred[b] = res[s0 - h0:s1 - h0].ravel()[sel]
+        pix_all = sel + s0 * w
+        pvec = chan_first.reshape(3, -1)[:, pix_all]
+        for c0 in range(0, sel.size, 1 << 16):
+            part = slice(c0, c0 + (1 << 16))
+            y = (mt @ blurred[:, part]).reshape(3, nc, -1)
+            cp = _eval_basis(pvec[:, part], ec)
+            vec = np.einsum("jcn,cn->jn", y, cp)
+            acc[:, pix_all[part]] = vec
+            # |error vector| <= err * sum_q G(p-q) fg(q) (channel 0 is the constant 1), so the
+            # angle error is at most asin(that / |vec|): pixels where this may exceed
+            # CHECK_DEG are recomputed exactly (the 1e-6 term covers float32 rounding)
+            length = np.sqrt(np.einsum("jn,jn->n", vec, vec))
+            bound = err * blurred[0, part] + 1e-6 * length
+            bad = ~(bound < tol * length)
+            if bad.any():
+                flagged.append(pix_all[part][bad])
+        if progress is not None:
+            progress.update(1)
+    flagged = np.concatenate(flagged) if flagged else np.zeros(0, np.int64)
+    return np.ascontiguousarray(acc.T.reshape(h, w, 3)), flagged
+
+
+def _strip_rows(h, w, nb, r):
+    return max(1, min(h, int(256e6 // (4 * nb * w)) - 2 * r))
+
+
+def _normalise_result(acc, unit, fg):
+    length = np.sqrt(np.einsum("ijk,ijk->ij", acc, acc))
+    good = fg & (length > 1e-12) & np.isfinite(length)
+    res = np.zeros_like(unit)
+    res[good] = acc[good] / length[good, None]
+    bad = fg & ~good  # weights cancelled exactly (cannot happen for real data): keep the input
+    res[bad] = unit[bad]
+    return res
+
+
+_DIRECT = None
+
+
+def _direct_sums(unit, fg, sigma_c, sigma_s, pixels):
+    """Exact sums of the definition at the given flat pixel indices (numba, in parallel)."""
+    global _DIRECT
+    if _DIRECT is None:
+        from numba import njit, prange
+
+        @njit(parallel=True, cache=True)
+        def run(unit, fg, g, r, inv2s2, pixels, out):
+            h, w = fg.shape
+            for t in prange(pixels.size):
+                i = pixels[t] // w
+                j = pixels[t] % w
+                px, py, pz = unit[i, j, 0], unit[i, j, 1], unit[i, j, 2]
+                ax = 0.0
+                ay = 0.0
+                az = 0.0
+                for di in range(max(0, i - r), min(h, i + r + 1)):
+                    gi = g[di - i + r]
+                    for dj in range(max(0, j - r), min(w, j + r + 1)):
+                        if not fg[di, dj]:
+                            continue
+                        qx, qy, qz = unit[di, dj, 0], unit[di, dj, 1], unit[di, dj, 2]
+                        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+                        wt = gi * g[dj - j + r] * math.exp(-d2 * inv2s2)
+                        ax += wt * qx
+                        ay += wt * qy
+                        az += wt * qz
+                out[t, 0] = ax
+                out[t, 1] = ay
+                out[t, 2] = az
+
+        _DIRECT = run
+    g, r = _kernel(sigma_c)
+    out = np.zeros((pixels.size, 3), np.float64)
+    if pixels.size:
+        _DIRECT(unit.astype(np.float64), fg, g.astype(np.float64), r,
+                1.0 / (2.0 * sigma_s ** 2), pixels.astype(np.int64), out)
+    return out
+
+
+def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float = 0.9,
+                     method: str = "auto", progress=None) -> np.ndarray:
+    """Bilateral filter of a normal image, N_Sigma in section 4.1 of the paper (the equation
+    before equation (nfilter)), as SPEC section 3 defines it.
+
+    Parameters
+    ----------
+    normals : (H, W, 3) array
+        Unit normals, background = zero vector (renormalised internally).
+    sigma_c : float
+        Spatial (closeness) sigma in pixels; window ``|p-q|_inf <= ceil(3 sigma_c)``.
+    sigma_s : float
+        Range (similarity) sigma on the Euclidean distance between unit normals.
+    method : {"auto", "series", "direct"}
+        ``series``: the polynomial expansion into separable blurs (module docstring);
+        ``direct``: the exact sum (slow for large sigma_c); ``auto``: series unless
+        sigma_s is so small that the series would need more than ``MAX_DEGREE``.
+    progress : object with ``update(n)``, optional
+
+    Returns
+    -------
+    (H, W, 3) float32
+        Filtered unit normals; background stays zero.
+    """
+    if sigma_c <= 0 or sigma_s <= 0:
+        raise ValueError("sigma_c and sigma_s must be positive")
+    unit, fg = _foreground(normals)
+    if method not in ("auto", "series", "direct"):
+        raise ValueError(f"unknown method {method!r}")
+    if not fg.any():
+        return unit
+    # everything outside the foreground's bounding box (grown by the window radius) is
+    # background and contributes nothing: filter that crop only
+    r = int(math.ceil(3.0 * sigma_c))
+    rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+    y0, y1 = max(0, rows[0] - r), min(fg.shape[0], rows[-1] + r + 1)
+    x0, x1 = max(0, cols[0] - r), min(fg.shape[1], cols[-1] + r + 1)
+    if (y0, x0, y1, x1) != (0, 0) + fg.shape:
+        out = np.zeros_like(unit)
+        out[y0:y1, x0:x1] = _filter(np.ascontiguousarray(unit[y0:y1, x0:x1]),
+                                    np.ascontiguousarray(fg[y0:y1, x0:x1]),
+                                    sigma_c, sigma_s, method, progress)
+        return out
+    return _filter(unit, fg, sigma_c, sigma_s, method, progress)
+
+
+def _filter(unit, fg, sigma_c, sigma_s, method, progress):
+    k, coeffs, err = series_degree(sigma_s)
+    if method == "direct" or (method == "auto" and k > MAX_DEGREE):
+        pixels = np.flatnonzero(fg.ravel())
+        acc = np.zeros_like(unit)
+        acc.reshape(-1, 3)[pixels] = _direct_sums(unit, fg, sigma_c, sigma_s, pixels)
+        return _normalise_result(acc, unit, fg)
+    acc, flagged = _series_filter(unit, fg, sigma_c, coeffs, err, progress)
+    if flagged.size:
+        acc.reshape(-1, 3)[flagged] = _direct_sums(unit, fg, sigma_c, sigma_s, flagged)
+    return _normalise_result(acc, unit, fg)
+
+
+def bilateral_split(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float = 0.9,
+                    pre_sigma_c: float = 0.0, pre_sigma_s: float = 0.9, method: str = "auto",
+                    progress=None):
+    """Decomposition filter D = N (-) N_Sigma, equation (nfilter) of the paper.
+
+    With ``pre_sigma_c > 0`` the input is first denoised, N = N_{sigma_c', sigma_s'}, as the
+    paper suggests after equation (ominus). Returns ``(base, detail)``.
+    """
+    from .normal_ops import ominus
+
+    src = np.asarray(normals, dtype=np.float32)
+    if pre_sigma_c > 0:
+        src = bilateral_filter(src, pre_sigma_c, pre_sigma_s, method, progress)
+    base = bilateral_filter(src, sigma_c, sigma_s, method, progress)
+    return base, ominus(src, base)
+
+
+@declare("bilateral_split", version="1",
+         inputs=[In("normals", "normals")],
+         outputs=[Out("base", "normals", "bilateral-filtered normals (large-scale shape)"),
+                  Out("detail", "normals", "normals (-) base (small-scale detail)")],
+         params=[Float("sigma_c", 3.0, "spatial sigma in pixels (window ceil(3 sigma_c))",
+                       gt=0, le=500),
+                 Float("sigma_s", 0.9, "range sigma on the distance between unit normals",
+                       gt=0),
+                 Float("pre_sigma_c", 0.0, "denoise the input first with this spatial sigma "
+                       "(0 = off)", ge=0, le=500),
+                 Float("pre_sigma_s", 0.9, "range sigma of the denoising pass", gt=0),
+                 Choice("method", "auto", ["auto", "series", "direct"],
+                        "series: fast polynomial expansion (within 0.1 deg); direct: exact sum")])
+def bilateral_split_node(normals, sigma_c, sigma_s, pre_sigma_c, pre_sigma_s, method, ctx=None):
+    """Split normals into a base layer (bilateral filter) and a detail layer (normals (-) base).
+    """
+    passes = 2 if pre_sigma_c > 0 else 1
+    h, w = normals.shape[:2]
+    bar = ctx.progress(passes * _strip_count(h, w, sigma_s, sigma_c), "bilateral filter") \
+        if ctx is not None else None
+    try:
+        base, detail = bilateral_split(normals, sigma_c, sigma_s, pre_sigma_c, pre_sigma_s,
+                                       method, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    return {"base": base, "detail": detail}
+
+
+def _strip_count(h, w, sigma_s, sigma_c):
+    k, _, _ = series_degree(sigma_s)
+    nb = (k + 2) ** 2
+    r = int(math.ceil(3.0 * sigma_c))
+    rows = _strip_rows(h, w, nb, r)
+    return (h + rows - 1) // rows

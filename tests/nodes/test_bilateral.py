@@ -1,0 +1,191 @@
+"""The bilateral filter on normals against a brute-force evaluation of SPEC section 3's
+definition (written here, independently of nodes/bilateral.py), on crops of real normal maps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from nodes.bilateral import bilateral_filter, bilateral_split, bilateral_split_node
+from nodes.normal_ops import oplus
+
+
+def load_normals(folder):
+    rgb = np.asarray(Image.open(folder / "normal_map.png").convert("RGB"), dtype=np.float64)
+    n = 2.0 * rgb / 255.0 - 1.0
+    mask = np.asarray(Image.open(folder / "mask.png").convert("L")) > 127
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-9)
+    n[~mask] = 0.0
+    return n.astype(np.float32), mask
+
+
+def brute_force(normals, sigma_c, sigma_s):
+    """N_S(p) = normalize(sum over foreground q in the clipped window |p-q|_inf <= ceil(3 sc) of
+    N(q) exp(-|p-q|^2 / 2 sc^2) exp(-|N(p)-N(q)|^2 / 2 ss^2)), foreground p only."""
+    n = normals.astype(np.float64)
+    h, w, _ = n.shape
+    fg = np.linalg.norm(n, axis=2) > 0.5
+    r = math.ceil(3 * sigma_c)
+    acc = np.zeros_like(n)
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            # q = p + (dy, dx); p ranges over the pixels where q is inside the image
+            py0, py1 = max(0, -dy), min(h, h - dy)
+            px0, px1 = max(0, -dx), min(w, w - dx)
+            if py1 <= py0 or px1 <= px0:
+                continue
+            p = n[py0:py1, px0:px1]
+            q = n[py0 + dy:py1 + dy, px0 + dx:px1 + dx]
+            qfg = fg[py0 + dy:py1 + dy, px0 + dx:px1 + dx]
+            d2 = np.sum((p - q) ** 2, axis=2)
+            wgt = math.exp(-(dx * dx + dy * dy) / (2 * sigma_c ** 2)) * \
+                np.exp(-d2 / (2 * sigma_s ** 2)) * qfg
+            acc[py0:py1, px0:px1] += q * wgt[..., None]
+    out = acc / np.maximum(np.linalg.norm(acc, axis=2, keepdims=True), 1e-300)
+    out[~fg] = 0.0
+    return out
+
+
+def angle_deg(a, b):
+    a = a.astype(np.float64)
+    b = b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, -1)))
+
+
+@pytest.fixture(scope="module")
+def owl(shared_data):
+    return load_normals(shared_data / "normals" / "Fig5_owl")
+
+
+@pytest.fixture(scope="module")
+def cat(shared_data):
+    return load_normals(shared_data / "normals" / "diligent_cat")
+
+
+def silhouette_crop(normals, mask, size, frac=0.5):
+    """A size x size crop centred on a silhouette pixel (both object and background inside)."""
+    edge = mask & ~np.roll(mask, 1, axis=1)
+    ys, xs = np.nonzero(edge)
+    k = int(len(ys) * frac)
+    y = int(np.clip(ys[k] - size // 2, 0, mask.shape[0] - size))
+    x = int(np.clip(xs[k] - size // 2, 0, mask.shape[1] - size))
+    crop = normals[y:y + size, x:x + size]
+    m = mask[y:y + size, x:x + size]
+    assert m.any() and not m.all(), "crop must contain silhouette"
+    return np.ascontiguousarray(crop)
+
+
+@pytest.mark.parametrize("sigma_c,size", [(3, 40), (15, 56)])
+@pytest.mark.parametrize("which", ["owl", "cat"])
+def test_matches_brute_force_on_real_crops(which, sigma_c, size, request):
+    normals, mask = request.getfixturevalue(which)
+    for frac in (0.2, 0.7):
+        crop = silhouette_crop(normals, mask, size, frac)
+        ref = brute_force(crop, sigma_c, 0.9)
+        got = bilateral_filter(crop, sigma_c, 0.9)
+        fg = np.linalg.norm(crop, axis=2) > 0.5
+        assert np.isfinite(got).all()
+        assert np.all(got[~fg] == 0)
+        err = angle_deg(got, ref)[fg]
+        assert err.max() < 0.1, f"max deviation {err.max():.4f} deg"
+        # border pixels of the crop (= image border for the filter) are among those checked
+        assert fg[0].any() or fg[-1].any() or fg[:, 0].any() or fg[:, -1].any()
+        # the filter does something: it differs from the input
+        assert angle_deg(got, crop)[fg].max() > 1.0
+
+
+def test_image_corner_and_extreme_sigmas(owl):
+    normals, mask = owl
+    # a crop whose top-left corner touches the real image's own silhouette region
+    ys, xs = np.nonzero(mask)
+    crop = np.ascontiguousarray(normals[ys.min():ys.min() + 32, xs.min() - 4:xs.min() + 28])
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    for sc in (1.0, 30.0):
+        ref = brute_force(crop, sc, 0.9)
+        got = bilateral_filter(crop, sc, 0.9)
+        assert angle_deg(got, ref)[fg].max() < 0.1
+
+
+def test_exact_paths(owl):
+    normals, mask = owl
+    crop = silhouette_crop(normals, mask, 32)
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    ref = brute_force(crop, 2.0, 0.9)
+    direct = bilateral_filter(crop, 2.0, 0.9, method="direct")
+    assert angle_deg(direct, ref)[fg].max() < 1e-3
+    # a narrow range kernel (the series would need too high a degree): exact sum
+    ref = brute_force(crop, 2.0, 0.25)
+    got = bilateral_filter(crop, 2.0, 0.25)
+    assert angle_deg(got, ref)[fg].max() < 1e-3
+    # a moderately narrow one still goes through the series
+    ref = brute_force(crop, 2.0, 0.6)
+    got = bilateral_filter(crop, 2.0, 0.6, method="series")
+    assert angle_deg(got, ref)[fg].max() < 0.1
+
+
+def test_outlier_pixel_antiparallel_to_its_neighbours():
+    # a pixel facing away from every neighbour: the weighted sum nearly cancels, the case where
+    # a truncated series alone is worst; the result must still match the definition
+    n = np.zeros((21, 21, 3), np.float32)
+    n[..., 2] = 1.0
+    n[10, 10] = (-0.6, -0.5, -0.62)
+    n[10, 10] /= np.linalg.norm(n[10, 10])
+    n[:3] = 0.0
+    fg = np.linalg.norm(n, axis=2) > 0.5
+    for sc in (1.0, 3.0):
+        ref = brute_force(n, sc, 0.9)
+        got = bilateral_filter(n, sc, 0.9)
+        assert np.isfinite(got).all()
+        assert angle_deg(got, ref)[fg].max() < 0.1
+
+
+def test_background_and_empty():
+    empty = np.zeros((8, 9, 3), np.float32)
+    assert np.all(bilateral_filter(empty, 3.0) == 0)
+    one = empty.copy()
+    one[4, 4] = (0, 0, -1)  # a lone pixel with nz <= 0 stays itself
+    out = bilateral_filter(one, 3.0)
+    assert np.allclose(out[4, 4], (0, 0, -1), atol=1e-6)
+    assert np.count_nonzero(np.linalg.norm(out, axis=2)) == 1
+
+
+def test_split_detail_composes_back(cat):
+    normals, mask = cat
+    crop = silhouette_crop(normals, mask, 48)
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    base, detail = bilateral_split(crop, 3.0, 0.9)
+    assert angle_deg(oplus(detail, base), crop)[fg].max() < 1e-3
+    # the detail of a filtered image is near z0 in flat regions and zero on the background
+    assert np.all(detail[~fg] == 0) and np.all(base[~fg] == 0)
+
+
+def test_pre_filter_is_applied_first(cat):
+    normals, mask = cat
+    crop = silhouette_crop(normals, mask, 40)
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    out = bilateral_split_node(crop, sigma_c=4.0, sigma_s=0.9, pre_sigma_c=1.0, pre_sigma_s=0.9,
+                               method="auto")
+    pre = brute_force(crop, 1.0, 0.9).astype(np.float32)
+    base = brute_force(pre, 4.0, 0.9)
+    assert angle_deg(out["base"], base)[fg].max() < 0.1
+    # detail is relative to the denoised input: detail (+) base = denoised
+    assert angle_deg(oplus(out["detail"], out["base"]), pre)[fg].max() < 0.1
+
+
+def test_error_bound_fallback_with_a_short_series(owl, monkeypatch):
+    # with a degree-4 series alone the owl's back-facing outlier at row 81, column 404 is
+    # ~1.2 degrees off at sigma_c 3; the per-pixel error bound must catch it and recompute it
+    import nodes.bilateral as bl
+
+    monkeypatch.setattr(bl, "SERIES_TOL", 1e-3)
+    assert bl.series_degree(0.9)[0] == 4
+    normals, _ = owl
+    crop = np.ascontiguousarray(normals[61:101, 384:424])
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    assert crop[20, 20, 2] < 0  # the outlier
+    ref = brute_force(crop, 3.0, 0.9)
+    got = bl.bilateral_filter(crop, 3.0, 0.9)
+    assert angle_deg(got, ref)[fg].max() < 0.1

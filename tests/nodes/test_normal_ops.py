@@ -1,0 +1,315 @@
+"""Operators, detail tuning, transfer, selection, regional edits and normals from heights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graph.errors import InputDataError
+from nodes import normal_ops as ops
+from nodes.normal_ops import (edit_region, height_to_normals, ominus, oplus, select,
+                              transfer_patch, tune_detail)
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def random_units(rng, n, min_z=-1.0):
+    v = unit(rng.normal(size=(n, 3)))
+    while True:
+        bad = v[:, 2] < min_z
+        if not bad.any():
+            return v
+        v[bad] = unit(rng.normal(size=(bad.sum(), 3)))
+
+
+def rnm(d, b):
+    """Reoriented normal mapping (Barre-Brisebois and Hill): the closed form of d (+) b."""
+    t = b + Z
+    u = d * np.array([-1.0, -1.0, 1.0])
+    r = t * (np.sum(t * u, axis=-1) / t[:, 2])[:, None] - u
+    return unit(r)
+
+
+def angle(a, b):
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+# ------------------------------------------------------------------------------ operators
+
+def test_oplus_matches_reoriented_normal_mapping():
+    rng = np.random.default_rng(1)
+    b = random_units(rng, 5000, min_z=-0.95)
+    d = random_units(rng, 5000)  # any direction, nz <= 0 included
+    got = oplus(d.astype(np.float32), b.astype(np.float32))
+    assert got.dtype == np.float32
+    assert angle(got, rnm(d, b)).max() < 1e-5
+
+
+def test_ominus_is_the_inverse():
+    rng = np.random.default_rng(2)
+    b = random_units(rng, 5000)
+    a = random_units(rng, 5000)
+    # near-antiparallel and exactly antiparallel bases too
+    b[:3] = [(0, 0, -1), unit((1e-5, 0, -1)), unit((0, -3e-4, -1))]
+    back = oplus(ominus(a, b), b)
+    assert angle(back, a).max() < 1e-5
+    again = ominus(oplus(a, b), b)
+    assert angle(again, a).max() < 1e-5
+    # a (-) a = z0 and z0 (+) b = b
+    assert angle(ominus(b, b), np.broadcast_to(Z, b.shape)).max() < 1e-5
+    assert angle(oplus(np.broadcast_to(Z, b.shape), b), b).max() < 1e-5
+
+
+def test_ominus_closed_form_is_rnm_inverse():
+    # a (-) b is the detail d with rnm(d, b) = a
+    rng = np.random.default_rng(3)
+    b = random_units(rng, 2000, min_z=-0.9)
+    a = random_units(rng, 2000)
+    d = ominus(a, b).astype(np.float64)
+    assert angle(rnm(d, b), a).max() < 1e-5
+
+
+def test_rotation_axis_is_b_cross_z():
+    # a vector along the axis b x z0 is unchanged; b itself goes to z0
+    b = unit(np.array([[0.3, -0.4, 0.5]]))
+    axis = unit(np.cross(b, Z))
+    assert angle(ominus(axis, b), axis).max() < 1e-6
+    assert angle(ominus(b, b), Z[None]).max() < 1e-6
+
+
+def test_zero_operands_and_extremes():
+    rng = np.random.default_rng(4)
+    a = random_units(rng, 10)
+    zero = np.zeros_like(a)
+    for f in (ominus, oplus):
+        assert np.all(f(a, zero) == 0) and np.all(f(zero, a) == 0)
+    # b antiparallel to z0: the rotation by pi about x, no NaN
+    minus_z = np.broadcast_to(-Z, a.shape)
+    out = ominus(a, minus_z)
+    assert np.allclose(out, a * [1, -1, -1], atol=1e-6)
+    assert np.allclose(oplus(out, minus_z), a, atol=1e-6)
+    # grazing and back-facing normals, tiny and huge lengths, whole images
+    img = np.zeros((4, 5, 3), np.float32)
+    img[0, :] = (1, 0, 0)
+    img[1, :] = (0, -1, 0)
+    img[2, :] = (0.2, 0.3, -0.9)
+    img[3, :] = (1e30, 0, 1e30)
+    img[3, 0] = (1e-9, 0, 0)  # shorter than the background threshold: background
+    for f in (ominus, oplus):
+        for x, y in ((img, img[::-1]), (img[::-1], img)):
+            r = f(x, y)
+            assert np.isfinite(r).all()
+            length = np.linalg.norm(r, axis=-1)
+            fg = (np.linalg.norm(x.astype(np.float64), axis=-1) > 1e-3) & \
+                (np.linalg.norm(y.astype(np.float64), axis=-1) > 1e-3)
+            assert np.allclose(length[fg], 1, atol=1e-5) and np.all(length[~fg] == 0)
+
+
+# ------------------------------------------------------------------------------ tune_detail
+
+def detail_image(theta, phi):
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                     np.cos(theta)], axis=-1).astype(np.float32)
+
+
+@pytest.mark.parametrize("beta,gamma", [(1.0, 0.5), (0.5, 2.0), (1.5, 1.0), (1.0, 1.0)])
+def test_tune_detail_theta_mapping_and_azimuth(beta, gamma):
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(0, 0.8, (20, 30))
+    theta[0, 0] = 0.9  # theta_m
+    phi = rng.uniform(-np.pi, np.pi, (20, 30))
+    d = detail_image(theta, phi)
+    d[5:8, 5:8] = 0  # background
+    fg = np.linalg.norm(d, axis=-1) > 0
+    out = tune_detail(d, beta, gamma).astype(np.float64)
+    tm = 0.9
+    want = beta * tm * (theta / tm) ** gamma
+    got_theta = np.arctan2(np.hypot(out[..., 0], out[..., 1]), out[..., 2])
+    assert np.abs(got_theta - want)[fg].max() < 1e-5
+    got_phi = np.arctan2(out[..., 1], out[..., 0])
+    dphi = np.angle(np.exp(1j * (got_phi - phi)))
+    assert np.abs(dphi)[fg & (theta > 1e-3)].max() < 1e-4
+    assert np.all(out[~fg] == 0)
+
+
+def test_tune_detail_explicit_theta_max_and_clamp():
+    theta = np.array([[0.1, 0.4, 1.2, 0.0]])
+    phi = np.array([[0.3, -2.0, 1.0, 0.0]])
+    d = detail_image(theta, phi)
+    out = tune_detail(d, beta=1.0, gamma=2.0, theta_max=0.4).astype(np.float64)
+    got = np.arctan2(np.hypot(out[..., 0], out[..., 1]), out[..., 2])
+    assert np.allclose(got, np.minimum(0.4 * (theta / 0.4) ** 2, np.pi), atol=1e-5)
+    # theta' clamped to pi: a big gain turns the normal to -z0, no NaN
+    out = tune_detail(d, beta=10.0, gamma=1.0)
+    assert np.isfinite(out).all()
+    assert np.allclose(out[0, 2], (0, 0, -1), atol=1e-5)
+    # flat detail (theta_m = 0) is returned unchanged
+    flat = detail_image(np.zeros((3, 3)), np.zeros((3, 3)))
+    assert np.allclose(tune_detail(flat, 2.0, 0.5), flat)
+
+
+# ------------------------------------------------------------------------------ transfer
+
+def dome(h, w, cx, cy, r):
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    x, y = (xx - cx) / r, -(yy - cy) / r
+    rho2 = x * x + y * y
+    n = np.stack([x, y, np.sqrt(np.clip(1 - rho2, 0, 1))], -1)
+    n[rho2 >= 1] = 0
+    return n.astype(np.float32)
+
+
+def bumpy_detail(h, w, seed=6):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(0, 0.3, (h, w, 3))
+    v[..., 2] = 1
+    return unit(v).astype(np.float32)
+
+
+def test_transfer_inside_and_outside_the_target():
+    base = dome(60, 80, 40, 30, 28)
+    detail = bumpy_detail(60, 80)
+    out = transfer_patch(base, detail, None, source=[5, 10, 20, 15], target=[30, 20])
+    inside = np.zeros((60, 80), bool)
+    inside[20:35, 30:50] = True
+    want = oplus(detail[10:25, 5:25], base[20:35, 30:50])
+    assert angle(out[inside].reshape(15, 20, 3), want).max() < 1e-6
+    assert np.array_equal(out[~inside], base[~inside])
+    # where the base is background, the transferred patch stays background
+    assert np.all(out[np.linalg.norm(base, axis=-1) == 0] == 0)
+
+
+def test_transfer_with_patch_mask_and_overlay():
+    base = dome(40, 40, 20, 20, 19)
+    detail = bumpy_detail(40, 40)
+    pm = np.zeros((40, 40), bool)
+    pm[0:10, 0:5] = True  # only the left half of the 10 x 10 source patch
+    out = transfer_patch(base, detail, pm, source=[0, 0, 10, 10], target=[15, 15])
+    assert angle(out[15:25, 15:20], oplus(detail[0:10, 0:5], base[15:25, 15:20])).max() < 1e-6
+    assert np.array_equal(out[15:25, 20:25], base[15:25, 20:25])
+    ov = transfer_patch(base, detail, None, source=[0, 0, 10, 10], target=[15, 15],
+                        mode="overlay")
+    assert np.allclose(ov[15:25, 15:25], detail[0:10, 0:10], atol=1e-6)
+    outside = np.ones((40, 40), bool)
+    outside[15:25, 15:25] = False
+    assert np.array_equal(ov[outside], base[outside])
+    # the two modes differ: overlay ignores the base's orientation
+    assert angle(ov[15:25, 15:25], out[15:25, 15:25]).max() > 0.05
+
+
+def test_transfer_clipping_and_errors():
+    base = dome(30, 30, 15, 15, 14)
+    detail = bumpy_detail(30, 30)
+    out = transfer_patch(base, detail, None, source=[0, 0, 10, 10], target=[25, -5])
+    assert angle(out[0:5, 25:30], oplus(detail[5:10, 0:5], base[0:5, 25:30])).max() < 1e-6
+    with pytest.raises(InputDataError):
+        transfer_patch(base, detail, None, source=[25, 25, 10, 10])
+    with pytest.raises(InputDataError):
+        transfer_patch(base, detail, None, source=[0, 0, 5, 5], target=[40, 0])
+
+
+# ------------------------------------------------------------------------------ select
+
+def test_select_hard_and_feathered():
+    a = np.broadcast_to(unit([0.5, 0.0, 1.0]), (40, 60, 3)).astype(np.float32).copy()
+    b = np.broadcast_to(unit([-0.5, 0.2, 1.0]), (40, 60, 3)).astype(np.float32).copy()
+    b[:, 55:] = 0  # background in b, on the right
+    mask = np.zeros((40, 60), bool)
+    mask[:, :30] = True
+    hard = select(a, b, mask)
+    assert np.array_equal(hard[mask], a[mask])
+    assert np.array_equal(hard[~mask], b[~mask])
+    soft = select(a, b, mask, feather=3.0)
+    assert np.allclose(soft[:, :18], a[:, :18], atol=1e-6)  # > 4 sigma inside
+    assert np.allclose(soft[:, 42:], b[:, 42:], atol=1e-6)
+    ab = angle(a[0, 0], b[0, 0])
+    ta, tb = angle(soft[0], a[0]), angle(soft[0], b[0])
+    mid = slice(27, 33)
+    assert np.all(ta[mid] > 1e-3) and np.all(tb[mid] > 1e-3)
+    assert np.all(ta[mid] + tb[mid] < ab + 1e-6)  # between a and b
+    assert np.all(np.diff(ta[20:40]) >= -1e-7)  # moves monotonically from a toward b
+    assert np.all(soft[:, 55:] == 0)
+
+
+# ------------------------------------------------------------------------------ edit_region
+
+def test_edit_region_flatten_and_smooth():
+    n = dome(50, 50, 25, 25, 24)
+    mask = np.zeros((50, 50), bool)
+    mask[10:40, 10:25] = True
+    flat = edit_region(n, mask, op="flatten", strength=1.0, blend=0.0)
+    fg = np.linalg.norm(n, axis=-1) > 0
+    assert np.allclose(flat[mask & fg], (0, 0, 1), atol=1e-6)
+    assert np.array_equal(flat[~mask], n[~mask])
+    half = edit_region(n, mask, op="flatten", strength=0.5, blend=0.0)
+    th = np.arccos(np.clip(n[..., 2], -1, 1))
+    assert np.allclose(np.arccos(np.clip(half[..., 2], -1, 1))[mask & fg],
+                       0.5 * th[mask & fg], atol=1e-3)
+    bumpy = oplus(bumpy_detail(50, 50), n)
+    sm = edit_region(bumpy, mask, op="smooth", sigma=3.0, blend=2.0)
+    far = np.ones((50, 50), bool)
+    far[2:48, 2:33] = False
+    assert np.array_equal(sm[far], bumpy[far])  # far from the region: untouched
+    core = np.zeros((50, 50), bool)
+    core[16:34, 16:20] = True
+    # inside: smoother (closer to the underlying dome) than the input
+    assert angle(sm[core], n[core]).mean() < 0.5 * angle(bumpy[core], n[core]).mean()
+    # region rectangle, no mask
+    rect = edit_region(n, None, op="flatten", region=[10, 10, 15, 30], blend=0.0)
+    assert np.array_equal(rect, flat)
+    with pytest.raises(InputDataError):
+        edit_region(n, np.zeros((50, 50), bool))
+    inv = ops.edit_region_node(n, mask, op="flatten", sigma=8.0, strength=1.0, blend=0.0,
+                               sigma_s=0.9, region=None, invert=True)
+    assert np.array_equal(inv[mask], n[mask])
+
+
+# ------------------------------------------------------------------------------ heights
+
+def test_height_to_normals_analytic_quadratic():
+    h, w = 40, 50
+    rows, cols = np.mgrid[0:h, 0:w].astype(np.float64)
+    x, y = cols, -rows  # y up, toward row 0
+    z = 0.02 * x * x - 0.01 * x * y + 0.03 * y * y + 0.5 * x - 0.25 * y
+    n = height_to_normals(z.astype(np.float32))
+    # central differences are exact for a quadratic
+    gx = 0.04 * x - 0.01 * y + 0.5
+    gy = -0.01 * x + 0.06 * y - 0.25
+    want = unit(np.stack([-gx, -gy, np.ones_like(z)], -1))
+    inner = np.s_[1:-1, 1:-1]
+    assert angle(n[inner], want[inner]).max() < 1e-4
+    # border: one-sided differences, still finite unit vectors
+    assert np.allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-5)
+
+
+def test_height_to_normals_mask_and_plane():
+    rows, cols = np.mgrid[0:20, 0:20].astype(np.float64)
+    z = 2.0 * cols + 3.0 * (-rows)  # dz/dx = 2, dz/dy = 3
+    mask = np.zeros((20, 20), bool)
+    mask[5:15, 5:15] = True
+    z[~mask] = 1e6  # garbage outside must not leak in
+    n = height_to_normals(z.astype(np.float32), mask)
+    want = unit([-2.0, -3.0, 1.0])
+    assert angle(n[mask], np.broadcast_to(want, (mask.sum(), 3))).max() < 1e-5
+    assert np.all(n[~mask] == 0)
+    z2 = z.copy()
+    z2[7, 7] = np.nan
+    n2 = height_to_normals(z2.astype(np.float32), mask)
+    assert np.isfinite(n2).all() and np.all(n2[7, 7] == 0)
+
+
+def test_nodes_are_declared():
+    for f, name in ((ops.subtract_node, "subtract"), (ops.compose_node, "compose"),
+                    (ops.tune_detail_node, "tune_detail"),
+                    (ops.transfer_patch_node, "transfer_patch"),
+                    (ops.edit_region_node, "edit_region"), (ops.select_node, "select"),
+                    (ops.height_to_normals_node, "height_to_normals")):
+        assert f.spec.type == name and f.spec.version == "1"
+    assert ops.edit_region_node.spec.input("mask").optional
