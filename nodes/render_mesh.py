@@ -414,7 +414,8 @@ def _shade(fid, zbuf, zmin, u, v, faces, fnormal, corner, smooth):
 
 def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.0,
                 pitch: float = 0.0, roll: float = 0.0, margin: float = 0.05,
-                smooth: bool = True, crease: float = 45.0) -> Rendering:
+                smooth: bool = True, crease: float = 45.0,
+                max_pixels: int | None = None) -> Rendering:
     """Render a mesh orthographically along -z: normal image N, height field and mask.
 
     This samples the paper's input, "a normal image sampled from a 3D model" (section 3,
@@ -438,6 +439,8 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
         Interpolated vertex normals (True) or flat face normals (False).
     crease : float
         Degrees; with ``smooth``, neighbouring faces bent by more than this are not averaged.
+    max_pixels : int, optional
+        Refuse pictures larger than this (InputDataError) instead of exhausting memory.
 
     Returns
     -------
@@ -475,6 +478,9 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
     pad = float(margin) * max(w, h)
     scale = size / (w + 2 * pad)
     rows = max(1, int(round((h + 2 * pad) * scale)))
+    if max_pixels is not None and rows * size > max_pixels:
+        raise InputDataError(f"a {size} px wide view of this model is {size} x {rows} pixels, "
+                             f"more than the limit of {max_pixels}", field="size")
     x0 = lo[0] - pad
     y_top = 0.5 * (lo[1] + hi[1]) + rows / (2 * scale)
 
@@ -522,9 +528,10 @@ def outputs_of(r: Rendering) -> dict:
                   Out("height", "height", "visible depth in pixel units, lowest point 0"),
                   Out("mask", "mask", "true where the model covers the pixel centre")],
          params=[Path("path", "OBJ, STL, PLY, OFF or GLB file", required=True)] + VIEW_PARAMS)
-def render_mesh_node(path, size, up, yaw, pitch, roll, margin, smooth, crease):
+def render_mesh_node(path, size, up, yaw, pitch, roll, margin, smooth, crease, ctx=None):
     """Orthographic view along -z of a 3D model: normal image, height field (pixel units) and
     mask."""
     vertices, faces = load_mesh(path)
     return outputs_of(render_mesh(vertices, faces, size=size, up=up, yaw=yaw, pitch=pitch,
-                                  roll=roll, margin=margin, smooth=smooth, crease=crease))
+                                  roll=roll, margin=margin, smooth=smooth, crease=crease,
+                                  max_pixels=ctx.max_pixels if ctx is not None else None))

@@ -176,10 +176,11 @@ def write_samples(folder, names=SAMPLES) -> list[pathlib.Path]:
                   Out("height", "height", "visible depth in pixel units, lowest point 0"),
                   Out("mask", "mask", "true where the scene covers the pixel centre")],
          params=[Choice("name", "golf", SAMPLES, "which built-in scene")] + VIEW_PARAMS)
-def sample_node(name, size, up, yaw, pitch, roll, margin, smooth, crease):
+def sample_node(name, size, up, yaw, pitch, roll, margin, smooth, crease, ctx=None):
     """A built-in procedural 3D scene (golf, torus, star_dome, scene) rendered like
     render_mesh."""
     mesh = build_sample(name)
     return outputs_of(render_mesh(mesh.vertices, mesh.faces, size=size, up=up, yaw=yaw,
                                   pitch=pitch, roll=roll, margin=margin, smooth=smooth,
-                                  crease=crease))
+                                  crease=crease,
+                                  max_pixels=ctx.max_pixels if ctx is not None else None))

@@ -370,3 +370,10 @@ def test_edge_on_model_is_refused():
     v = np.array([[0, 0, 0], [0, 1, 0], [0, 0, 1.0]])
     with pytest.raises(InputDataError):
         render_mesh(v, np.array([[0, 1, 2]]), size=32)
+
+
+def test_picture_size_limit_is_a_user_error(meshes):
+    v, f = meshes("teapot")
+    with pytest.raises(InputDataError, match="limit"):
+        render_mesh(v, f, size=1000, max_pixels=100_000)
+    assert render_mesh(v, f, size=3).mask.shape[1] == 3
