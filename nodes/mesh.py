@@ -22,10 +22,13 @@ The height field z (pixel units) becomes the top of a solid standing on a base p
 - The bottom is the plane Z = 0; all triangles are counter-clockwise seen from outside.
 
 The topology is built directly with numpy and is closed (every edge shared by exactly two
-triangles with opposite directions) by construction. Simplification (``simplify_mm > 0``) uses
-manifold3d's edge-collapse simplification and then MEASURES the vertical error of the new top
-surface at every pixel centre against the unsimplified one, tightening manifold3d's tolerance
-until the measured error is within ``simplify_mm``.
+triangles with opposite directions) by construction. Simplification (``simplify_mm > 0``) is an
+adaptive height-field triangulation (a right-triangulated irregular network, see
+:func:`rtin_triangles`) whose vertical error is measured exactly at every sample, so the bound
+holds by construction; the silhouette cut and its neighbour cells stay at full resolution. It
+was measured against manifold3d's edge-collapse simplification (:func:`simplify_solid`, kept for
+that comparison, see bench/bench_mesh.py): manifold3d bounds the 3D surface movement, not the
+vertical error, which it exceeded about twofold, and it is slower.
 """
 
 from __future__ import annotations
@@ -128,8 +131,9 @@ def _border_pairs(hp: int, wp: int):
 
 
 def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: float = 100.0,
-                depth_mm: float = 5.0, base_mm: float = 2.0, crop: str = "plate") -> Mesh:
-    """Closed solid of a height field on a base plate (no simplification).
+                depth_mm: float = 5.0, base_mm: float = 2.0, crop: str = "plate",
+                adaptive_mm: float = 0.0) -> Mesh:
+    """Closed solid of a height field on a base plate.
 
     Parameters
     ----------
@@ -142,6 +146,10 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     width_mm, depth_mm, base_mm : float
         X extent, relief depth above the plate and plate thickness (> 0).
     crop : {"plate", "mask"}
+    adaptive_mm : float
+        0: one vertex per sample, two triangles per grid cell. > 0: the top is an adaptive
+        triangulation (:func:`rtin_triangles`) whose vertical error at every sample is at most
+        ``adaptive_mm``; the silhouette cut stays at full resolution.
 
     Returns
     -------
@@ -221,18 +229,30 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     case = (inside[1:, :-1].astype(np.uint8) | (inside[1:, 1:] << 1)
             | (inside[:-1, 1:] << 2) | (inside[:-1, :-1] << 3))
     full = case == 15
-    c0, c1, c2, c3 = (gid[1:, :-1][full], gid[1:, 1:][full], gid[:-1, 1:][full],
-                      gid[:-1, :-1][full])
-    faces = [np.stack([c0, c1, c2], 1), np.stack([c0, c2, c3], 1)]
-    faces = [np.stack([faces[0], faces[1]], 1).reshape(-1, 3)]
-    walls = []
     partial = (case != 0) & ~full
+    # cells that stay at full resolution in adaptive triangulations: those at the cut and, when
+    # cutting, along the picture's edge (so that the top's and the bottom's outlines agree)
+    fine = _dilate(partial)
+    if use_mask:
+        fine[[0, -1], :] = True
+        fine[:, [0, -1]] = True
+    if adaptive_mm > 0:
+        # the highest sample stays a vertex: the Z extent remains exactly base + depth
+        r, c = np.unravel_index(np.argmax(np.where(inside, zp, -np.inf)), zp.shape)
+        fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
+        tri = rtin_triangles(zp, float(adaptive_mm), cells=full, fine=fine)
+        faces = [gid.ravel()[tri]]
+    else:
+        c0, c1, c2, c3 = (gid[1:, :-1][full], gid[1:, 1:][full], gid[:-1, 1:][full],
+                          gid[:-1, :-1][full])
+        faces = [np.stack([np.stack([c0, c1, c2], 1), np.stack([c0, c2, c3], 1)], 1)
+                 .reshape(-1, 3)]
+    walls, cut_faces = [], []
     if partial.any():
         ci, cj = np.nonzero(partial)
         local = np.stack([gid[ci + 1, cj], gid[ci + 1, cj + 1], gid[ci, cj + 1], gid[ci, cj],
                           hid[ci + 1, cj], vid[ci, cj + 1], hid[ci, cj], vid[ci, cj]], 1)
         kcase = case[ci, cj]
-        tri_parts, wall_parts = [], []
         order = np.argsort(kcase, kind="stable")
         local, kcase = local[order], kcase[order]
         for k in range(1, 15):
@@ -240,53 +260,251 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
             if not sel.any():
                 continue
             rows = local[sel]
-            t = rows[:, _CASE_TRIS[k]]  # n x ntri x 3
-            tri_parts.append(t.reshape(-1, 3))
-            wl = rows[:, _CASE_WALLS[k]]
-            wall_parts.append(wl.reshape(-1, 2))
-        faces += tri_parts
-        walls += wall_parts
-    # the outer edge of the grid (ring) where it belongs to the solid
-    p, q, kind, m = _border_pairs(hp, wp)
-    fi = inside.ravel()
-    gflat = gid.ravel()
-    mid = np.where(kind == 0, hid.ravel()[np.minimum(m, hid.size - 1)],
-                   vid.ravel()[np.minimum(m, vid.size - 1)])
-    pin, qin = fi[p], fi[q]
-    a = np.where(pin, gflat[p], mid)
-    b = np.where(qin, gflat[q], mid)
-    keep = pin | qin
-    border = np.stack([a[keep], b[keep]], 1)
-    walls = [border] + walls
-    top_faces = np.concatenate(faces)
-    seg = np.concatenate(walls)
+            cut_faces.append(rows[:, _CASE_TRIS[k]].reshape(-1, 3))
+            walls.append(rows[:, _CASE_WALLS[k]].reshape(-1, 2))
+    top_faces = np.concatenate(faces + cut_faces)
+    if adaptive_mm > 0:
+        seg = boundary_edges(top_faces, n_top)
+    else:
+        # the outer edge of the grid (ring) where it belongs to the solid, then the cuts
+        p, q, kind, m = _border_pairs(hp, wp)
+        fi = inside.ravel()
+        gflat = gid.ravel()
+        mid = np.where(kind == 0, hid.ravel()[np.minimum(m, hid.size - 1)],
+                       vid.ravel()[np.minimum(m, vid.size - 1)])
+        pin, qin = fi[p], fi[q]
+        a = np.where(pin, gflat[p], mid)
+        b = np.where(qin, gflat[q], mid)
+        keep = pin | qin
+        seg = np.concatenate([np.stack([a[keep], b[keep]], 1)] + walls)
+    wa, wb = seg[:, 0], seg[:, 1]
 
     if use_mask:
-        # bottom: the top's triangulation mirrored onto Z = 0
+        # bottom on Z = 0: the cut cells as on the top, the rest a coarse flat triangulation
+        # whose outline (kept fine above) is the top's
         bottom = top.copy()
         bottom[:, 2] = 0.0
         verts = np.concatenate([top, bottom])
-        bot_faces = top_faces[:, ::-1] + n_top
-        wa, wb = seg[:, 0], seg[:, 1]
-        wall_faces = np.concatenate([np.stack([wa + n_top, wb + n_top, wb], 1),
-                                     np.stack([wa + n_top, wb, wa], 1)])
+        flat = gid.ravel()[rtin_triangles(np.zeros(zp.shape), 1e300, cells=full, fine=fine)]
+        bot_faces = np.concatenate([flat] + cut_faces)[:, ::-1] + n_top
+        ba, bb = wa + n_top, wb + n_top
     else:
-        # bottom: a fan from the plate's centre over the ring (convex, one loop in order)
-        ring = seg[:, 0]
+        # bottom: a fan from the plate's centre to every boundary edge (the plate is convex)
+        ring, inv = np.unique(seg.ravel(), return_inverse=True)
         n_ring = len(ring)
         bottom = np.empty((n_ring + 1, 3))
         bottom[:n_ring, :2] = top[ring, :2]
         bottom[:n_ring, 2] = 0.0
         bottom[n_ring] = (0.5 * width_mm, 0.5 * h * spacing, 0.0)
         verts = np.concatenate([top, bottom])
-        bi = n_top + np.arange(n_ring)
-        bj = n_top + (np.arange(n_ring) + 1) % n_ring
-        centre = np.full(n_ring, n_top + n_ring)
-        bot_faces = np.stack([centre, bj, bi], 1)
-        wa, wb = seg[:, 0], seg[:, 1]
-        wall_faces = np.concatenate([np.stack([bi, bj, wb], 1), np.stack([bi, wb, wa], 1)])
+        inv = inv.reshape(-1, 2)
+        ba, bb = n_top + inv[:, 0], n_top + inv[:, 1]
+        bot_faces = np.stack([np.full(len(seg), n_top + n_ring), bb, ba], 1)
+    wall_faces = np.concatenate([np.stack([ba, bb, wb], 1), np.stack([ba, wb, wa], 1)])
     faces = np.concatenate([top_faces, wall_faces, bot_faces])
+    if adaptive_mm > 0 or use_mask:  # drop the vertices no triangle uses any more
+        used = np.zeros(len(verts), dtype=bool)
+        used[faces.ravel()] = True
+        remap = np.cumsum(used) - 1
+        verts, faces = verts[used], remap[faces]
     return Mesh(verts, faces)
+
+
+def _dilate(cells: np.ndarray) -> np.ndarray:
+    """3 x 3 dilation of a boolean cell map."""
+    p = np.pad(cells, 1)
+    out = np.zeros_like(cells)
+    for dy in range(3):
+        for dx in range(3):
+            out |= p[dy:dy + cells.shape[0], dx:dx + cells.shape[1]]
+    return out
+
+
+def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Directed edges (a, b) of ``faces`` whose reverse (b, a) no face holds."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = e[:, 0] * n_vertices + e[:, 1]
+    rev = e[:, 1] * n_vertices + e[:, 0]
+    return e[~np.isin(key, rev)]
+
+
+@numba.njit(cache=True)
+def _count(sat, xmin, ymin, xmax, ymax):
+    """Flagged cells among columns xmin..xmax-1, rows ymin..ymax-1 (summed-area table)."""
+    return sat[ymax, xmax] - sat[ymin, xmax] - sat[ymax, xmin] + sat[ymin, xmin]
+
+
+@numba.njit(cache=True)
+def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
+    """True when the triangle's bounding box holds no cell of the surface."""
+    xmin, ymin = min(ax, bx, cx), min(ay, by, cy)
+    if xmin >= wp - 1 or ymin >= hp - 1:
+        return True
+    xmax, ymax = min(max(ax, bx, cx), wp - 1), min(max(ay, by, cy), hp - 1)
+    return _count(sat_any, xmin, ymin, xmax, ymax) == 0
+
+
+@numba.njit(cache=True)
+def _tri_error(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
+    """Largest vertical distance between the plane through a, b, c and the grid heights at
+    the grid points in the triangle; inf if it overlaps a cell that must stay at full
+    resolution or crosses the grid's edge; -1 if it covers no cell of the surface."""
+    if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
+        return -1.0
+    xmin, xmax = min(ax, bx, cx), max(ax, bx, cx)
+    ymin, ymax = min(ay, by, cy), max(ay, by, cy)
+    if xmax > wp - 1 or ymax > hp - 1:
+        return np.inf
+    if _count(sat_fine, xmin, ymin, xmax, ymax) > 0:
+        return np.inf
+    za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
+    det = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+    err = 0.0
+    for y in range(ymin, ymax + 1):
+        for x in range(xmin, xmax + 1):
+            l1 = (x - ax) * (cy - ay) - (cx - ax) * (y - ay)
+            l2 = (bx - ax) * (y - ay) - (x - ax) * (by - ay)
+            if det > 0:
+                ok = l1 >= 0 and l2 >= 0 and l1 + l2 <= det
+            else:
+                ok = l1 <= 0 and l2 <= 0 and l1 + l2 >= det
+            if ok:
+                d = abs(za + (l1 * (zb - za) + l2 * (zc - za)) / det - z[y, x])
+                if d > err:
+                    err = d
+    return err
+
+
+@numba.njit(cache=True)
+def _rtin_level(err, n, s, diagonal, z, hp, wp, sat_fine, sat_any):
+    """Errors of the level's triangles, stored at their split points (hypotenuse midpoints),
+    each at least the errors of its two children (which makes the extraction crack-free)."""
+    n1 = n + 1
+    nb_x = min(n // s, (wp - 2) // s + 1)
+    nb_y = min(n // s, (hp - 2) // s + 1)
+    h2 = s // 2
+    for bi in range(nb_y):
+        for bj in range(nb_x):
+            x0, y0 = bj * s, bi * s
+            for t in range(2 if diagonal else 4):
+                if diagonal:
+                    if (bi + bj) % 2 == 0:
+                        ax, ay, bx, by = x0, y0, x0 + s, y0 + s
+                        cx, cy = (x0 + s, y0) if t == 0 else (x0, y0 + s)
+                    else:
+                        ax, ay, bx, by = x0 + s, y0, x0, y0 + s
+                        cx, cy = (x0, y0) if t == 0 else (x0 + s, y0 + s)
+                else:
+                    cx, cy = x0 + h2, y0 + h2
+                    if t == 0:
+                        ax, ay, bx, by = x0, y0, x0 + s, y0
+                    elif t == 1:
+                        ax, ay, bx, by = x0 + s, y0, x0 + s, y0 + s
+                    elif t == 2:
+                        ax, ay, bx, by = x0 + s, y0 + s, x0, y0 + s
+                    else:
+                        ax, ay, bx, by = x0, y0 + s, x0, y0
+                m = ((ay + by) // 2) * n1 + (ax + bx) // 2
+                e = err[m]
+                if e < np.inf:
+                    te = _tri_error(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any)
+                    if te > e:
+                        e = te
+                # children (c, a, m') and (b, c, m'): split points mid(a, c), mid(b, c)
+                if (ax + cx) % 2 == 0 and (ay + cy) % 2 == 0:
+                    e = max(e, err[((ay + cy) // 2) * n1 + (ax + cx) // 2],
+                            err[((by + cy) // 2) * n1 + (bx + cx) // 2])
+                err[m] = e
+
+
+@numba.njit(cache=True)
+def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
+    """Walk the hierarchy from the two top triangles; emit a triangle when its error is within
+    ``tol``, or when it is a grid half-cell of one of ``cells``. Triangles are (a, b, c) with
+    hypotenuse a-b; written counter-clockwise seen from above (y up = -row)."""
+    n1 = n + 1
+    stack = np.empty((64, 6), dtype=np.int64)
+    stack[0] = (0, 0, n, n, n, 0)
+    stack[1] = (n, n, 0, 0, 0, n)
+    top = 2
+    k = 0
+    while top > 0:
+        top -= 1
+        ax, ay, bx, by, cx, cy = stack[top]
+        if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
+            continue
+        if (ax + bx) % 2 == 0 and (ay + by) % 2 == 0:
+            mx, my = (ax + bx) // 2, (ay + by) // 2
+            if err[my * n1 + mx] > tol:
+                stack[top] = (cx, cy, ax, ay, mx, my)
+                stack[top + 1] = (bx, by, cx, cy, mx, my)
+                top += 2
+                continue
+        else:  # a half-cell: keep it where the cell is kept
+            if not cells[min(ay, by, cy), min(ax, bx, cx)]:
+                continue
+        # orientation: counter-clockwise with y up is clockwise in (column, row)
+        cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if cross > 0:
+            bx, by, cx, cy = cx, cy, bx, by
+        out[k, 0] = ay * wp + ax
+        out[k, 1] = by * wp + bx
+        out[k, 2] = cy * wp + cx
+        k += 1
+    return k
+
+
+def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
+                   fine: np.ndarray | None = None) -> np.ndarray:
+    """Adaptive triangulation of a grid height field with a bounded vertical error.
+
+    A right-triangulated irregular network: the square of side 2^k covering the grid is split
+    recursively at hypotenuse midpoints; a triangle is kept whole when the plane through its
+    corners stays within ``tol`` of every grid height it covers (measured exactly, at every
+    grid point), else split. Split decisions are shared across each hypotenuse and include the
+    children's, so the result has no cracks or T-junctions.
+
+    Parameters
+    ----------
+    z : (hp, wp) float array
+        Heights at the grid points (mm).
+    tol : float
+        Largest vertical deviation (same unit as z).
+    cells : (hp-1, wp-1) bool array, optional
+        The grid cells to cover (default: all).
+    fine : (hp-1, wp-1) bool array, optional
+        Cells where the triangulation must stay at full resolution (two triangles per cell):
+        near a silhouette cut, whose cells another triangulation fills. Cells outside ``cells``
+        must be separated from those inside by ``fine`` cells.
+
+    Returns
+    -------
+    (T, 3) int64 array of flat grid indices (row * wp + column), counter-clockwise with y up.
+    """
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    hp, wp = z.shape
+    n = 2
+    while n < max(hp, wp) - 1:
+        n *= 2
+    shape = (hp - 1, wp - 1)
+    cells = np.ones(shape, dtype=np.bool_) if cells is None else np.asarray(cells, np.bool_)
+    fine = np.zeros(shape, dtype=np.bool_) if fine is None else np.asarray(fine, np.bool_)
+
+    def sat(flags):
+        t = np.zeros((hp, wp), dtype=np.int64)
+        t[1:, 1:] = flags.astype(np.int64).cumsum(0).cumsum(1)
+        return t
+
+    sat_fine, sat_any = sat(fine), sat(cells | fine)
+    err = np.zeros((n + 1) * (n + 1))
+    s = 2
+    while s <= n:
+        _rtin_level(err, n, s, False, z, hp, wp, sat_fine, sat_any)  # hypotenuse: block edge
+        _rtin_level(err, n, s, True, z, hp, wp, sat_fine, sat_any)   # hypotenuse: diagonal
+        s *= 2
+    out = np.empty((2 * (hp - 1) * (wp - 1), 3), dtype=np.int64)
+    k = _rtin_extract(err, n, float(tol), hp, wp, cells, sat_any, out)
+    return out[:k].copy()
 
 
 @numba.njit(cache=True)
@@ -381,20 +599,14 @@ def simplify_solid(mesh: Mesh, simplify_mm: float, reference: np.ndarray, region
 def relief_mesh(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: float = 100.0,
                 depth_mm: float = 5.0, base_mm: float = 2.0, crop: str = "plate",
                 simplify_mm: float = 0.0) -> Mesh:
-    """Watertight solid of a relief: :func:`build_solid`, then optional simplification.
+    """Watertight solid of a relief (the mesh node's function).
 
-    ``simplify_mm > 0`` reduces the triangle count while the top surface stays within
-    ``simplify_mm`` (vertically, measured at the pixel centres) of the full-resolution one.
+    ``simplify_mm = 0`` keeps every sample (two triangles per grid cell); ``simplify_mm > 0``
+    triangulates the top adaptively (:func:`rtin_triangles`) so that it stays within
+    ``simplify_mm`` vertically of every height sample, and the bottom coarsely.
     """
-    solid = build_solid(height, mask, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm,
-                        crop=crop)
-    if simplify_mm > 0:
-        h, w = np.shape(height)
-        region = np.ones((h, w), dtype=bool) if crop != "mask" or mask is None else \
-            np.asarray(mask, dtype=bool)
-        reference = top_surface(solid, (h, w), width_mm)
-        solid, _ = simplify_solid(solid, simplify_mm, reference, region, width_mm)
-    return solid
+    return build_solid(height, mask, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm,
+                       crop=crop, adaptive_mm=simplify_mm)
 
 
 @declare("mesh", version="1",

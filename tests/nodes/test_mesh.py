@@ -218,18 +218,20 @@ def test_simplification_keeps_the_solid_and_the_vertical_bound():
 
 
 def test_simplified_mask_crop():
-    h, w = 40, 40
+    h, w = 80, 80
     yy, xx = np.mgrid[0:h, 0:w]
-    mask = (xx - 20) ** 2 + (yy - 20) ** 2 < 15 ** 2
-    z = np.where(mask, np.sqrt(np.clip(15 ** 2 - (xx - 20) ** 2 - (yy - 20) ** 2, 0, None)),
-                 0).astype(np.float32)
+    mask = (xx - 40) ** 2 + (yy - 40) ** 2 < 35 ** 2
+    z = np.where(mask, 10 * np.exp(-((xx - 40) ** 2 + (yy - 40) ** 2) / 400.0), 0)
+    z = z.astype(np.float32)
     full = build_solid(z, mask, width_mm=40.0, crop="mask")
     m = relief_mesh(z, mask, width_mm=40.0, crop="mask", simplify_mm=0.05)
-    _assert_solid(m)
-    assert len(m.faces) < 0.5 * len(full.faces)
-    top = _sample_top(m, h, w, 1.0)
+    t = _assert_solid(m)
+    assert len(m.faces) < 0.6 * len(full.faces)
+    np.testing.assert_allclose(t.bounds, _tm(full).bounds, atol=1e-9)  # the cut is kept
+    top = _sample_top(m, h, w, 0.5)
     ref = _expected_top(np.where(mask, z, 0), 2.0, 5.0)
     assert np.max(np.abs(top - ref)[mask]) <= 0.05 + 1e-9
+    assert np.all(np.isinf(top[~mask]))
 
 
 def test_map_heights():
