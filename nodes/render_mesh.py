@@ -1,8 +1,9 @@
 """Orthographic rendering of a triangle mesh into a normal image, a height field and a mask.
 
-The paper's inputs are "normal images sampled from an orthogonal view" of 3D models (section 1,
-the introduction's pipeline). This module produces them: the model is turned so that its ``up``
-axis becomes the picture's up (+y), then rotated by yaw, pitch and roll, and looked at along -z.
+The paper works on normal images "sampled from an orthogonal view" of 3D scenes (its
+introduction; Fig. mixture2 (a) is one, sampled from a dragon model). This module produces
+them: the model is turned so that its ``up`` axis becomes the picture's up (+y), then rotated
+by yaw, pitch and roll, and looked at along -z.
 A z-buffer rasteriser (numba) samples the visible surface at pixel centres.
 
 Conventions (SPEC section 1): row 0 is the top of the picture, x to the right, y up, z toward
@@ -32,13 +33,16 @@ from above); roll 90 turns the picture a quarter counter-clockwise.
 Height: the visible depth z of each foreground pixel, in PIXEL units (model units times the same
 scale as x and y), shifted so that the lowest visible point of the object is exactly 0; the
 background is 0 too (tell them apart with the mask). Hence ``height >= 0`` everywhere and
-height_to_normals of the height agrees with the normals away from silhouettes and creases.
+height_to_normals of the height agrees with the normals away from silhouettes and creases. The
+height is the faceted surface itself: with flat normals the agreement is exact inside faces;
+smooth normals differ from it by the mesh's faceting (a degree or two when faces are about a
+pixel, more on coarse meshes seen large).
 
 Robustness for real scans: coincident vertices are welded, the winding of every connected patch
 is made consistent by a walk over shared edges (edges shared by more than two faces are cut), and
 every normal is turned toward the viewer (a triangle seen from behind, e.g. the inside of a scan
-through a hole, gets its normal flipped). Smooth normals are area-weighted averages of the
-neighbouring face normals (weighted by their angles at the vertex) that differ by less than
+through a hole, gets its normal flipped). Smooth normals are averages of the neighbouring
+face normals, weighted by their angles at the vertex, over the faces that differ by less than
 ``crease`` degrees (default 45: CAD edges stay sharp, scans stay smooth; 180 = plain vertex
 normals), interpolated barycentrically over the visible triangle.
 """
@@ -418,8 +422,8 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
                 max_pixels: int | None = None) -> Rendering:
     """Render a mesh orthographically along -z: normal image N, height field and mask.
 
-    This samples the paper's input, "a normal image sampled from a 3D model" (section 3,
-    Fig. dragon (a)), from an orthogonal view.
+    This samples the paper's input, a normal image N of a 3D model seen from an orthogonal
+    view (Fig. mixture2 (a)), together with its height field.
 
     Parameters
     ----------
