@@ -1,0 +1,148 @@
+"""The auxiliary base function h(u, v) of equation (variational) (the paper's section 7).
+
+A smooth h (a ramp, Fig. head; a semisphere, Fig. golf) gives the relief a base shape; a step
+function over a label image (Fig. grape, Fig. flower) gives it layers ("layered stylization").
+The solve pulls z toward h with weight lambda^2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from graph.errors import InputDataError
+from graph.node import Choice, Float, In, Int, List, Out, declare
+
+KINDS = ("constant", "ramp", "dome", "steps", "image")
+
+
+def _grey(image):
+    im = np.asarray(image, np.float64)
+    if im.ndim == 3:
+        return im[..., 0] * 0.299 + im[..., 1] * 0.587 + im[..., 2] * 0.114
+    return im
+
+
+def _masked_blur(h, sigma, mask):
+    import scipy.ndimage as ndi
+
+    if mask is None:
+        return ndi.gaussian_filter(h, sigma, mode="nearest")
+    w = mask.astype(np.float64)
+    num = ndi.gaussian_filter(np.where(mask, h, 0.0), sigma, mode="constant")
+    den = ndi.gaussian_filter(w, sigma, mode="constant")
+    return np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
+
+
+def h_function(shape, kind="constant", *, value=0.0, angle=0.0, low=0.0, high=1.0, center=None,
+               radius=None, height=1.0, levels=(), scale=1.0, blur=0.0, labels=None, image=None,
+               mask=None):
+    """The auxiliary function h(u, v) of equation (variational), in pixel units.
+
+    Parameters
+    ----------
+    shape : (H, W)
+    kind : {"constant", "ramp", "dome", "steps", "image"}
+        constant: ``value``. ramp: from ``low`` to ``high`` along the direction ``angle``
+        (degrees, 0 = toward +x, 90 = toward +y = up), spanning the foreground's extent along
+        that direction (the whole image without a mask). dome: the paper's semisphere
+        ``height * sqrt(1 - r^2 / radius^2)`` inside ``radius``, 0 outside, with r measured from
+        ``center`` = [column, row] in pixels from the top-left corner of the image (pixel centres
+        at +0.5; default the image centre; default radius min(W, H) / 2). steps: ``levels[k]``
+        on pixels of label k (``levels`` empty: ``k * height``). image: ``scale`` times the grey
+        image (Rec. 601 luma of an RGB image; bright = high).
+    blur : float
+        Gaussian blur sigma in pixels, 0 = none. With a mask the blur is normalised inside it
+        (background values do not leak in).
+    labels, image : arrays for ``steps`` and ``image``.
+    mask : (H, W) bool, optional
+        Where given, h is 0 on the background.
+
+    Returns
+    -------
+    h : (H, W) float64 array
+    """
+    H, W = shape
+    if kind == "constant":
+        h = np.full((H, W), float(value))
+    elif kind == "ramp":
+        a = np.deg2rad(angle)
+        x = np.arange(W) + 0.5
+        y = -(np.arange(H) + 0.5)  # y up
+        s = np.cos(a) * x[None, :] + np.sin(a) * y[:, None]
+        sel = s[mask] if (mask is not None and mask.any()) else s
+        lo, hi = float(sel.min()), float(sel.max())
+        t = np.clip((s - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.full((H, W), 0.5)
+        h = low + (high - low) * t
+    elif kind == "dome":
+        cx, cy = (W / 2.0, H / 2.0) if center is None else (float(center[0]), float(center[1]))
+        R = min(W, H) / 2.0 if radius is None else float(radius)
+        x = np.arange(W) + 0.5
+        y = np.arange(H) + 0.5
+        r2 = (x[None, :] - cx) ** 2 + (y[:, None] - cy) ** 2
+        h = height * np.sqrt(np.clip(1.0 - r2 / (R * R), 0.0, None))
+    elif kind == "steps":
+        if labels is None:
+            raise InputDataError("kind steps needs a labels input", field="labels")
+        lab = np.asarray(labels)
+        sel = lab[mask] if mask is not None else lab
+        if sel.size and sel.min() < 0:
+            raise InputDataError("labels must be >= 0", field="labels")
+        k = int(sel.max()) + 1 if sel.size else 1
+        if len(levels) == 0:
+            lv = np.arange(k, dtype=np.float64) * height
+        else:
+            if len(levels) < k:
+                raise InputDataError(f"{len(levels)} levels for labels 0..{k - 1}: give one "
+                                     f"level per label", field="levels")
+            lv = np.asarray(levels, np.float64)
+        h = lv[np.clip(lab, 0, len(lv) - 1)]
+    elif kind == "image":
+        if image is None:
+            raise InputDataError("kind image needs an image input", field="image")
+        h = float(scale) * _grey(image)
+    else:
+        raise ValueError(f"unknown kind {kind!r}")
+    if blur > 0:
+        h = _masked_blur(h, blur, mask)
+    if mask is not None:
+        h = np.where(mask, h, 0.0)
+    return h
+
+
+@declare(
+    "h_function", version="1",
+    inputs=[In("like", "normals", optional=True, doc="takes its size from these normals"),
+            In("labels", "labels", optional=True, doc="labels for kind steps"),
+            In("image", "image", optional=True, doc="grey image for kind image"),
+            In("mask", "mask", optional=True, doc="h = 0 outside; ramp spans its extent")],
+    outputs=[Out("height", "height", doc="h(u, v) in pixel units")],
+    params=[Choice("kind", "constant", KINDS, "constant, ramp, dome, steps or image"),
+            Float("value", 0.0, "constant: the value"),
+            Float("angle", 0.0, "ramp: direction in degrees, 0 = toward +x, 90 = up"),
+            Float("low", 0.0, "ramp: value at the start"),
+            Float("high", 1.0, "ramp: value at the end"),
+            List("center", None, "dome: [column, row] px (default the image centre)",
+                 length=2, nullable=True),
+            Float("radius", None, "dome: radius px (default min(W, H) / 2)", gt=0,
+                  nullable=True),
+            Float("height", 1.0, "dome: height at the centre; steps without levels: step"),
+            List("levels", [], "steps: height of each label 0..K-1"),
+            Float("scale", 1.0, "image: height of white"),
+            Float("blur", 0.0, "Gaussian blur sigma px (0 = none)", ge=0),
+            Int("width", 0, "width px when no input is connected", ge=0),
+            Int("height_px", 0, "height px when no input is connected", ge=0)],
+)
+def h_function_node(like=None, labels=None, image=None, mask=None, kind="constant", value=0.0,
+                    angle=0.0, low=0.0, high=1.0, center=None, radius=None, height=1.0,
+                    levels=(), scale=1.0, blur=0.0, width=0, height_px=0):
+    """The auxiliary base function h(u, v) of equation (variational)."""
+    shape = next((a.shape[:2] for a in (like, labels, image, mask) if a is not None), None)
+    if shape is None:
+        if width > 0 and height_px > 0:
+            shape = (height_px, width)
+        else:
+            raise InputDataError("connect an input (like, labels, image or mask) or set width "
+                                 "and height_px", field="like")
+    return h_function(shape, kind, value=value, angle=angle, low=low, high=high, center=center,
+                      radius=radius, height=height, levels=levels or (), scale=scale, blur=blur,
+                      labels=labels, image=image, mask=mask).astype(np.float32)

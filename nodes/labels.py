@@ -1,0 +1,68 @@
+"""Label images made by the project: quantize a height or a grey image into layers.
+
+The layered style of the paper (Fig. grape, Fig. flower) needs a label image that says which
+layer each pixel belongs to; ``quantize`` makes one from any height field or image by
+thresholds, so that recipes can build layers from their own inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from graph.errors import InputDataError
+from graph.node import In, Int, List, Out, declare
+
+
+def quantize(values, thresholds=(), count=2, mask=None):
+    """Labels 0..K-1 by thresholds: label = the number of thresholds <= the value.
+
+    Parameters
+    ----------
+    values : (H, W) array (a height, or a grey image)
+    thresholds : ascending floats; empty = ``count`` equal-width bins over the foreground's
+        value range
+    count : int
+        number of bins when ``thresholds`` is empty
+    mask : (H, W) bool, optional
+        background pixels get label 0 and do not enter the value range
+
+    Returns
+    -------
+    labels : (H, W) int32
+    """
+    v = np.asarray(values, np.float64)
+    fg = np.isfinite(v) if mask is None else (np.asarray(mask, bool) & np.isfinite(v))
+    if len(thresholds) == 0:
+        if not fg.any():
+            return np.zeros(v.shape, np.int32)
+        lo, hi = float(v[fg].min()), float(v[fg].max())
+        t = lo + (hi - lo) * np.arange(1, count) / count
+    else:
+        t = np.asarray(thresholds, np.float64)
+        if np.any(np.diff(t) < 0):
+            raise InputDataError("thresholds must be ascending", field="thresholds")
+    lab = np.searchsorted(t, np.where(fg, v, -np.inf), side="right").astype(np.int32)
+    lab[~fg] = 0
+    return lab
+
+
+@declare(
+    "quantize", version="1",
+    inputs=[In("height", "height", optional=True, doc="values to split (or image)"),
+            In("image", "image", optional=True, doc="grey image to split (if no height)"),
+            In("mask", "mask", optional=True, doc="background -> label 0")],
+    outputs=[Out("labels", "labels")],
+    params=[List("thresholds", [], "ascending thresholds; label = how many are <= the value"),
+            Int("count", 2, "equal-width bins over the foreground range if no thresholds",
+                ge=1)],
+)
+def quantize_node(height=None, image=None, mask=None, thresholds=(), count=2):
+    """Labels (layers) from a height or grey image by thresholds."""
+    if height is not None:
+        v = height
+    elif image is not None:
+        from .h_function import _grey
+        v = _grey(image)
+    else:
+        raise InputDataError("connect a height or an image", field="height")
+    return quantize(v, thresholds or (), count, mask)

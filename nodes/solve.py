@@ -1,0 +1,761 @@
+"""Heights from a gradient field: the screened Poisson solve of the paper's section 6.
+
+The paper's energy, equation (variational), discretised on the pixel grid::
+
+    E(z) = sum over edges e = (p, q) of (z_q - z_p - g_e)^2  +  lambda^2 sum over foreground p of (z_p - h_p)^2
+
+Edges join 4-neighbouring pixels. ``g_e`` is the gradient component along the edge (gx for a step
+toward +x = the next column, gy for a step toward +y = the previous row), sampled at the edge's
+midpoint as the mean of the two pixels' samples. Which edges count depends on the boundary:
+
+* ``zero`` (the paper's choice, a perfectly flat background): z = 0 on background pixels and
+  outside the image; every edge with at least one foreground end counts, and an edge from a
+  foreground pixel to the background uses the foreground pixel's gradient sample alone.
+* ``free`` (natural boundary): only edges between two foreground pixels count. With lambda = 0 each
+  4-connected foreground component is fixed to a zero mean; with lambda > 0 the h term fixes it.
+
+Setting dE/dz = 0 gives the normal equations ``(L + lambda^2 I) z = lambda^2 h - div g``, the
+discrete screened Poisson equation, equation (screened), where L is the graph Laplacian of the
+counted edges (with the Dirichlet edges of ``zero`` on its diagonal) and ``div g`` the net outward
+edge gradient of each pixel. A height field z sampled on the grid and its gradient integrate back
+to z up to the second-order error of the edge midpoint rule.
+
+Solvers, chosen by measurement (bench/bench_solve.py):
+
+* whole image foreground: a fast transform, DST-I (zero) or DCT-II (free), exact, O(N log N);
+* any other mask: conjugate gradients preconditioned by a geometric multigrid V-cycle on the
+  masked grid (vertex-centred coarsening by 2, bilinear interpolation restricted to foreground
+  pixels, Galerkin coarse operators, which stay 9-point stencils; symmetric Gauss-Seidel
+  smoothing; a dense pseudo-inverse on the coarsest grid). Its cost grows linearly with the pixel
+  count; kernels are compiled with numba.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft
+from numba import njit
+
+from graph.errors import InputDataError
+from graph.node import Choice, Float, In, Int, Out, declare
+
+# --------------------------------------------------------------------------------------------
+# Assembly of the right-hand side
+
+
+@njit(cache=True)
+def _assemble(gx, gy, fg, h, use_h, lam2, zero, act, diag, b):
+    """Fill the ghost-framed level-0 arrays: ``b = lambda^2 h - div g`` and ``diag`` = counted
+    edges + lambda^2 on foreground pixels; ``act`` marks pixels with an equation.
+
+    Returns the number of foreground pixels whose gradient (or h) is not finite."""
+    H, W = fg.shape
+    bad = 0
+    for i in range(H):
+        for j in range(W):
+            if not fg[i, j]:
+                continue
+            gxc = gx[i, j]
+            gyc = gy[i, j]
+            if not (np.isfinite(gxc) and np.isfinite(gyc)):
+                bad += 1
+                continue
+            cnt = 0.0
+            div = 0.0
+            # right edge: outward gradient +gx
+            if j + 1 < W and fg[i, j + 1]:
+                div += 0.5 * (gxc + gx[i, j + 1])
+                cnt += 1.0
+            elif zero:
+                div += gxc
+                cnt += 1.0
+            # left edge: outward -gx
+            if j > 0 and fg[i, j - 1]:
+                div -= 0.5 * (gxc + gx[i, j - 1])
+                cnt += 1.0
+            elif zero:
+                div -= gxc
+                cnt += 1.0
+            # upper edge (row above = +y): outward +gy
+            if i > 0 and fg[i - 1, j]:
+                div += 0.5 * (gyc + gy[i - 1, j])
+                cnt += 1.0
+            elif zero:
+                div += gyc
+                cnt += 1.0
+            # lower edge: outward -gy
+            if i + 1 < H and fg[i + 1, j]:
+                div -= 0.5 * (gyc + gy[i + 1, j])
+                cnt += 1.0
+            elif zero:
+                div -= gyc
+                cnt += 1.0
+            v = -div
+            if use_h:
+                hv = h[i, j]
+                if not np.isfinite(hv):
+                    bad += 1
+                    continue
+                v += lam2 * hv
+            d = cnt + lam2
+            if d > 0.0:
+                act[i + 1, j + 1] = 1
+                diag[i + 1, j + 1] = d
+                b[i + 1, j + 1] = v
+    return bad
+
+
+def _padded_size(n):
+    """Interior size along one axis: odd when the multigrid will coarsen it."""
+    return n + 1 if (n > 3 and n % 2 == 0) else n
+
+
+def _assemble_padded(gradient, fg, h, lam, boundary):
+    H, W = fg.shape
+    na, ma = _padded_size(H), _padded_size(W)
+    act = _ghost(na, ma, np.uint8)
+    diag = _ghost(na, ma)
+    diag[...] = 1.0
+    b = _ghost(na, ma)
+    g = np.asarray(gradient)
+    if g.dtype not in (np.float32, np.float64):
+        g = g.astype(np.float64)
+    lam2 = float(lam) ** 2
+    use_h = h is not None and lam2 > 0
+    harr = np.asarray(h) if use_h else np.zeros((1, 1), g.dtype)
+    if harr.dtype != g.dtype:
+        harr = harr.astype(g.dtype)
+    bad = _assemble(g[..., 0], g[..., 1], np.ascontiguousarray(fg), harr, use_h, lam2,
+                    boundary == "zero", act, diag, b)
+    return act, diag, b, bad
+
+
+def system_rhs(gradient, mask=None, h=None, lam=0.0, boundary="zero"):
+    """Right-hand side ``lambda^2 h - div g`` of equation (screened) and the diagonal of its matrix.
+
+    Returns ``(b, diag, fg)`` as H x W float64, float64, bool; ``diag`` = counted edges +
+    lambda^2 on foreground pixels (0 on the background). Background entries of ``b`` are zero.
+    """
+    g = np.asarray(gradient)
+    H, W = g.shape[:2]
+    fg = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
+    act, diag, b, _ = _assemble_padded(g, fg, h, lam, boundary)
+    sl = (slice(1, H + 1), slice(1, W + 1))
+    return b[sl].copy(), np.where(act[sl] > 0, diag[sl], 0.0), fg
+
+
+def _edge_counts(fg, boundary):
+    H, W = fg.shape
+    fpx = np.pad(fg, ((0, 0), (1, 1)))
+    fpy = np.pad(fg, ((1, 1), (0, 0)))
+    if boundary == "zero":
+        onx = fpx[:, :-1] | fpx[:, 1:]
+        ony = fpy[:-1] | fpy[1:]
+    else:
+        onx = fpx[:, :-1] & fpx[:, 1:]
+        ony = fpy[:-1] & fpy[1:]
+    return (onx[:, 1:].astype(np.int8) + onx[:, :-1] + ony[:-1] + ony[1:]).astype(np.float64)
+
+
+def system_matrix(mask, lam=0.0, boundary="zero"):
+    """The sparse matrix ``L + lambda^2 I`` of equation (screened) on the foreground pixels.
+
+    Unknowns are the foreground pixels in row-major order (``np.flatnonzero(mask)``). Used by the
+    tests and the benchmark (as the system handed to other solvers).
+    """
+    import scipy.sparse as sp
+
+    fg = np.asarray(mask, bool)
+    H, W = fg.shape
+    count = _edge_counts(fg, boundary)
+    idx = -np.ones((H, W), np.int64)
+    n = int(fg.sum())
+    idx[fg] = np.arange(n)
+    rows, cols = [], []
+    hx = fg[:, :-1] & fg[:, 1:]
+    rows.append(idx[:, :-1][hx]); cols.append(idx[:, 1:][hx])
+    vy = fg[:-1] & fg[1:]
+    rows.append(idx[:-1][vy]); cols.append(idx[1:][vy])
+    r = np.concatenate(rows); c = np.concatenate(cols)
+    off = sp.coo_matrix((-np.ones(len(r)), (r, c)), shape=(n, n))
+    d = sp.diags(count[fg] + float(lam) ** 2)
+    return (off + off.T + d).tocsr()
+
+
+# --------------------------------------------------------------------------------------------
+# Whole-rectangle fast paths
+
+
+def _solve_dst(b, lam2):
+    """(L + lam2) z = b with z = 0 outside the rectangle, by the type-I sine transform."""
+    H, W = b.shape
+    ky = 2.0 - 2.0 * np.cos(np.pi * np.arange(1, H + 1) / (H + 1))
+    kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(1, W + 1) / (W + 1))
+    bh = scipy.fft.dstn(b, type=1, workers=-1)
+    bh /= ky[:, None] + kx[None, :] + lam2
+    return scipy.fft.idstn(bh, type=1, workers=-1)
+
+
+def _solve_dct(b, lam2):
+    """(L + lam2) z = b with no edges leaving the rectangle, by the type-II cosine transform.
+
+    For lam2 = 0 the constant mode is set to zero (zero mean)."""
+    H, W = b.shape
+    ky = 2.0 - 2.0 * np.cos(np.pi * np.arange(H) / H)
+    kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(W) / W)
+    bh = scipy.fft.dctn(b, type=2, workers=-1)
+    den = ky[:, None] + kx[None, :] + lam2
+    if lam2 == 0.0:
+        den[0, 0] = 1.0
+        bh[0, 0] = 0.0
+    bh /= den
+    return scipy.fft.idctn(bh, type=2, workers=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# Geometric multigrid on a masked grid. Every level's arrays carry a one-pixel ghost frame
+# (always inactive, value 0). Level 0 is the 5-point operator (off-diagonals -1 between active
+# neighbours, ``diag`` on the diagonal); coarser levels store 9-point stencils S[i, j, k] with
+# k = 3 * (di + 1) + (dj + 1) for the neighbour at (i + di, j + dj). A value is kept 0 at every
+# inactive point, so kernels need no neighbour tests.
+
+
+@njit(cache=True)
+def _apply0(act, diag, x, y):
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            if act[i, j]:
+                y[i, j] = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                                                   + x[i, j + 1])
+            else:
+                y[i, j] = 0.0
+
+
+@njit(cache=True)
+def _residual0(act, diag, x, b, r):
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            if act[i, j]:
+                r[i, j] = b[i, j] - diag[i, j] * x[i, j] + (x[i - 1, j] + x[i + 1, j]
+                                                             + x[i, j - 1] + x[i, j + 1])
+            else:
+                r[i, j] = 0.0
+
+
+@njit(cache=True)
+def _gs0(act, diag, x, b, forward):
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for ii in range(n):
+        i = ii + 1 if forward else n - ii
+        for jj in range(m):
+            j = jj + 1 if forward else m - jj
+            if act[i, j]:
+                x[i, j] = (b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                           + x[i, j + 1]) / diag[i, j]
+
+
+@njit(cache=True)
+def _residual9(act, S, x, b, r):
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            if act[i, j]:
+                s = b[i, j]
+                for k in range(9):
+                    s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
+                r[i, j] = s
+            else:
+                r[i, j] = 0.0
+
+
+@njit(cache=True)
+def _gs9(act, S, x, b, forward):
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for ii in range(n):
+        i = ii + 1 if forward else n - ii
+        for jj in range(m):
+            j = jj + 1 if forward else m - jj
+            if act[i, j]:
+                s = b[i, j]
+                for k in range(9):
+                    if k != 4:
+                        s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
+                x[i, j] = s / S[i, j, 4]
+
+
+@njit(cache=True)
+def _coarse_of(q, coarsen):
+    """Coarse points interpolating to fine index q along one axis: (J0, w0, J1, w1)."""
+    if not coarsen:
+        return q, 1.0, q, 0.0
+    if q % 2 == 1:
+        return (q + 1) // 2, 1.0, (q + 1) // 2, 0.0
+    return q // 2, 0.5, q // 2 + 1, 0.5
+
+
+@njit(cache=True)
+def _restrict(actc, r, bc, cy, cx):
+    """bc = P^T r (r is zero at inactive fine points; bc zero at inactive coarse points)."""
+    nc, mc = actc.shape[0] - 2, actc.shape[1] - 2
+    for I in range(1, nc + 1):
+        fi = 2 * I - 1 if cy else I
+        for J in range(1, mc + 1):
+            if not actc[I, J]:
+                bc[I, J] = 0.0
+                continue
+            fj = 2 * J - 1 if cx else J
+            if cy and cx:
+                s = (r[fi, fj] + 0.5 * (r[fi - 1, fj] + r[fi + 1, fj] + r[fi, fj - 1]
+                                        + r[fi, fj + 1])
+                     + 0.25 * (r[fi - 1, fj - 1] + r[fi - 1, fj + 1] + r[fi + 1, fj - 1]
+                               + r[fi + 1, fj + 1]))
+            elif cy:
+                s = r[fi, fj] + 0.5 * (r[fi - 1, fj] + r[fi + 1, fj])
+            else:
+                s = r[fi, fj] + 0.5 * (r[fi, fj - 1] + r[fi, fj + 1])
+            bc[I, J] = s
+
+
+@njit(cache=True)
+def _prolong_add(act, xc, x, cy, cx):
+    """x += P xc at active fine points."""
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for i in range(1, n + 1):
+        I0, a0, I1, a1 = _coarse_of(i, cy)
+        for j in range(1, m + 1):
+            if act[i, j]:
+                J0, b0, J1, b1 = _coarse_of(j, cx)
+                x[i, j] += (a0 * (b0 * xc[I0, J0] + b1 * xc[I0, J1])
+                            + a1 * (b0 * xc[I1, J0] + b1 * xc[I1, J1]))
+
+
+@njit(cache=True, inline="always")
+def _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx):
+    """Accumulate row (I, J) of P^T A P into Sc[I, J]; returns whether P's column has support."""
+    any_act = False
+    for di in range(-1, 2):
+        if di != 0 and not cy:
+            continue
+        pi = fi0 + di
+        wi = 1.0 if di == 0 else 0.5
+        for dj in range(-1, 2):
+            if dj != 0 and not cx:
+                continue
+            pj = fj0 + dj
+            if not act[pi, pj]:
+                continue
+            any_act = True
+            w = wi * (1.0 if dj == 0 else 0.5)
+            for k in range(9):
+                ei = k // 3 - 1
+                ej = k % 3 - 1
+                if five:
+                    if k == 4:
+                        a = diag[pi, pj]
+                    elif ei != 0 and ej != 0:
+                        continue
+                    else:
+                        a = -1.0
+                else:
+                    a = S[pi, pj, k]
+                    if a == 0.0:
+                        continue
+                qi = pi + ei
+                qj = pj + ej
+                if not act[qi, qj]:
+                    continue
+                Q0, u0, Q1, u1 = _coarse_of(qi, cy)
+                R0, v0, R1, v1 = _coarse_of(qj, cx)
+                c = w * a
+                Sc[I, J, 3 * (Q0 - I + 1) + (R0 - J + 1)] += c * u0 * v0
+                if v1 != 0.0:
+                    Sc[I, J, 3 * (Q0 - I + 1) + (R1 - J + 1)] += c * u0 * v1
+                if u1 != 0.0:
+                    Sc[I, J, 3 * (Q1 - I + 1) + (R0 - J + 1)] += c * u1 * v0
+                    if v1 != 0.0:
+                        Sc[I, J, 3 * (Q1 - I + 1) + (R1 - J + 1)] += c * u1 * v1
+    return any_act
+
+
+@njit(cache=True)
+def _galerkin(act, S, diag, five, d0, actc, Sc, cy, cx):
+    """Sc = P^T A P for the fine operator A (5-point from ``diag`` when ``five``, else S).
+
+    On the 5-point level, coarse points whose whole neighbourhood is active with the interior
+    diagonal ``d0`` get the interior stencil, computed once."""
+    nc, mc = actc.shape[0] - 2, actc.shape[1] - 2
+    ref = np.zeros((1, 1, 9))
+    shortcut = five and cy and cx
+    if shortcut:
+        uact = np.ones((7, 7), np.uint8)
+        udiag = np.full((7, 7), d0)
+        refc = np.zeros((4, 4, 9))
+        _galerkin_point(uact, S, udiag, True, refc, 2, 2, 3, 3, True, True)
+        ref[0, 0, :] = refc[2, 2, :]
+    for I in range(1, nc + 1):
+        fi0 = 2 * I - 1 if cy else I
+        for J in range(1, mc + 1):
+            fj0 = 2 * J - 1 if cx else J
+            uniform = False
+            if shortcut:
+                uniform = True
+                for a_ in range(fi0 - 2, fi0 + 3):
+                    for b_ in range(fj0 - 2, fj0 + 3):
+                        if a_ < 0 or b_ < 0 or a_ >= act.shape[0] or b_ >= act.shape[1]:
+                            uniform = False
+                        elif not act[a_, b_]:
+                            uniform = False
+                if uniform:
+                    for a_ in range(fi0 - 1, fi0 + 2):
+                        for b_ in range(fj0 - 1, fj0 + 2):
+                            if diag[a_, b_] != d0:
+                                uniform = False
+            if uniform:
+                for k in range(9):
+                    Sc[I, J, k] = ref[0, 0, k]
+                any_act = True
+            else:
+                any_act = _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx)
+            if any_act and Sc[I, J, 4] > 1e-12:
+                actc[I, J] = 1
+            else:
+                actc[I, J] = 0
+                for k in range(9):
+                    Sc[I, J, k] = 0.0
+                Sc[I, J, 4] = 1.0
+    # couplings toward inactive points are exactly zero
+    for I in range(1, nc + 1):
+        for J in range(1, mc + 1):
+            if actc[I, J]:
+                for k in range(9):
+                    if k != 4 and not actc[I + k // 3 - 1, J + k % 3 - 1]:
+                        Sc[I, J, k] = 0.0
+
+
+class _Level:
+    __slots__ = ("act", "diag", "S", "cy", "cx", "x", "b", "r")
+
+
+def _ghost(n, m, dtype=np.float64):
+    return np.zeros((n + 2, m + 2), dtype)
+
+
+def _coarse_size(n, coarsen):
+    return (n + 1) // 2 if coarsen else n
+
+
+class Multigrid:
+    """A geometric multigrid V-cycle for ``(L + lambda^2 I)`` on a masked grid.
+
+    ``act`` and ``diag`` are the level-0 arrays with ghost frames, interior sizes odd along each
+    coarsened axis (pad with inactive points). ``cycle(b)`` returns an approximate solution of
+    A x = b (zero at inactive points); it is a symmetric positive (semi-)definite operator, so it
+    serves as a preconditioner for conjugate gradients.
+    """
+
+    COARSEST = 600
+
+    def __init__(self, act, diag, nu=1, d0=4.0):
+        self.nu = nu
+        self.levels = []
+        lev = _Level()
+        lev.act, lev.diag, lev.S = act, diag, None
+        self.levels.append(lev)
+        n, m = act.shape[0] - 2, act.shape[1] - 2
+        while n * m > self.COARSEST and (n > 3 or m > 3):
+            cy, cx = n > 3, m > 3
+            nc, mc = _coarse_size(n, cy), _coarse_size(m, cx)
+            # keep interior sizes odd along axes that will be coarsened again
+            nca = nc + 1 if (nc > 3 and nc % 2 == 0) else nc
+            mca = mc + 1 if (mc > 3 and mc % 2 == 0) else mc
+            actc = _ghost(nca, mca, np.uint8)
+            Sc = np.zeros((nca + 2, mca + 2, 9))
+            prev = self.levels[-1]
+            sub_act = actc[: nc + 2, : mc + 2]
+            sub_S = Sc[: nc + 2, : mc + 2]
+            if prev.S is None:
+                _galerkin(prev.act, np.zeros((1, 1, 9)), prev.diag, True, d0, sub_act, sub_S,
+                          cy, cx)
+            else:
+                _galerkin(prev.act, prev.S, np.zeros((1, 1)), False, 0.0, sub_act, sub_S,
+                          cy, cx)
+            prev.cy, prev.cx = cy, cx
+            lev = _Level()
+            lev.act, lev.diag, lev.S = actc, None, Sc
+            self.levels.append(lev)
+            n, m = nca, mca
+        for lev in self.levels[1:]:
+            shape = lev.act.shape
+            lev.x, lev.b, lev.r = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+        lev = self.levels[0]
+        lev.x = None
+        lev.r = np.zeros(lev.act.shape)
+        self._coarsest_setup()
+
+    def _coarsest_setup(self):
+        lev = self.levels[-1]
+        act = lev.act.astype(bool)
+        idx = -np.ones(act.shape, np.int64)
+        ii, jj = np.nonzero(act)
+        k = len(ii)
+        idx[ii, jj] = np.arange(k)
+        A = np.zeros((k, k))
+        if lev.S is None:
+            A[np.arange(k), np.arange(k)] = lev.diag[ii, jj]
+            for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                t = idx[ii + di, jj + dj]
+                ok = t >= 0
+                A[np.arange(k)[ok], t[ok]] = -1.0
+        else:
+            for kk in range(9):
+                di, dj = kk // 3 - 1, kk % 3 - 1
+                t = idx[ii + di, jj + dj]
+                ok = t >= 0
+                A[np.arange(k)[ok], t[ok]] += lev.S[ii, jj, kk][ok]
+        A = 0.5 * (A + A.T)
+        if k:
+            w, V = np.linalg.eigh(A)
+            keep = w > 1e-10 * max(w.max(), 1e-300)
+            self.coarse_inv = (V[:, keep] / w[keep]) @ V[:, keep].T
+        else:
+            self.coarse_inv = np.zeros((0, 0))
+        self.coarse_ij = (ii, jj)
+
+    def _smooth(self, lev, x, b, forward):
+        for _ in range(self.nu):
+            if lev.S is None:
+                _gs0(lev.act, lev.diag, x, b, forward)
+            else:
+                _gs9(lev.act, lev.S, x, b, forward)
+
+    def _vcycle(self, level, x, b):
+        lev = self.levels[level]
+        if level == len(self.levels) - 1:
+            ii, jj = self.coarse_ij
+            x[ii, jj] = self.coarse_inv @ b[ii, jj]
+            return
+        self._smooth(lev, x, b, True)
+        if lev.S is None:
+            _residual0(lev.act, lev.diag, x, b, lev.r)
+        else:
+            _residual9(lev.act, lev.S, x, b, lev.r)
+        nxt = self.levels[level + 1]
+        _restrict(nxt.act, lev.r, nxt.b, lev.cy, lev.cx)
+        nxt.x[...] = 0.0
+        self._vcycle(level + 1, nxt.x, nxt.b)
+        _prolong_add(lev.act, nxt.x, x, lev.cy, lev.cx)
+        self._smooth(lev, x, b, False)
+
+    def cycle(self, b, out):
+        out[...] = 0.0
+        self._vcycle(0, out, b)
+        return out
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    n, m = a.shape
+    for i in range(n):
+        for j in range(m):
+            s += a[i, j] * b[i, j]
+    return s
+
+
+@njit(cache=True)
+def _cg_update(x, r, p, Ap, alpha):
+    """x += alpha p; r -= alpha Ap; returns |r|^2."""
+    s = 0.0
+    n, m = x.shape
+    for i in range(n):
+        for j in range(m):
+            x[i, j] += alpha * p[i, j]
+            r[i, j] -= alpha * Ap[i, j]
+            s += r[i, j] * r[i, j]
+    return s
+
+
+@njit(cache=True)
+def _cg_direction(p, z, beta):
+    n, m = p.shape
+    for i in range(n):
+        for j in range(m):
+            p[i, j] = z[i, j] + beta * p[i, j]
+
+
+def _pcg(act, diag, b, mg, tol, maxiter, progress=None):
+    """Conjugate gradients on the level-0 operator, preconditioned by one V-cycle per step."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    bnorm = np.sqrt(_dot(b, b))
+    history = []
+    if bnorm == 0.0:
+        return x, history
+    z = np.zeros_like(b)
+    Ap = np.zeros_like(b)
+    mg.cycle(r, z)
+    p = z.copy()
+    rz = _dot(r, z)
+    for it in range(maxiter):
+        _apply0(act, diag, p, Ap)
+        pAp = _dot(p, Ap)
+        if pAp <= 0.0:
+            break
+        alpha = rz / pAp
+        rr = _cg_update(x, r, p, Ap, alpha)
+        rel = np.sqrt(rr) / bnorm
+        history.append(rel)
+        if progress is not None:
+            progress.update(1)
+        if rel <= tol:
+            break
+        mg.cycle(r, z)
+        rz_new = _dot(r, z)
+        _cg_direction(p, z, rz_new / rz)
+        rz = rz_new
+    return x, history
+
+
+def _component_mean_zero(z, fg):
+    """Subtract from z the mean of each 4-connected foreground component (in place)."""
+    import scipy.ndimage as ndi
+
+    lab, k = ndi.label(fg)
+    if k == 0:
+        return z
+    s = np.bincount(lab.ravel(), weights=z.ravel(), minlength=k + 1)
+    c = np.bincount(lab.ravel(), minlength=k + 1).astype(np.float64)
+    mean = s / np.maximum(c, 1)
+    mean[0] = 0.0
+    z -= mean[lab]
+    return z
+
+
+def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, tol=1e-6,
+                     maxiter=200, method="auto", progress=None, info=None):
+    """Height z minimising equation (variational), by solving equation (screened).
+
+    Parameters
+    ----------
+    gradient : (H, W, 2) array
+        The target gradient g = (gx, gy) = (dz/dx, dz/dy), x to the right, y up.
+    mask : (H, W) bool array, optional
+        Foreground pixels (the domain Omega); None = the whole image.
+    h : (H, W) array, optional
+        The auxiliary function h(u, v) of equation (variational); None = 0.
+    lam : float
+        lambda >= 0, the weight of the h term.
+    boundary : {"zero", "free"}
+        ``zero``: z = 0 on the background and outside the image (Dirichlet); ``free``: natural
+        boundary at the silhouette, constant fixed by h (lambda > 0) or by a zero mean of each
+        4-connected foreground component (lambda = 0).
+    tol : float
+        Relative residual |b - A z| / |b| at which the iterative solver stops.
+    maxiter : int
+        Iteration limit of the iterative solver.
+    method : {"auto", "transform", "multigrid"}
+        ``auto`` uses the transform when the whole image is foreground, multigrid otherwise.
+    progress : object with ``update(n)``, optional
+        Called once per conjugate-gradient iteration.
+    info : dict, optional
+        Filled with ``method``, ``iterations`` and ``residual`` (relative, of the final z).
+
+    Returns
+    -------
+    z : (H, W) float64 array, zero on the background.
+    """
+    g = np.asarray(gradient)
+    H, W = g.shape[:2]
+    fg = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
+    lam2 = float(lam) ** 2
+    act, diag, b, bad = _assemble_padded(g, fg, h, lam, boundary)
+    if bad:
+        raise ValueError(f"{bad} foreground pixels have a non-finite gradient or h")
+    inner = (slice(1, H + 1), slice(1, W + 1))
+    if method == "auto":
+        method = "transform" if fg.all() else "multigrid"
+    if info is None:
+        info = {}
+    info["method"] = method
+    singular = boundary == "free" and lam2 == 0.0
+    if method == "transform":
+        if not fg.all():
+            raise ValueError("the transform solver needs the whole image as foreground")
+        x = np.zeros_like(b)
+        x[inner] = _solve_dst(b[inner], lam2) if boundary == "zero" else _solve_dct(b[inner], lam2)
+        info["iterations"] = 0
+    else:
+        if singular:
+            # free boundary, lambda = 0: each component's equations sum to zero; remove the
+            # rounding so that the system is consistent
+            _project_components(b, act > 0)
+        mg = Multigrid(act, diag, d0=4.0 + lam2)
+        x, hist = _pcg(act, diag, b, mg, tol, maxiter, progress)
+        info["iterations"] = len(hist)
+        info["levels"] = len(mg.levels)
+    r = np.zeros_like(b)
+    _residual0(act, diag, x, b, r)
+    bn = np.sqrt(_dot(b, b))
+    info["residual"] = float(np.sqrt(_dot(r, r)) / bn) if bn > 0 else 0.0
+    z = x[inner]
+    if singular:
+        z = z.copy()
+        _component_mean_zero(z, fg)
+    z = np.where(fg, z, 0.0)
+    return z
+
+
+def _project_components(b, act):
+    """Make b sum to zero on each 4-connected component of ``act`` (consistency for lambda = 0)."""
+    import scipy.ndimage as ndi
+
+    lab, k = ndi.label(act)
+    s = np.bincount(lab.ravel(), weights=b.ravel(), minlength=k + 1)
+    c = np.bincount(lab.ravel(), minlength=k + 1).astype(np.float64)
+    mean = s / np.maximum(c, 1)
+    mean[0] = 0.0
+    b -= mean[lab]
+
+
+# --------------------------------------------------------------------------------------------
+# Node
+
+
+@declare(
+    "solve", version="1",
+    inputs=[In("gradient", "gradient", doc="target gradient g = (dz/dx, dz/dy)"),
+            In("h", "height", optional=True, doc="auxiliary function h(u, v); absent = 0"),
+            In("mask", "mask", optional=True, doc="foreground; absent = the whole image")],
+    outputs=[Out("height", "height", doc="relief height z, 0 on the background")],
+    params=[Float("lambda", 0.0, "weight of the (z - h)^2 term", ge=0),
+            Choice("boundary", "zero", ["zero", "free"],
+                   "zero: z = 0 on the background and outside the image; free: natural boundary"),
+            Float("tol", 1e-6, "relative residual at which the iterative solver stops",
+                  gt=0, lt=1),
+            Int("maxiter", 200, "iteration limit of the iterative solver", ge=1)],
+)
+def solve_node(gradient, h=None, mask=None, lambda_=0.0, boundary="zero", tol=1e-6,
+               maxiter=200, ctx=None):
+    """Height from a gradient field: the screened Poisson equation (screened), any mask."""
+    fg = np.ones(gradient.shape[:2], bool) if mask is None else mask
+    if not fg.any():
+        raise InputDataError("the mask has no foreground pixels", field="mask")
+    if not np.isfinite(gradient[fg]).all():
+        raise InputDataError("the gradient has non-finite values on the foreground",
+                             field="gradient")
+    if h is not None and lambda_ > 0 and not np.isfinite(h[fg]).all():
+        raise InputDataError("h has non-finite values on the foreground", field="h")
+    info = {}
+    bar = ctx.progress(maxiter, "solve") if (ctx is not None and not fg.all()) else None
+    try:
+        z = screened_poisson(gradient, mask, h, lambda_, boundary, tol=tol, maxiter=maxiter,
+                             progress=bar, info=info)
+    finally:
+        if bar is not None:
+            bar.close()
+    if ctx is not None and info["residual"] > max(10 * tol, 1e-5):
+        ctx.warn(f"solve stopped after {info['iterations']} iterations at relative residual "
+                 f"{info['residual']:.2g} (tol {tol:g})")
+    return z.astype(np.float32)

@@ -1,0 +1,69 @@
+"""gradient: g = -(nx, ny) * nz^alpha, equation (lap), with the SPEC's signs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graph.errors import ParamError
+from nodes.gradient import gradient_node, normals_to_gradient
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def test_alpha_minus_one_inverts_height_to_normals():
+    rng = np.random.default_rng(0)
+    zx, zy = rng.normal(size=(2, 20, 30)) * 3
+    n = unit(np.stack([-zx, -zy, np.ones_like(zx)], -1)).astype(np.float32)
+    g = normals_to_gradient(n, alpha=-1)
+    np.testing.assert_allclose(g[..., 0], zx, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(g[..., 1], zy, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0, 2.5, -0.5])
+def test_formula(alpha):
+    rng = np.random.default_rng(1)
+    n = unit(rng.normal(size=(10, 12, 3)) + [0, 0, 2.5])
+    n[..., 2] = np.abs(n[..., 2]) + 0.05
+    n = unit(n).astype(np.float32)
+    g = normals_to_gradient(n, alpha)
+    expect = -n[..., :2].astype(float) * (n[..., 2:].astype(float) ** alpha)
+    np.testing.assert_allclose(g, expect, rtol=1e-5, atol=1e-6)
+    assert g.dtype == np.float32 and g.shape == (10, 12, 2)
+
+
+def test_background_and_backfacing_stay_finite():
+    n = np.zeros((4, 5, 3), np.float32)
+    n[1, 1] = [1, 0, 0]               # nz = 0: a silhouette
+    n[1, 2] = unit(np.array([0.6, 0.0, -0.8]))  # facing away
+    n[2, 2] = [np.nan, 0, 1]          # broken value
+    for alpha in (-1.0, 0.0, 1.0, 3.0):
+        g = normals_to_gradient(n, alpha)
+        assert np.all(np.isfinite(g))
+        assert np.all(g[0] == 0) and np.all(g[2, 2] == 0)  # background, non-finite -> (0, 0)
+    g = normals_to_gradient(n, -1.0)
+    assert g[1, 1, 0] == pytest.approx(-1000.0)  # clamped to nz_min = 1e-3: steep, finite
+    assert g[1, 2, 0] < -100
+    # alpha >= 0 only attenuates: never larger than |(nx, ny)|
+    g = normals_to_gradient(n, 1.0)
+    assert np.all(np.abs(g) <= 1.0)
+
+
+def test_larger_alpha_gives_smaller_gradients():
+    n = unit(np.array([[[0.5, 0.3, 0.4], [0.1, 0.0, 0.99]]])).astype(np.float32)
+    mags = [np.linalg.norm(normals_to_gradient(n, a), axis=-1) for a in (-1, 0, 1, 2)]
+    for a, b in zip(mags, mags[1:]):
+        assert np.all(a > b)
+
+
+def test_node_declaration():
+    spec = gradient_node.spec
+    assert spec.param("alpha").default == 1.0
+    spec.param("alpha").check(-1.0)
+    with pytest.raises(ParamError):
+        spec.param("alpha").check(-1.5)
+    n = np.zeros((3, 3, 3), np.float32)
+    n[..., 2] = 1
+    assert np.all(gradient_node(n, alpha=1.0) == 0)

@@ -1,0 +1,82 @@
+"""h_function: the auxiliary base function h(u, v) of every kind."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graph.errors import InputDataError
+from nodes.h_function import h_function, h_function_node
+
+
+def test_constant_and_size_from_any_input():
+    like = np.zeros((6, 9, 3), np.float32)
+    h = h_function_node(like=like, kind="constant", value=2.5)
+    assert h.shape == (6, 9) and h.dtype == np.float32 and np.all(h == 2.5)
+    assert h_function_node(mask=np.ones((4, 7), bool)).shape == (4, 7)
+    assert h_function_node(image=np.zeros((5, 3), np.float32)).shape == (5, 3)
+    assert h_function_node(width=8, height_px=3).shape == (3, 8)
+    with pytest.raises(InputDataError):
+        h_function_node()
+
+
+def test_ramp_direction_and_extent():
+    h = h_function((10, 20), "ramp", angle=0, low=1, high=5)
+    assert np.allclose(h[:, 0], 1) and np.allclose(h[:, -1], 5)
+    assert np.all(np.diff(h, axis=1) > 0) and np.allclose(np.diff(h, axis=0), 0)
+    up = h_function((10, 20), "ramp", angle=90, low=0, high=1)  # y up: high at row 0
+    assert np.allclose(up[0], 1) and np.allclose(up[-1], 0)
+    mask = np.zeros((10, 20), bool)
+    mask[2:8, 5:15] = True  # the ramp spans the foreground, 0 outside
+    hm = h_function((10, 20), "ramp", angle=0, low=2, high=4, mask=mask)
+    assert np.allclose(hm[mask].min(), 2) and np.allclose(hm[mask].max(), 4)
+    assert np.all(hm[~mask] == 0)
+    diag = h_function((30, 30), "ramp", angle=45)
+    assert diag[-1, 0] == pytest.approx(0) and diag[0, -1] == pytest.approx(1)
+
+
+def test_dome_is_the_semisphere():
+    H, W = 40, 60
+    h = h_function((H, W), "dome", height=10, radius=15, center=[30, 20])
+    yy, xx = np.mgrid[:H, :W] + 0.5
+    r2 = (xx - 30) ** 2 + (yy - 20) ** 2
+    expect = np.where(r2 < 225, 10 * np.sqrt(np.clip(1 - r2 / 225, 0, None)), 0)
+    np.testing.assert_allclose(h, expect, atol=1e-12)
+    d = h_function((H, W), "dome", height=3)  # defaults: centre, radius min(W, H) / 2 = 20
+    assert d.max() == pytest.approx(3, rel=1e-3) and d[0, 0] == 0 and d[20, 0] == 0
+
+
+def test_steps_levels_per_label():
+    labels = np.array([[0, 1, 2], [2, 1, 0]], np.int32)
+    h = h_function((2, 3), "steps", labels=labels, levels=[5, -1, 7])
+    np.testing.assert_array_equal(h, [[5, -1, 7], [7, -1, 5]])
+    h = h_function((2, 3), "steps", labels=labels, height=4)  # no levels: k * height
+    np.testing.assert_array_equal(h, labels * 4)
+    with pytest.raises(InputDataError) as e:
+        h_function((2, 3), "steps", labels=labels, levels=[1, 2])
+    assert e.value.field == "levels"
+    with pytest.raises(InputDataError):
+        h_function((2, 3), "steps")
+
+
+def test_image_kind_uses_grey_scaled():
+    rgb = np.zeros((2, 2, 3), np.float32)
+    rgb[0, 0] = 1
+    rgb[1, 1] = [0, 1, 0]
+    h = h_function((2, 2), "image", image=rgb, scale=10)
+    assert h[0, 0] == pytest.approx(10) and h[1, 1] == pytest.approx(5.87) and h[0, 1] == 0
+    g = h_function((2, 2), "image", image=np.full((2, 2), 0.5, np.float32), scale=2)
+    assert np.allclose(g, 1)
+
+
+def test_blur_smooths_but_does_not_leak_the_background():
+    labels = np.zeros((40, 40), np.int32)
+    labels[:, 20:] = 1
+    sharp = h_function((40, 40), "steps", labels=labels, levels=[0, 10])
+    soft = h_function((40, 40), "steps", labels=labels, levels=[0, 10], blur=3)
+    assert np.abs(np.diff(soft, axis=1)).max() < 0.5 * np.abs(np.diff(sharp, axis=1)).max()
+    assert soft[:, 0].max() < 1e-3 and soft[:, -1].min() > 10 - 1e-3
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 10:30] = True
+    c = h_function((40, 40), "constant", value=4, blur=5, mask=mask)
+    assert np.allclose(c[mask], 4) and np.all(c[~mask] == 0)

@@ -1,0 +1,342 @@
+"""The screened Poisson solve: against an independent least-squares solve of the energy, round
+trips of analytic heights, the measured vase gradients, the paper's lambda / h behaviour and the
+real normal maps."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from graph.context import Context
+from graph.errors import InputDataError
+from nodes.gradient import normals_to_gradient
+from nodes.h_function import h_function
+from nodes.solve import screened_poisson, solve_node
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def normals_of(zx, zy, mask=None):
+    """n = normalize(-dz/dx, -dz/dy, 1) from analytic derivatives (y up); background zero."""
+    n = np.stack([-zx, -zy, np.ones_like(zx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    if mask is not None:
+        n[~mask] = 0
+    return n.astype(np.float32)
+
+
+def energy_solution(g, mask, h, lam, boundary):
+    """Minimise the energy by sparse least squares, written from the energy itself: one row per
+    counted edge (z_q - z_p = mean gradient on the edge, or the foreground sample toward the
+    background) and one row lambda (z_p - h_p) per foreground pixel."""
+    H, W = mask.shape
+    idx = -np.ones((H, W), int)
+    idx[mask] = np.arange(mask.sum())
+    rows, cols, vals, rhs = [], [], [], []
+    r = 0
+    gx, gy = g[..., 0].astype(float), g[..., 1].astype(float)
+    for i in range(H):
+        for j in range(W):
+            if not mask[i, j]:
+                continue
+            # edge to the right (+x) and edge to the row above (+y)
+            for (qi, qj, comp) in ((i, j + 1, gx), (i - 1, j, gy)):
+                inside = 0 <= qi < H and 0 <= qj < W
+                if inside and mask[qi, qj]:
+                    target = 0.5 * (comp[i, j] + comp[qi, qj])
+                    rows += [r, r]; cols += [idx[qi, qj], idx[i, j]]; vals += [1.0, -1.0]
+                elif boundary == "zero":
+                    target = comp[i, j]
+                    rows += [r]; cols += [idx[i, j]]; vals += [-1.0]
+                else:
+                    continue
+                rhs.append(target); r += 1
+            # edges to the left and below, toward the background only (others counted above)
+            if boundary == "zero":
+                for (qi, qj, comp) in ((i, j - 1, gx), (i + 1, j, gy)):
+                    inside = 0 <= qi < H and 0 <= qj < W
+                    if not (inside and mask[qi, qj]):
+                        rows += [r]; cols += [idx[i, j]]; vals += [1.0]
+                        rhs.append(comp[i, j]); r += 1
+    if lam > 0:
+        for i, j in zip(*np.nonzero(mask)):
+            rows += [r]; cols += [idx[i, j]]; vals += [lam]
+            rhs.append(lam * (0.0 if h is None else h[i, j])); r += 1
+    D = sp.csr_matrix((vals, (rows, cols)), shape=(r, int(mask.sum())))
+    sol = sla.lsqr(D, np.array(rhs), atol=1e-14, btol=1e-14, iter_lim=20000)[0]
+    z = np.zeros((H, W))
+    z[mask] = sol
+    return z
+
+
+def disc(n, radius, cx=None, cy=None):
+    yy, xx = np.mgrid[:n, :n] + 0.5
+    cx = n / 2 if cx is None else cx
+    cy = n / 2 if cy is None else cy
+    return (xx - cx) ** 2 + (yy - cy) ** 2 < radius ** 2
+
+
+# ----------------------------------------------------------------------------- exactness
+
+@pytest.mark.parametrize("boundary", ["zero", "free"])
+@pytest.mark.parametrize("lam", [0.0, 0.3])
+def test_matches_least_squares_of_the_energy(boundary, lam):
+    rng = np.random.default_rng(3)
+    H, W = 23, 30
+    mask = disc(30, 11, 15, 11)[:H, :W] | (rng.random((H, W)) < 0.08)
+    mask[20:, 2:9] = True  # a second component
+    g = rng.normal(size=(H, W, 2))
+    h = rng.normal(size=(H, W)) * 3
+    z = screened_poisson(g, mask, h, lam, boundary, tol=1e-12)
+    ref = energy_solution(g, mask, h, lam, boundary)
+    if boundary == "free" and lam == 0:
+        # defined up to a constant per component; the solver gives each a zero mean
+        import scipy.ndimage as ndi
+        lab, k = ndi.label(mask)
+        for c in range(1, k + 1):
+            sel = lab == c
+            ref[sel] -= ref[sel].mean()
+            assert abs(z[sel].mean()) < 1e-9
+    np.testing.assert_allclose(z, ref, atol=1e-7 * max(1, np.abs(ref).max()))
+    assert np.all(z[~mask] == 0)
+
+
+@pytest.mark.parametrize("boundary", ["zero", "free"])
+@pytest.mark.parametrize("lam", [0.0, 0.2])
+def test_transform_path_equals_multigrid(boundary, lam):
+    rng = np.random.default_rng(5)
+    g = rng.normal(size=(40, 57, 2))
+    h = rng.normal(size=(40, 57))
+    info_t, info_m = {}, {}
+    zt = screened_poisson(g, None, h, lam, boundary, method="transform", info=info_t)
+    zm = screened_poisson(g, None, h, lam, boundary, method="multigrid", tol=1e-11, info=info_m)
+    assert info_t["method"] == "transform" and info_m["method"] == "multigrid"
+    np.testing.assert_allclose(zt, zm, atol=1e-7 * np.abs(zt).max())
+    assert info_t["residual"] < 1e-10
+
+
+# ----------------------------------------------------------------------------- round trips
+
+def test_round_trip_bump_whole_image():
+    n, peak, s = 128, 20.0, 14.0
+    yy, xx = np.mgrid[:n, :n] + 0.5
+    x, y = xx - n / 2, -(yy - n / 2)
+    z = peak * np.exp(-(x ** 2 + y ** 2) / (2 * s * s))
+    zx, zy = -x / s ** 2 * z, -y / s ** 2 * z
+    g = normals_to_gradient(normals_of(zx, zy), alpha=-1)
+    out = solve_node(g, lambda_=0.0, boundary="zero")
+    assert out.dtype == np.float32
+    rmse = np.sqrt(np.mean((out - z) ** 2))
+    assert rmse <= 0.01 * peak
+
+
+def test_round_trip_bump_in_disc_zero_boundary():
+    n, R, peak = 150, 60.0, 25.0
+    mask = disc(n, R)
+    yy, xx = np.mgrid[:n, :n] + 0.5
+    x, y = xx - n / 2, -(yy - n / 2)
+    t = np.clip(1 - (x ** 2 + y ** 2) / R ** 2, 0, None)
+    z = peak * t ** 2
+    zx, zy = peak * 2 * t * (-2 * x / R ** 2), peak * 2 * t * (-2 * y / R ** 2)
+    nrm = normals_of(zx, zy, mask)
+    g = normals_to_gradient(nrm, alpha=-1)
+    out = solve_node(g, mask=mask, lambda_=0.0, boundary="zero")
+    rmse = np.sqrt(np.mean((out[mask] - z[mask]) ** 2))
+    assert rmse <= 0.01 * peak
+    assert np.all(out[~mask] == 0.0)
+
+
+def test_round_trip_through_height_to_normals_style_differences():
+    """Central differences of a sampled height (as the project's height_to_normals takes them)
+    integrate back too."""
+    n = 96
+    yy, xx = np.mgrid[:n, :n] + 0.5
+    z = 10 * np.sin(xx / 9.0) * np.cos(yy / 13.0)
+    d_row, d_col = np.gradient(z)
+    g = normals_to_gradient(normals_of(d_col, -d_row), alpha=-1)
+    out = screened_poisson(g, None, None, 0.0, "free")
+    err = (out - out.mean()) - (z - z.mean())
+    assert np.sqrt(np.mean(err ** 2)) < 0.01 * np.ptp(z)
+
+
+def test_vase_free_boundary(shared_data):
+    import scipy.io
+
+    d = scipy.io.loadmat(shared_data / "depth" / "vase.mat")
+    u, p, q, mask = d["u"], d["p"], d["q"], d["mask"].astype(bool)
+    # p = du/drow, q = du/dcol; the SPEC's y is up: dz/dx = q, dz/dy = -p
+    nrm = normals_of(q, -p, mask)
+    g = normals_to_gradient(nrm, alpha=-1)
+    info = {}
+    z = screened_poisson(g, mask, None, 0.0, "free", info=info)
+    err = z[mask] - u[mask]
+    err -= err.mean()
+    rmse = float(np.sqrt(np.mean(err ** 2)))
+    assert rmse <= 0.2, rmse
+    assert info["method"] == "multigrid" and info["residual"] <= 1e-6
+    # the zero boundary flattens the rim instead: a much larger error
+    z0 = screened_poisson(g, mask, None, 0.0, "zero")
+    e0 = z0[mask] - u[mask]
+    assert np.sqrt(np.mean((e0 - e0.mean()) ** 2)) > 5 * rmse
+
+
+# ----------------------------------------------------------------------------- the paper's behaviour
+
+def sphere_normals(n, R):
+    mask = disc(n, R)
+    yy, xx = np.mgrid[:n, :n] + 0.5
+    x, y = xx - n / 2, -(yy - n / 2)
+    z2 = np.clip(R * R - x * x - y * y, 0, None)
+    nrm = np.stack([x, y, np.sqrt(z2)], -1) / R
+    nrm[~mask] = 0
+    return nrm.astype(np.float32), mask
+
+
+def test_height_range_shrinks_as_lambda_grows():
+    nrm, mask = sphere_normals(96, 40)
+    g = normals_to_gradient(nrm, alpha=1.0)
+    h = h_function(mask.shape, "constant", value=0.0)
+    ranges = [np.ptp(screened_poisson(g, mask, h, lam, "zero")[mask])
+              for lam in (0.0, 0.1, 0.5, 1.0)]
+    assert all(a > b for a, b in zip(ranges, ranges[1:])), ranges
+    assert ranges[-1] < 0.2 * ranges[0]
+
+
+def test_large_lambda_pulls_onto_a_dome():
+    nrm, mask = sphere_normals(96, 40)
+    g = normals_to_gradient(nrm, alpha=1.0)
+    dome = h_function(mask.shape, "dome", height=30.0, radius=40)
+    z = screened_poisson(g, mask, dome, 10.0, "zero")
+    assert np.max(np.abs(z - dome)[mask]) < 0.05 * 30
+    z_weak = screened_poisson(g, mask, dome, 0.01, "zero")
+    assert np.mean(np.abs(z_weak - dome)[mask]) > 3 * np.mean(np.abs(z - dome)[mask])
+
+
+def test_steps_make_distinct_layers():
+    n = 80
+    mask = np.zeros((n, n), bool)
+    mask[8:72, 8:72] = True
+    labels = np.zeros((n, n), np.int32)
+    labels[8:72, 40:72] = 1
+    labels[30:50, 15:30] = 2
+    h = h_function((n, n), "steps", levels=[0.0, 10.0, 25.0], labels=labels, mask=mask)
+    g = np.zeros((n, n, 2), np.float32)  # a flat normal image: the layers come from h alone
+    z = screened_poisson(g, mask, h, 0.5, "free")
+    means = [z[mask & (labels == k)].mean() for k in range(3)]
+    assert means[0] < means[1] < means[2]
+    assert means[1] - means[0] > 7 and means[2] - means[0] > 18
+    # without h (lambda 0) everything is flat
+    assert np.ptp(screened_poisson(g, mask, h, 0.0, "free")[mask]) < 1e-9
+
+
+def test_larger_alpha_flattens():
+    nrm, mask = sphere_normals(96, 40)
+    ranges = [np.ptp(screened_poisson(normals_to_gradient(nrm, a), mask, None, 0, "zero"))
+              for a in (-1.0, 0.0, 1.0, 2.0)]
+    assert all(a > b for a, b in zip(ranges, ranges[1:])), ranges
+
+
+def test_free_lambda_zero_fixes_each_component_mean_and_isolated_pixels():
+    rng = np.random.default_rng(0)
+    mask = np.zeros((40, 40), bool)
+    mask[2:15, 2:15] = True
+    mask[20:38, 18:35] = True
+    mask[30, 5] = True  # an isolated pixel: no equation, set to 0
+    g = rng.normal(size=(40, 40, 2))
+    z = screened_poisson(g, mask, None, 0.0, "free")
+    assert abs(z[2:15, 2:15].mean()) < 1e-9 and abs(z[20:38, 18:35].mean()) < 1e-9
+    assert z[30, 5] == 0.0 and np.all(np.isfinite(z))
+
+
+def test_free_with_lambda_takes_its_level_from_h():
+    mask = disc(64, 25)
+    g = np.zeros((64, 64, 2))
+    h = np.full((64, 64), 7.0)
+    z = screened_poisson(g, mask, h, 0.2, "free")
+    np.testing.assert_allclose(z[mask], 7.0, atol=1e-4)
+
+
+def test_thin_and_odd_shapes():
+    rng = np.random.default_rng(1)
+    for H, W in ((1, 50), (2, 300), (300, 3), (5, 1), (1, 1), (257, 129)):
+        mask = rng.random((H, W)) < 0.7
+        mask.flat[0] = True
+        g = rng.normal(size=(H, W, 2))
+        for boundary in ("zero", "free"):
+            z = screened_poisson(g, mask, None, 0.0, boundary, tol=1e-10)
+            ref = energy_solution(g, mask, None, 0.0, boundary) if H * W <= 700 else None
+            assert np.all(np.isfinite(z))
+            if ref is not None and boundary == "zero":
+                np.testing.assert_allclose(z, ref, atol=1e-6 * max(1, np.abs(ref).max()))
+
+
+# ----------------------------------------------------------------------------- node errors
+
+def test_node_refuses_bad_data():
+    g = np.zeros((8, 8, 2), np.float32)
+    with pytest.raises(InputDataError) as e:
+        solve_node(g, mask=np.zeros((8, 8), bool))
+    assert e.value.field == "mask"
+    bad = g.copy()
+    bad[3, 3, 0] = np.nan
+    with pytest.raises(InputDataError) as e:
+        solve_node(bad)
+    assert e.value.field == "gradient"
+    m = np.ones((8, 8), bool)
+    m[3, 3] = False
+    solve_node(bad, mask=m)  # NaN on the background is ignored
+    hbad = np.zeros((8, 8), np.float32)
+    hbad[0, 0] = np.inf
+    with pytest.raises(InputDataError) as e:
+        solve_node(g, h=hbad, lambda_=0.5)
+    assert e.value.field == "h"
+
+
+def test_solve_is_declared_as_the_spec_says():
+    spec = solve_node.spec
+    assert [p.name for p in spec.inputs] == ["gradient", "h", "mask"]
+    assert spec.param("lambda").default == 0.0 and spec.param("boundary").default == "zero"
+    assert set(spec.param("boundary").choices) == {"zero", "free"}
+
+
+# ----------------------------------------------------------------------------- real normal maps
+
+def read_normal_map(folder, step):
+    import cv2
+
+    bgr = cv2.imread(str(folder / "normal_map.png"), cv2.IMREAD_UNCHANGED)
+    rgb = bgr[..., ::-1][..., :3]
+    cmax = 65535.0 if rgb.dtype == np.uint16 else 255.0
+    n = 2.0 * rgb.astype(np.float64) / cmax - 1.0
+    m = cv2.imread(str(folder / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    n, m = n[::step, ::step], m[::step, ::step]
+    length = np.linalg.norm(n, axis=-1)
+    m &= (length > 0.5) & (length < 1.5)
+    n = np.where(m[..., None], n / np.maximum(length, 1e-12)[..., None], 0.0)
+    return n.astype(np.float32), m
+
+
+def test_real_normal_maps(shared_data):
+    folders = sorted(p for p in (shared_data / "normals").iterdir()
+                     if (p / "normal_map.png").exists())
+    assert folders
+    for folder in folders:
+        n, m = read_normal_map(folder, 2 if folder.name.startswith("diligent") else 1)
+        if max(m.shape) > 300:
+            n, m = n[::2, ::2], m[::2, ::2]
+        ctx = Context(quiet=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            for alpha, boundary, lam in ((1.0, "zero", 0.0), (-1.0, "free", 0.0),
+                                         (2.0, "free", 0.1)):
+                g = normals_to_gradient(n, alpha)
+                assert np.all(np.isfinite(g))
+                z = solve_node(g, mask=m, lambda_=lam, boundary=boundary, ctx=ctx)
+                assert np.all(np.isfinite(z)), folder.name
+                assert np.all(z[~m] == 0)
+                assert np.ptp(z[m]) > 0
+        assert ctx.warnings == [], (folder.name, ctx.warnings)
