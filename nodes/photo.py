@@ -162,34 +162,84 @@ def sketch(image: np.ndarray, low: float = 50.0, high: float = 150.0, blur: floa
 # sketch -> base normals (gradient vector flow)
 
 
+@numba.njit(cache=True, fastmath=True)
+def _sweep(p, q, c, cf, tau, g0, lo, hi, w):  # pragma: no cover - compiled
+    """One explicit step on local rows [lo, hi) of a strip: q = p + tau (lap p - c p + c f0).
+    p, q: strip buffers with one ghost column on each side; local row li is padded global row
+    g0 + li, i.e. row g0 + li - 1 of c and cf (= c * grad e)."""
+    for li in range(lo, hi):
+        gi = g0 + li - 1
+        for j in range(1, w + 1):
+            x = p[li, j]
+            q[li, j] = x + tau * (p[li - 1, j] + p[li + 1, j] + p[li, j - 1] + p[li, j + 1]
+                                  - 4.0 * x - c[gi, j - 1] * x + cf[gi, j - 1])
+        q[li, 0] = q[li, 1]
+        q[li, w + 1] = q[li, w]
+
+
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _gvf_steps(u, v, tu, tv, c, cu, cv, tau, steps):  # pragma: no cover - compiled
-    """``steps`` explicit steps of  f <- f + tau * (lap f - c * f + c f0)  on both channels,
-    with c = omega |grad e|^2, (cu, cv) = c * grad e and a replicated (Neumann) border.
-    ``tu``/``tv`` are scratch buffers; the result is left in ``u``/``v``."""
-    h, w = u.shape
-    a = u
-    b = v
-    ta = tu
-    tb = tv
-    for _ in range(steps):
-        for i in numba.prange(h):
-            im = i - 1 if i > 0 else 0
-            ip = i + 1 if i < h - 1 else h - 1
-            for j in range(w):
-                jm = j - 1 if j > 0 else 0
-                jp = j + 1 if j < w - 1 else w - 1
-                x = a[i, j]
-                lap = a[im, j] + a[ip, j] + a[i, jm] + a[i, jp] - 4.0 * x
-                ta[i, j] = x + tau * (lap - c[i, j] * x + cu[i, j])
-                y = b[i, j]
-                lap = b[im, j] + b[ip, j] + b[i, jm] + b[i, jp] - 4.0 * y
-                tb[i, j] = y + tau * (lap - c[i, j] * y + cv[i, j])
-        a, ta = ta, a
-        b, tb = tb, b
-    if steps % 2 == 1:
-        u[:, :] = a
-        v[:, :] = b
+def _gvf_blocked(a, b, ta, tb, c, cu, cv, tau, steps, strip, block):  # pragma: no cover
+    """``steps`` explicit steps of  f <- f + tau (lap f - c f + c f0)  on both channels.
+
+    ``a``/``b``: (H+2) x (W+2) channels with replicated ghost borders (a Neumann boundary);
+    ``ta``/``tb``: scratch of the same shape; the result is left in ``a``/``b``. c, cu, cv are
+    H x W. Temporal blocking: each strip of ``strip`` rows is copied with ``block`` rows of halo
+    on either side into its own buffers and advanced ``block`` steps there (the halo absorbs
+    the stale rows at the copy's edges), so that threads meet once per ``block`` steps and the
+    strip stays in cache. The arithmetic is the plain update's, pixel for pixel.
+    """
+    hp, wp = a.shape
+    h = hp - 2
+    w = wp - 2
+    ns = (h + strip - 1) // strip
+    rows = strip + 2 * block + 2
+    bufa = np.empty((ns, 2, rows, wp), np.float32)
+    bufb = np.empty((ns, 2, rows, wp), np.float32)
+    src_a, src_b, dst_a, dst_b = a, b, ta, tb
+    done = 0
+    swaps = 0
+    while done < steps:
+        k = min(block, steps - done)
+        for s in numba.prange(ns):
+            r0 = 1 + s * strip                      # padded interior rows [r0, r1) of the strip
+            r1 = min(r0 + strip, h + 1)
+            g0 = max(r0 - k, 0)                     # local copy: padded rows [g0, g1)
+            g1 = min(r1 + k, h + 2)
+            n = g1 - g0
+            pa = bufa[s, 0]
+            qa = bufa[s, 1]
+            pb = bufb[s, 0]
+            qb = bufb[s, 1]
+            pa[:n] = src_a[g0:g1]
+            pb[:n] = src_b[g0:g1]
+            for _ in range(k):
+                _sweep(pa, qa, c, cu, tau, g0, 1, n - 1, w)
+                _sweep(pb, qb, c, cv, tau, g0, 1, n - 1, w)
+                if g0 == 0:                         # the image's top ghost row: replicate
+                    qa[0] = qa[1]
+                    qb[0] = qb[1]
+                else:                               # a stale copy edge: keep (the halo eats it)
+                    qa[0] = pa[0]
+                    qb[0] = pb[0]
+                if g1 == h + 2:
+                    qa[n - 1] = qa[n - 2]
+                    qb[n - 1] = qb[n - 2]
+                else:
+                    qa[n - 1] = pa[n - 1]
+                    qb[n - 1] = pb[n - 1]
+                pa, qa = qa, pa
+                pb, qb = qb, pb
+            lo = r0 - 1 if r0 == 1 else r0         # the strips at the ends also write the ghosts
+            hi = r1 + 1 if r1 == h + 1 else r1
+            dst_a[lo:hi] = pa[lo - g0:hi - g0]
+            dst_b[lo:hi] = pb[lo - g0:hi - g0]
+        src_a, dst_a = dst_a, src_a
+        src_b, dst_b = dst_b, src_b
+        swaps += 1
+        done += k
+    if swaps % 2 == 1:
+        a[:, :] = src_a
+        b[:, :] = src_b
 
 
 def gvf_step_size(omega: float, c_max: float = 1.0) -> float:
@@ -199,7 +249,7 @@ def gvf_step_size(omega: float, c_max: float = 1.0) -> float:
 
 
 def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progress=None,
-        chunk: int = 25) -> tuple[np.ndarray, np.ndarray]:
+        chunk: int = 40, strip: int = 64, block: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Explicit gradient-descent iterations of the energy of equation (basenormal),
 
         E(g) = integral of |grad x|^2 + |grad y|^2 + omega |grad e|^2 |g - grad e|^2,
@@ -207,7 +257,9 @@ def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progre
     g = (x, y), i.e. ``iterations`` steps of g <- g + tau (lap g - omega |grad e|^2 (g - grad e))
     (its Euler-Lagrange equations, gradient-vector-flow style) from g = grad e, with the
     5-point Laplacian, a replicated border and tau = :func:`gvf_step_size`. (ex, ey) = grad e,
-    scaled so that max |grad e| = 1. ``progress``: a bar with ``update(n)`` (optional).
+    scaled so that max |grad e| = 1. ``progress``: a bar with ``update(n)`` (optional),
+    advanced every ``chunk`` steps; ``strip``/``block``: the kernel's temporal blocking (rows
+    per strip, steps per pass), which changes the speed only.
     """
     ex = np.ascontiguousarray(ex, dtype=np.float32)
     ey = np.ascontiguousarray(ey, dtype=np.float32)
@@ -216,18 +268,18 @@ def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progre
     tau = np.float32(gvf_step_size(omega, c_max))
     cu = c * ex
     cv = c * ey
-    u = ex.copy()
-    v = ey.copy()
+    u = np.pad(ex, 1, mode="edge")
+    v = np.pad(ey, 1, mode="edge")
     tu = np.empty_like(u)
     tv = np.empty_like(v)
     done = 0
     while done < iterations:
         n = min(chunk, iterations - done)
-        _gvf_steps(u, v, tu, tv, c, cu, cv, tau, n)
+        _gvf_blocked(u, v, tu, tv, c, cu, cv, tau, n, strip, block)
         done += n
         if progress is not None:
             progress.update(n)
-    return u, v
+    return u[1:-1, 1:-1].copy(), v[1:-1, 1:-1].copy()
 
 
 def edge_map_gradient(edges: np.ndarray, edge_blur: float = 2.0,

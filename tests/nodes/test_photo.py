@@ -231,14 +231,15 @@ def _roll_reference(ex, ey, omega, steps):
     return u, v
 
 
-@pytest.mark.parametrize("steps", [0, 1, 7, 30])
-def test_gvf_does_exactly_the_explicit_steps(steps):
+@pytest.mark.parametrize("steps, strip, block", [(0, 64, 8), (1, 64, 8), (7, 5, 3), (30, 8, 5),
+                                                 (23, 1, 4), (30, 64, 8), (13, 40, 2)])
+def test_gvf_does_exactly_the_explicit_steps(steps, strip, block):
     rng = np.random.default_rng(2)
     ex = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
     ey = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
     s = np.sqrt(ex ** 2 + ey ** 2).max()
     ex, ey = ex / s, ey / s
-    u, v = gvf(ex, ey, 3.0, steps, chunk=4)
+    u, v = gvf(ex, ey, 3.0, steps, chunk=6, strip=strip, block=block)
     ru, rv = _roll_reference(ex, ey, 3.0, steps)
     np.testing.assert_allclose(u, ru, atol=2e-5)
     np.testing.assert_allclose(v, rv, atol=2e-5)
