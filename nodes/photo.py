@@ -306,9 +306,20 @@ def edge_map_gradient(edges: np.ndarray, edge_blur: float = 2.0,
     return grad, 1.0 / m
 
 
+def enclosed(strokes: np.ndarray) -> np.ndarray:
+    """The strokes and every area they enclose: pixels that cannot reach the image border
+    through non-stroke pixels (4-connected paths, so an 8-connected stroke closes an area)."""
+    strokes = np.asarray(strokes, dtype=bool)
+    h, w = strokes.shape
+    free = np.pad(~strokes, 1, constant_values=True).astype(np.uint8)
+    ff_mask = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(free, ff_mask, (0, 0), 2, flags=4)
+    return (free != 2)[1:-1, 1:-1]
+
+
 def sketch_to_base(strokes: np.ndarray, omega: float = 1.0, iterations: int = 500,
                    z: float = 0.5, edge_blur: float = 2.0, work_size: int = 128,
-                   progress=None) -> np.ndarray:
+                   region: str = "all", progress=None) -> np.ndarray:
     """Base normal image from a sketch (section 5.2, equation (basenormal)).
 
     The edge map e (the strokes, blurred by ``edge_blur`` px) gives grad e, which the
@@ -328,6 +339,12 @@ def sketch_to_base(strokes: np.ndarray, omega: float = 1.0, iterations: int = 50
     writes normalize(-x, -y, z) with its gradient convention g = (Nx, Ny) Nz^alpha; with the
     project's gradient -(nx, ny) nz^alpha the sign flips, and either way grad e points toward
     the stroke, so the integrated height falls toward a closed stroke from its inside: a dome.
+    The field also spreads OUTSIDE a closed stroke, where it points back toward it: there the
+    height rises away from the stroke, which sits in a shallow groove (``region="all"``, the
+    paper's construction, which works for open and disconnected strokes as well).
+    ``region="inside"`` keeps the field only on the strokes and in the areas they enclose
+    (holes of the stroke mask) and makes it zero elsewhere: domes on flat ground, but open
+    strokes then have no effect.
 
     Parameters
     ----------
@@ -339,6 +356,7 @@ def sketch_to_base(strokes: np.ndarray, omega: float = 1.0, iterations: int = 50
     z : float > 0
     edge_blur : float >= 0, px
     work_size : int >= 0, px
+    region : {"all", "inside"}
     progress : optional bar with ``update(n)``
 
     Returns
@@ -355,6 +373,12 @@ def sketch_to_base(strokes: np.ndarray, omega: float = 1.0, iterations: int = 50
     if fx.shape != (h, w):
         fx = cv2.resize(fx, (w, h), interpolation=cv2.INTER_LINEAR)
         fy = cv2.resize(fy, (w, h), interpolation=cv2.INTER_LINEAR)
+    if region == "inside":
+        keep = enclosed(strokes)
+        fx = np.where(keep, fx, 0)
+        fy = np.where(keep, fy, 0)
+    elif region != "all":
+        raise ValueError(f"region must be 'all' or 'inside', got {region!r}")
     n = np.empty((h, w, 3), np.float32)
     n[..., 0] = fx
     n[..., 1] = fy
@@ -475,7 +499,8 @@ def _gourd(w, rng):
     s = w / 512.0
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     x, y = xx, yy
-    wall = np.array([0.12, 0.16, 0.14], np.float32) * (1 + 0.04 * _noise(rng, (h, w), 30 * s))[..., None]
+    blotch = 1 + 0.04 * _noise(rng, (h, w), 30 * s)
+    wall = np.array([0.12, 0.16, 0.14], np.float32) * blotch[..., None]
     table_y = h * 0.78
     wood = 0.5 + 0.5 * np.sin(y / (2.5 * s) + 3 * _noise(rng, (h, w), 20 * s))
     table = np.array([0.3, 0.2, 0.12], np.float32) * (0.8 + 0.3 * wood)[..., None]
@@ -601,16 +626,22 @@ def sketch_node(image, low, high, blur, min_length, erase=None):
              Float("edge_blur", 2.0, "Gaussian blur of the edge map, px", ge=0),
              Int("work_size", 128, "longer side of the diffusion grid, px (0 = full size)",
                  ge=0),
+             Choice("region", "all", ("all", "inside"), "all: the field everywhere (paper); "
+                    "inside: only within closed strokes (domes on flat ground)"),
          ])
-def sketch_to_base_node(sketch, omega, iterations, z, edge_blur, work_size, ctx):
+def sketch_to_base_node(sketch, omega, iterations, z, edge_blur, work_size, ctx,
+                        region="all"):
     """Base normal image from strokes by gradient-vector-flow diffusion of the edge map's
     gradient, equation (basenormal); a closed stroke yields a dome."""
     if not sketch.any():
         ctx.warn("the sketch has no strokes: the base is flat")
+    elif region == "inside" and enclosed(sketch).sum() == sketch.sum():
+        ctx.warn("no stroke encloses an area: with region inside the base is flat")
     bar = ctx.progress(iterations, "diffusion") if iterations >= 200 else None
     try:
         return sketch_to_base(sketch, omega=omega, iterations=iterations, z=z,
-                              edge_blur=edge_blur, work_size=work_size, progress=bar)
+                              edge_blur=edge_blur, work_size=work_size, region=region,
+                              progress=bar)
     finally:
         if bar is not None:
             bar.close()

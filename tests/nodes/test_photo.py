@@ -324,6 +324,32 @@ def test_disconnected_strokes_work():
     assert np.corrcoef(z[inside], whole[inside])[0, 1] > 0.95
 
 
+def test_region_inside_gives_a_dome_on_flat_ground():
+    stroke = circle_mask(128, 30)
+    stroke |= circle_mask(128, 10, (110, 110))
+    arc = np.zeros((128, 128), np.uint8)
+    cv2.ellipse(arc, (20, 100), (12, 12), 0, 0, 180, 1, 1)      # open: encloses nothing
+    stroke |= arc > 0
+    every = sketch_to_base(stroke, iterations=600, work_size=0)
+    inner = sketch_to_base(stroke, iterations=600, work_size=0, region="inside")
+    keep = photo.enclosed(stroke)
+    assert keep[64, 64] and keep[110, 110] and not keep[100, 20] and not keep[5, 5]
+    np.testing.assert_array_equal(inner[keep], every[keep])
+    assert np.all(inner[~keep] == np.float32([0, 0, 1]))
+    z = integrate(spec_gradient(inner))
+    yy, xx = np.mgrid[0:128, 0:128]
+    r = np.hypot(xx - 64, yy - 64)
+    ground = z[(r > 34) & (np.hypot(xx - 110, yy - 110) > 14)]
+    assert z[64, 64] - z[stroke & (r < 32)].mean() > 3.0        # the dome
+    assert np.ptp(ground) < 0.05 * (z[64, 64] - ground.mean())   # flat around it
+    za = integrate(spec_gradient(every))
+    assert np.ptp(za[(r > 34) & (r < 50)]) > 10 * np.ptp(ground)  # unlike region "all"
+    warnings = []
+    ctx = Context(quiet=True, on_warning=warnings.append)
+    photo.sketch_to_base_node(arc > 0, 1.0, 10, 0.5, 2.0, 128, ctx, region="inside")
+    assert warnings and "encloses" in warnings[0]
+
+
 def test_no_strokes_give_a_flat_base_and_a_warning():
     empty = np.zeros((20, 30), bool)
     n = sketch_to_base(empty)
@@ -448,6 +474,8 @@ def test_nodes_are_declared():
     for t in ("image_to_normals", "sketch", "sketch_to_base", "sample_image"):
         assert t in types and types[t].version == "1"
     assert types["sketch_to_base"].param("iterations").default == 500
-    assert types["sketch"].param("low").default == 50 and types["sketch"].param("high").default == 150
+    assert types["sketch"].param("low").default == 50
+    assert types["sketch"].param("high").default == 150
+    assert types["sketch_to_base"].param("region").default == "all"
     assert types["image_to_normals"].param("alpha1").default == 1.0
     assert types["sample_image"].param("name").default == "portrait"
