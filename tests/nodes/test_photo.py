@@ -350,6 +350,27 @@ def test_region_inside_gives_a_dome_on_flat_ground():
     assert warnings and "encloses" in warnings[0]
 
 
+def test_long_diffusion_reports_progress():
+    class Bar:
+        def __init__(self, total):
+            self.total, self.done, self.closed = total, 0, False
+
+        def update(self, n=1):
+            self.done += n
+
+        def close(self):
+            self.closed = True
+
+    class Ctx(Context):
+        def progress(self, total, desc=""):
+            self.bar = Bar(total)
+            return self.bar
+
+    ctx = Ctx(quiet=True)
+    photo.sketch_to_base_node(circle_mask(40, 10), 1.0, 250, 0.5, 2.0, 128, ctx)
+    assert ctx.bar.total == 250 and ctx.bar.done == 250 and ctx.bar.closed
+
+
 def test_no_strokes_give_a_flat_base_and_a_warning():
     empty = np.zeros((20, 30), bool)
     n = sketch_to_base(empty)
