@@ -240,7 +240,7 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         # the highest sample stays a vertex: the Z extent remains exactly base + depth
         r, c = np.unravel_index(np.argmax(np.where(inside, zp, -np.inf)), zp.shape)
         fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
-        tri = rtin_triangles(zp, float(adaptive_mm), cells=full, fine=fine)
+        tri = rtin_triangles(zp, float(adaptive_mm), cells=full, fine=fine, xs=xs, ys=ys)
         faces = [gid.ravel()[tri]]
     else:
         c0, c1, c2, c3 = (gid[1:, :-1][full], gid[1:, 1:][full], gid[:-1, 1:][full],
@@ -345,10 +345,11 @@ def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
 
 
 @numba.njit(cache=True)
-def _tri_error(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
+def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any):
     """Largest vertical distance between the plane through a, b, c and the grid heights at
-    the grid points in the triangle; inf if it overlaps a cell that must stay at full
-    resolution or crosses the grid's edge; -1 if it covers no cell of the surface."""
+    the grid points in the triangle (positions xs[column], ys[row]: the border ring is closer
+    than one spacing); inf if it overlaps a cell that must stay at full resolution or crosses
+    the grid's edge; -1 if it covers no cell of the surface."""
     if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
         return -1.0
     xmin, xmax = min(ax, bx, cx), max(ax, bx, cx)
@@ -358,25 +359,27 @@ def _tri_error(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
     if _count(sat_fine, xmin, ymin, xmax, ymax) > 0:
         return np.inf
     za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
-    det = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+    pax, pay = xs[ax], ys[ay]
+    ubx, uby = xs[bx] - pax, ys[by] - pay
+    ucx, ucy = xs[cx] - pax, ys[cy] - pay
+    det = ubx * ucy - ucx * uby
+    eps = 1e-9 * abs(det)
     err = 0.0
     for y in range(ymin, ymax + 1):
+        py = ys[y] - pay
         for x in range(xmin, xmax + 1):
-            l1 = (x - ax) * (cy - ay) - (cx - ax) * (y - ay)
-            l2 = (bx - ax) * (y - ay) - (x - ax) * (by - ay)
-            if det > 0:
-                ok = l1 >= 0 and l2 >= 0 and l1 + l2 <= det
-            else:
-                ok = l1 <= 0 and l2 <= 0 and l1 + l2 >= det
-            if ok:
-                d = abs(za + (l1 * (zb - za) + l2 * (zc - za)) / det - z[y, x])
+            px = xs[x] - pax
+            l1 = (px * ucy - ucx * py) / det  # barycentric weight of b
+            l2 = (ubx * py - px * uby) / det  # of c
+            if l1 >= -eps and l2 >= -eps and l1 + l2 <= 1.0 + eps:
+                d = abs(za + l1 * (zb - za) + l2 * (zc - za) - z[y, x])
                 if d > err:
                     err = d
     return err
 
 
 @numba.njit(cache=True)
-def _rtin_level(err, n, s, diagonal, z, hp, wp, sat_fine, sat_any):
+def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any):
     """Errors of the level's triangles, stored at their split points (hypotenuse midpoints),
     each at least the errors of its two children (which makes the extraction crack-free)."""
     n1 = n + 1
@@ -407,7 +410,8 @@ def _rtin_level(err, n, s, diagonal, z, hp, wp, sat_fine, sat_any):
                 m = ((ay + by) // 2) * n1 + (ax + bx) // 2
                 e = err[m]
                 if e < np.inf:
-                    te = _tri_error(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any)
+                    te = _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine,
+                                    sat_any)
                     if te > e:
                         e = te
                 # children (c, a, m') and (b, c, m'): split points mid(a, c), mid(b, c)
@@ -455,7 +459,8 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
 
 
 def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
-                   fine: np.ndarray | None = None) -> np.ndarray:
+                   fine: np.ndarray | None = None, xs: np.ndarray | None = None,
+                   ys: np.ndarray | None = None) -> np.ndarray:
     """Adaptive triangulation of a grid height field with a bounded vertical error.
 
     A right-triangulated irregular network: the square of side 2^k covering the grid is split
@@ -476,6 +481,9 @@ def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
         Cells where the triangulation must stay at full resolution (two triangles per cell):
         near a silhouette cut, whose cells another triangulation fills. Cells outside ``cells``
         must be separated from those inside by ``fine`` cells.
+    xs, ys : 1-D float arrays, optional
+        Positions of the grid's columns and rows (default: their indices), monotonic; the
+        planes are measured in these coordinates.
 
     Returns
     -------
@@ -483,6 +491,8 @@ def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
     """
     z = np.ascontiguousarray(z, dtype=np.float64)
     hp, wp = z.shape
+    xs = np.arange(wp, dtype=np.float64) if xs is None else np.asarray(xs, np.float64)
+    ys = np.arange(hp, dtype=np.float64) if ys is None else np.asarray(ys, np.float64)
     n = 2
     while n < max(hp, wp) - 1:
         n *= 2
@@ -499,8 +509,8 @@ def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
     err = np.zeros((n + 1) * (n + 1))
     s = 2
     while s <= n:
-        _rtin_level(err, n, s, False, z, hp, wp, sat_fine, sat_any)  # hypotenuse: block edge
-        _rtin_level(err, n, s, True, z, hp, wp, sat_fine, sat_any)   # hypotenuse: diagonal
+        _rtin_level(err, n, s, False, z, xs, ys, hp, wp, sat_fine, sat_any)  # on a block edge
+        _rtin_level(err, n, s, True, z, xs, ys, hp, wp, sat_fine, sat_any)   # on a diagonal
         s *= 2
     out = np.empty((2 * (hp - 1) * (wp - 1), 3), dtype=np.int64)
     k = _rtin_extract(err, n, float(tol), hp, wp, cells, sat_any, out)

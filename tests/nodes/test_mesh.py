@@ -43,28 +43,28 @@ def _expected_top(z, base, depth):
 def _sample_top(mesh, h, w, spacing):
     """Top surface z at the pixel centres: highest upward triangle over each (independent of
     the module's rasteriser)."""
-    px = (np.arange(w) + 0.5) * spacing
-    py = (h - np.arange(h) - 0.5) * spacing
-    X, Y = np.meshgrid(px, py)
     out = np.full((h, w), -np.inf)
     v = mesh.vertices
-    for a, b, c in mesh.faces:
-        A, B, C = v[a], v[b], v[c]
-        det = (B[0] - A[0]) * (C[1] - A[1]) - (C[0] - A[0]) * (B[1] - A[1])
-        if det <= 1e-12:
+    tri = v[mesh.faces]
+    A, B, C = tri[:, 0], tri[:, 1], tri[:, 2]
+    det = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])
+    for k in np.nonzero(det > 1e-12)[0]:
+        lo, hi = tri[k].min(axis=0), tri[k].max(axis=0)
+        c0 = max(int(np.ceil(lo[0] / spacing - 0.5 - 1e-9)), 0)
+        c1 = min(int(np.floor(hi[0] / spacing - 0.5 + 1e-9)), w - 1)
+        r0 = max(int(np.ceil(h - 0.5 - hi[1] / spacing - 1e-9)), 0)
+        r1 = min(int(np.floor(h - 0.5 - lo[1] / spacing + 1e-9)), h - 1)
+        if c1 < c0 or r1 < r0:
             continue
-        lo = np.minimum(np.minimum(A, B), C)
-        hi = np.maximum(np.maximum(A, B), C)
-        sel = (X >= lo[0] - 1e-9) & (X <= hi[0] + 1e-9) & (Y >= lo[1] - 1e-9) & (Y <= hi[1] + 1e-9)
-        if not sel.any():
-            continue
-        x, y = X[sel], Y[sel]
-        l1 = ((x - A[0]) * (C[1] - A[1]) - (C[0] - A[0]) * (y - A[1])) / det
-        l2 = ((B[0] - A[0]) * (y - A[1]) - (x - A[0]) * (B[1] - A[1])) / det
+        x = ((np.arange(c0, c1 + 1) + 0.5) * spacing)[None, :]
+        y = ((h - np.arange(r0, r1 + 1) - 0.5) * spacing)[:, None]
+        a, b, c = A[k], B[k], C[k]
+        l1 = ((x - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (y - a[1])) / det[k]
+        l2 = ((b[0] - a[0]) * (y - a[1]) - (x - a[0]) * (b[1] - a[1])) / det[k]
         ok = (l1 >= -1e-9) & (l2 >= -1e-9) & (1 - l1 - l2 >= -1e-9)
-        zz = np.where(ok, A[2] + l1 * (B[2] - A[2]) + l2 * (C[2] - A[2]), -np.inf)
-        cur = out[sel]
-        out[sel] = np.maximum(cur, zz)
+        zz = np.where(ok, a[2] + l1 * (b[2] - a[2]) + l2 * (c[2] - a[2]), -np.inf)
+        view = out[r0:r1 + 1, c0:c1 + 1]
+        np.maximum(view, zz, out=view)
     return out
 
 
@@ -215,6 +215,41 @@ def test_simplification_keeps_the_solid_and_the_vertical_bound():
     a = relief_mesh(z, width_mm=64.0, simplify_mm=0.05)
     b = relief_mesh(z, width_mm=64.0, simplify_mm=0.05)
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+
+
+def test_simplification_bound_holds_everywhere_on_odd_sizes():
+    # steep detail right at the picture's edges, where the border ring is closer than a pixel
+    rng = np.random.default_rng(3)
+    for h, w in [(7, 13), (21, 16), (33, 40)]:
+        yy, xx = np.mgrid[0:h, 0:w]
+        z = (6 * np.sin(xx * 1.3) * np.cos(yy * 0.7) + 4 * (xx == 0) + 3 * (yy == h - 1)
+             + rng.random((h, w))).astype(np.float32)
+        mask = rng.random((h, w)) < 0.8
+        for crop in ("plate", "mask"):
+            for tol in (0.05, 0.3):
+                m = relief_mesh(z, mask, width_mm=float(w), crop=crop, simplify_mm=tol)
+                _assert_solid(m)
+                top = _sample_top(m, h, w, 1.0)
+                zz = np.where(mask, z, 0)
+                ref = _expected_top(zz if crop == "plate" else z, 2.0, 5.0)
+                if crop == "mask":
+                    ref = _expected_top(np.where(mask, z, z[mask].min()), 2.0, 5.0)
+                region = mask if crop == "mask" else np.ones_like(mask)
+                assert np.max(np.abs(top - ref)[region]) <= tol + 1e-9
+
+
+def test_simplification_bound_on_a_larger_relief():
+    # large triangles reaching the border ring (half a pixel from the outer pixel centres)
+    n = 256
+    yy, xx = np.mgrid[0:n, 0:n] / n
+    z = (120 * np.exp(-((xx - 0.5) ** 2 + (yy - 0.45) ** 2) / 0.05)
+         + 12 * np.sin(xx * 40) * np.cos(yy * 27) + 25 * np.sin(3 * xx + 2 * yy))
+    z = z.astype(np.float32)
+    ref = _expected_top(z, 2.0, 5.0)
+    m = relief_mesh(z, simplify_mm=0.05)
+    _assert_solid(m)
+    assert len(m.faces) < 0.1 * 2 * n * n
+    assert np.max(np.abs(_sample_top(m, n, n, 100.0 / n) - ref)) <= 0.05 + 1e-9
 
 
 def test_simplified_mask_crop():
