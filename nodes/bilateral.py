@@ -168,17 +168,23 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     error bound exceeds ``CHECK_DEG``)."""
     h, w = fg.shape
     m, eb, ec = _series_tensor_cached(tuple(float(c) for c in coeffs))
-    mt = np.ascontiguousarray(m.T.astype(np.float32))  # 3 n_C x n_B
-    g, r = _kernel(sigma_c)
     nb, nc = len(eb), len(ec)
+    # the nonzero entries of M (about 11% of them at degree 5), for the per-pixel contraction
+    bi, col = np.nonzero(np.abs(m) > 1e-12 * np.abs(m).max())
+    ent_b = bi.astype(np.int64)
+    ent_j = (col // nc).astype(np.int64)
+    ent_c = (col % nc).astype(np.int64)
+    ent_v = m[bi, col].astype(np.float64)
+    exps_c = np.array(ec, dtype=np.int64)
+    g, r = _kernel(sigma_c)
     acc = np.zeros((3, h * w), np.float32)
     flagged = []
     tol = math.radians(CHECK_DEG)
     chan_first = np.ascontiguousarray(np.moveaxis(unit, -1, 0))  # 3 x H x W, zero background
-    fgf = fg.astype(np.float32)
-    # strips of rows (with a halo of r rows) keep the n_B blurred images within ~256 MB
+    top = max(max(e) for e in eb)
+    # strips of rows (with a halo of r rows) bound the memory of the blurred channels
     rows = _strip_rows(h, w, nb, r)
-    buf = None
+    contract = _contraction()
     for s0 in range(0, h, rows):
         s1 = min(h, s0 + rows)
         sel = np.flatnonzero(fg[s0:s1].ravel())
@@ -187,34 +193,91 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
                 progress.update(1)
             continue
         h0, h1 = max(0, s0 - r), min(h, s1 + r)
-        if buf is None or buf.shape[1] != h1 - h0:
-            buf = np.empty((nb, h1 - h0, w), np.float32)
-        basis = _eval_basis(chan_first[:, h0:h1], eb, out=buf)
-        basis[0] = fgf[h0:h1]  # the constant monomial, restricted to the foreground
+        v = chan_first[:, h0:h1]
+        powers = []  # powers[i][k] = v_i^k (k >= 1)
+        for i in range(3):
+            pk = [None, v[i]]
+            for _ in range(2, (top if i < 2 else 1) + 1):
+                pk.append(pk[-1] * v[i])
+            powers.append(pk)
+        buf = np.empty((h1 - h0, w), np.float32)
+        res = np.empty_like(buf)
         blurred = np.empty((nb, sel.size), np.float32)
-        for b in range(nb):
-            res = cv2.sepFilter2D(basis[b], cv2.CV_32F, g, g, borderType=cv2.BORDER_CONSTANT)
-            blurred[b] = res[s0 - h0:s1 - h0].ravel()[sel]
-        pix_all = sel + s0 * w
-        pvec = chan_first.reshape(3, -1)[:, pix_all]
-        for c0 in range(0, sel.size, 1 << 16):
-            part = slice(c0, c0 + (1 << 16))
-            y = (mt @ blurred[:, part]).reshape(3, nc, -1)
-            cp = _eval_basis(pvec[:, part], ec)
-            vec = np.einsum("jcn,cn->jn", y, cp)
-            acc[:, pix_all[part]] = vec
-            # |error vector| <= err * sum_q G(p-q) fg(q) (channel 0 is the constant 1), so the
-            # angle error is at most asin(that / |vec|): pixels where this may exceed
-            # CHECK_DEG are recomputed exactly (the 1e-6 term covers float32 rounding)
-            length = np.sqrt(np.einsum("jn,jn->n", vec, vec))
-            bound = err * blurred[0, part] + 1e-6 * length
-            bad = ~(bound < tol * length)
-            if bad.any():
-                flagged.append(pix_all[part][bad])
+        for n, (ea, eb_, ez) in enumerate(eb):
+            terms = [t for t in (powers[0][ea] if ea else None, powers[1][eb_] if eb_ else None,
+                                 powers[2][ez] if ez else None) if t is not None]
+            if not terms:
+                np.copyto(buf, fg[h0:h1])  # the constant monomial, on the foreground only
+            elif len(terms) == 1:
+                np.copyto(buf, terms[0])
+            else:
+                np.multiply(terms[0], terms[1], out=buf)
+                if len(terms) == 3:
+                    buf *= terms[2]
+            cv2.sepFilter2D(buf, cv2.CV_32F, g, g, dst=res, borderType=cv2.BORDER_CONSTANT)
+            blurred[n] = res[s0 - h0:s1 - h0].ravel()[sel]
+        pix = sel + s0 * w
+        pvec = np.ascontiguousarray(chan_first.reshape(3, -1)[:, pix])
+        vec = np.zeros((3, sel.size), np.float64)
+        contract(blurred, pvec, exps_c, ent_b, ent_j, ent_c, ent_v, vec)
+        acc[:, pix] = vec
+        # |error vector| <= err * sum_q G(p-q) fg(q) (channel 0 is the constant 1), so the
+        # angle error is at most asin(that / |vec|): pixels where this may exceed CHECK_DEG
+        # are recomputed exactly (the 1e-6 term covers float32 rounding)
+        length = np.sqrt(np.einsum("jn,jn->n", vec, vec))
+        bound = err * blurred[0] + 1e-6 * length
+        bad = ~(bound < tol * length)
+        if bad.any():
+            flagged.append(pix[bad])
         if progress is not None:
             progress.update(1)
     flagged = np.concatenate(flagged) if flagged else np.zeros(0, np.int64)
     return np.ascontiguousarray(acc.T.reshape(h, w, 3)), flagged
+
+
+_CONTRACT = None
+
+
+def _contraction():
+    """numba kernel: vec[j, t] = sum over entries (b, j, c, v) of v * blurred[b, t] * C_c(p_t)."""
+    global _CONTRACT
+    if _CONTRACT is None:
+        from numba import njit, prange
+
+        @njit(parallel=True, cache=True, fastmath=False)
+        def run(blurred, pvec, exps, eb, ej, ec, ev, out):
+            n = pvec.shape[1]
+            nc = exps.shape[0]
+            top = 0
+            for c in range(nc):
+                top = max(top, exps[c, 0], exps[c, 1], exps[c, 2])
+            for t in prange(n):
+                px = np.empty((3, top + 1))
+                for i in range(3):
+                    px[i, 0] = 1.0
+                    for k in range(1, top + 1):
+                        px[i, k] = px[i, k - 1] * pvec[i, t]
+                cp = np.empty(nc)
+                for c in range(nc):
+                    cp[c] = px[0, exps[c, 0]] * px[1, exps[c, 1]] * px[2, exps[c, 2]]
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                for e in range(eb.shape[0]):
+                    val = ev[e] * blurred[eb[e], t] * cp[ec[e]]
+                    j = ej[e]
+                    if j == 0:
+                        a0 += val
+                    elif j == 1:
+                        a1 += val
+                    else:
+                        a2 += val
+                out[0, t] = a0
+                out[1, t] = a1
+                out[2, t] = a2
+
+        _CONTRACT = run
+    return _CONTRACT
 
 
 def _strip_rows(h, w, nb, r):

@@ -15,6 +15,8 @@ inverse, so (a (-) b) (+) b = a holds everywhere. A zero (background) operand gi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import ndimage
 
@@ -44,25 +46,72 @@ def _finish(v: np.ndarray, fg: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _rotate_to_z(b: np.ndarray, v: np.ndarray, inverse: bool) -> np.ndarray:
-    """R_b v (b to z0) or, with ``inverse``, R_b^T v (z0 to b); b unit, float64."""
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    rho2 = bx * bx + by * by
-    pole = (bz < 0) & (rho2 < 1e-24)  # b = -z0: no axis; rotate by pi about x
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(bz >= 0, 1.0 / (1.0 + np.maximum(bz, 0.0)),
-                     (1.0 - bz) / np.where(rho2 > 0, rho2, 1.0))
-    f = np.where(pole, 0.0, f)
-    kv = by * vx - bx * vy  # k . v with k = (by, -bx, 0)
-    sign = -1.0 if inverse else 1.0
-    # R v = bz v + sign * (k x v) + f k (k.v);  k x v = (-bx vz, -by vz, bx vx + by vy)
-    ox = bz * vx - sign * bx * vz + f * by * kv
-    oy = bz * vy - sign * by * vz - f * bx * kv
-    oz = bz * vz + sign * (bx * vx + by * vy)
-    out = np.stack([ox, oy, oz], axis=-1)
-    flip = np.stack([vx, -vy, -vz], axis=-1)
-    return np.where(pole[..., None], flip, out)
+_KERNEL = None
+
+
+def _rotation_kernel():
+    """numba kernel: out = R_b v (``inverse`` False: b to z0) or R_b^T v (z0 to b), per row,
+    in float64, with unit renormalisation and zero for a background operand."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True)
+    def run(v, b, inverse, eps, out):
+        sign = -1.0 if inverse else 1.0
+        for t in prange(v.shape[0]):
+            vx, vy, vz = np.float64(v[t, 0]), np.float64(v[t, 1]), np.float64(v[t, 2])
+            bx, by, bz = np.float64(b[t, 0]), np.float64(b[t, 1]), np.float64(b[t, 2])
+            lv = math.sqrt(vx * vx + vy * vy + vz * vz)
+            lb = math.sqrt(bx * bx + by * by + bz * bz)
+            if not (lv > eps and lb > eps and lv < math.inf and lb < math.inf):
+                out[t, 0] = 0.0
+                out[t, 1] = 0.0
+                out[t, 2] = 0.0
+                continue
+            vx /= lv
+            vy /= lv
+            vz /= lv
+            bx /= lb
+            by /= lb
+            bz /= lb
+            rho2 = bx * bx + by * by
+            if bz < 0.0 and rho2 < 1e-24:  # b = -z0: no axis; rotate by pi about x
+                ox, oy, oz = vx, -vy, -vz
+            else:
+                # f = 1 / (1 + bz), without cancellation when bz is near -1
+                f = 1.0 / (1.0 + bz) if bz >= 0.0 else (1.0 - bz) / rho2
+                kv = by * vx - bx * vy  # k . v with k = b x z0 = (by, -bx, 0)
+                # R v = bz v + sign (k x v) + f k (k . v), k x v = (-bx vz, -by vz, bx vx + by vy)
+                ox = bz * vx - sign * bx * vz + f * by * kv
+                oy = bz * vy - sign * by * vz - f * bx * kv
+                oz = bz * vz + sign * (bx * vx + by * vy)
+            lo = math.sqrt(ox * ox + oy * oy + oz * oz)
+            if lo > 0.0:
+                out[t, 0] = ox / lo
+                out[t, 1] = oy / lo
+                out[t, 2] = oz / lo
+            else:
+                out[t, 0] = 0.0
+                out[t, 1] = 0.0
+                out[t, 2] = 0.0
+
+    _KERNEL = run
+    return run
+
+
+def _rotate(v: np.ndarray, b: np.ndarray, inverse: bool) -> np.ndarray:
+    v = np.asarray(v)
+    b = np.asarray(b)
+    shape = np.broadcast_shapes(v.shape, b.shape)
+    if shape[-1] != 3:
+        raise ValueError(f"normals must have 3 components, got shape {shape}")
+    vf = np.ascontiguousarray(np.broadcast_to(v, shape).reshape(-1, 3), dtype=np.float32)
+    bf = np.ascontiguousarray(np.broadcast_to(b, shape).reshape(-1, 3), dtype=np.float32)
+    out = np.empty(vf.shape, np.float32)
+    _rotation_kernel()(vf, bf, inverse, _FG_EPS, out)
+    return out.reshape(shape)
 
 
 # --------------------------------------------------------------------------------- operators
@@ -81,9 +130,7 @@ def ominus(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ``a`` rotated by the rotation that takes ``b`` to z0 = (0, 0, 1) about b x z0;
         zero where either operand is zero.
     """
-    ua, fa = _unit64(a)
-    ub, fb = _unit64(b)
-    return _finish(_rotate_to_z(ub, ua, inverse=False), fa & fb)
+    return _rotate(a, b, inverse=False)
 
 
 def oplus(d: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -99,9 +146,7 @@ def oplus(d: np.ndarray, b: np.ndarray) -> np.ndarray:
     -------
     (..., 3) float32, zero where either operand is zero.
     """
-    ud, fd = _unit64(d)
-    ub, fb = _unit64(b)
-    return _finish(_rotate_to_z(ub, ud, inverse=True), fd & fb)
+    return _rotate(d, b, inverse=True)
 
 
 # ------------------------------------------------------------------------------ detail tuning
@@ -248,12 +293,17 @@ def transfer_patch(base: np.ndarray, detail: np.ndarray, patch_mask: np.ndarray 
 
 def region_mask(shape, mask=None, region=None) -> np.ndarray:
     """The edited region: ``mask`` (or everything) intersected with the rectangle ``region``
-    [x, y, w, h] when given."""
+    [x, y, w, h] when given (clipped to the image)."""
     m = np.ones(shape, bool) if mask is None else np.asarray(mask, bool).copy()
-    if region is not None:
-        x, y, w, h = _rect(region, shape, "region")
+    if region is not None:  # clipped to the image; a rectangle that misses it is an error
+        x, y, w, h = (int(v) for v in region)
+        x0, y0 = max(x, 0), max(y, 0)
+        x1, y1 = min(x + w, shape[1]), min(y + h, shape[0])
+        if w <= 0 or h <= 0 or x1 <= x0 or y1 <= y0:
+            raise InputDataError(f"rectangle [x, y, w, h] = {list(region)} does not overlap "
+                                 f"the {shape[1]} x {shape[0]} image", field="region")
         r = np.zeros(shape, bool)
-        r[y:y + h, x:x + w] = True
+        r[y0:y1, x0:x1] = True
         m &= r
     return m
 
