@@ -72,7 +72,7 @@ def main():
     diff = float(np.abs(ours(sk) - ref).max())
     rows = [
         ["numpy loop, np.roll Laplacian (baseline)", t_base, 1.0],
-        ["sketch_to_base, numba kernel, work_size=0", t_ours, t_ours / t_base],
+        ["sketch_to_base, numba kernel (one thread), work_size=0", t_ours, t_ours / t_base],
         ["sketch_to_base, default work_size=128", t_default, t_default / t_base],
     ]
     body = (

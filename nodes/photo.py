@@ -163,81 +163,43 @@ def sketch(image: np.ndarray, low: float = 50.0, high: float = 150.0, blur: floa
 
 
 @numba.njit(cache=True, fastmath=True)
-def _sweep(p, q, c, cf, tau, g0, lo, hi, w):  # pragma: no cover - compiled
-    """One explicit step on local rows [lo, hi) of a strip: q = p + tau (lap p - c p + c f0).
-    p, q: strip buffers with one ghost column on each side; local row li is padded global row
-    g0 + li, i.e. row g0 + li - 1 of c and cf (= c * grad e)."""
-    for li in range(lo, hi):
-        gi = g0 + li - 1
-        for j in range(1, w + 1):
-            x = p[li, j]
-            q[li, j] = x + tau * (p[li - 1, j] + p[li + 1, j] + p[li, j - 1] + p[li, j + 1]
-                                  - 4.0 * x - c[gi, j - 1] * x + cf[gi, j - 1])
-        q[li, 0] = q[li, 1]
-        q[li, w + 1] = q[li, w]
-
-
-@numba.njit(cache=True, parallel=True, fastmath=True)
-def _gvf_blocked(a, b, ta, tb, c, cu, cv, tau, steps, strip, block):  # pragma: no cover
+def _gvf_steps(a, b, ta, tb, c, cu, cv, tau, steps):  # pragma: no cover - compiled
     """``steps`` explicit steps of  f <- f + tau (lap f - c f + c f0)  on both channels.
 
-    ``a``/``b``: (H+2) x (W+2) channels with replicated ghost borders (a Neumann boundary);
-    ``ta``/``tb``: scratch of the same shape; the result is left in ``a``/``b``. c, cu, cv are
-    H x W. Temporal blocking: each strip of ``strip`` rows is copied with ``block`` rows of halo
-    on either side into its own buffers and advanced ``block`` steps there (the halo absorbs
-    the stale rows at the copy's edges), so that threads meet once per ``block`` steps and the
-    strip stays in cache. The arithmetic is the plain update's, pixel for pixel.
+    ``a``/``b``: (H+2) x (W+2) channels whose one-pixel ghost border replicates the edge (a
+    Neumann boundary); ``ta``/``tb``: scratch of the same shape; the result is left in
+    ``a``/``b``. c = omega |grad e|^2 and (cu, cv) = c grad e are H x W. With the ghost border
+    the inner loops have no branches and vectorise. One thread: on a shared machine a
+    per-step barrier between threads cost more than the second core gave.
     """
     hp, wp = a.shape
     h = hp - 2
     w = wp - 2
-    ns = (h + strip - 1) // strip
-    rows = strip + 2 * block + 2
-    bufa = np.empty((ns, 2, rows, wp), np.float32)
-    bufb = np.empty((ns, 2, rows, wp), np.float32)
     src_a, src_b, dst_a, dst_b = a, b, ta, tb
-    done = 0
-    swaps = 0
-    while done < steps:
-        k = min(block, steps - done)
-        for s in numba.prange(ns):
-            r0 = 1 + s * strip                      # padded interior rows [r0, r1) of the strip
-            r1 = min(r0 + strip, h + 1)
-            g0 = max(r0 - k, 0)                     # local copy: padded rows [g0, g1)
-            g1 = min(r1 + k, h + 2)
-            n = g1 - g0
-            pa = bufa[s, 0]
-            qa = bufa[s, 1]
-            pb = bufb[s, 0]
-            qb = bufb[s, 1]
-            pa[:n] = src_a[g0:g1]
-            pb[:n] = src_b[g0:g1]
-            for _ in range(k):
-                _sweep(pa, qa, c, cu, tau, g0, 1, n - 1, w)
-                _sweep(pb, qb, c, cv, tau, g0, 1, n - 1, w)
-                if g0 == 0:                         # the image's top ghost row: replicate
-                    qa[0] = qa[1]
-                    qb[0] = qb[1]
-                else:                               # a stale copy edge: keep (the halo eats it)
-                    qa[0] = pa[0]
-                    qb[0] = pb[0]
-                if g1 == h + 2:
-                    qa[n - 1] = qa[n - 2]
-                    qb[n - 1] = qb[n - 2]
-                else:
-                    qa[n - 1] = pa[n - 1]
-                    qb[n - 1] = pb[n - 1]
-                pa, qa = qa, pa
-                pb, qb = qb, pb
-            lo = r0 - 1 if r0 == 1 else r0         # the strips at the ends also write the ghosts
-            hi = r1 + 1 if r1 == h + 1 else r1
-            dst_a[lo:hi] = pa[lo - g0:hi - g0]
-            dst_b[lo:hi] = pb[lo - g0:hi - g0]
+    for _ in range(steps):
+        for i in range(1, h + 1):
+            for j in range(1, w + 1):
+                x = src_a[i, j]
+                dst_a[i, j] = x + tau * (src_a[i - 1, j] + src_a[i + 1, j] + src_a[i, j - 1]
+                                         + src_a[i, j + 1] - 4.0 * x - c[i - 1, j - 1] * x
+                                         + cu[i - 1, j - 1])
+            for j in range(1, w + 1):
+                y = src_b[i, j]
+                dst_b[i, j] = y + tau * (src_b[i - 1, j] + src_b[i + 1, j] + src_b[i, j - 1]
+                                         + src_b[i, j + 1] - 4.0 * y - c[i - 1, j - 1] * y
+                                         + cv[i - 1, j - 1])
+            dst_a[i, 0] = dst_a[i, 1]
+            dst_a[i, w + 1] = dst_a[i, w]
+            dst_b[i, 0] = dst_b[i, 1]
+            dst_b[i, w + 1] = dst_b[i, w]
+        for j in range(wp):
+            dst_a[0, j] = dst_a[1, j]
+            dst_a[h + 1, j] = dst_a[h, j]
+            dst_b[0, j] = dst_b[1, j]
+            dst_b[h + 1, j] = dst_b[h, j]
         src_a, dst_a = dst_a, src_a
         src_b, dst_b = dst_b, src_b
-        swaps += 1
-        done += k
-    if swaps % 2 == 1:
+    if steps % 2 == 1:
         a[:, :] = src_a
         b[:, :] = src_b
 
@@ -249,7 +211,7 @@ def gvf_step_size(omega: float, c_max: float = 1.0) -> float:
 
 
 def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progress=None,
-        chunk: int = 40, strip: int = 64, block: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        chunk: int = 40) -> tuple[np.ndarray, np.ndarray]:
     """Explicit gradient-descent iterations of the energy of equation (basenormal),
 
         E(g) = integral of |grad x|^2 + |grad y|^2 + omega |grad e|^2 |g - grad e|^2,
@@ -258,8 +220,7 @@ def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progre
     (its Euler-Lagrange equations, gradient-vector-flow style) from g = grad e, with the
     5-point Laplacian, a replicated border and tau = :func:`gvf_step_size`. (ex, ey) = grad e,
     scaled so that max |grad e| = 1. ``progress``: a bar with ``update(n)`` (optional),
-    advanced every ``chunk`` steps; ``strip``/``block``: the kernel's temporal blocking (rows
-    per strip, steps per pass), which changes the speed only.
+    advanced every ``chunk`` steps.
     """
     ex = np.ascontiguousarray(ex, dtype=np.float32)
     ey = np.ascontiguousarray(ey, dtype=np.float32)
@@ -275,7 +236,7 @@ def gvf(ex: np.ndarray, ey: np.ndarray, omega: float, iterations: int, *, progre
     done = 0
     while done < iterations:
         n = min(chunk, iterations - done)
-        _gvf_blocked(u, v, tu, tv, c, cu, cv, tau, n, strip, block)
+        _gvf_steps(u, v, tu, tv, c, cu, cv, tau, n)
         done += n
         if progress is not None:
             progress.update(n)

@@ -231,15 +231,14 @@ def _roll_reference(ex, ey, omega, steps):
     return u, v
 
 
-@pytest.mark.parametrize("steps, strip, block", [(0, 64, 8), (1, 64, 8), (7, 5, 3), (30, 8, 5),
-                                                 (23, 1, 4), (30, 64, 8), (13, 40, 2)])
-def test_gvf_does_exactly_the_explicit_steps(steps, strip, block):
+@pytest.mark.parametrize("steps, chunk", [(0, 40), (1, 40), (7, 3), (30, 4), (23, 23)])
+def test_gvf_does_exactly_the_explicit_steps(steps, chunk):
     rng = np.random.default_rng(2)
     ex = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
     ey = cv2.GaussianBlur(rng.standard_normal((33, 41)).astype(np.float32), (0, 0), 2)
     s = np.sqrt(ex ** 2 + ey ** 2).max()
     ex, ey = ex / s, ey / s
-    u, v = gvf(ex, ey, 3.0, steps, chunk=6, strip=strip, block=block)
+    u, v = gvf(ex, ey, 3.0, steps, chunk=chunk)
     ru, rv = _roll_reference(ex, ey, 3.0, steps)
     np.testing.assert_allclose(u, ru, atol=2e-5)
     np.testing.assert_allclose(v, rv, atol=2e-5)
