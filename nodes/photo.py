@@ -206,7 +206,7 @@ def _gvf_steps(a, b, ta, tb, c, cu, cv, tau, steps):  # pragma: no cover - compi
 
 def gvf_step_size(omega: float, c_max: float = 1.0) -> float:
     """Step of the explicit scheme: 0.9 times the bound 1 / (4 + omega * max |grad e|^2) under
-    which every update is a convex combination of old values (no overshoot, hence stable)."""
+    which every update is a convex combination of old values and grad e (no overshoot, stable)."""
     return 0.9 / (4.0 + omega * c_max)
 
 
