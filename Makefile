@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/relief run graphs/demo.yaml --out out/demo
+	$(VENV)/bin/relief run graphs/demo.yaml --out out/demo --sheet out/demo/sheet.png
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider

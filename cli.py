@@ -84,13 +84,10 @@ def cmd_run(args) -> int:
     sheet_items = []
     on_done = None
     if args.sheet:
-        from nodes.sheet import thumbnail_source
-
         def on_done(step, result, values):
             for port in step.spec.outputs:
-                item = thumbnail_source(f"{step.id}.{port.name}", port.type, values[port.name])
-                if item is not None:
-                    sheet_items.append(item)
+                sheet_items.append((f"{step.id}.{port.name}", port.type,
+                                    _small(values[port.name])))
 
     def on_start(step):
         if not quiet and sys.stderr.isatty():
@@ -123,12 +120,23 @@ def _failed_report(args):
         pass
 
 
+def _small(value, longest: int = 512):
+    """A map subsampled to at most ``longest`` pixels a side, so that a contact sheet of a big
+    run does not keep every full-size layer in memory."""
+    shape = getattr(value, "shape", None)
+    if shape is None or len(shape) < 2:
+        return value
+    step = max(1, -(-max(shape[:2]) // longest))
+    return value[::step, ::step] if step > 1 else value
+
+
 def _write_sheet(path, items, title):
     from graph.outputs import atomic_path
-    from nodes.sheet import contact_sheet, write_sheet_png
+    from nodes.imageio import write_png
+    from nodes.sheet import contact_sheet
 
     with atomic_path(path) as tmp:
-        write_sheet_png(str(tmp), contact_sheet(items, title=title))
+        write_png(str(tmp), contact_sheet(items), {"relief:recipe": title})
 
 
 def _summary(report, verbose):
