@@ -25,15 +25,32 @@ the truncated Gaussian exactly separable, so each blur is one ``cv2.sepFilter2D`
 (2r+1)-tap kernel and zero borders (= the window clipped at the border): the only approximation
 left is P ~ f.
 
-Measured on this machine (1024 x 1024, sigma_c = 15, sigma_s = 0.9): degree 4 (36 blurs) gives
-0.01-0.03 degree maximum deviation from brute force on real normal maps, about 0.5 s against
-5 s for ``cv2.bilateralFilter(d=91)`` (which is not even this filter: it uses an L1 colour
-distance). A bilateral grid over the sphere was the other candidate; with trilinear
-interpolation its error falls only with the square of the cell size (a 5^3 grid already needs
-more blurs than the series and stays near 0.1-0.5 degree), so the series wins on both speed and
-accuracy for wide range kernels. For narrow range kernels (small sigma_s) the needed degree grows
-roughly like e*s/2; past ``MAX_DEGREE`` the filter switches to the direct sum (numba), which is
-exact but costs O(r^2) per pixel.
+Every pixel also gets a guaranteed bound on the series' error: the error vector is at most
+``err * sum_q G(p-q)`` (err = max |P - f|, and the blurred constant channel is that sum), so the
+angle error is at most ``err * sum G / |sum|``. Pixels where this may exceed ``CHECK_DEG`` (weights
+that nearly cancel, e.g. a back-facing outlier among its neighbours) are recomputed with the
+exact sum (numba). The result is within 0.05 degree of the definition everywhere, plus float32
+rounding.
+
+Choice of the degree, measured on the shared normal maps (owl, human, cat; sigma_c 1 to 30,
+sigma_s 0.9): the series alone deviates from brute force by up to 8 degrees at K = 3, up to
+1.2 degrees at K = 4 (a back-facing pixel of the owl, sigma_c 3; 0.02-0.2 elsewhere) and up to
+0.06 degrees at K = 5 (that same pixel); with the bound's recomputation the maximum is 0.021
+degrees. With the bound, K = 4 must recompute up to 37,000 pixels
+(human, sigma_c 30: 4.5 s of exact sums) against at most 14 at K = 5, so K = 5 (49 blurs,
+err 5.6e-5) is the default: ``SERIES_TOL``. bench/bench_bilateral.py measured, 1024 x 1024 with
+a silhouette: 0.98 s at sigma_c 15 against 9.9 s for ``cv2.bilateralFilter(d=91)`` (0.10x;
+OpenCV's filter is not this one anyway: L1 colour distance, 2-3 degrees off), but 0.62 s against
+0.34 s at sigma_c 3, where the short blurs no longer dominate and the 49-channel bookkeeping does.
+
+The other candidate, a bilateral grid over the sphere (range kernel sampled at grid normals,
+interpolated in between), was rejected on an error estimate rather than built: linear
+interpolation of exp(s p.n) between nodes an angle h apart errs by about h^2 s (1 + s) / 8 of the
+weight, i.e. ~10% at h = 30 degrees; reaching the series' 1e-4 needs h of a few degrees, hence
+hundreds of nodes and 3 blurs each, against 49 blurs for the series.
+
+For narrower range kernels the degree grows (K = 6, 9, 14 at sigma_s = 0.7, 0.5, 0.3); past
+``MAX_DEGREE`` the filter uses the exact sum everywhere, which costs O(r^2) per pixel.
 """
 
 from __future__ import annotations
@@ -45,13 +62,12 @@ import cv2
 import numpy as np
 from numpy.polynomial import chebyshev as C
 
-from graph.node import Float, In, Out, Choice, declare
+from graph.node import Choice, Float, In, Out, declare
 
 #: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
 MAX_DEGREE = 10
-#: Largest absolute error of the series against exp(s (x - 1)) on [-1, 1]; chosen by measuring
-#: the angular deviation from brute force on the shared normal maps (it keeps that below
-#: ~0.03 degree for sigma_c 1..30 at sigma_s = 0.9, a 3x margin to the 0.1 degree contract).
+#: Largest absolute error of the series against exp(s (x - 1)) on [-1, 1] (K = 5 at sigma_s 0.9;
+#: see the module docstring for the measurements behind it).
 SERIES_TOL = 1e-4
 #: Pixels whose guaranteed error bound exceeds this angle (degrees) are recomputed exactly.
 CHECK_DEG = 0.05
@@ -244,37 +260,39 @@ def _contraction():
     if _CONTRACT is None:
         from numba import njit, prange
 
-        @njit(parallel=True, cache=True, fastmath=False)
+        @njit(parallel=True, cache=True)
         def run(blurred, pvec, exps, eb, ej, ec, ev, out):
             n = pvec.shape[1]
             nc = exps.shape[0]
             top = 0
             for c in range(nc):
                 top = max(top, exps[c, 0], exps[c, 1], exps[c, 2])
-            for t in prange(n):
-                px = np.empty((3, top + 1))
-                for i in range(3):
-                    px[i, 0] = 1.0
-                    for k in range(1, top + 1):
-                        px[i, k] = px[i, k - 1] * pvec[i, t]
+            chunk = 512
+            for ch in prange((n + chunk - 1) // chunk):
+                px = np.empty((3, top + 1))  # scratch, once per chunk of pixels
                 cp = np.empty(nc)
-                for c in range(nc):
-                    cp[c] = px[0, exps[c, 0]] * px[1, exps[c, 1]] * px[2, exps[c, 2]]
-                a0 = 0.0
-                a1 = 0.0
-                a2 = 0.0
-                for e in range(eb.shape[0]):
-                    val = ev[e] * blurred[eb[e], t] * cp[ec[e]]
-                    j = ej[e]
-                    if j == 0:
-                        a0 += val
-                    elif j == 1:
-                        a1 += val
-                    else:
-                        a2 += val
-                out[0, t] = a0
-                out[1, t] = a1
-                out[2, t] = a2
+                for t in range(ch * chunk, min(n, (ch + 1) * chunk)):
+                    for i in range(3):
+                        px[i, 0] = 1.0
+                        for k in range(1, top + 1):
+                            px[i, k] = px[i, k - 1] * pvec[i, t]
+                    for c in range(nc):
+                        cp[c] = px[0, exps[c, 0]] * px[1, exps[c, 1]] * px[2, exps[c, 2]]
+                    a0 = 0.0
+                    a1 = 0.0
+                    a2 = 0.0
+                    for e in range(eb.shape[0]):
+                        val = ev[e] * blurred[eb[e], t] * cp[ec[e]]
+                        j = ej[e]
+                        if j == 0:
+                            a0 += val
+                        elif j == 1:
+                            a1 += val
+                        else:
+                            a2 += val
+                    out[0, t] = a0
+                    out[1, t] = a1
+                    out[2, t] = a2
 
         _CONTRACT = run
     return _CONTRACT

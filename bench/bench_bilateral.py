@@ -1,0 +1,144 @@
+"""Benchmark: the bilateral decomposition of normal images against OpenCV's bilateralFilter.
+
+Input: a procedural 1024 x 1024 normal image with a silhouette (a five-lobed dome with ripples
+and noise on a background of zero vectors), sigma_s = 0.9. ``bilateral_split`` (our filter plus
+the (-) operator) is timed against ``cv2.bilateralFilter`` on the same float32 image in the same
+run (OpenCV's filter is only a baseline: it uses an L1 colour distance, so it is not the SPEC's
+filter; its deviation from the definition is reported too). Then: the maximum deviation of our
+filter from a brute-force evaluation of the definition on a crop around the silhouette, and the
+scaling from 256^2 to 2048^2.
+
+    .venv/bin/python bench/bench_bilateral.py
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from bench.common import machine, table, timeit, write_section  # noqa: E402
+
+import cv2  # noqa: E402
+
+from nodes.bilateral import bilateral_filter, bilateral_split, series_degree  # noqa: E402
+
+
+def test_image(size: int, seed: int = 0) -> np.ndarray:
+    """A dome with a wavy five-lobed outline, ripples and noise; zero background."""
+    rows, cols = np.mgrid[0:size, 0:size].astype(np.float64)
+    c = size / 2
+    x, y = cols - c, c - rows
+    ang, rad = np.arctan2(y, x), np.hypot(x, y)
+    outline = 0.37 * size * (1 + 0.15 * np.cos(5 * ang))
+    inside = rad < outline
+    s = size / 1024
+    z = 0.3 * size * np.sqrt(np.clip(1 - (rad / outline) ** 2, 0, 1))
+    z += 4 * s * np.sin(cols / (7 * s)) * np.cos(rows / (9 * s))
+    z += np.random.default_rng(seed).normal(0, 0.3 * s, z.shape)
+    gr, gc = np.gradient(z)
+    n = np.dstack([-gc, gr, np.ones_like(z)])  # y up: dz/dy = -dz/drow
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    n[~inside] = 0
+    return n.astype(np.float32)
+
+
+def brute_force(normals, sigma_c, sigma_s):
+    """The SPEC definition, summed offset by offset (float64)."""
+    n = normals.astype(np.float64)
+    h, w, _ = n.shape
+    fg = np.linalg.norm(n, axis=2) > 0.5
+    r = math.ceil(3 * sigma_c)
+    acc = np.zeros_like(n)
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            py0, py1 = max(0, -dy), min(h, h - dy)
+            px0, px1 = max(0, -dx), min(w, w - dx)
+            if py1 <= py0 or px1 <= px0:
+                continue
+            p = n[py0:py1, px0:px1]
+            q = n[py0 + dy:py1 + dy, px0 + dx:px1 + dx]
+            wgt = math.exp(-(dx * dx + dy * dy) / (2 * sigma_c ** 2)) * np.exp(
+                -np.sum((p - q) ** 2, axis=2) / (2 * sigma_s ** 2))
+            acc[py0:py1, px0:px1] += q * (wgt * fg[py0 + dy:py1 + dy, px0 + dx:px1 + dx])[..., None]
+    out = acc / np.maximum(np.linalg.norm(acc, axis=2, keepdims=True), 1e-300)
+    out[~fg] = 0
+    return out
+
+
+def max_angle_deg(a, b, fg):
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    ang = np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+    return float(np.degrees(ang[fg]).max())
+
+
+def opencv(n, sigma_c):
+    d = 2 * math.ceil(3 * sigma_c) + 1
+    out = cv2.bilateralFilter(n, d, 0.9, sigma_c)
+    length = np.linalg.norm(out, axis=2, keepdims=True)
+    return np.where(length > 1e-6, out / np.maximum(length, 1e-6), 0)
+
+
+def main():
+    t_start = time.perf_counter()
+    n = test_image(1024)
+    fg = np.linalg.norm(n, axis=2) > 0.5
+    k, _, err = series_degree(0.9)
+    lines = [f"Machine: {machine()} (shared with other jobs: timings are noisy; the ratio is "
+             f"taken in the same run).", "",
+             f"Input: 1024 x 1024 procedural normals with a silhouette ({fg.mean():.0%} "
+             f"foreground), sigma_s = 0.9. Series degree K = {k} ({(k + 2) ** 2} separable "
+             f"blurs, kernel error {err:.1e}); pixels whose error bound exceeds 0.05 deg are "
+             f"recomputed exactly.", ""]
+
+    rows = []
+    for sc in (15.0, 3.0):
+        d = 2 * math.ceil(3 * sc) + 1
+        ours = timeit(lambda: bilateral_split(n, sc, 0.9), repeat=3, warmup=1)
+        base = timeit(lambda: cv2.bilateralFilter(n, d, 0.9, sc), repeat=3,
+                      warmup=0 if sc > 5 else 1)
+        rows.append([f"{sc:g}", f"{ours:.3f}", f"cv2.bilateralFilter(d={d}, sigmaColor=0.9, "
+                     f"sigmaSpace={sc:g})", f"{base:.3f}", f"{ours / base:.3f}x"])
+        print(rows[-1], flush=True)
+    lines += ["### Time, 1024 x 1024", "",
+              table(["sigma_c", "bilateral_split s", "baseline", "baseline s", "ratio"], rows),
+              "", "Goal at sigma_c 15: ratio <= 0.25x.", ""]
+
+    # accuracy against brute force on crops around the silhouette
+    acc_rows = []
+    edge = fg & ~np.roll(fg, 1, axis=1)
+    ys, xs = np.nonzero(edge)
+    for sc, size in ((3.0, 128), (15.0, 96)):
+        i = len(ys) // 3
+        y0 = int(np.clip(ys[i] - size // 2, 0, 1024 - size))
+        x0 = int(np.clip(xs[i] - size // 2, 0, 1024 - size))
+        crop = np.ascontiguousarray(n[y0:y0 + size, x0:x0 + size])
+        cfg = fg[y0:y0 + size, x0:x0 + size]
+        ref = brute_force(crop, sc, 0.9)
+        ours = max_angle_deg(bilateral_filter(crop, sc, 0.9), ref, cfg)
+        cvd = max_angle_deg(opencv(crop, sc), ref, cfg)
+        acc_rows.append([f"{sc:g}", f"{size} x {size} at ({x0}, {y0})", f"{ours:.4f}",
+                         f"{cvd:.2f}"])
+        print(acc_rows[-1], flush=True)
+    lines += ["### Maximum deviation from brute force (degrees, foreground incl. silhouette)", "",
+              table(["sigma_c", "crop", "ours", "OpenCV"], acc_rows), ""]
+
+    sc_rows = []
+    for size in (256, 512, 1024, 2048):
+        img = test_image(size)
+        t = timeit(lambda: bilateral_split(img, 15.0, 0.9), repeat=1, warmup=0)
+        sc_rows.append([f"{size}^2", f"{t:.3f}", f"{t / size ** 2 * 1e9:.0f}"])
+        print(sc_rows[-1], flush=True)
+    lines += ["### Scaling, sigma_c = 15", "",
+              table(["size", "bilateral_split s", "ns / pixel"], sc_rows), "",
+              f"Whole benchmark: {time.perf_counter() - t_start:.0f} s."]
+    write_section("bilateral", "Bilateral decomposition of normal images", "\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
