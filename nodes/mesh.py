@@ -22,13 +22,19 @@ The height field z (pixel units) becomes the top of a solid standing on a base p
 - The bottom is the plane Z = 0; all triangles are counter-clockwise seen from outside.
 
 The topology is built directly with numpy and is closed (every edge shared by exactly two
-triangles with opposite directions) by construction. Simplification (``simplify_mm > 0``) is an
-adaptive height-field triangulation (a right-triangulated irregular network, see
-:func:`rtin_triangles`) whose vertical error is measured exactly at every sample, so the bound
-holds by construction; the silhouette cut and its neighbour cells stay at full resolution. It
-was measured against manifold3d's edge-collapse simplification (:func:`simplify_solid`, kept for
-that comparison, see bench/bench_mesh.py): manifold3d bounds the 3D surface movement, not the
-vertical error, which it exceeded about twofold, and it is slower.
+triangles with opposite directions) by construction; manifold3d is used only to check that
+(:func:`check_solid`, in tests and the benchmark).
+
+Simplification (``simplify_mm > 0``) is an adaptive height-field triangulation (a
+right-triangulated irregular network, :func:`rtin_triangles`): a triangle is kept whole only
+when the plane through its corners is within ``simplify_mm`` of EVERY height sample it covers,
+so the vertical bound holds by construction at all pixel centres. The highest sample stays a
+vertex (exact Z extent); the silhouette cut and the cells next to it stay at full resolution (the
+horizontal outline is never moved); the flat bottom is triangulated coarsely. On a plate the
+grid's far edges are clipped rather than refined, so any picture size costs the same. Measured
+against manifold3d's edge-collapse simplification (``Manifold.simplify``, bench/bench_mesh.py):
+manifold3d bounds how far the surface moves in 3D, not vertically, overshot the asked vertical
+error about twofold, kept more triangles and took over ten times as long.
 """
 
 from __future__ import annotations
@@ -149,7 +155,8 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     adaptive_mm : float
         0: one vertex per sample, two triangles per grid cell. > 0: the top is an adaptive
         triangulation (:func:`rtin_triangles`) whose vertical error at every sample is at most
-        ``adaptive_mm``; the silhouette cut stays at full resolution.
+        ``adaptive_mm``; the silhouette cut stays at full resolution, the highest sample stays
+        a vertex.
 
     Returns
     -------
@@ -189,6 +196,8 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     zmm[~used] = 0.0
 
     spacing = width_mm / w
+    if adaptive_mm > 0 and not use_mask and min(h, w) >= 2:
+        return _plate_adaptive(zmm, spacing, float(adaptive_mm))
     xs, ys = _grid_coords(h, w, spacing)
     zp = np.pad(zmm, 1, mode="edge")
     inside = np.pad(used, 1, mode="edge") if use_mask else np.ones(zp.shape, dtype=bool)
@@ -323,9 +332,15 @@ def _dilate(cells: np.ndarray) -> np.ndarray:
 def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Directed edges (a, b) of ``faces`` whose reverse (b, a) no face holds."""
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    key = e[:, 0] * n_vertices + e[:, 1]
-    rev = e[:, 1] * n_vertices + e[:, 0]
-    return e[~np.isin(key, rev)]
+    # in a surface every inner edge is used twice (once each way), a boundary edge once
+    key = np.minimum(e[:, 0], e[:, 1]) * n_vertices + np.maximum(e[:, 0], e[:, 1])
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    once = np.ones(len(ks), dtype=bool)
+    same = ks[1:] == ks[:-1]
+    once[1:] &= ~same
+    once[:-1] &= ~same
+    return e[order[once]]
 
 
 @numba.njit(cache=True)
@@ -345,17 +360,20 @@ def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
 
 
 @numba.njit(cache=True)
-def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any):
+def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any, clip):
     """Largest vertical distance between the plane through a, b, c and the grid heights at
     the grid points in the triangle (positions xs[column], ys[row]: the border ring is closer
-    than one spacing); inf if it overlaps a cell that must stay at full resolution or crosses
-    the grid's edge; -1 if it covers no cell of the surface."""
+    than one spacing); inf if it overlaps a cell that must stay at full resolution, or crosses
+    the grid's edge unless ``clip`` (then z extends past the grid and only the grid's points
+    count); -1 if it covers no cell of the surface."""
     if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
         return -1.0
     xmin, xmax = min(ax, bx, cx), max(ax, bx, cx)
     ymin, ymax = min(ay, by, cy), max(ay, by, cy)
     if xmax > wp - 1 or ymax > hp - 1:
-        return np.inf
+        if not clip:
+            return np.inf
+        xmax, ymax = min(xmax, wp - 1), min(ymax, hp - 1)
     if _count(sat_fine, xmin, ymin, xmax, ymax) > 0:
         return np.inf
     za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
@@ -379,7 +397,7 @@ def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any):
 
 
 @numba.njit(cache=True)
-def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any):
+def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip):
     """Errors of the level's triangles, stored at their split points (hypotenuse midpoints),
     each at least the errors of its two children (which makes the extraction crack-free)."""
     n1 = n + 1
@@ -411,7 +429,7 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any):
                 e = err[m]
                 if e < np.inf:
                     te = _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine,
-                                    sat_any)
+                                    sat_any, clip)
                     if te > e:
                         e = te
                 # children (c, a, m') and (b, c, m'): split points mid(a, c), mid(b, c)
@@ -425,7 +443,8 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any):
 def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
     """Walk the hierarchy from the two top triangles; emit a triangle when its error is within
     ``tol``, or when it is a grid half-cell of one of ``cells``. Triangles are (a, b, c) with
-    hypotenuse a-b; written counter-clockwise seen from above (y up = -row)."""
+    hypotenuse a-b; written counter-clockwise seen from above (y up = -row) as rows
+    (ax, ay, bx, by, cx, cy) of ``out``; returns their number."""
     n1 = n + 1
     stack = np.empty((64, 6), dtype=np.int64)
     stack[0] = (0, 0, n, n, n, 0)
@@ -451,11 +470,166 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
         cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         if cross > 0:
             bx, by, cx, cy = cx, cy, bx, by
-        out[k, 0] = ay * wp + ax
-        out[k, 1] = by * wp + bx
-        out[k, 2] = cy * wp + cx
+        out[k, 0], out[k, 1], out[k, 2] = ax, ay, bx
+        out[k, 3], out[k, 4], out[k, 5] = by, cx, cy
         k += 1
     return k
+
+
+@numba.njit(cache=True)
+def _clip_to_grid(tris, X, Y, zext, faces, zvert):
+    """Clip triangles (rows ax, ay, bx, by, cx, cy) to the grid [0, X] x [0, Y] and fan the
+    pieces. RTIN edges are axis-aligned or diagonal, so every crossing with a grid line is a
+    grid point; its height is the triangle's plane there (linear along the crossed edge, so the
+    two triangles sharing that edge agree). Writes faces (flat ids row * (X + 1) + column) and
+    the vertex heights; returns the number of faces."""
+    w1 = X + 1
+    px = np.empty(8, np.int64)
+    py = np.empty(8, np.int64)
+    pz = np.empty(8)
+    qx = np.empty(8, np.int64)
+    qy = np.empty(8, np.int64)
+    qz = np.empty(8)
+    m = 0
+    for t in range(tris.shape[0]):
+        cnt = 3
+        for i in range(3):
+            px[i], py[i] = tris[t, 2 * i], tris[t, 2 * i + 1]
+            pz[i] = zext[py[i], px[i]]
+        for axis in range(2):
+            lim = X if axis == 0 else Y
+            k = 0
+            for i in range(cnt):
+                j = (i + 1) % cnt
+                pi = px[i] if axis == 0 else py[i]
+                pj = px[j] if axis == 0 else py[j]
+                if pi <= lim:
+                    qx[k], qy[k], qz[k] = px[i], py[i], pz[i]
+                    k += 1
+                if (pi <= lim) != (pj <= lim):
+                    f = (lim - pi) / (pj - pi)
+                    if axis == 0:
+                        qx[k] = lim
+                        qy[k] = py[i] + (py[j] - py[i]) * (lim - pi) // (pj - pi)
+                    else:
+                        qy[k] = lim
+                        qx[k] = px[i] + (px[j] - px[i]) * (lim - pi) // (pj - pi)
+                    qz[k] = pz[i] + f * (pz[j] - pz[i])
+                    k += 1
+            cnt = 0
+            for i in range(k):  # drop repeated points
+                j = (i + k - 1) % k
+                if k > 1 and qx[i] == qx[j] and qy[i] == qy[j]:
+                    continue
+                px[cnt], py[cnt], pz[cnt] = qx[i], qy[i], qz[i]
+                cnt += 1
+        for i in range(cnt):
+            zvert[py[i] * w1 + px[i]] = pz[i]
+        for i in range(1, cnt - 1):
+            area = (px[i] - px[0]) * (py[i + 1] - py[0]) - (py[i] - py[0]) * (px[i + 1] - px[0])
+            if area == 0:
+                continue
+            faces[m, 0] = py[0] * w1 + px[0]
+            faces[m, 1] = py[i] * w1 + px[i]
+            faces[m, 2] = py[i + 1] * w1 + px[i + 1]
+            m += 1
+    return m
+
+
+def _close_top(top: np.ndarray, top_faces: np.ndarray, centre_xy) -> Mesh:
+    """Walls down to Z = 0 under the boundary of a convex top surface, and a bottom fan."""
+    n_top = len(top)
+    seg = boundary_edges(top_faces, n_top)
+    wa, wb = seg[:, 0], seg[:, 1]
+    ring, inv = np.unique(seg.ravel(), return_inverse=True)
+    n_ring = len(ring)
+    bottom = np.zeros((n_ring + 1, 3))
+    bottom[:n_ring, :2] = top[ring, :2]
+    bottom[n_ring, :2] = centre_xy
+    inv = inv.reshape(-1, 2)
+    ba, bb = n_top + inv[:, 0], n_top + inv[:, 1]
+    faces = np.concatenate([top_faces, np.stack([ba, bb, wb], 1), np.stack([ba, wb, wa], 1),
+                            np.stack([np.full(len(seg), n_top + n_ring), bb, ba], 1)])
+    return Mesh(np.concatenate([top, bottom]), faces)
+
+
+def _plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
+    """Adaptive plate: RTIN on the pixel-centre grid (clipped at its far edges, so that sizes
+    other than 2^k + 1 cost nothing extra), then the half-pixel ledge out to the picture's edge
+    extruded from the grid's boundary edges, then walls and bottom."""
+    h, w = zmm.shape
+    X, Y = w - 1, h - 1
+    n = 2
+    while n < max(X, Y):
+        n *= 2
+    zext = np.pad(np.asarray(zmm, np.float64), ((0, n + 1 - h), (0, n + 1 - w)), mode="edge")
+    fine = np.zeros((Y, X), dtype=bool)
+    r, c = np.unravel_index(np.argmax(zmm), zmm.shape)  # the highest sample stays a vertex
+    fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
+    sat_fine = np.zeros((h, w), dtype=np.int64)
+    sat_fine[1:, 1:] = fine.astype(np.int64).cumsum(0).cumsum(1)
+    sat_any = np.zeros((h, w), dtype=np.int64)
+    sat_any[1:, 1:] = np.ones((Y, X), np.int64).cumsum(0).cumsum(1)
+    coord = np.arange(n + 1, dtype=np.float64)
+    err = np.zeros((n + 1) * (n + 1))
+    s = 2
+    while s <= n:
+        _rtin_level(err, n, s, False, zext, coord, coord, h, w, sat_fine, sat_any, True)
+        _rtin_level(err, n, s, True, zext, coord, coord, h, w, sat_fine, sat_any, True)
+        s *= 2
+    out = np.empty((2 * X * Y + 16, 6), dtype=np.int64)
+    k = _rtin_extract(err, n, float(tol), h, w, np.ones((Y, X), np.bool_), sat_any, out)
+    faces = np.empty((3 * k + 16, 3), dtype=np.int64)
+    zvert = np.full(h * w, np.nan)
+    m = _clip_to_grid(out[:k], X, Y, zext, faces, zvert)
+    faces = faces[:m]
+    used = np.zeros(h * w, dtype=bool)
+    used[faces.ravel()] = True
+    ids = np.nonzero(used)[0]
+    remap = np.full(h * w, -1, dtype=np.int64)
+    remap[ids] = np.arange(len(ids))
+    faces = remap[faces]
+    col, row = ids % w, ids // w
+    verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zvert[ids]], 1)
+    # the ledge between the outer pixel centres and the picture's edge
+    seg = boundary_edges(faces, len(verts))
+    a, b = seg[:, 0], seg[:, 1]
+    ca, ra = col[a], row[a]
+    cb, rb = col[b], row[b]
+    side = np.select([(ca == 0) & (cb == 0), (ca == X) & (cb == X), (ra == 0) & (rb == 0)],
+                     [0, 1, 2], 3)  # left, right, top, bottom
+    keys = np.concatenate([a * 4 + side, b * 4 + side])
+    ukeys, kinv = np.unique(keys, return_inverse=True)
+    src, sside = ukeys // 4, ukeys % 4
+    ring = verts[src].copy()
+    ring[sside == 0, 0] = 0.0
+    ring[sside == 1, 0] = w * spacing
+    ring[sside == 2, 1] = h * spacing
+    ring[sside == 3, 1] = 0.0
+    nv = len(verts)
+    ra_id, rb_id = nv + kinv[:len(a)], nv + kinv[len(a):]
+    strips = [np.stack([ra_id, rb_id, b], 1), np.stack([ra_id, b, a], 1)]
+    # the four corners: pixel corner, its two ledge points and the picture's corner
+    corners = []
+    extra = []
+    lookup = dict(zip(ukeys.tolist(), range(len(ukeys))))
+    for cc, rr, s1, s2 in ((0, 0, 0, 2), (X, 0, 1, 2), (0, Y, 0, 3), (X, Y, 1, 3)):
+        v = int(remap[rr * w + cc])
+        p1, p2 = nv + lookup[v * 4 + s1], nv + lookup[v * 4 + s2]
+        corner = verts[v].copy()
+        corner[0] = 0.0 if s1 == 0 else w * spacing
+        corner[1] = h * spacing if s2 == 2 else 0.0
+        cid = nv + len(ukeys) + len(extra)
+        extra.append(corner)
+        corners += [(v, p1, cid), (v, cid, p2)]
+    allv = np.concatenate([verts, ring, np.array(extra)])
+    cf = np.array(corners, dtype=np.int64)
+    e1 = allv[cf[:, 1], :2] - allv[cf[:, 0], :2]
+    e2 = allv[cf[:, 2], :2] - allv[cf[:, 0], :2]
+    flip = (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) < 0
+    cf[flip] = cf[flip][:, [0, 2, 1]]
+    top_faces = np.concatenate([faces] + strips + [cf])
+    return _close_top(allv, top_faces, (0.5 * w * spacing, 0.5 * h * spacing))
 
 
 def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
@@ -509,12 +683,13 @@ def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,
     err = np.zeros((n + 1) * (n + 1))
     s = 2
     while s <= n:
-        _rtin_level(err, n, s, False, z, xs, ys, hp, wp, sat_fine, sat_any)  # on a block edge
-        _rtin_level(err, n, s, True, z, xs, ys, hp, wp, sat_fine, sat_any)   # on a diagonal
+        _rtin_level(err, n, s, False, z, xs, ys, hp, wp, sat_fine, sat_any, False)  # edge
+        _rtin_level(err, n, s, True, z, xs, ys, hp, wp, sat_fine, sat_any, False)   # diagonal
         s *= 2
-    out = np.empty((2 * (hp - 1) * (wp - 1), 3), dtype=np.int64)
+    out = np.empty((2 * (hp - 1) * (wp - 1), 6), dtype=np.int64)
     k = _rtin_extract(err, n, float(tol), hp, wp, cells, sat_any, out)
-    return out[:k].copy()
+    xy = out[:k]
+    return xy[:, 1::2] * wp + xy[:, 0::2]
 
 
 @numba.njit(cache=True)
@@ -579,31 +754,6 @@ def check_solid(mesh: Mesh) -> None:
     m = _to_manifold(mesh)
     if m.status() != manifold3d.Error.NoError:
         raise ValueError(f"not a closed oriented solid: {m.status()}")
-
-
-def simplify_solid(mesh: Mesh, simplify_mm: float, reference: np.ndarray, region: np.ndarray,
-                   width_mm: float, tries: int = 6) -> tuple[Mesh, float]:
-    """Reduce the triangles of a solid keeping its top within ``simplify_mm`` vertically.
-
-    manifold3d's simplification bounds how far surfaces move (in 3D); the vertical error on steep
-    slopes can be larger, so the result's top is measured at every pixel centre of ``region``
-    against ``reference`` (the unsimplified top in mm) and the tolerance is tightened until the
-    measured maximum is within ``simplify_mm``. Returns the mesh and the measured deviation.
-    """
-    m = _to_manifold(mesh)
-    tol = float(simplify_mm)
-    for _ in range(tries):
-        out = m.simplify(tol).to_mesh64()
-        res = Mesh(np.array(out.vert_properties)[:, :3], np.array(out.tri_verts))
-        top = top_surface(res, reference.shape, width_mm)
-        err = np.abs(top - reference)[region]
-        dev = float(np.nanmax(err)) if err.size else 0.0
-        if np.isnan(err).any():
-            dev = float("inf")
-        if dev <= simplify_mm:
-            return res, dev
-        tol *= 0.5 if not np.isfinite(dev) else max(0.25, min(0.9, 0.9 * simplify_mm / dev))
-    return mesh, 0.0
 
 
 def relief_mesh(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: float = 100.0,
