@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import zipfile
 
 import numpy as np
@@ -115,6 +116,12 @@ def _xml_attr(text: str) -> str:
             .replace('"', "&quot;"))
 
 
+def _xml_name(key: str) -> str:
+    """A metadata key as the local part of a namespaced 3MF metadata name."""
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", key)
+    return name if name[:1].isalpha() or name[:1] == "_" else "_" + name
+
+
 def threemf_model(mesh: Mesh, meta=None) -> bytes:
     """The 3D/3dmodel.model part of a 3MF package (unit millimetre, one object)."""
     v, f = _arrays(mesh)
@@ -122,8 +129,8 @@ def threemf_model(mesh: Mesh, meta=None) -> bytes:
             f'<model unit="millimeter" xml:lang="en-US" xmlns="{_3MF_CORE}" '
             f'xmlns:rg="{_3MF_META_NS}">\n',
             f'<metadata name="Application">{_APP}</metadata>\n']
-    head += [f'<metadata name="rg:{_xml_attr(k)}">{_xml_attr(val)}</metadata>\n'
-             for k, val in _meta_items(meta) if k.replace("_", "").replace("-", "").isalnum()]
+    head += [f'<metadata name="rg:{_xml_name(k)}">{_xml_attr(val)}</metadata>\n'
+             for k, val in _meta_items(meta)]
     head.append('<resources>\n<object id="1" type="model">\n<mesh>\n<vertices>\n')
     body = io.BytesIO()
     body.write("".join(head).encode("utf-8"))

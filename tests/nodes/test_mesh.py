@@ -286,3 +286,25 @@ def test_node_declaration_matches_the_spec():
     m = mesh_node(height=_field(6, 8), mask=None, width_mm=8.0, depth_mm=1.0, base_mm=1.0,
                   crop="plate", simplify_mm=0.0)
     _assert_solid(m)
+
+
+def test_crop_mask_without_a_mask_warns_and_uses_the_plate():
+    from graph.context import Context
+
+    ctx = Context(quiet=True)
+    z = _field(6, 8)
+    m = mesh_node(height=z, mask=None, width_mm=8.0, depth_mm=1.0, base_mm=1.0, crop="mask",
+                  simplify_mm=0.0, ctx=ctx)
+    assert ctx.warnings and "mask" in ctx.warnings[0]
+    assert _assert_solid(m).bounds[1][:2] == pytest.approx([8.0, 6.0])
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (5, 1), (2, 2)])
+def test_tiny_pictures(shape):
+    z = np.arange(np.prod(shape), dtype=np.float32).reshape(shape)
+    for crop in ("plate", "mask"):
+        for tol in (0.0, 0.1):
+            m = relief_mesh(z, np.ones(shape, bool), width_mm=10.0, crop=crop, simplify_mm=tol)
+            t = _assert_solid(m)
+            assert t.bounds[1][0] == pytest.approx(10.0)
+            assert t.bounds[1][1] == pytest.approx(10.0 * shape[0] / shape[1])

@@ -16,7 +16,7 @@ from nodes.mesh import build_solid, relief_mesh
 from nodes.mesh_io import mesh_bytes
 
 EXTS = ["stl", "obj", "ply", "3mf", "glb"]
-META = {"recipe_hash": "9f2c01ab", "name": "owl test"}
+META = {"recipe_hash": "9f2c01ab", "name": "owl test", "relief:params": '{"a": "<&>"}'}
 
 
 @pytest.fixture(scope="module")
@@ -106,6 +106,7 @@ def test_3mf_package_declares_millimetres(solids):
     assert len(tris) == len(solids["cut"][0].faces)
     metas = {m.get("name"): m.text for m in root.findall("m:metadata", ns)}
     assert metas["rg:recipe_hash"] == "9f2c01ab"
+    assert metas["rg:relief_params"] == '{"a": "<&>"}'  # engine keys hold a colon
 
 
 def test_glb_structure_and_meta(solids):
