@@ -62,22 +62,64 @@ def stl_bytes(mesh: Mesh, meta=None) -> bytes:
     return header + np.uint32(len(f)).astype("<u4").tobytes() + rec.tobytes()
 
 
-def _format_rows(prefix: str, arr: np.ndarray, fmt: str) -> bytes:
-    """Lines ``prefix a b c`` for the rows of ``arr`` (numpy's own formatting, deterministic)."""
-    if len(arr) == 0:
+def _lit(text: str, n: int):
+    b = np.frombuffer(text.encode(), dtype=np.uint8)
+    return np.broadcast_to(b, (n, len(b))), np.ones((n, len(b)), dtype=bool)
+
+
+def _digits(a: np.ndarray, width: int, pad: bool):
+    """Decimal digits of non-negative integers as a (n, width) char block; without ``pad`` the
+    leading zeros are masked out (one digit always stays)."""
+    powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    d = (a[:, None] // powers) % 10
+    keep = np.ones(d.shape, dtype=bool) if pad else np.maximum.accumulate(d != 0, axis=1)
+    keep[:, -1] = True
+    return (d + 48).astype(np.uint8), keep
+
+
+def _width(a: np.ndarray) -> int:
+    return len(str(int(a.max()))) if a.size else 1
+
+
+def _fixed(x: np.ndarray):
+    """Numbers with six decimals, like ``%.6f`` (rounded half to even on the micro-unit)."""
+    q = np.rint(np.abs(x) * 1e6).astype(np.int64)
+    ip, fp = q // 1_000_000, q % 1_000_000
+    sign = np.full((len(x), 1), ord("-"), dtype=np.uint8)
+    neg = ((x < 0) & (q != 0))[:, None]
+    ic, ik = _digits(ip, _width(ip), False)
+    fc, fk = _digits(fp, 6, True)
+    dot = np.full((len(x), 1), ord("."), dtype=np.uint8)
+    return (np.concatenate([sign, ic, dot, fc], 1),
+            np.concatenate([neg, ik, np.ones_like(neg), fk], 1))
+
+
+def _integer(a: np.ndarray):
+    return _digits(a.astype(np.int64), _width(a), False)
+
+
+def _format_rows(parts, n: int) -> bytes:
+    """Rows made of literal strings and formatted columns, packed without Python loops: each
+    part is a str or a (chars, keep) block of n rows."""
+    if n == 0:
         return b""
-    buf = io.BytesIO()
-    np.savetxt(buf, arr, fmt=f"{prefix} {fmt} {fmt} {fmt}", newline="\n")
-    return buf.getvalue()
+    blocks = [_lit(p, n) if isinstance(p, str) else p for p in parts]
+    chars = np.concatenate([b[0] for b in blocks], axis=1)
+    keep = np.concatenate([b[1] for b in blocks], axis=1)
+    return chars[keep].tobytes()
 
 
 def obj_bytes(mesh: Mesh, meta=None) -> bytes:
-    """Wavefront OBJ: ``v x y z`` lines (mm, 6 decimals) and 1-based ``f a b c`` lines."""
+    """Wavefront OBJ: ``v x y z`` lines (mm, six decimals) and 1-based ``f a b c`` lines."""
     v, f = _arrays(mesh)
     head = f"# {_APP} mesh, units mm\n"
     head += "".join(f"# {k}: {val}\n" for k, val in _meta_items(meta))
     head += f"# {len(v)} vertices, {len(f)} triangles\no relief\n"
-    return head.encode() + _format_rows("v", v, "%.6f") + _format_rows("f", f + 1, "%d")
+    verts = _format_rows(["v ", _fixed(v[:, 0]), " ", _fixed(v[:, 1]), " ", _fixed(v[:, 2]),
+                          "\n"], len(v))
+    tris = _format_rows(["f ", _integer(f[:, 0] + 1), " ", _integer(f[:, 1] + 1), " ",
+                         _integer(f[:, 2] + 1), "\n"], len(f))
+    return head.encode() + verts + tris
 
 
 def ply_bytes(mesh: Mesh, meta=None) -> bytes:
@@ -134,11 +176,11 @@ def threemf_model(mesh: Mesh, meta=None) -> bytes:
     head.append('<resources>\n<object id="1" type="model">\n<mesh>\n<vertices>\n')
     body = io.BytesIO()
     body.write("".join(head).encode("utf-8"))
-    if len(v):
-        np.savetxt(body, v, fmt='<vertex x="%.6f" y="%.6f" z="%.6f"/>', newline="\n")
+    body.write(_format_rows(['<vertex x="', _fixed(v[:, 0]), '" y="', _fixed(v[:, 1]),
+                             '" z="', _fixed(v[:, 2]), '"/>\n'], len(v)))
     body.write(b"</vertices>\n<triangles>\n")
-    if len(f):
-        np.savetxt(body, f, fmt='<triangle v1="%d" v2="%d" v3="%d"/>', newline="\n")
+    body.write(_format_rows(['<triangle v1="', _integer(f[:, 0]), '" v2="', _integer(f[:, 1]),
+                             '" v3="', _integer(f[:, 2]), '"/>\n'], len(f)))
     body.write(b'</triangles>\n</mesh>\n</object>\n</resources>\n'
                b'<build>\n<item objectid="1"/>\n</build>\n</model>\n')
     return body.getvalue()
