@@ -26,7 +26,7 @@ from bench.common import machine, table, timeit, write_section  # noqa: E402
 
 import cv2  # noqa: E402
 
-from nodes.bilateral import bilateral_filter, bilateral_split, series_degree  # noqa: E402
+from nodes.bilateral import _degree_for, bilateral_filter, bilateral_split  # noqa: E402
 
 
 def test_image(size: int, seed: int = 0) -> np.ndarray:
@@ -88,13 +88,11 @@ def main():
     t_start = time.perf_counter()
     n = test_image(1024)
     fg = np.linalg.norm(n, axis=2) > 0.5
-    k, _, err = series_degree(0.9)
     lines = [f"Machine: {machine()} (shared with other jobs: timings are noisy; the ratio is "
              f"taken in the same run).", "",
              f"Input: 1024 x 1024 procedural normals with a silhouette ({fg.mean():.0%} "
-             f"foreground), sigma_s = 0.9. Series degree K = {k} ({(k + 2) ** 2} separable "
-             f"blurs, kernel error {err:.1e}); pixels whose error bound exceeds 0.05 deg are "
-             f"recomputed exactly.", ""]
+             f"foreground), sigma_s = 0.9. K = series degree ((K+2)^2 separable blurs); pixels "
+             f"whose error bound exceeds 0.05 deg are recomputed exactly.", ""]
 
     rows = []
     for sc in (15.0, 3.0):
@@ -102,11 +100,14 @@ def main():
         ours = timeit(lambda: bilateral_split(n, sc, 0.9), repeat=3, warmup=1)
         base = timeit(lambda: cv2.bilateralFilter(n, d, 0.9, sc), repeat=3,
                       warmup=0 if sc > 5 else 1)
-        rows.append([f"{sc:g}", f"{ours:.3f}", f"cv2.bilateralFilter(d={d}, sigmaColor=0.9, "
-                     f"sigmaSpace={sc:g})", f"{base:.3f}", f"{ours / base:.3f}x"])
+        k, _, err = _degree_for(0.9, sc)
+        rows.append([f"{sc:g}", f"{k} ({err:.1e})", f"{ours:.3f}",
+                     f"cv2.bilateralFilter(d={d}, sigmaColor=0.9, sigmaSpace={sc:g})",
+                     f"{base:.3f}", f"{ours / base:.3f}x"])
         print(rows[-1], flush=True)
     lines += ["### Time, 1024 x 1024", "",
-              table(["sigma_c", "bilateral_split s", "baseline", "baseline s", "ratio"], rows),
+              table(["sigma_c", "K (kernel error)", "bilateral_split s", "baseline", "baseline s",
+                     "ratio"], rows),
               "", "Goal at sigma_c 15: ratio <= 0.25x.", ""]
 
     # accuracy against brute force on crops around the silhouette

@@ -36,12 +36,17 @@ Choice of the degree, measured on the shared normal maps (owl, human, cat; sigma
 sigma_s 0.9): the series alone deviates from brute force by up to 8 degrees at K = 3, up to
 1.2 degrees at K = 4 (a back-facing pixel of the owl, sigma_c 3; 0.02-0.2 elsewhere) and up to
 0.06 degrees at K = 5 (that same pixel); with the bound's recomputation the maximum is 0.021
-degrees. With the bound, K = 4 must recompute up to 37,000 pixels
-(human, sigma_c 30: 4.5 s of exact sums) against at most 14 at K = 5, so K = 5 (49 blurs,
-err 5.6e-5) is the default: ``SERIES_TOL``. bench/bench_bilateral.py measured, 1024 x 1024 with
-a silhouette: 0.98 s at sigma_c 15 against 9.9 s for ``cv2.bilateralFilter(d=91)`` (0.10x;
-OpenCV's filter is not this one anyway: L1 colour distance, 2-3 degrees off), but 0.62 s against
-0.34 s at sigma_c 3, where the short blurs no longer dominate and the 49-channel bookkeeping does.
+degrees. With the bound, K = 4 must recompute up to 37,000 pixels (human, sigma_c 30: 4.5 s of
+exact sums) against at most 14 at K = 5, so K = 5 (49 blurs, err 5.6e-5) is the default:
+``SERIES_TOL``. For windows up to ``SMALL_WINDOW`` (sigma_c <= 8)
+the exact recomputation is cheap (at most 49^2 terms a pixel; owl, human and cat at sigma_c 3
+flag 385 to 2,114 pixels at K = 4, about 10 ms) and K = 4 saves 13 of the 49 blurs.
+
+bench/bench_bilateral.py measured, 1024 x 1024 with a silhouette: 1.1 s at sigma_c 15 against
+8.5 s for ``cv2.bilateralFilter(d=91)`` (0.13x; OpenCV's filter is not this one anyway: L1
+colour distance, 2-3 degrees off) and 0.32 s against 0.34 s at sigma_c 3 (K = 4 there; 0.62 s
+with K = 5). On this shared 2-core machine the ratios moved between runs (0.10-0.13x at
+sigma_c 15, 0.9-1.3x at sigma_c 3); bench/results/bilateral.md holds the last run.
 
 The other candidate, a bilateral grid over the sphere (range kernel sampled at grid normals,
 interpolated in between), was rejected on an error estimate rather than built: linear
@@ -69,6 +74,11 @@ MAX_DEGREE = 10
 #: Largest absolute error of the series against exp(s (x - 1)) on [-1, 1] (K = 5 at sigma_s 0.9;
 #: see the module docstring for the measurements behind it).
 SERIES_TOL = 1e-4
+#: Windows of radius ceil(3 sigma_c) up to SMALL_WINDOW use the shorter series of
+#: SERIES_TOL_SMALL_WINDOW (K = 4 at sigma_s 0.9): there an exact recomputation costs at most
+#: 49^2 terms per flagged pixel, cheaper than the 13 blurs it saves.
+SMALL_WINDOW = 24
+SERIES_TOL_SMALL_WINDOW = 1e-3
 #: Pixels whose guaranteed error bound exceeds this angle (degrees) are recomputed exactly.
 CHECK_DEG = 0.05
 
@@ -401,8 +411,15 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
     return _filter(unit, fg, sigma_c, sigma_s, method, progress)
 
 
+def _degree_for(sigma_s, sigma_c):
+    """(K, coefficients, error) for a filter: a shorter series for small windows, where the
+    exact recomputation of flagged pixels is cheap (module docstring)."""
+    small = math.ceil(3.0 * sigma_c) <= SMALL_WINDOW
+    return series_degree(sigma_s, SERIES_TOL_SMALL_WINDOW if small else None)
+
+
 def _filter(unit, fg, sigma_c, sigma_s, method, progress):
-    k, coeffs, err = series_degree(sigma_s)
+    k, coeffs, err = _degree_for(sigma_s, sigma_c)
     if method == "direct" or (method == "auto" and k > MAX_DEGREE):
         pixels = np.flatnonzero(fg.ravel())
         acc = np.zeros_like(unit)
@@ -461,7 +478,7 @@ def bilateral_split_node(normals, sigma_c, sigma_s, pre_sigma_c, pre_sigma_s, me
 
 
 def _strip_count(h, w, sigma_s, sigma_c):
-    k, _, _ = series_degree(sigma_s)
+    k, _, _ = _degree_for(sigma_s, sigma_c)
     nb = (k + 2) ** 2
     r = int(math.ceil(3.0 * sigma_c))
     rows = _strip_rows(h, w, nb, r)
