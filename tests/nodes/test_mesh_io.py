@@ -127,3 +127,16 @@ def test_obj_and_ply_carry_meta_as_comments(solids):
     assert b"comment recipe_hash: 9f2c01ab" in mesh_bytes(mesh, "ply", META)
     # newlines in meta cannot break the headers
     assert b"comment a: a b\n" in mesh_bytes(mesh, "ply", {"a": "a\nb"})
+
+
+def test_obj_numbers_match_printf_formatting():
+    from graph.types import Mesh
+
+    rng = np.random.default_rng(2)
+    v = rng.normal(scale=300.0, size=(50, 3))
+    f = rng.integers(0, 50, size=(40, 3))
+    text = mesh_bytes(Mesh(v, f), "obj").decode()
+    vlines = [ln for ln in text.splitlines() if ln.startswith("v ")]
+    flines = [ln for ln in text.splitlines() if ln.startswith("f ")]
+    assert vlines == ["v %.6f %.6f %.6f" % tuple(row) for row in v]
+    assert flines == ["f %d %d %d" % tuple(row + 1) for row in f]
