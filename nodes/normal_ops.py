@@ -122,7 +122,7 @@ def ominus(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     a, b : (..., 3) arrays
-        Normals; zero vectors are background.
+        Normals (renormalised first); zero vectors are background.
 
     Returns
     -------
@@ -358,7 +358,15 @@ def edit_region(normals: np.ndarray, mask: np.ndarray | None = None, op: str = "
     elif op == "smooth":
         from .bilateral import bilateral_filter
 
-        smooth = bilateral_filter(u.astype(np.float32), sigma, sigma_s).astype(np.float64)
+        # the filter is needed where w > 0 only: filter that box grown by the window radius
+        # (identical there to filtering the whole image)
+        rows, cols = np.flatnonzero((w > 0).any(axis=1)), np.flatnonzero((w > 0).any(axis=0))
+        r = int(np.ceil(3.0 * sigma))
+        y0, y1 = max(0, rows[0] - r), min(w.shape[0], rows[-1] + r + 1)
+        x0, x1 = max(0, cols[0] - r), min(w.shape[1], cols[-1] + r + 1)
+        smooth = u.copy()
+        smooth[y0:y1, x0:x1] = bilateral_filter(
+            np.ascontiguousarray(u[y0:y1, x0:x1], dtype=np.float32), sigma, sigma_s)
         s_u, s_fg = _unit64(smooth)
         edited = _blend(s_u, s_fg, u, fg, w, w >= 0.5)
     else:

@@ -313,3 +313,18 @@ def test_nodes_are_declared():
                     (ops.height_to_normals_node, "height_to_normals")):
         assert f.spec.type == name and f.spec.version == "1"
     assert ops.edit_region_node.spec.input("mask").optional
+
+
+def test_edit_region_smooth_equals_the_filter_inside():
+    # with a hard border, pixels inside the region are exactly the bilateral filter of the whole
+    # image (the node only filters the region's neighbourhood)
+    from nodes.bilateral import bilateral_filter
+
+    n = oplus(bumpy_detail(60, 70, seed=9), dome(60, 70, 35, 30, 29))
+    mask = np.zeros((60, 70), bool)
+    mask[30:50, 40:60] = True
+    out = edit_region(n, mask, op="smooth", sigma=2.0, blend=0.0)
+    full = bilateral_filter(n, 2.0, 0.9)
+    fg = mask & (np.linalg.norm(n, axis=-1) > 0)
+    assert angle(out[fg], full[fg]).max() < 1e-5
+    assert np.array_equal(out[~mask], n[~mask])
