@@ -222,14 +222,19 @@ def _solve_dct(b, lam2):
 
 @njit(cache=True)
 def _apply0(act, diag, x, y):
+    """y = A x on the level-0 grid; returns x . y."""
     n, m = act.shape[0] - 2, act.shape[1] - 2
+    s = 0.0
     for i in range(1, n + 1):
         for j in range(1, m + 1):
             if act[i, j]:
-                y[i, j] = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
-                                                   + x[i, j + 1])
+                v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                                            + x[i, j + 1])
+                y[i, j] = v
+                s += v * x[i, j]
             else:
                 y[i, j] = 0.0
+    return s
 
 
 @njit(cache=True)
@@ -245,15 +250,16 @@ def _residual0(act, diag, x, b, r):
 
 
 @njit(cache=True)
-def _gs0(act, diag, x, b, forward):
-    n, m = act.shape[0] - 2, act.shape[1] - 2
+def _gs0(idiag, x, b, forward):
+    """One Gauss-Seidel sweep (lexicographic, or reversed) on the 5-point level; ``idiag`` is
+    the inverse diagonal, 0 at inactive points (which therefore stay 0)."""
+    n, m = idiag.shape[0] - 2, idiag.shape[1] - 2
     for ii in range(n):
         i = ii + 1 if forward else n - ii
         for jj in range(m):
             j = jj + 1 if forward else m - jj
-            if act[i, j]:
-                x[i, j] = (b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
-                           + x[i, j + 1]) / diag[i, j]
+            x[i, j] = (b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                       + x[i, j + 1]) * idiag[i, j]
 
 
 @njit(cache=True)
@@ -271,18 +277,21 @@ def _residual9(act, S, x, b, r):
 
 
 @njit(cache=True)
-def _gs9(act, S, x, b, forward):
-    n, m = act.shape[0] - 2, act.shape[1] - 2
+def _gs9(act, idiag, S, x, b, forward):
+    """One Gauss-Seidel sweep on a 9-point level (``idiag`` as for :func:`_gs0`)."""
+    n, m = idiag.shape[0] - 2, idiag.shape[1] - 2
     for ii in range(n):
         i = ii + 1 if forward else n - ii
         for jj in range(m):
             j = jj + 1 if forward else m - jj
-            if act[i, j]:
-                s = b[i, j]
-                for k in range(9):
-                    if k != 4:
-                        s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
-                x[i, j] = s / S[i, j, 4]
+            if not act[i, j]:
+                continue
+            s = b[i, j]
+            for k in range(4):
+                s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
+            for k in range(5, 9):
+                s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
+            x[i, j] = s * idiag[i, j]
 
 
 @njit(cache=True)
@@ -332,9 +341,15 @@ def _prolong_add(act, xc, x, cy, cx):
 
 
 @njit(cache=True, inline="always")
-def _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx):
-    """Accumulate row (I, J) of P^T A P into Sc[I, J]; returns whether P's column has support."""
+def _galerkin_point(act, S, diag, five, acc, fi0, fj0, cy, cx):
+    """Row (I, J) of P^T A P, accumulated in ``acc`` (9 offsets, float64), for the coarse point
+    whose fine image is (fi0, fj0). Returns whether P's column has any active support."""
+    for k in range(9):
+        acc[k] = 0.0
     any_act = False
+    # fine index of coarse I along each axis is fi0; coarse offsets are taken relative to it
+    I = (fi0 + 1) // 2 if cy else fi0
+    J = (fj0 + 1) // 2 if cx else fj0
     for di in range(-1, 2):
         if di != 0 and not cy:
             continue
@@ -359,7 +374,7 @@ def _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx):
                     else:
                         a = -1.0
                 else:
-                    a = S[pi, pj, k]
+                    a = np.float64(S[pi, pj, k])
                     if a == 0.0:
                         continue
                 qi = pi + ei
@@ -369,73 +384,142 @@ def _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx):
                 Q0, u0, Q1, u1 = _coarse_of(qi, cy)
                 R0, v0, R1, v1 = _coarse_of(qj, cx)
                 c = w * a
-                Sc[I, J, 3 * (Q0 - I + 1) + (R0 - J + 1)] += c * u0 * v0
+                acc[3 * (Q0 - I + 1) + (R0 - J + 1)] += c * u0 * v0
                 if v1 != 0.0:
-                    Sc[I, J, 3 * (Q0 - I + 1) + (R1 - J + 1)] += c * u0 * v1
+                    acc[3 * (Q0 - I + 1) + (R1 - J + 1)] += c * u0 * v1
                 if u1 != 0.0:
-                    Sc[I, J, 3 * (Q1 - I + 1) + (R0 - J + 1)] += c * u1 * v0
+                    acc[3 * (Q1 - I + 1) + (R0 - J + 1)] += c * u1 * v0
                     if v1 != 0.0:
-                        Sc[I, J, 3 * (Q1 - I + 1) + (R1 - J + 1)] += c * u1 * v1
+                        acc[3 * (Q1 - I + 1) + (R1 - J + 1)] += c * u1 * v1
     return any_act
 
 
 @njit(cache=True)
-def _galerkin(act, S, diag, five, d0, actc, Sc, cy, cx):
+def _galerkin(act, S, diag, five, uni, ref_in, actc, Sc, unic, ref_out, cy, cx):
     """Sc = P^T A P for the fine operator A (5-point from ``diag`` when ``five``, else S).
 
-    On the 5-point level, coarse points whose whole neighbourhood is active with the interior
-    diagonal ``d0`` get the interior stencil, computed once."""
+    ``uni`` flags fine points whose row is the interior stencil ``ref_in`` (9 values); a coarse
+    point whose 5 x 5 fine neighbourhood is all flagged gets the coarse interior stencil
+    ``ref_out`` (computed here once) and is flagged in ``unic``. Sc is made exactly symmetric.
+    """
     nc, mc = actc.shape[0] - 2, actc.shape[1] - 2
-    ref = np.zeros((1, 1, 9))
-    shortcut = five and cy and cx
+    acc = np.zeros(9)
+    shortcut = cy and cx
     if shortcut:
-        uact = np.ones((7, 7), np.uint8)
-        udiag = np.full((7, 7), d0)
-        refc = np.zeros((4, 4, 9))
-        _galerkin_point(uact, S, udiag, True, refc, 2, 2, 3, 3, True, True)
-        ref[0, 0, :] = refc[2, 2, :]
+        # the interior stencil of the coarse level, from a patch of interior fine points
+        pact = np.ones((7, 7), np.uint8)
+        pS = np.empty((7, 7, 9), S.dtype)
+        pd = np.empty((7, 7))
+        for a_ in range(7):
+            for b_ in range(7):
+                for k in range(9):
+                    pS[a_, b_, k] = ref_in[k]
+                pd[a_, b_] = ref_in[4]
+        _galerkin_point(pact, pS, pd, five, acc, 3, 3, True, True)
+        for k in range(9):
+            ref_out[k] = acc[k]
     for I in range(1, nc + 1):
         fi0 = 2 * I - 1 if cy else I
         for J in range(1, mc + 1):
             fj0 = 2 * J - 1 if cx else J
-            uniform = False
+            uniform = shortcut
             if shortcut:
-                uniform = True
                 for a_ in range(fi0 - 2, fi0 + 3):
                     for b_ in range(fj0 - 2, fj0 + 3):
-                        if a_ < 0 or b_ < 0 or a_ >= act.shape[0] or b_ >= act.shape[1]:
+                        if (a_ < 0 or b_ < 0 or a_ >= uni.shape[0] or b_ >= uni.shape[1]
+                                or not uni[a_, b_]):
                             uniform = False
-                        elif not act[a_, b_]:
-                            uniform = False
-                if uniform:
-                    for a_ in range(fi0 - 1, fi0 + 2):
-                        for b_ in range(fj0 - 1, fj0 + 2):
-                            if diag[a_, b_] != d0:
-                                uniform = False
+                            break
+                    if not uniform:
+                        break
             if uniform:
                 for k in range(9):
-                    Sc[I, J, k] = ref[0, 0, k]
-                any_act = True
-            else:
-                any_act = _galerkin_point(act, S, diag, five, Sc, I, J, fi0, fj0, cy, cx)
-            if any_act and Sc[I, J, 4] > 1e-12:
+                    Sc[I, J, k] = ref_out[k]
+                unic[I, J] = 1
                 actc[I, J] = 1
+                continue
+            unic[I, J] = 0
+            any_act = _galerkin_point(act, S, diag, five, acc, fi0, fj0, cy, cx)
+            if any_act and acc[4] > 1e-12:
+                actc[I, J] = 1
+                for k in range(9):
+                    Sc[I, J, k] = acc[k]
             else:
                 actc[I, J] = 0
                 for k in range(9):
                     Sc[I, J, k] = 0.0
                 Sc[I, J, 4] = 1.0
-    # couplings toward inactive points are exactly zero
+    # couplings toward inactive points are exactly zero; the upper half mirrors the lower half
     for I in range(1, nc + 1):
         for J in range(1, mc + 1):
             if actc[I, J]:
-                for k in range(9):
-                    if k != 4 and not actc[I + k // 3 - 1, J + k % 3 - 1]:
+                for k in range(4):
+                    di = k // 3 - 1
+                    dj = k % 3 - 1
+                    if actc[I + di, J + dj]:
+                        Sc[I, J, k] = Sc[I + di, J + dj, 8 - k]
+                    else:
+                        Sc[I, J, k] = 0.0
+                for k in range(5, 9):
+                    if not actc[I + k // 3 - 1, J + k % 3 - 1]:
                         Sc[I, J, k] = 0.0
 
 
+@njit(cache=True)
+def _cholesky_psd(A):
+    """Cholesky factor of a symmetric positive semi-definite matrix, dropping (zeroing) every
+    column whose pivot vanishes: the factor of A with those unknowns fixed at 0, which solves
+    A x = b for consistent b also when A is singular (free boundary, lambda = 0). A plain loop,
+    so that no BLAS threads compete with the solver for the CPU."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if d <= 1e-9 * A[j, j] or d <= 0.0:
+            continue
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    return L
+
+
+@njit(cache=True)
+def _cholesky_solve(L, ii, jj, b, x):
+    """x[ii, jj] = (L L^T)^+ b[ii, jj] with the dropped unknowns at 0."""
+    n = L.shape[0]
+    y = np.zeros(n)
+    for a in range(n):
+        if L[a, a] == 0.0:
+            continue
+        v = b[ii[a], jj[a]]
+        for c in range(a):
+            v -= L[a, c] * y[c]
+        y[a] = v / L[a, a]
+    for a in range(n - 1, -1, -1):
+        if L[a, a] == 0.0:
+            y[a] = 0.0
+            continue
+        v = y[a]
+        for c in range(a + 1, n):
+            v -= L[c, a] * y[c]
+        y[a] = v / L[a, a]
+    for a in range(n):
+        x[ii[a], jj[a]] = y[a]
+
+
+def _inverse_diagonal(act, d):
+    out = np.zeros(act.shape)
+    np.divide(1.0, d, out=out, where=act > 0)
+    return out
+
+
 class _Level:
-    __slots__ = ("act", "diag", "S", "cy", "cx", "x", "b", "r")
+    __slots__ = ("act", "diag", "idiag", "S", "uni", "ref", "cy", "cx", "x", "b", "r")
 
 
 def _ghost(n, m, dtype=np.float64):
@@ -450,18 +534,21 @@ class Multigrid:
     """A geometric multigrid V-cycle for ``(L + lambda^2 I)`` on a masked grid.
 
     ``act`` and ``diag`` are the level-0 arrays with ghost frames, interior sizes odd along each
-    coarsened axis (pad with inactive points). ``cycle(b)`` returns an approximate solution of
-    A x = b (zero at inactive points); it is a symmetric positive (semi-)definite operator, so it
-    serves as a preconditioner for conjugate gradients.
+    coarsened axis (pad with inactive points); ``d0`` is the diagonal of interior pixels.
+    ``cycle(b, out)`` writes an approximate solution of A x = b (zero at inactive points) to
+    ``out``; it is a symmetric positive (semi-)definite operator, so it serves as a
+    preconditioner for conjugate gradients. Coarse stencils are stored in ``dtype``.
     """
 
     COARSEST = 600
 
-    def __init__(self, act, diag, nu=1, d0=4.0):
+    def __init__(self, act, diag, nu=1, d0=4.0, dtype=np.float32):
         self.nu = nu
         self.levels = []
         lev = _Level()
         lev.act, lev.diag, lev.S = act, diag, None
+        lev.uni = (act > 0) & (diag == d0)
+        lev.ref = np.array([0, -1, 0, -1, d0, -1, 0, -1, 0], np.float64)
         self.levels.append(lev)
         n, m = act.shape[0] - 2, act.shape[1] - 2
         while n * m > self.COARSEST and (n > 3 or m > 3):
@@ -470,25 +557,28 @@ class Multigrid:
             # keep interior sizes odd along axes that will be coarsened again
             nca = nc + 1 if (nc > 3 and nc % 2 == 0) else nc
             mca = mc + 1 if (mc > 3 and mc % 2 == 0) else mc
-            actc = _ghost(nca, mca, np.uint8)
-            Sc = np.zeros((nca + 2, mca + 2, 9))
+            new = _Level()
+            new.act = _ghost(nca, mca, np.uint8)
+            new.uni = _ghost(nca, mca, np.uint8)
+            new.S = np.zeros((nca + 2, mca + 2, 9), dtype)
+            new.ref = np.zeros(9)
+            new.diag = None
             prev = self.levels[-1]
-            sub_act = actc[: nc + 2, : mc + 2]
-            sub_S = Sc[: nc + 2, : mc + 2]
+            sub = (slice(0, nc + 2), slice(0, mc + 2))
             if prev.S is None:
-                _galerkin(prev.act, np.zeros((1, 1, 9)), prev.diag, True, d0, sub_act, sub_S,
-                          cy, cx)
+                _galerkin(prev.act, np.zeros((1, 1, 9), dtype), prev.diag, True, prev.uni,
+                          prev.ref, new.act[sub], new.S[sub], new.uni[sub], new.ref, cy, cx)
             else:
-                _galerkin(prev.act, prev.S, np.zeros((1, 1)), False, 0.0, sub_act, sub_S,
-                          cy, cx)
+                _galerkin(prev.act, prev.S, np.zeros((1, 1)), False, prev.uni, prev.ref,
+                          new.act[sub], new.S[sub], new.uni[sub], new.ref, cy, cx)
             prev.cy, prev.cx = cy, cx
-            lev = _Level()
-            lev.act, lev.diag, lev.S = actc, None, Sc
-            self.levels.append(lev)
+            self.levels.append(new)
             n, m = nca, mca
         for lev in self.levels[1:]:
             shape = lev.act.shape
             lev.x, lev.b, lev.r = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+            lev.idiag = _inverse_diagonal(lev.act, lev.S[..., 4])
+        self.levels[0].idiag = _inverse_diagonal(act, diag)
         lev = self.levels[0]
         lev.x = None
         lev.r = np.zeros(lev.act.shape)
@@ -514,27 +604,21 @@ class Multigrid:
                 t = idx[ii + di, jj + dj]
                 ok = t >= 0
                 A[np.arange(k)[ok], t[ok]] += lev.S[ii, jj, kk][ok]
-        A = 0.5 * (A + A.T)
-        if k:
-            w, V = np.linalg.eigh(A)
-            keep = w > 1e-10 * max(w.max(), 1e-300)
-            self.coarse_inv = (V[:, keep] / w[keep]) @ V[:, keep].T
-        else:
-            self.coarse_inv = np.zeros((0, 0))
+        self.coarse_L = _cholesky_psd(0.5 * (A + A.T))
         self.coarse_ij = (ii, jj)
 
     def _smooth(self, lev, x, b, forward):
         for _ in range(self.nu):
             if lev.S is None:
-                _gs0(lev.act, lev.diag, x, b, forward)
+                _gs0(lev.idiag, x, b, forward)
             else:
-                _gs9(lev.act, lev.S, x, b, forward)
+                _gs9(lev.act, lev.idiag, lev.S, x, b, forward)
 
     def _vcycle(self, level, x, b):
         lev = self.levels[level]
         if level == len(self.levels) - 1:
             ii, jj = self.coarse_ij
-            x[ii, jj] = self.coarse_inv @ b[ii, jj]
+            _cholesky_solve(self.coarse_L, ii, jj, b, x)
             return
         self._smooth(lev, x, b, True)
         if lev.S is None:
@@ -599,8 +683,7 @@ def _pcg(act, diag, b, mg, tol, maxiter, progress=None):
     p = z.copy()
     rz = _dot(r, z)
     for it in range(maxiter):
-        _apply0(act, diag, p, Ap)
-        pAp = _dot(p, Ap)
+        pAp = _apply0(act, diag, p, Ap)
         if pAp <= 0.0:
             break
         alpha = rz / pAp
