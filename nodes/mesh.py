@@ -22,8 +22,9 @@ The height field z (pixel units) becomes the top of a solid standing on a base p
 - The bottom is the plane Z = 0; all triangles are counter-clockwise seen from outside.
 
 The topology is built directly with numpy and is closed (every edge shared by exactly two
-triangles with opposite directions) by construction; manifold3d is used only to check that
-(:func:`check_solid`, in tests and the benchmark).
+triangles with opposite directions) by construction. manifold3d triangulates the flat bottom of
+a cut solid from the outline loops alone (its triangulation keeps exactly the given edges, so it
+closes against the walls) and checks solids in the tests and the benchmark (:func:`check_solid`).
 
 Simplification (``simplify_mm > 0``) is an adaptive height-field triangulation (a
 right-triangulated irregular network, :func:`rtin_triangles`): a triangle is kept whole only
@@ -239,13 +240,10 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
             | (inside[:-1, 1:] << 2) | (inside[:-1, :-1] << 3))
     full = case == 15
     partial = (case != 0) & ~full
-    # cells that stay at full resolution in adaptive triangulations: those at the cut and, when
-    # cutting, along the picture's edge (so that the top's and the bottom's outlines agree)
-    fine = _dilate(partial)
-    if use_mask:
-        fine[[0, -1], :] = True
-        fine[:, [0, -1]] = True
     if adaptive_mm > 0:
+        # cells next to the cut stay at full resolution: the cut cells' own triangles meet
+        # whole cell edges there
+        fine = _dilate(partial)
         # the highest sample stays a vertex: the Z extent remains exactly base + depth
         r, c = np.unravel_index(np.argmax(np.where(inside, zp, -np.inf)), zp.shape)
         fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
@@ -289,13 +287,12 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     wa, wb = seg[:, 0], seg[:, 1]
 
     if use_mask:
-        # bottom on Z = 0: the cut cells as on the top, the rest a coarse flat triangulation
-        # whose outline (kept fine above) is the top's
+        # bottom on Z = 0: the outline loops (outer ones counter-clockwise, holes clockwise)
+        # triangulated as flat polygons with no inner vertices
         bottom = top.copy()
         bottom[:, 2] = 0.0
         verts = np.concatenate([top, bottom])
-        flat = gid.ravel()[rtin_triangles(np.zeros(zp.shape), 1e300, cells=full, fine=fine)]
-        bot_faces = np.concatenate([flat] + cut_faces)[:, ::-1] + n_top
+        bot_faces = flat_polygons(top[:, :2], wa, wb)[:, ::-1] + n_top
         ba, bb = wa + n_top, wb + n_top
     else:
         # bottom: a fan from the plate's centre to every boundary edge (the plate is convex)
@@ -317,6 +314,49 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         remap = np.cumsum(used) - 1
         verts, faces = verts[used], remap[faces]
     return Mesh(verts, faces)
+
+
+@numba.njit(cache=True)
+def _order_loops(wa, wb, n_vertices):
+    """Chain directed boundary edges (each vertex has one outgoing edge) into loops: the
+    vertices in loop order and the start of each loop."""
+    nxt = np.full(n_vertices, -1, np.int64)
+    for i in range(len(wa)):
+        nxt[wa[i]] = wb[i]
+    seen = np.zeros(n_vertices, np.bool_)
+    order = np.empty(len(wa), np.int64)
+    starts = np.empty(len(wa) + 1, np.int64)
+    k = 0
+    nl = 0
+    for i in range(len(wa)):
+        v = wa[i]
+        if seen[v]:
+            continue
+        starts[nl] = k
+        nl += 1
+        while not seen[v]:
+            seen[v] = True
+            order[k] = v
+            k += 1
+            v = nxt[v]
+    starts[nl] = k
+    return order[:k], starts[:nl + 1]
+
+
+def flat_polygons(xy: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> np.ndarray:
+    """Triangles (counter-clockwise seen from above) filling the region bounded by the
+    directed edges wa -> wb (interior on their left), using only their vertices.
+
+    The edges are chained into loops and triangulated by manifold3d, whose result always uses
+    exactly the given edges, so it closes against the walls built on the same edges.
+    """
+    import manifold3d
+
+    order, starts = _order_loops(np.asarray(wa, np.int64), np.asarray(wb, np.int64), len(xy))
+    polys = [np.ascontiguousarray(xy[order[a:b]], dtype=np.float64)
+             for a, b in zip(starts[:-1], starts[1:])]
+    tri = np.asarray(manifold3d.triangulate(polys), dtype=np.int64).reshape(-1, 3)
+    return order[tri]
 
 
 def _dilate(cells: np.ndarray) -> np.ndarray:

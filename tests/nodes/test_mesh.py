@@ -308,3 +308,25 @@ def test_tiny_pictures(shape):
             t = _assert_solid(m)
             assert t.bounds[1][0] == pytest.approx(10.0)
             assert t.bounds[1][1] == pytest.approx(10.0 * shape[0] / shape[1])
+
+
+def test_cut_solid_is_deterministic_and_its_bottom_has_no_inner_vertices():
+    h, w = 40, 50
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = ((xx - 25) ** 2 + (yy - 20) ** 2 < 18 ** 2) & ~((xx - 25) ** 2 + (yy - 20) ** 2 < 5 ** 2)
+    z = _field(h, w)
+    for tol in (0.0, 0.05):
+        a = relief_mesh(z, mask, width_mm=50.0, crop="mask", simplify_mm=tol)
+        b = relief_mesh(z, mask, width_mm=50.0, crop="mask", simplify_mm=tol)
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+        t = _assert_solid(a)
+        assert t.volume > 0
+        bottom = a.faces[np.all(a.vertices[a.faces][:, :, 2] == 0, axis=1)]
+        # every bottom vertex is on a wall: the bottom is the outline polygon, triangulated
+        on_wall = np.zeros(len(a.vertices), bool)
+        walls = a.faces[(a.vertices[a.faces][:, :, 2] > 0).any(1)
+                        & (a.vertices[a.faces][:, :, 2] == 0).any(1)]
+        on_wall[walls.ravel()] = True
+        assert on_wall[bottom.ravel()].all()
+        outline = len(np.unique(bottom))
+        assert len(bottom) == outline  # n points in 2 loops (one hole): n + 2*1 - 2 triangles
