@@ -360,13 +360,15 @@ def flat_polygons(xy: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> np.ndarray:
 
 
 def _dilate(cells: np.ndarray) -> np.ndarray:
-    """3 x 3 dilation of a boolean cell map."""
+    """A cell map grown by its four edge neighbours.
+
+    That is enough to keep cut cells and the adaptive triangles apart: a cell across an edge
+    of a cut cell is split into its two half-cells, and any coarser triangle reaching a cut
+    cell's corner would overlap one of the two cells sharing that corner's edges.
+    """
     p = np.pad(cells, 1)
-    out = np.zeros_like(cells)
-    for dy in range(3):
-        for dx in range(3):
-            out |= p[dy:dy + cells.shape[0], dx:dx + cells.shape[1]]
-    return out
+    h, w = cells.shape
+    return (cells | p[:h, 1:w + 1] | p[2:, 1:w + 1] | p[1:h + 1, :w] | p[1:h + 1, 2:])
 
 
 def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
