@@ -26,8 +26,13 @@ Solvers, chosen by measurement (bench/bench_solve.py):
 * any other mask: conjugate gradients preconditioned by a geometric multigrid V-cycle on the
   masked grid (vertex-centred coarsening by 2, bilinear interpolation restricted to foreground
   pixels, Galerkin coarse operators, which stay 9-point stencils; symmetric Gauss-Seidel
-  smoothing; a dense pseudo-inverse on the coarsest grid). Its cost grows linearly with the pixel
-  count; kernels are compiled with numba.
+  smoothing; a Cholesky factor on the coarsest grid, singular columns dropped). For the free
+  boundary with lambda > 0 the cycle is balanced with the constant of every 4-connected
+  component (small components would otherwise converge one CG step at a time). Its cost grows
+  linearly with the pixel count; kernels are compiled with numba and run on one thread.
+
+The iterative solve stops at a relative residual ``tol`` (1e-6 by default) and reports through
+``info``; ``bench/bench_solve.py`` compares it with pyamg on the same system.
 """
 
 from __future__ import annotations
@@ -669,14 +674,109 @@ def _cg_direction(p, z, beta):
             p[i, j] = z[i, j] + beta * p[i, j]
 
 
+@njit(cache=True)
+def _component_sums(lab, v, k):
+    s = np.zeros(k + 1)
+    n, m = lab.shape
+    for i in range(n):
+        for j in range(m):
+            s[lab[i, j]] += v[i, j]
+    s[0] = 0.0
+    return s
+
+
+@njit(cache=True)
+def _deflate_pre(lab, q, lam2, r, r1):
+    """r1 = r - A Q r, where Q r = q[lab] is constant on each component (so A Q r = lam2 Q r)."""
+    n, m = lab.shape
+    for i in range(n):
+        for j in range(m):
+            r1[i, j] = r[i, j] - lam2 * q[lab[i, j]] if lab[i, j] else 0.0
+
+
+@njit(cache=True)
+def _deflate_residual_sums(lab, act, diag, z, r1, k):
+    """Per component, the sum of r1 - A z (without storing it)."""
+    s = np.zeros(k + 1)
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            if act[i, j]:
+                az = diag[i, j] * z[i, j] - (z[i - 1, j] + z[i + 1, j] + z[i, j - 1]
+                                             + z[i, j + 1])
+                s[lab[i, j]] += r1[i, j] - az
+    s[0] = 0.0
+    return s
+
+
+@njit(cache=True)
+def _add_by_label(lab, v, z):
+    n, m = lab.shape
+    for i in range(n):
+        for j in range(m):
+            if lab[i, j]:
+                z[i, j] += v[lab[i, j]]
+
+
+class _Deflated:
+    """The V-cycle balanced with the constants of each 4-connected component (free boundary,
+    lambda > 0): B = Q + (I - Q A) V (I - A Q), Q = Z (Z^T A Z)^-1 Z^T with Z the components'
+    indicator vectors. Small or thin components, whose constant the coarse grids cannot
+    represent, have an eigenvalue near lambda^2 that would otherwise cost one CG iteration
+    each; Z^T A Z is diagonal (lambda^2 times the component sizes) because no edge joins two
+    components."""
+
+    def __init__(self, mg, act, diag, lam2):
+        import scipy.ndimage as ndi
+
+        self.mg, self.act, self.diag, self.lam2 = mg, act, diag, lam2
+        lab, k = ndi.label(act > 0)
+        self.lab = lab.astype(np.int32)
+        self.k = k
+        size = np.bincount(self.lab.ravel(), minlength=k + 1).astype(np.float64)
+        self.coef = np.zeros(k + 1)
+        self.coef[1:] = 1.0 / (lam2 * size[1:])
+        self.r1 = np.zeros(act.shape)
+
+    def cycle(self, r, z):
+        q = _component_sums(self.lab, r, self.k) * self.coef
+        _deflate_pre(self.lab, q, self.lam2, r, self.r1)
+        self.mg.cycle(self.r1, z)
+        s2 = _deflate_residual_sums(self.lab, self.act, self.diag, z, self.r1, self.k)
+        _add_by_label(self.lab, q + s2 * self.coef, z)
+        return z
+
+
 def _pcg(act, diag, b, mg, tol, maxiter, progress=None):
-    """Conjugate gradients on the level-0 operator, preconditioned by one V-cycle per step."""
+    """Conjugate gradients on the level-0 operator, preconditioned by ``mg.cycle``."""
     x = np.zeros_like(b)
     r = b.copy()
     bnorm = np.sqrt(_dot(b, b))
     history = []
     if bnorm == 0.0:
         return x, history
+    z = np.zeros_like(b)
+    Ap = np.zeros_like(b)
+    mg.cycle(r, z)
+    p = z.copy()
+    rz = _dot(r, z)
+    for it in range(maxiter):
+        pAp = _apply0(act, diag, p, Ap)
+        if pAp <= 0.0:
+            break
+        alpha = rz / pAp
+        rr = _cg_update(x, r, p, Ap, alpha)
+        rel = np.sqrt(rr) / bnorm
+        history.append(rel)
+        if progress is not None:
+            progress.update(1)
+        if rel <= tol:
+            break
+        mg.cycle(r, z)
+        rz_new = _dot(r, z)
+        _cg_direction(p, z, rz_new / rz)
+        rz = rz_new
+    return x, history
     z = np.zeros_like(b)
     Ap = np.zeros_like(b)
     mg.cycle(r, z)
@@ -775,7 +875,8 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
             # rounding so that the system is consistent
             _project_components(b, act > 0)
         mg = Multigrid(act, diag, d0=4.0 + lam2)
-        x, hist = _pcg(act, diag, b, mg, tol, maxiter, progress)
+        pre = _Deflated(mg, act, diag, lam2) if (boundary == "free" and lam2 > 0) else mg
+        x, hist = _pcg(act, diag, b, pre, tol, maxiter, progress)
         info["iterations"] = len(hist)
         info["levels"] = len(mg.levels)
     r = np.zeros_like(b)

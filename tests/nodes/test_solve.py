@@ -15,7 +15,7 @@ from graph.context import Context
 from graph.errors import InputDataError
 from nodes.gradient import normals_to_gradient
 from nodes.h_function import h_function
-from nodes.solve import screened_poisson, solve_node
+from nodes.solve import screened_poisson, solve_node, system_matrix, system_rhs
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -340,3 +340,19 @@ def test_real_normal_maps(shared_data):
                 assert np.all(z[~m] == 0)
                 assert np.ptp(z[m]) > 0
         assert ctx.warnings == [], (folder.name, ctx.warnings)
+
+
+def test_many_small_components_with_a_weak_h_converge():
+    """Free boundary, small lambda, a speckled mask of hundreds of tiny components: each
+    component's constant is nearly free; the solve still converges (and to the right answer)."""
+    rng = np.random.default_rng(7)
+    mask = rng.random((96, 96)) < 0.5
+    g = rng.normal(size=(96, 96, 2))
+    h = rng.normal(size=(96, 96))
+    info = {}
+    z = screened_poisson(g, mask, h, 1e-3, "free", tol=1e-9, info=info)
+    assert info["residual"] <= 1e-9 and info["iterations"] < 100
+    A = system_matrix(mask, 1e-3, "free")
+    b, _, fg = system_rhs(g, mask, h, 1e-3, "free")
+    ref = sla.spsolve(A.tocsc(), b[fg])
+    np.testing.assert_allclose(z[fg], ref, atol=1e-6 * np.abs(ref).max())
