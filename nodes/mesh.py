@@ -146,7 +146,7 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     ----------
     height : (H, W) array
         The relief z in pixel units (+z toward the viewer), e.g. the solution of equation
-        (energy) of the paper. Must be finite wherever it is used.
+        (variational) of the paper, z(u, v). Must be finite wherever it is used.
     mask : (H, W) bool array, optional
         Foreground. With ``crop="plate"`` the background is set to z = 0; with ``crop="mask"``
         the solid is cut along its outline.

@@ -33,7 +33,8 @@ def _clean(text) -> str:
 
 
 def _meta_items(meta) -> list[tuple[str, str]]:
-    return [(_clean(k), _clean(v)) for k, v in sorted((meta or {}).items(), key=lambda kv: str(kv[0]))]
+    items = sorted((meta or {}).items(), key=lambda kv: str(kv[0]))
+    return [(_clean(k), _clean(v)) for k, v in items]
 
 
 def _arrays(mesh: Mesh):
@@ -142,8 +143,10 @@ _3MF_META_NS = "https://reliefgraph.invalid/3mf/metadata"
 _CONTENT_TYPES = (
     '<?xml version="1.0" encoding="UTF-8"?>\n'
     '<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">'
-    '<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
-    '<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
+    '<Default Extension="rels" '
+    'ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
+    '<Default Extension="model" '
+    'ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
     "</Types>\n")
 _RELS = (
     '<?xml version="1.0" encoding="UTF-8"?>\n'
