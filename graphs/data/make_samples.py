@@ -1,4 +1,4 @@
-"""Write the sample photograph that graphs/from_image.yaml starts from.
+"""Write the sample inputs that recipes start from: a photograph and a 3D model.
 
     .venv/bin/python graphs/data/make_samples.py
 
@@ -6,6 +6,10 @@
 saved as an 8-bit RGB PNG, so that the recipe starts from an ordinary image file that a user
 can swap for a photograph of their own (``--set src.path=photo.jpg``). The picture is
 deterministic; running this again rewrites the same pixels.
+
+``pawn.ply`` is a chess pawn (binary PLY, millimetres, Z up) revolved from a profile with
+manifold3d, the 3D model that graphs/from_model.yaml renders: an ordinary mesh file, so that
+``--set model.path=my_model.obj`` takes any other. It is deterministic too.
 """
 
 from __future__ import annotations
@@ -25,7 +29,29 @@ from nodes.photo import sample_image  # noqa: E402
 SAMPLES = {"gourd.png": ("gourd", 384)}
 
 
+# (radius, height) in mm along the pawn's profile, bottom to top (the head is added as a sphere)
+PAWN_PROFILE = [(0, 0), (15, 0), (15, 2.5), (13.5, 3.5), (13.5, 5), (11, 7), (8.5, 9),
+                (7.2, 12), (6.2, 18), (5.6, 24), (5.4, 27), (8.5, 28.2), (8.5, 30), (4.6, 31.2),
+                (0, 31.2)]
+
+
+def make_pawn():
+    """The pawn as a watertight trimesh: a revolved body and a sphere for the head."""
+    import manifold3d as m
+    import trimesh
+
+    body = m.CrossSection([PAWN_PROFILE]).revolve(circular_segments=72)
+    head = m.Manifold.sphere(7.0, circular_segments=48).translate([0, 0, 36.0])
+    mesh = (body + head).to_mesh()
+    return trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3],
+                           np.asarray(mesh.tri_verts), process=False)
+
+
 def main() -> None:
+    path = HERE / "pawn.ply"
+    pawn = make_pawn()
+    path.write_bytes(pawn.export(file_type="ply", encoding="binary"))
+    print(f"{path.relative_to(ROOT)}: {len(pawn.faces)} faces, {path.stat().st_size // 1024} KB")
     for file, (name, size) in SAMPLES.items():
         img = sample_image(name, size)
         codes = np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)

@@ -4,3 +4,4 @@ params:
   tune_detail: {beta: 1.3, gamma: 0.6}
   gradient: {alpha: 1.5}
   solve: {lambda: 0.1}
+recipes: [demo, hybrid]

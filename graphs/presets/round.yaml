@@ -2,3 +2,4 @@ description: round, full volume - the normals integrated as they are (alpha 0), 
 params:
   gradient: {alpha: 0.0}
   solve: {lambda: 0.0}
+recipes: [demo, standard, from_model, hybrid, from_image]
