@@ -284,30 +284,20 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         b = np.where(qin, gflat[q], mid)
         keep = pin | qin
         seg = np.concatenate([np.stack([a[keep], b[keep]], 1)] + walls)
-    wa, wb = seg[:, 0], seg[:, 1]
-
-    if use_mask:
+    if not use_mask:
+        solid = _close_top(top, top_faces, (0.5 * width_mm, 0.5 * h * spacing), seg)
+        verts, faces = solid.vertices, solid.faces
+    else:
         # bottom on Z = 0: the outline loops (outer ones counter-clockwise, holes clockwise)
         # triangulated as flat polygons with no inner vertices
+        wa, wb = seg[:, 0], seg[:, 1]
         bottom = top.copy()
         bottom[:, 2] = 0.0
         verts = np.concatenate([top, bottom])
         bot_faces = flat_polygons(top[:, :2], wa, wb)[:, ::-1] + n_top
         ba, bb = wa + n_top, wb + n_top
-    else:
-        # bottom: a fan from the plate's centre to every boundary edge (the plate is convex)
-        ring, inv = np.unique(seg.ravel(), return_inverse=True)
-        n_ring = len(ring)
-        bottom = np.empty((n_ring + 1, 3))
-        bottom[:n_ring, :2] = top[ring, :2]
-        bottom[:n_ring, 2] = 0.0
-        bottom[n_ring] = (0.5 * width_mm, 0.5 * h * spacing, 0.0)
-        verts = np.concatenate([top, bottom])
-        inv = inv.reshape(-1, 2)
-        ba, bb = n_top + inv[:, 0], n_top + inv[:, 1]
-        bot_faces = np.stack([np.full(len(seg), n_top + n_ring), bb, ba], 1)
-    wall_faces = np.concatenate([np.stack([ba, bb, wb], 1), np.stack([ba, wb, wa], 1)])
-    faces = np.concatenate([top_faces, wall_faces, bot_faces])
+        wall_faces = np.concatenate([np.stack([ba, bb, wb], 1), np.stack([ba, wb, wa], 1)])
+        faces = np.concatenate([top_faces, wall_faces, bot_faces])
     if adaptive_mm > 0 or use_mask:  # drop the vertices no triangle uses any more
         used = np.zeros(len(verts), dtype=bool)
         used[faces.ravel()] = True
@@ -578,10 +568,13 @@ def _clip_to_grid(tris, X, Y, zext, faces, zvert):
     return m
 
 
-def _close_top(top: np.ndarray, top_faces: np.ndarray, centre_xy) -> Mesh:
-    """Walls down to Z = 0 under the boundary of a convex top surface, and a bottom fan."""
+def _close_top(top: np.ndarray, top_faces: np.ndarray, centre_xy, seg=None) -> Mesh:
+    """Walls down to Z = 0 under the boundary of a top surface over a convex footprint, and a
+    bottom fan from ``centre_xy`` to every boundary edge (``seg``: the boundary edges, found
+    if not given)."""
     n_top = len(top)
-    seg = boundary_edges(top_faces, n_top)
+    if seg is None:
+        seg = boundary_edges(top_faces, n_top)
     wa, wb = seg[:, 0], seg[:, 1]
     ring, inv = np.unique(seg.ravel(), return_inverse=True)
     n_ring = len(ring)
