@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from bench.common import table, timeit, write_section  # noqa: E402
+from bench.common import table, write_section  # noqa: E402
 from graph.cache import DiskStore  # noqa: E402
 from graph.context import Context  # noqa: E402
 from graph.registry import default_registry  # noqa: E402
@@ -71,6 +71,19 @@ def node_seconds(report, only=None):
     return sum(r["seconds"] for n, r in report["nodes"].items() if only is None or n in only)
 
 
+def interleaved(fa, fb, repeat):
+    """Median seconds of ``fa`` and ``fb`` timed alternately, so that a change in the load of
+    a shared machine hits both alike."""
+    fa(), fb()
+    ta, tb = [], []
+    for _ in range(repeat):
+        for f, acc in ((fa, ta), (fb, tb)):
+            t0 = time.perf_counter()
+            f()
+            acc.append(time.perf_counter() - t0)
+    return statistics.median(ta), statistics.median(tb)
+
+
 def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -106,15 +119,15 @@ def main():
         store = DiskStore(folder / "readbench")
         store.put("ab" * 32, {"normals": "normals"}, {"normals": arr})
         np.save(folder / "plain.npy", arr)
-        t_cache = timeit(lambda: store.get("ab" * 32, {"normals": "normals"}), repeat=15)
-        t_np = timeit(lambda: np.load(folder / "plain.npy"), repeat=15)
+        t_cache, t_np = interleaved(lambda: store.get("ab" * 32, {"normals": "normals"}),
+                                    lambda: np.load(folder / "plain.npy"), repeat=31)
         read_rows = [["np.load", t_np * 1e3, "1.00"],
                      ["cache get (checksum verified, read-only)", t_cache * 1e3,
                       f"{t_cache / t_np:.2f}"]]
     body = (f"Recipe at {SIZE} x {SIZE} (load, bilateral split, tune, compose, gradient, solve, "
             "mesh, shade); medians of 3 cold/warm/late triples, each on a fresh cache.\n\n"
             + table(["run", "node seconds", "wall seconds", "ratio", "goal"], rows)
-            + "\n\nReading one 1024 x 1024 x 3 float32 entry (median of 15, page cache warm):\n\n"
+            + "\n\nReading one 1024 x 1024 x 3 float32 entry (medians of 31 alternating calls, page cache warm):\n\n"
             + table(["read", "ms", "ratio"], read_rows))
     write_section("cache", "Cache: cold, warm, late change, entry reads", body)
 
