@@ -23,6 +23,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from bench.common import machine, table, timeit, write_section  # noqa: E402
+from tests.nodes.test_bilateral import brute_force  # noqa: E402  (the tests' reference)
 
 import cv2  # noqa: E402
 
@@ -46,29 +47,6 @@ def test_image(size: int, seed: int = 0) -> np.ndarray:
     n /= np.linalg.norm(n, axis=2, keepdims=True)
     n[~inside] = 0
     return n.astype(np.float32)
-
-
-def brute_force(normals, sigma_c, sigma_s):
-    """The SPEC definition, summed offset by offset (float64)."""
-    n = normals.astype(np.float64)
-    h, w, _ = n.shape
-    fg = np.linalg.norm(n, axis=2) > 0.5
-    r = math.ceil(3 * sigma_c)
-    acc = np.zeros_like(n)
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            py0, py1 = max(0, -dy), min(h, h - dy)
-            px0, px1 = max(0, -dx), min(w, w - dx)
-            if py1 <= py0 or px1 <= px0:
-                continue
-            p = n[py0:py1, px0:px1]
-            q = n[py0 + dy:py1 + dy, px0 + dx:px1 + dx]
-            wgt = math.exp(-(dx * dx + dy * dy) / (2 * sigma_c ** 2)) * np.exp(
-                -np.sum((p - q) ** 2, axis=2) / (2 * sigma_s ** 2))
-            acc[py0:py1, px0:px1] += q * (wgt * fg[py0 + dy:py1 + dy, px0 + dx:px1 + dx])[..., None]
-    out = acc / np.maximum(np.linalg.norm(acc, axis=2, keepdims=True), 1e-300)
-    out[~fg] = 0
-    return out
 
 
 def max_angle_deg(a, b, fg):

@@ -13,11 +13,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from bench.common import table, write_section  # noqa: E402
+from bench.common import run_recipe, table, write_section  # noqa: E402
 from graph.cache import DiskStore  # noqa: E402
-from graph.context import Context  # noqa: E402
-from graph.registry import default_registry  # noqa: E402
-from graph.runner import prepare, run_plan  # noqa: E402
 
 SIZE = 1024
 
@@ -57,16 +54,6 @@ def make_input(folder: pathlib.Path):
     (folder / "recipe.yaml").write_text(RECIPE)
 
 
-def run(folder, store, sets=()):
-    plan = prepare(folder / "recipe.yaml", default_registry(), sets=list(sets))
-    t0 = time.perf_counter()
-    outcome = run_plan(plan, store, Context(quiet=True), folder / "out")
-    wall = time.perf_counter() - t0
-    if outcome.error:
-        raise outcome.error
-    return outcome.report, wall
-
-
 def node_seconds(report, only=None):
     return sum(r["seconds"] for n, r in report["nodes"].items() if only is None or n in only)
 
@@ -93,9 +80,9 @@ def main():
         late_nodes = ("relief", "solid", "look")
         for i in range(3):
             store = DiskStore(folder / f"cache{i}")
-            cold, cold_wall = run(folder, store)
-            warm, warm_wall = run(folder, store)
-            late, late_wall = run(folder, store, [f"relief.lambda={0.2 + 0.1 * i}"])
+            cold, cold_wall = run_recipe(folder, store)
+            warm, warm_wall = run_recipe(folder, store)
+            late, late_wall = run_recipe(folder, store, [f"relief.lambda={0.2 + 0.1 * i}"])
             assert {r["status"] for r in warm["nodes"].values()} == {"cached"}
             recomputed = sorted(n for n, r in late["nodes"].items() if r["status"] == "computed")
             assert recomputed == sorted(late_nodes), recomputed

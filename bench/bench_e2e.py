@@ -7,15 +7,11 @@ import pathlib
 import statistics
 import sys
 import tempfile
-import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from bench.common import SHARED_DATA, table, write_section  # noqa: E402
+from bench.common import SHARED_DATA, run_recipe, table, write_section  # noqa: E402
 from graph.cache import DiskStore  # noqa: E402
-from graph.context import Context  # noqa: E402
-from graph.registry import default_registry  # noqa: E402
-from graph.runner import prepare, run_plan  # noqa: E402
 
 MESH = SHARED_DATA / "meshes" / "lionstatue.obj"
 SIZE = 1024
@@ -42,16 +38,6 @@ outputs:
 LATE = ("relief", "solid", "look")
 
 
-def run(folder, store, sets=()):
-    plan = prepare(folder / "recipe.yaml", default_registry(), sets=list(sets))
-    t0 = time.perf_counter()
-    outcome = run_plan(plan, store, Context(quiet=True), folder / "out")
-    wall = time.perf_counter() - t0
-    if outcome.error:
-        raise outcome.error
-    return outcome.report, wall
-
-
 def main():
     if not MESH.is_file():
         write_section("e2e", "End to end", f"skipped: {MESH} is absent")
@@ -62,9 +48,9 @@ def main():
         triples = []
         for i in range(3):
             store = DiskStore(folder / f"cache{i}")
-            cold = run(folder, store)
-            warm = run(folder, store)
-            late = run(folder, store, [f"relief.lambda={0.1 + 0.05 * i}"])
+            cold = run_recipe(folder, store)
+            warm = run_recipe(folder, store)
+            late = run_recipe(folder, store, [f"relief.lambda={0.1 + 0.05 * i}"])
             recomputed = sorted(n for n, r in late[0]["nodes"].items()
                                 if r["status"] == "computed")
             assert recomputed == sorted(LATE), recomputed

@@ -71,3 +71,18 @@ def write_section(name: str, title: str, body: str) -> pathlib.Path:
     tmp.write_text(text)
     os.replace(tmp, path)
     return path
+
+
+def run_recipe(folder: pathlib.Path, store, sets=()):
+    """Run ``folder/recipe.yaml`` in this process; returns (report, wall seconds)."""
+    from graph.context import Context
+    from graph.registry import default_registry
+    from graph.runner import prepare, run_plan
+
+    plan = prepare(folder / "recipe.yaml", default_registry(), sets=list(sets))
+    t0 = time.perf_counter()
+    outcome = run_plan(plan, store, Context(quiet=True), folder / "out")
+    wall = time.perf_counter() - t0
+    if outcome.error:
+        raise outcome.error
+    return outcome.report, wall
