@@ -268,35 +268,150 @@ def _gs0(idiag, x, b, forward):
 
 
 @njit(cache=True)
+def _segments(act):
+    """Runs of active pixels of the level-0 grid: rows (i, j0, j1), j0 <= j < j1, so that the
+    level-0 kernels never visit the background."""
+    n, m = act.shape[0] - 2, act.shape[1] - 2
+    count = 0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            if act[i, j] and not act[i, j - 1]:
+                count += 1
+    segs = np.empty((count, 3), np.int64)
+    c = 0
+    for i in range(1, n + 1):
+        j = 1
+        while j <= m:
+            if act[i, j]:
+                j0 = j
+                while j <= m and act[i, j]:
+                    j += 1
+                segs[c, 0] = i
+                segs[c, 1] = j0
+                segs[c, 2] = j
+                c += 1
+            else:
+                j += 1
+    return segs
+
+
+@njit(cache=True)
+def _apply0s(segs, diag, x, y):
+    """y = A x at active pixels (y stays 0 elsewhere); returns x . y."""
+    s = 0.0
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1] + x[i, j + 1])
+            y[i, j] = v
+            s += v * x[i, j]
+    return s
+
+
+@njit(cache=True)
+def _residual0s(segs, diag, x, b, r):
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            r[i, j] = b[i, j] - diag[i, j] * x[i, j] + (x[i - 1, j] + x[i + 1, j]
+                                                         + x[i, j - 1] + x[i, j + 1])
+
+
+@njit(cache=True)
+def _gs0s(segs, idiag, x, b, forward):
+    """One Gauss-Seidel sweep over the active pixels, in reading order or reversed."""
+    ns = segs.shape[0]
+    for cc in range(ns):
+        c = cc if forward else ns - 1 - cc
+        i = segs[c, 0]
+        j0, j1 = segs[c, 1], segs[c, 2]
+        for jj in range(j1 - j0):
+            j = j0 + jj if forward else j1 - 1 - jj
+            x[i, j] = (b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                       + x[i, j + 1]) * idiag[i, j]
+
+
+@njit(cache=True)
+def _prolong_add_s(segs, xc, x, cy, cx):
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        I0, a0, I1, a1 = _coarse_of(i, cy)
+        for j in range(segs[c, 1], segs[c, 2]):
+            J0, b0, J1, b1 = _coarse_of(j, cx)
+            x[i, j] += (a0 * (b0 * xc[I0, J0] + b1 * xc[I0, J1])
+                        + a1 * (b0 * xc[I1, J0] + b1 * xc[I1, J1]))
+
+
+@njit(cache=True)
+def _zero_s(segs, x):
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            x[i, j] = 0.0
+
+
+@njit(cache=True)
+def _dot_s(segs, a, b):
+    s = 0.0
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            s += a[i, j] * b[i, j]
+    return s
+
+
+@njit(cache=True)
+def _cg_update_s(segs, x, r, p, Ap, alpha):
+    """x += alpha p; r -= alpha Ap; returns |r|^2."""
+    s = 0.0
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            x[i, j] += alpha * p[i, j]
+            v = r[i, j] - alpha * Ap[i, j]
+            r[i, j] = v
+            s += v * v
+    return s
+
+
+@njit(cache=True)
+def _cg_direction_s(segs, p, z, beta):
+    for c in range(segs.shape[0]):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            p[i, j] = z[i, j] + beta * p[i, j]
+
+
+@njit(cache=True, inline="always")
+def _offdiag9(S, x, i, j):
+    """Sum over the 8 neighbours of S[i, j, k] x[neighbour k] (unrolled)."""
+    return (S[i, j, 0] * x[i - 1, j - 1] + S[i, j, 1] * x[i - 1, j] + S[i, j, 2] * x[i - 1, j + 1]
+            + S[i, j, 3] * x[i, j - 1] + S[i, j, 5] * x[i, j + 1]
+            + S[i, j, 6] * x[i + 1, j - 1] + S[i, j, 7] * x[i + 1, j]
+            + S[i, j, 8] * x[i + 1, j + 1])
+
+
+@njit(cache=True)
 def _residual9(act, S, x, b, r):
     n, m = act.shape[0] - 2, act.shape[1] - 2
     for i in range(1, n + 1):
         for j in range(1, m + 1):
             if act[i, j]:
-                s = b[i, j]
-                for k in range(9):
-                    s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
-                r[i, j] = s
+                r[i, j] = b[i, j] - S[i, j, 4] * x[i, j] - _offdiag9(S, x, i, j)
             else:
                 r[i, j] = 0.0
 
 
 @njit(cache=True)
 def _gs9(act, idiag, S, x, b, forward):
-    """One Gauss-Seidel sweep on a 9-point level (``idiag`` as for :func:`_gs0`)."""
+    """One Gauss-Seidel sweep on a 9-point level (``idiag``: inverse diagonal, 0 if inactive)."""
     n, m = idiag.shape[0] - 2, idiag.shape[1] - 2
     for ii in range(n):
         i = ii + 1 if forward else n - ii
         for jj in range(m):
             j = jj + 1 if forward else m - jj
-            if not act[i, j]:
-                continue
-            s = b[i, j]
-            for k in range(4):
-                s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
-            for k in range(5, 9):
-                s -= S[i, j, k] * x[i + k // 3 - 1, j + k % 3 - 1]
-            x[i, j] = s * idiag[i, j]
+            if act[i, j]:
+                x[i, j] = (b[i, j] - _offdiag9(S, x, i, j)) * idiag[i, j]
 
 
 @njit(cache=True)
@@ -584,6 +699,7 @@ class Multigrid:
             lev.x, lev.b, lev.r = np.zeros(shape), np.zeros(shape), np.zeros(shape)
             lev.idiag = _inverse_diagonal(lev.act, lev.S[..., 4])
         self.levels[0].idiag = _inverse_diagonal(act, diag)
+        self.segs = _segments(act)
         lev = self.levels[0]
         lev.x = None
         lev.r = np.zeros(lev.act.shape)
@@ -615,7 +731,7 @@ class Multigrid:
     def _smooth(self, lev, x, b, forward):
         for _ in range(self.nu):
             if lev.S is None:
-                _gs0(lev.idiag, x, b, forward)
+                _gs0s(self.segs, lev.idiag, x, b, forward)
             else:
                 _gs9(lev.act, lev.idiag, lev.S, x, b, forward)
 
@@ -627,18 +743,22 @@ class Multigrid:
             return
         self._smooth(lev, x, b, True)
         if lev.S is None:
-            _residual0(lev.act, lev.diag, x, b, lev.r)
+            _residual0s(self.segs, lev.diag, x, b, lev.r)
         else:
             _residual9(lev.act, lev.S, x, b, lev.r)
         nxt = self.levels[level + 1]
         _restrict(nxt.act, lev.r, nxt.b, lev.cy, lev.cx)
         nxt.x[...] = 0.0
         self._vcycle(level + 1, nxt.x, nxt.b)
-        _prolong_add(lev.act, nxt.x, x, lev.cy, lev.cx)
+        if level == 0:
+            _prolong_add_s(self.segs, nxt.x, x, lev.cy, lev.cx)
+        else:
+            _prolong_add(lev.act, nxt.x, x, lev.cy, lev.cx)
         self._smooth(lev, x, b, False)
 
     def cycle(self, b, out):
-        out[...] = 0.0
+        """out = V b (out is zero at inactive points on entry and stays so)."""
+        _zero_s(self.segs, out)
         self._vcycle(0, out, b)
         return out
 
@@ -747,56 +867,35 @@ class _Deflated:
         return z
 
 
-def _pcg(act, diag, b, mg, tol, maxiter, progress=None):
-    """Conjugate gradients on the level-0 operator, preconditioned by ``mg.cycle``."""
+def _pcg(segs, diag, b, pre, tol, maxiter, progress=None):
+    """Conjugate gradients on the level-0 operator (active pixels ``segs``), preconditioned by
+    ``pre.cycle``. All vectors are zero off the active pixels."""
     x = np.zeros_like(b)
     r = b.copy()
-    bnorm = np.sqrt(_dot(b, b))
+    bnorm = np.sqrt(_dot_s(segs, b, b))
     history = []
     if bnorm == 0.0:
         return x, history
     z = np.zeros_like(b)
     Ap = np.zeros_like(b)
-    mg.cycle(r, z)
+    pre.cycle(r, z)
     p = z.copy()
-    rz = _dot(r, z)
+    rz = _dot_s(segs, r, z)
     for it in range(maxiter):
-        pAp = _apply0(act, diag, p, Ap)
+        pAp = _apply0s(segs, diag, p, Ap)
         if pAp <= 0.0:
             break
         alpha = rz / pAp
-        rr = _cg_update(x, r, p, Ap, alpha)
+        rr = _cg_update_s(segs, x, r, p, Ap, alpha)
         rel = np.sqrt(rr) / bnorm
         history.append(rel)
         if progress is not None:
             progress.update(1)
         if rel <= tol:
             break
-        mg.cycle(r, z)
-        rz_new = _dot(r, z)
-        _cg_direction(p, z, rz_new / rz)
-        rz = rz_new
-    return x, history
-    z = np.zeros_like(b)
-    Ap = np.zeros_like(b)
-    mg.cycle(r, z)
-    p = z.copy()
-    rz = _dot(r, z)
-    for it in range(maxiter):
-        pAp = _apply0(act, diag, p, Ap)
-        if pAp <= 0.0:
-            break
-        alpha = rz / pAp
-        rr = _cg_update(x, r, p, Ap, alpha)
-        rel = np.sqrt(rr) / bnorm
-        history.append(rel)
-        if progress is not None:
-            progress.update(1)
-        if rel <= tol:
-            break
-        mg.cycle(r, z)
-        rz_new = _dot(r, z)
-        _cg_direction(p, z, rz_new / rz)
+        pre.cycle(r, z)
+        rz_new = _dot_s(segs, r, z)
+        _cg_direction_s(segs, p, z, rz_new / rz)
         rz = rz_new
     return x, history
 
@@ -876,7 +975,7 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
             _project_components(b, act > 0)
         mg = Multigrid(act, diag, d0=4.0 + lam2)
         pre = _Deflated(mg, act, diag, lam2) if (boundary == "free" and lam2 > 0) else mg
-        x, hist = _pcg(act, diag, b, pre, tol, maxiter, progress)
+        x, hist = _pcg(mg.segs, diag, b, pre, tol, maxiter, progress)
         info["iterations"] = len(hist)
         info["levels"] = len(mg.levels)
     r = np.zeros_like(b)
