@@ -91,9 +91,9 @@ def main():
     disk = (xx - 512) ** 2 + (yy - 500) ** 2 < 430 ** 2
 
     build_solid(z[:64, :64], adaptive_mm=0.1)  # compile the numba kernels outside the timings
-    t_ours = timeit(lambda: build_solid(z, width_mm=WIDTH, depth_mm=DEPTH, base_mm=BASE))
+    t_ours = timeit(lambda: build_solid(z, width_mm=WIDTH, depth_mm=DEPTH, base_mm=BASE), repeat=5)
     t_naive = timeit(lambda: naive_validated(z), repeat=3, warmup=0)
-    t_mask = timeit(lambda: build_solid(z, disk, width_mm=WIDTH, crop="mask"), repeat=3)
+    t_mask = timeit(lambda: build_solid(z, disk, width_mm=WIDTH, crop="mask"), repeat=5)
     ours = build_solid(z, width_mm=WIDTH, depth_mm=DEPTH, base_mm=BASE)
     check_solid(ours)
     cut = build_solid(z, disk, width_mm=WIDTH, crop="mask")
@@ -109,7 +109,7 @@ def main():
     ]
     body = [f"Machine: {machine()}.", "",
             f"{N} x {N} synthetic relief to a closed solid ({WIDTH:g} mm wide, depth {DEPTH:g}, "
-            f"base {BASE:g}); median of 3 runs, baseline timed in the same run. Goal: <= 0.5x.",
+            f"base {BASE:g}); median of 5 runs (baseline 3), timed in the same run. Goal: <= 0.5x.",
             "", table(["build", "seconds", "triangles", "ratio to baseline"], rows), ""]
 
     fields = [("synthetic", z, np.ones_like(disk), None), ("synthetic, crop mask", z, disk, disk)]

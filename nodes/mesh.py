@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from scipy import ndimage
 
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Out, declare
@@ -294,7 +295,17 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         bottom = top.copy()
         bottom[:, 2] = 0.0
         verts = np.concatenate([top, bottom])
-        bot_faces = flat_polygons(top[:, :2], wa, wb)[:, ::-1] + n_top
+        # label each top vertex with the 4-connected piece of the mask it belongs to
+        lab = np.pad(ndimage.label(used)[0], 1, mode="edge")
+        group = np.empty(n_top, dtype=np.int64)
+        group[:n_grid] = lab[inside]
+        if n_h:
+            r, c = np.nonzero(hcut)
+            group[n_grid:n_grid + n_h] = np.where(inside[r, c], lab[r, c], lab[r, c + 1])
+        if n_v:
+            r, c = np.nonzero(vcut)
+            group[n_grid + n_h:] = np.where(inside[r, c], lab[r, c], lab[r + 1, c])
+        bot_faces = flat_polygons(top[:, :2], wa, wb, group)[:, ::-1] + n_top
         ba, bb = wa + n_top, wb + n_top
         wall_faces = np.concatenate([np.stack([ba, bb, wb], 1), np.stack([ba, wb, wa], 1)])
         faces = np.concatenate([top_faces, wall_faces, bot_faces])
@@ -333,20 +344,34 @@ def _order_loops(wa, wb, n_vertices):
     return order[:k], starts[:nl + 1]
 
 
-def flat_polygons(xy: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> np.ndarray:
+def flat_polygons(xy: np.ndarray, wa: np.ndarray, wb: np.ndarray,
+                  group: np.ndarray | None = None) -> np.ndarray:
     """Triangles (counter-clockwise seen from above) filling the region bounded by the
     directed edges wa -> wb (interior on their left), using only their vertices.
 
     The edges are chained into loops and triangulated by manifold3d, whose result always uses
-    exactly the given edges, so it closes against the walls built on the same edges.
+    exactly the given edges, so it closes against the walls built on the same edges. ``group``
+    (a label per vertex: the connected piece it bounds) lets each piece, its outline and its
+    holes, be triangulated on its own, which keeps thousands of pieces fast.
     """
     import manifold3d
 
     order, starts = _order_loops(np.asarray(wa, np.int64), np.asarray(wb, np.int64), len(xy))
-    polys = [np.ascontiguousarray(xy[order[a:b]], dtype=np.float64)
-             for a, b in zip(starts[:-1], starts[1:])]
-    tri = np.asarray(manifold3d.triangulate(polys), dtype=np.int64).reshape(-1, 3)
-    return order[tri]
+    bounds = list(zip(starts[:-1].tolist(), starts[1:].tolist()))
+    if group is None:
+        batches = [bounds]
+    else:
+        lab = np.asarray(group)[order[starts[:-1]]]
+        by = np.argsort(lab, kind="stable")
+        cut = np.nonzero(np.diff(lab[by]))[0] + 1
+        batches = [[bounds[i] for i in part] for part in np.split(by, cut)]
+    out = []
+    for batch in batches:
+        polys = [np.ascontiguousarray(xy[order[a:b]], dtype=np.float64) for a, b in batch]
+        tri = np.asarray(manifold3d.triangulate(polys), dtype=np.int64).reshape(-1, 3)
+        ids = np.concatenate([order[a:b] for a, b in batch])
+        out.append(ids[tri])
+    return np.concatenate(out) if out else np.zeros((0, 3), dtype=np.int64)
 
 
 def _dilate(cells: np.ndarray) -> np.ndarray:
