@@ -226,23 +226,6 @@ def _solve_dct(b, lam2):
 
 
 @njit(cache=True)
-def _apply0(act, diag, x, y):
-    """y = A x on the level-0 grid; returns x . y."""
-    n, m = act.shape[0] - 2, act.shape[1] - 2
-    s = 0.0
-    for i in range(1, n + 1):
-        for j in range(1, m + 1):
-            if act[i, j]:
-                v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
-                                            + x[i, j + 1])
-                y[i, j] = v
-                s += v * x[i, j]
-            else:
-                y[i, j] = 0.0
-    return s
-
-
-@njit(cache=True)
 def _residual0(act, diag, x, b, r):
     n, m = act.shape[0] - 2, act.shape[1] - 2
     for i in range(1, n + 1):
@@ -252,19 +235,6 @@ def _residual0(act, diag, x, b, r):
                                                              + x[i, j - 1] + x[i, j + 1])
             else:
                 r[i, j] = 0.0
-
-
-@njit(cache=True)
-def _gs0(idiag, x, b, forward):
-    """One Gauss-Seidel sweep (lexicographic, or reversed) on the 5-point level; ``idiag`` is
-    the inverse diagonal, 0 at inactive points (which therefore stay 0)."""
-    n, m = idiag.shape[0] - 2, idiag.shape[1] - 2
-    for ii in range(n):
-        i = ii + 1 if forward else n - ii
-        for jj in range(m):
-            j = jj + 1 if forward else m - jj
-            x[i, j] = (b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
-                       + x[i, j + 1]) * idiag[i, j]
 
 
 @njit(cache=True)
@@ -771,27 +741,6 @@ def _dot(a, b):
         for j in range(m):
             s += a[i, j] * b[i, j]
     return s
-
-
-@njit(cache=True)
-def _cg_update(x, r, p, Ap, alpha):
-    """x += alpha p; r -= alpha Ap; returns |r|^2."""
-    s = 0.0
-    n, m = x.shape
-    for i in range(n):
-        for j in range(m):
-            x[i, j] += alpha * p[i, j]
-            r[i, j] -= alpha * Ap[i, j]
-            s += r[i, j] * r[i, j]
-    return s
-
-
-@njit(cache=True)
-def _cg_direction(p, z, beta):
-    n, m = p.shape
-    for i in range(n):
-        for j in range(m):
-            p[i, j] = z[i, j] + beta * p[i, j]
 
 
 @njit(cache=True)
