@@ -41,7 +41,7 @@ nodes:
   solid:
     type: mesh
     in: {height: relief}
-    params: {width_mm: 120, depth_mm: 6, base_mm: 2}
+    params: {width_mm: 120, depth_mm: 6, base_mm: 2, simplify_mm: 0.02}
   look:
     type: shade
     in: {height: relief}

@@ -254,7 +254,8 @@ def test_sigkill_leaves_cache_usable(big, repo_root):
         p.communicate()
         for f in (big / "out").glob("*") if (big / "out").exists() else []:
             # whatever exists in the output folder is complete: names are final or hidden tmp
-            assert f.name in ("merged.npy", "merged.png", "detail.exr") or ".tmp-" in f.name
+            assert f.name in ("merged.npy", "merged.png", "detail.exr", ".relief-outputs.json") \
+                or ".tmp-" in f.name
     clean = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "out", "--cache-dir",
                  big / "cache", "--report", big / "clean.json", "-q")
     _, err = clean.communicate(timeout=300)

@@ -170,3 +170,24 @@ def test_values_are_read_only(folder):
     with pytest.raises(ValueError):
         out["normals"][0, 0, 0] = 1.0
     assert isinstance(out["mask"], np.ndarray) and out["mask"].dtype == bool
+
+
+def test_unchanged_outputs_are_not_rewritten(folder, capsys):
+    _, _, first = _run(folder, capsys)
+    out = folder / "out"
+    stamps = {n: (out / n).stat().st_mtime_ns for n in first["outputs"]}
+    _, _, again = _run(folder, capsys)
+    assert {n: (out / n).stat().st_mtime_ns for n in first["outputs"]} == stamps
+    assert {n: o["sha256"] for n, o in again["outputs"].items()} == \
+        {n: o["sha256"] for n, o in first["outputs"].items()}
+    # a file changed by someone else is written again
+    (out / "mask.png").write_bytes(b"edited")
+    _, _, third = _run(folder, capsys)
+    assert (out / "mask.png").read_bytes()[:4] == b"\x89PNG"
+    assert third["outputs"]["mask.png"]["sha256"] == first["outputs"]["mask.png"]["sha256"]
+    # a param change rewrites what it reaches (the metadata names every param)
+    _, _, fourth = _run(folder, capsys, "--set", "split.sigma_c=3")
+    assert fourth["outputs"]["detail.png"]["sha256"] != first["outputs"]["detail.png"]["sha256"]
+    assert (out / "detail.png").stat().st_mtime_ns != stamps["detail.png"]
+    for name, o in fourth["outputs"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == o["sha256"]
