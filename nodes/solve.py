@@ -191,14 +191,33 @@ def system_matrix(mask, lam=0.0, boundary="zero"):
 # Whole-rectangle fast paths
 
 
+@njit(cache=True)
+def _tridiagonal_columns(y, d):
+    """Solve, for every column k, tridiag(-1, d[k], -1) x[:, k] = y[:, k] (in place, Thomas)."""
+    H, W = y.shape
+    cp = np.empty((H, W))
+    for k in range(W):
+        cp[0, k] = -1.0 / d[k]
+        y[0, k] = y[0, k] / d[k]
+    for i in range(1, H):
+        for k in range(W):
+            m = d[k] + cp[i - 1, k]
+            cp[i, k] = -1.0 / m
+            y[i, k] = (y[i, k] + y[i - 1, k]) / m
+    for i in range(H - 2, -1, -1):
+        for k in range(W):
+            y[i, k] -= cp[i, k] * y[i + 1, k]
+    return y
+
+
 def _solve_dst(b, lam2):
-    """(L + lam2) z = b with z = 0 outside the rectangle, by the type-I sine transform."""
+    """(L + lam2) z = b with z = 0 outside the rectangle: the type-I sine transform along x
+    diagonalises the x part; each frequency's column is then a tridiagonal solve along y."""
     H, W = b.shape
-    ky = 2.0 - 2.0 * np.cos(np.pi * np.arange(1, H + 1) / (H + 1))
     kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(1, W + 1) / (W + 1))
-    bh = scipy.fft.dstn(b, type=1, workers=-1)
-    bh /= ky[:, None] + kx[None, :] + lam2
-    return scipy.fft.idstn(bh, type=1, workers=-1)
+    bh = scipy.fft.dst(b, type=1, axis=1, workers=-1)
+    _tridiagonal_columns(bh, 2.0 + kx + lam2)
+    return scipy.fft.idst(bh, type=1, axis=1, workers=-1)
 
 
 def _solve_dct(b, lam2):
