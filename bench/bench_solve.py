@@ -178,8 +178,8 @@ BLAS runs on one thread for both (OPENBLAS_NUM_THREADS=1; pyamg was about three 
 with OpenBLAS's default threads on this shared machine). Inputs: a disc and a bar (two
 components), the gradient of a wavy dome's normals with alpha = 1.
 
-Whole image foreground: the transform path (DST-I for zero, DCT-II for free; exact) against
-our multigrid solver on the same rectangle.
+Whole image foreground: the transform path (zero: DST-I along x and tridiagonal solves along
+y; free: 2-D DCT-II; both exact) against our multigrid solver on the same rectangle.
 
 {table(["size", "boundary", "lambda", "transform s", "multigrid s", "ratio",
         "transform residual", "multigrid residual"], fast)}

@@ -22,7 +22,8 @@ to z up to the second-order error of the edge midpoint rule.
 
 Solvers, chosen by measurement (bench/bench_solve.py):
 
-* whole image foreground: a fast transform, DST-I (zero) or DCT-II (free), exact, O(N log N);
+* whole image foreground: exact fast solvers, O(N log N): a type-I sine transform along x with
+  tridiagonal solves along y (zero), a type-II cosine transform (free);
 * any other mask: conjugate gradients preconditioned by a geometric multigrid V-cycle on the
   masked grid (vertex-centred coarsening by 2, bilinear interpolation restricted to foreground
   pixels, Galerkin coarse operators, which stay 9-point stencils; symmetric Gauss-Seidel
@@ -245,15 +246,19 @@ def _solve_dct(b, lam2):
 
 
 @njit(cache=True)
-def _residual0(act, diag, x, b, r):
+def _residual_norms(act, diag, x, b):
+    """|b - A x|^2 and |b|^2 over the active pixels of the level-0 grid."""
     n, m = act.shape[0] - 2, act.shape[1] - 2
+    rr = 0.0
+    bb = 0.0
     for i in range(1, n + 1):
         for j in range(1, m + 1):
             if act[i, j]:
-                r[i, j] = b[i, j] - diag[i, j] * x[i, j] + (x[i - 1, j] + x[i + 1, j]
-                                                             + x[i, j - 1] + x[i, j + 1])
-            else:
-                r[i, j] = 0.0
+                r = b[i, j] - diag[i, j] * x[i, j] + (x[i - 1, j] + x[i + 1, j]
+                                                       + x[i, j - 1] + x[i, j + 1])
+                rr += r * r
+                bb += b[i, j] * b[i, j]
+    return rr, bb
 
 
 @njit(cache=True)
@@ -669,7 +674,7 @@ class Multigrid:
             new = _Level()
             new.act = _ghost(nca, mca, np.uint8)
             new.uni = _ghost(nca, mca, np.uint8)
-            new.S = np.zeros((nca + 2, mca + 2, 9), dtype)
+            new.S = np.empty((nca + 2, mca + 2, 9), dtype)  # read at active points only
             new.ref = np.zeros(9)
             new.diag = None
             prev = self.levels[-1]
@@ -685,7 +690,8 @@ class Multigrid:
             n, m = nca, mca
         for lev in self.levels[1:]:
             shape = lev.act.shape
-            lev.x, lev.b, lev.r = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+            # x is cleared by every cycle, b fully written by the restriction; r needs its frame
+            lev.x, lev.b, lev.r = np.empty(shape), np.empty(shape), np.zeros(shape)
             lev.idiag = _inverse_diagonal(lev.act, lev.S[..., 4])
         self.levels[0].idiag = _inverse_diagonal(act, diag)
         self.segs = _segments(act)
@@ -750,16 +756,6 @@ class Multigrid:
         _zero_s(self.segs, out)
         self._vcycle(0, out, b)
         return out
-
-
-@njit(cache=True)
-def _dot(a, b):
-    s = 0.0
-    n, m = a.shape
-    for i in range(n):
-        for j in range(m):
-            s += a[i, j] * b[i, j]
-    return s
 
 
 @njit(cache=True)
@@ -845,7 +841,7 @@ def _pcg(segs, diag, b, pre, tol, maxiter, progress=None):
     if bnorm == 0.0:
         return x, history
     z = np.zeros_like(b)
-    Ap = np.zeros_like(b)
+    Ap = np.empty_like(b)  # written and read at active pixels only
     pre.cycle(r, z)
     p = z.copy()
     rz = _dot_s(segs, r, z)
@@ -946,10 +942,8 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
         x, hist = _pcg(mg.segs, diag, b, pre, tol, maxiter, progress)
         info["iterations"] = len(hist)
         info["levels"] = len(mg.levels)
-    r = np.zeros_like(b)
-    _residual0(act, diag, x, b, r)
-    bn = np.sqrt(_dot(b, b))
-    info["residual"] = float(np.sqrt(_dot(r, r)) / bn) if bn > 0 else 0.0
+    rr, bb = _residual_norms(act, diag, x, b)
+    info["residual"] = float(np.sqrt(rr / bb)) if bb > 0 else 0.0
     z = x[inner]
     if singular:
         z = z.copy()
