@@ -63,7 +63,7 @@ CASES = {
     "sketch": ({"image": "image"}, {}),
     "sketch_to_base": ({"sketch": "sketch"}, {"iterations": 500}),
     "gradient": ({"normals": "normals"}, {"alpha": 1.0}),
-    "h_function": ({"like": "height"}, {"kind": "dome"}),
+    "h_function": ({"like": "normals"}, {"kind": "dome"}),
     "solve": ({"gradient": "gradient", "mask": "mask"}, {"lambda": 0.05}),
     "mesh": ({"height": "height", "mask": "mask"}, {}),
     "shade": ({"height": "height"}, {}),
