@@ -44,9 +44,13 @@ def _registry():
 def _store(args, warn):
     from graph.cache import DiskStore, NullStore, default_cache_dir
 
+    from graph.errors import SettingError
+
     if getattr(args, "no_cache", False):
         return NullStore()
     root = pathlib.Path(args.cache_dir).expanduser() if args.cache_dir else default_cache_dir()
+    if root.exists() and not root.is_dir():
+        raise SettingError(f"the cache folder {root} is a file", field="--cache-dir")
     return DiskStore(root, warn=warn)
 
 
@@ -79,6 +83,8 @@ def cmd_run(args) -> int:
         if args.report:
             _failed_report(args)
         raise
+    _check_target(args.report, "--report")
+    _check_target(args.sheet, "--sheet")
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / plan.recipe.name
 
     sheet_items = []
@@ -104,6 +110,23 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _check_target(path, flag):
+    """Refuse, before any work, a file path that cannot be written: it is a folder, or a file
+    stands where one of its folders should be."""
+    from graph.errors import SettingError
+
+    if not path:
+        return
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise SettingError(f"{path} is a folder", field=flag)
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SettingError(f"cannot write {path}: {parent} is a file", field=flag)
+            break
+
+
 def _failed_report(args):
     """A report for a run that failed before planning completed."""
     from graph.report import build_report, write_report
@@ -114,7 +137,7 @@ def _failed_report(args):
     msg = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
     node = exc.node if isinstance(exc, UserError) else None
     try:
-        write_report(build_report(recipe_path=args.recipe, name=None,
+        write_report(build_report(recipe_path=args.recipe, name=pathlib.Path(args.recipe).stem,
                                   error={"message": msg, "node": node}), args.report)
     except OSError:
         pass
@@ -240,8 +263,8 @@ def cmd_cache(args) -> int:
         n = evict.clear(store)
         print(f"removed {n} entries from {store.root}")
     else:
-        if args.max_bytes is None:
-            raise _Usage("cache prune needs --max-bytes N")
+        if args.max_bytes is None or args.max_bytes < 0:
+            raise _Usage("cache prune needs --max-bytes N with N >= 0")
         removed, kept = evict.prune(store, args.max_bytes)
         print(f"removed {removed} entries; {kept} bytes kept in {store.root}")
     return 0

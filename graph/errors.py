@@ -98,6 +98,11 @@ class PresetError(UserError):
     """A preset cannot be found or is malformed."""
 
 
+class SettingError(UserError):
+    """A command-line setting cannot be used: ``--out``, ``--report`` or ``--cache-dir`` names
+    a file where a folder is needed, or a place that cannot be written."""
+
+
 class OverrideError(UserError):
     """A ``--set`` override is malformed or names something that does not exist."""
 

@@ -13,20 +13,23 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
+
 from .cache.keys import node_key
 from .context import Context
 from .errors import InputDataError, UserError
 from .plan import Plan, Step
-from .types import TYPES, freeze
+from .types import ANY, TYPES, freeze
 
 
 @dataclass
 class NodeResult:
     id: str
     type: str
-    status: str  # computed | cached | skipped | failed
+    status: str  # computed | cached | skipped (a node that failed: skipped, with failed=True)
     seconds: float = 0.0
     key: str | None = None
+    failed: bool = False
 
 
 @dataclass
@@ -49,7 +52,12 @@ def _check_sizes(step: Step, inputs: dict):
     sizes = {}
     for port, value in inputs.items():
         decl = step.spec.input(port)
-        if value is not None and TYPES[decl.type].is_map:
+        if value is None:
+            continue
+        if decl.type == ANY:
+            if isinstance(value, np.ndarray) and value.ndim >= 2:
+                sizes[port] = tuple(value.shape[:2])
+        elif TYPES[decl.type].is_map:
             sizes[port] = TYPES[decl.type].size(value)
     if len(set(sizes.values())) > 1:
         text = ", ".join(f"{p} is {w}x{h}" for p, (h, w) in sizes.items())
@@ -116,7 +124,7 @@ def execute(plan: Plan, store, ctx: Context, *,
     for step in plan.steps:
         input_keys = {port: f"{ex.keys[src.node]}/{src.port}" for port, src in
                       step.inputs.items()}
-        result = NodeResult(step.id, step.spec.type, "failed")
+        result = NodeResult(step.id, step.spec.type, "skipped", failed=True)
         ex.results[step.id] = result
         t0 = time.perf_counter()
         try:
@@ -130,11 +138,12 @@ def execute(plan: Plan, store, ctx: Context, *,
             on_start(step)
         values = store.get(key, ports)
         if values is not None:
-            result.status = "cached"
+            result.status, result.failed = "cached", False
         else:
             inputs = {port: live[(src.node, src.port)] for port, src in step.inputs.items()}
             try:
                 values = run_step(step, inputs, ctx.for_node(step.id))
+                result.failed = False
             except UserError as exc:
                 if exc.field and step.spec.param(exc.field):
                     exc.field = f"params.{exc.field}"
@@ -142,8 +151,12 @@ def execute(plan: Plan, store, ctx: Context, *,
                     exc.field = f"in.{exc.field}"
                 exc.located(file=file, node=step.id)
                 raise
-            except (KeyboardInterrupt, MemoryError):
+            except KeyboardInterrupt:
                 raise
+            except MemoryError as exc:
+                raise InputDataError(f"not enough memory ({exc}); are the sizes or params "
+                                     "much larger than intended?", file=file,
+                                     node=step.id) from None
             except Exception as exc:  # noqa: BLE001 - an internal fault, reported with its node
                 raise NodeFailed(step.id, exc) from exc
             store.put(key, ports, values)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from .errors import ParamError
-from .types import TYPES
+from .types import ANY, TYPES
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class Port:
     doc: str = ""
 
     def __post_init__(self):
-        if self.type not in TYPES:
+        if self.type not in TYPES and self.type != ANY:
             raise ValueError(f"port {self.name!r}: unknown type {self.type!r}")
 
 
@@ -119,7 +119,10 @@ class Param:
             raise ParamError("a value is required" if self.required else "null is not allowed")
         kind = self.kind
         if kind in ("float", "int"):
-            return self._number(value, kind)
+            value = self._number(value, kind)
+            if self.choices and value not in self.choices:
+                raise ParamError(f"{value!r} is not one of {', '.join(map(str, self.choices))}")
+            return value
         if kind == "bool":
             if not isinstance(value, bool):
                 raise ParamError(f"expected true or false, got {value!r}")
@@ -195,6 +198,7 @@ class NodeSpec:
     version: str
     doc: str
     same_size: bool = True  # all map inputs must share one H x W
+    check: Callable | None = None  # check(params, connected input names): raises ParamError
     wants_ctx: bool = False
     module: str = ""
     extra: dict = field(default_factory=dict)
@@ -223,8 +227,14 @@ _DECLARED: list[NodeSpec] = []
 
 
 def declare(type: str, *, version: str, inputs=(), outputs=(), params=(), doc: str | None = None,
-            same_size: bool = True):
-    """Decorator declaring ``func`` as the implementation of node ``type``."""
+            same_size: bool = True, check: Callable | None = None):
+    """Decorator declaring ``func`` as the implementation of node ``type``.
+
+    ``check(params, inputs)``, if given, is called while planning with the resolved params and
+    the set of connected input names; it raises :class:`graph.errors.ParamError` (with
+    ``field``) for combinations that no single param's range can refuse, so that ``validate``
+    finds them without computing.
+    """
     import inspect
 
     def wrap(func):
@@ -232,7 +242,8 @@ def declare(type: str, *, version: str, inputs=(), outputs=(), params=(), doc: s
         spec = NodeSpec(
             type=type, func=func, inputs=tuple(inputs), outputs=tuple(outputs),
             params=tuple(params), version=str(version), doc=" ".join(text.split()),
-            same_size=same_size, wants_ctx="ctx" in inspect.signature(func).parameters,
+            same_size=same_size, check=check,
+            wants_ctx="ctx" in inspect.signature(func).parameters,
             module=func.__module__,
         )
         if not spec.outputs:

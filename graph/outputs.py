@@ -20,7 +20,7 @@ import pathlib
 import uuid
 
 from .cache.keys import canonical_json, code_fingerprint
-from .errors import OutputError
+from .errors import OutputError, SettingError
 from .plan import OutputPlan
 
 INDEX = ".relief-outputs.json"
@@ -85,6 +85,13 @@ def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
     format allows (plus the output's name, reference and node key). Returns
     ``{name: {"ref", "path", "sha256"}}``."""
     out_dir = pathlib.Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SettingError(f"the output folder {out_dir} is a file", field="--out")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SettingError(f"cannot create the output folder {out_dir} ({exc.strerror})",
+                           field="--out") from None
     root = out_dir.resolve()
     staged: list[tuple[OutputPlan, pathlib.Path, pathlib.Path]] = []
     index = _read_index(out_dir)

@@ -14,11 +14,12 @@ from dataclasses import dataclass
 import networkx as nx
 
 from .errors import (CycleError, DanglingReferenceError, InputFileError, MissingInputError,
-                     OutputError, PortTypeError, did_you_mean)
+                     OutputError, ParamError, PortTypeError, did_you_mean)
 from .node import NodeSpec
 from .params import Resolved
 from .recipe import Recipe, parse_ref
 from .registry import Registry, Writer
+from .types import ANY
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,7 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
                     file=file, node=nid, field=f"in.{port}", line=line)
             src = source_of(ref, node=nid, field=f"in.{port}", line=line)
             src_type = specs[src.node].output(src.port).type
-            if src_type != decl.type:
+            if src_type != decl.type and decl.type != ANY:
                 raise PortTypeError(
                     f"'{src.node}.{src.port}' is {src_type} but input '{port}' of "
                     f"{spec.type} takes {decl.type}", file=file, node=nid, field=f"in.{port}",
@@ -120,6 +121,17 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
                 raise MissingInputError(
                     f"required input '{decl.name}' ({decl.type}) is not connected",
                     file=file, node=nid, field=f"in.{decl.name}", line=entry.line)
+        if spec.check is not None:
+            try:
+                spec.check(dict(resolved.values[nid]), set(wiring[nid]))
+            except ParamError as exc:
+                name = (exc.field or "").split(".")[-1]
+                if exc.field and spec.param(exc.field):
+                    exc.field = f"params.{exc.field}"
+                elif exc.field and spec.input(exc.field):
+                    exc.field = f"in.{exc.field}"
+                raise exc.located(file=file, node=nid,
+                                  line=entry.param_lines.get(name, entry.line))
 
     try:
         cycle = nx.find_cycle(graph)
@@ -141,6 +153,11 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
                               "folder", **where)
         if norm in seen:
             raise OutputError(f"output '{oname}' is named twice", **where)
+        clash = next((o for o in seen if norm.startswith(o + "/") or o.startswith(norm + "/")),
+                     None)
+        if clash:
+            raise OutputError(f"output '{oname}' and output '{clash}' need the same path as a "
+                              "file and as a folder", **where)
         seen.add(norm)
         src = source_of(entry.ref, node=None, field=f"outputs.{oname}", line=entry.line)
         otype = specs[src.node].output(src.port).type

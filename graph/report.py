@@ -20,6 +20,8 @@ def build_report(*, recipe_path: str, name: str | None, results: dict | None = N
         r = results[nid]
         nodes[nid] = {"type": r.type, "status": r.status, "seconds": round(r.seconds, 6),
                       "key": r.key}
+        if r.failed:
+            nodes[nid]["failed"] = True
     return {
         "recipe": recipe_path,
         "name": name,

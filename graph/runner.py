@@ -10,7 +10,7 @@ import pathlib
 from dataclasses import dataclass, field
 
 from .context import Context
-from .errors import UserError
+from .errors import SettingError, UserError
 from .execute import Execution, NodeFailed, execute
 from .outputs import write_outputs
 from .params import resolve
@@ -91,7 +91,11 @@ def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done
                           outputs=outputs, error=error, warnings=ctx.warnings,
                           order=list(plan.recipe.nodes))
     if report_path:
-        write_report(report, report_path)
+        try:
+            write_report(report, report_path)
+        except OSError as exc:
+            raise SettingError(f"cannot write the report {report_path} ({exc.strerror or exc})",
+                               field="--report") from None
     return RunOutcome(report=report, execution=ex, error=failure, warnings=list(ctx.warnings))
 
 
@@ -104,7 +108,7 @@ def _partial_results(plan: Plan, done: dict, error: dict | None) -> dict:
         if step.id in done:
             results[step.id] = done[step.id]
         elif step.id == failed:
-            results[step.id] = NodeResult(step.id, step.spec.type, "failed")
+            results[step.id] = NodeResult(step.id, step.spec.type, "skipped", failed=True)
         else:
             results[step.id] = NodeResult(step.id, step.spec.type, "skipped")
     for nid in plan.skipped:

@@ -114,6 +114,9 @@ TYPES: dict[str, PortType] = {
 }
 
 
+ANY = "any"  # an input port that takes a value of any type (e.g. only its size is used)
+
+
 def port_type(name: str) -> PortType:
     return TYPES[name]
 

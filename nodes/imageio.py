@@ -74,6 +74,8 @@ def probe_shape(path) -> tuple[int, int]:
 def _hw(path, shape):
     if len(shape) < 2:
         raise _fail(path, f"expected a 2-D map, got an array of shape {tuple(shape)}")
+    if shape[0] == 0 or shape[1] == 0:
+        raise _fail(path, f"the array is empty (shape {tuple(shape)})")
     return int(shape[0]), int(shape[1])
 
 
@@ -147,6 +149,8 @@ def read_npy(path) -> np.ndarray:
 def _numeric(path, arr):
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
         raise _fail(path, f"expected a numeric array, got dtype {getattr(arr, 'dtype', '?')}")
+    if arr.ndim >= 2 and 0 in arr.shape[:2]:
+        raise _fail(path, f"the array is empty (shape {arr.shape})")
     return arr
 
 

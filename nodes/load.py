@@ -61,8 +61,9 @@ def decode_normals(raw: np.ndarray, convention: str = "opengl") -> tuple[np.ndar
 
 
 def threshold_mask(raw: np.ndarray, threshold: float = 0.5, invert: bool = False) -> np.ndarray:
-    """Foreground where the grey level (0..1) exceeds ``threshold``; alpha 0 is background."""
-    unit = to_unit(raw)
+    """Foreground where the grey level (0..1) exceeds ``threshold``; alpha 0 is background.
+    A boolean array (a mask saved as ``.npy``) is taken as it is: true = 1."""
+    unit = raw.astype(np.float32) if raw.dtype == bool else to_unit(raw)
     mask = grey(unit) > threshold
     if raw.ndim == 3 and raw.shape[2] in (2, 4):
         mask &= raw[:, :, -1] != 0
@@ -145,8 +146,6 @@ def load_mask(path, threshold, invert, ctx):
         raw = read_raster(path, ctx.max_pixels)
     except InputFileError as exc:
         raise exc.located(field="path")
-    if raw.dtype == bool:
-        raw = raw.astype(np.uint8)
     return threshold_mask(raw, threshold, invert)
 
 
@@ -171,8 +170,9 @@ def load_labels(path, ctx):
         raise exc.located(field="path")
     if raw.ndim == 3 and raw.shape[2] == 4:
         raw = raw[:, :, :3]
-    if raw.dtype.kind == "f" and not np.isfinite(raw).all():
-        raise InputFileError(f"{_name(path)}: labels hold non-finite values", field="path")
+    if raw.dtype.kind == "f" and not (np.isfinite(raw).all() and (raw == np.round(raw)).all()):
+        raise InputFileError(f"{_name(path)}: a label map holds whole numbers; this one holds "
+                             "fractions or non-finite values", field="path")
     return relabel(raw)
 
 
@@ -201,6 +201,9 @@ def load_height(path, scale, key, nodata, ctx):
         raise InputFileError(f"{_name(path)}: a height map has one channel, got "
                              f"{ch if raw.ndim == 3 else f'{raw.ndim} dimensions'}",
                              field="path")
+    if raw.dtype == np.uint8:
+        ctx.warn(f"{_name(path)}: an 8-bit height map has only 256 levels (terraces); "
+                 "prefer 16-bit PNG, TIFF or EXR")
     z = raw.astype(np.float64)
     mask = np.isfinite(z)
     if nodata is not None:

@@ -114,6 +114,17 @@ CASES = {
                         ["node 'm'"]),
     "too_many_pixels": (_recipe(GOOD_NODES), ["--max-pixels", "100"],
                         ["node 'src'", "n.png", "exceeds the limit"]),
+    "out_is_a_file": (_recipe(), ["--out", "n.png"], ["--out", "is a file"]),
+    "report_under_a_file": (_recipe(), ["--report", "n.png/r.json"], ["--report"]),
+    "cache_dir_is_a_file": (_recipe(), ["--cache-dir", "n.png"], ["--cache-dir", "is a file"]),
+    "output_file_and_folder": (_recipe(outputs="  d.npy: split.detail\n  d.npy/b.npy: split.base\n"),
+                               [], ["outputs.d.npy/b.npy", "file and as a folder"]),
+    "empty_array_file": (_recipe("\n  h: {type: load_height, params: {path: empty.npy}}\n",
+                                 "  h.npy: h\n"), [], ["node 'h'", "empty.npy", "empty"]),
+    "fractional_labels": (_recipe("\n  l: {type: load_labels, params: {path: frac.npy}}\n",
+                                  "  l.npy: l\n"), [], ["node 'l'", "frac.npy", "whole numbers"]),
+    "absurd_size": (_recipe("\n  h: {type: h_function, params: {width: 1000000, height_px: "
+                            "1000000}}\n", "  h.npy: h\n"), [], ["node 'h'"]),
 }
 
 
@@ -131,6 +142,8 @@ def folder(tmp_path):
     cv2.imwrite(str(tmp_path / "grey.png"), np.zeros((24, 32), np.uint8))
     np.save(tmp_path / "vec.npy", np.zeros(10, np.float32))
     np.save(tmp_path / "nan.npy", np.full((8, 8), np.nan, np.float32))
+    np.save(tmp_path / "empty.npy", np.zeros((0, 0), np.float32))
+    np.save(tmp_path / "frac.npy", np.random.default_rng(0).random((8, 8)))
     return tmp_path
 
 
@@ -189,6 +202,17 @@ def test_usage_mistake_is_one_error_line(capsys):
     code, _, err = run_cli(["run"], capsys)
     assert code == 2
     assert err.strip().startswith("error:") and len(err.strip().splitlines()) == 1
+    code, _, err = run_cli(["cache", "prune", "--max-bytes", "-5"], capsys)
+    assert code == 2 and err.startswith("error:") and ">= 0" in err
+
+
+def test_validate_finds_param_combinations(folder, capsys):
+    """Mistakes between params of one node are found without computing."""
+    text = ("version: 1\nnodes:\n  i: {type: load_image, params: {path: n.png}}\n"
+            "  s: {type: sketch, in: {image: i}, params: {low: 200, high: 100}}\n")
+    recipe = write_recipe(folder, text)
+    code, _, err = run_cli(["validate", recipe], capsys)
+    assert code == 2 and "node 's'" in err and "params.low" in err
 
 
 def test_real_process_exit_code_and_no_traceback(folder, repo_root):

@@ -90,3 +90,12 @@ def test_int_and_float_checks():
         p.check(True)
     with pytest.raises(ParamError):
         p.check(float("nan"))
+
+
+def test_exponent_numbers_are_numbers():
+    """1e-3 is a number, as a user means it (YAML 1.1 alone would read a string)."""
+    from graph.recipe import load_yaml
+
+    assert load_yaml("a: 1e-3\nb: -2E+2\nc: 1.5e3\nd: abc1e3", "x") == \
+        {"a": 0.001, "b": -200.0, "c": 1500.0, "d": "abc1e3"}
+    assert parse_set("relief.lambda=1e-3").value == 0.001

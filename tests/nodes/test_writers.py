@@ -88,9 +88,8 @@ def test_mask_and_labels_round_trip(tmp_path):
     m = np.random.default_rng(3).random((9, 11)) > 0.5
     for ext in ("png", "npy"):
         p = _write("mask", ext, m, tmp_path / f"m.{ext}")
-        if ext == "png":
-            assert (load_mask(str(p), 0.5, False, CTX) == m).all()
-        else:
+        assert (load_mask(str(p), 0.5, False, CTX) == m).all()  # our own masks read back
+        if ext == "npy":
             assert (np.load(p) == m).all()
     lab = np.random.default_rng(4).integers(0, 300, size=(9, 11)).astype(np.int32)
     p = _write("labels", "png", lab, tmp_path / "l.png")
