@@ -46,7 +46,10 @@ class PortType:
 
     def to_arrays(self, value) -> dict[str, np.ndarray]:
         if isinstance(value, Mesh):
-            return {"vertices": value.vertices, "faces": value.faces}
+            faces = value.faces
+            if len(value.vertices) < 2**31:  # int32 indices halve the largest array stored
+                faces = faces.astype(np.int32)
+            return {"vertices": value.vertices, "faces": faces}
         return {"": np.asarray(value)}
 
     def from_arrays(self, arrays: dict[str, np.ndarray]):

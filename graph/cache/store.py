@@ -22,7 +22,7 @@ import uuid
 import numpy as np
 import xxhash
 
-from ..types import TYPES
+from ..types import TYPES, freeze
 from .keys import KEY_SCHEME
 
 _FMT = np.lib.format
@@ -113,7 +113,7 @@ class DiskStore:
                 except Exception as exc:  # noqa: BLE001 - any parse failure is damage
                     raise DamagedEntry(f"file {meta['file']} is not a valid array ({exc})") from None
             try:
-                values[port] = TYPES[ptype].from_arrays(arrays)
+                values[port] = freeze(TYPES[ptype].from_arrays(arrays))
             except Exception as exc:  # noqa: BLE001
                 raise DamagedEntry(f"output '{port}' cannot be rebuilt ({exc})") from None
         return values

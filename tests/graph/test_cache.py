@@ -146,6 +146,18 @@ def test_cached_values_are_read_only(folder, capsys):
         assert not v.flags.writeable
 
 
+def test_cached_meshes_are_read_only_and_exact(tmp_path):
+    from graph.types import Mesh
+
+    store = DiskStore(tmp_path)
+    mesh = Mesh(np.random.default_rng(0).random((5, 3)), np.array([[0, 1, 2], [2, 3, 4]]))
+    store.put("cd" * 32, {"mesh": "mesh"}, {"mesh": mesh})
+    back = store.get("cd" * 32, {"mesh": "mesh"})["mesh"]
+    assert back.faces.dtype == np.int64 and (back.faces == mesh.faces).all()
+    assert (back.vertices == mesh.vertices).all()
+    assert not back.faces.flags.writeable and not back.vertices.flags.writeable
+
+
 def test_prune_and_clear(folder, capsys):
     _run(folder, capsys)
     store = DiskStore(folder / "cache")
