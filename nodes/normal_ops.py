@@ -46,6 +46,15 @@ def _finish(v: np.ndarray, fg: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _azimuth(u: np.ndarray, rho: np.ndarray):
+    """(cos, sin) of the azimuth atan2(ny, nx) of unit vectors ``u`` with in-plane length
+    ``rho``; where the azimuth is undefined (rho = 0: the vector is +z0 or -z0) the fixed
+    direction +x, so that turning such a normal keeps it a unit vector."""
+    ok = rho > 0
+    safe = np.where(ok, rho, 1.0)
+    return np.where(ok, u[..., 0] / safe, 1.0), np.where(ok, u[..., 1] / safe, 0.0)
+
+
 _KERNEL = None
 
 
@@ -180,9 +189,7 @@ def tune_detail(detail: np.ndarray, beta: float = 1.0, gamma: float = 1.0,
     if tm <= 0.0:  # every detail normal is z0: nothing to rescale
         return _finish(u, fg)
     new = np.clip(beta * tm * np.power(theta / tm, gamma), 0.0, np.pi)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cx = np.where(rho > 0, u[..., 0] / np.where(rho > 0, rho, 1.0), 1.0)
-        cy = np.where(rho > 0, u[..., 1] / np.where(rho > 0, rho, 1.0), 0.0)
+    cx, cy = _azimuth(u, rho)
     s = np.sin(new)
     out = np.stack([s * cx, s * cy, np.cos(new)], axis=-1)
     return _finish(out, fg)
@@ -310,13 +317,15 @@ def region_mask(shape, mask=None, region=None) -> np.ndarray:
 
 def flatten(normals: np.ndarray, strength) -> np.ndarray:
     """Turn normals toward z0 = (0, 0, 1): the angle from z0 is multiplied by (1 - strength),
-    the azimuth kept. ``strength`` is a scalar or an H x W array in [0, 1]."""
+    the azimuth kept. ``strength`` is a scalar or an H x W array in [0, 1]. A normal with no
+    azimuth (theta = pi, n = (0, 0, -1)) turns through +x, so it stays a unit vector."""
     u, fg = _unit64(normals)
     rho = np.hypot(u[..., 0], u[..., 1])
     theta = np.arctan2(rho, u[..., 2])
     new = theta * (1.0 - np.clip(strength, 0.0, 1.0))
-    scale = np.where(rho > 0, np.sin(new) / np.where(rho > 0, rho, 1.0), 0.0)
-    out = np.stack([u[..., 0] * scale, u[..., 1] * scale, np.cos(new)], axis=-1)
+    cx, cy = _azimuth(u, rho)
+    s = np.sin(new)
+    out = np.stack([s * cx, s * cy, np.cos(new)], axis=-1)
     return _finish(out, fg)
 
 
@@ -368,7 +377,10 @@ def edit_region(normals: np.ndarray, mask: np.ndarray | None = None, op: str = "
         smooth[y0:y1, x0:x1] = bilateral_filter(
             np.ascontiguousarray(u[y0:y1, x0:x1], dtype=np.float32), sigma, sigma_s)
         s_u, s_fg = _unit64(smooth)
-        edited = _blend(s_u, s_fg, u, fg, w, w >= 0.5)
+        # a foreground pixel whose filtered sum cancelled to zero keeps its own normal
+        lost = fg & ~s_fg
+        s_u = np.where(lost[..., None], u, s_u)
+        edited = _blend(s_u, s_fg | lost, u, fg, w, w >= 0.5)
     else:
         raise ValueError(f"unknown op {op!r}")
     # pixels the edit does not reach are passed through bit for bit

@@ -271,6 +271,51 @@ def test_edit_region_flatten_and_smooth():
     assert np.array_equal(inv[mask], n[mask])
 
 
+def test_normals_without_azimuth_stay_unit():
+    """n = (0, 0, -1) (theta = pi, no azimuth) must stay a foreground unit vector in every
+    operation that turns or mixes normals; it turns through +x."""
+    n = np.zeros((4, 4, 3), np.float32)
+    n[..., 2] = -1.0
+    n[0, 0] = 0.0  # one background pixel
+    fg = np.ones((4, 4), bool)
+    fg[0, 0] = False
+    mask = np.ones((4, 4), bool)
+    for s in (0.25, 0.5, 1.0):
+        out = edit_region(n, mask, op="flatten", strength=s, blend=0.0)
+        assert np.allclose(np.linalg.norm(out[fg], axis=-1), 1.0, atol=1e-6)
+        assert np.array_equal(out[~fg], np.zeros((1, 3)))
+        # angle from z0 is pi (1 - s), in the x-z plane
+        want = np.array([np.sin(np.pi * (1 - s)), 0.0, np.cos(np.pi * (1 - s))])
+        assert np.allclose(out[fg], want, atol=1e-6)
+    # tune_detail with theta = pi, scaled down to pi / 2
+    t = tune_detail(n, beta=0.5, gamma=1.0, theta_max=np.pi)
+    assert np.allclose(t[fg], (1, 0, 0), atol=1e-6)
+    assert np.allclose(tune_detail(n, beta=0.25)[fg],
+                       (np.sin(np.pi / 4), 0, np.cos(np.pi / 4)), atol=1e-6)
+    # select feathered between two opposite normals: the sum is zero where w = 1/2
+    a = np.zeros((1, 8, 3), np.float32)
+    a[..., 2] = 1.0
+    b = -a
+    m = np.zeros((1, 8), bool)
+    m[:, :4] = True
+    sel = select(a, b, m, feather=2.0)
+    assert np.allclose(np.linalg.norm(sel, axis=-1), 1.0, atol=1e-6)
+    assert np.all(np.isfinite(sel))
+
+
+def test_edit_region_smooth_keeps_a_cancelled_normal(monkeypatch):
+    """Where the filtered sum cancels to zero, the pixel keeps its own normal."""
+    from nodes import bilateral
+
+    n = dome(20, 20, 10, 10, 9)
+    fg = np.linalg.norm(n, axis=-1) > 0
+    monkeypatch.setattr(bilateral, "bilateral_filter", lambda u, *a, **k: np.zeros_like(u))
+    out = edit_region(n, np.ones((20, 20), bool), op="smooth", sigma=2.0, blend=0.0)
+    assert np.allclose(np.linalg.norm(out[fg], axis=-1), 1.0, atol=1e-6)
+    assert np.allclose(out[fg], n[fg], atol=1e-6)
+    assert np.array_equal(out[~fg], n[~fg])
+
+
 # ------------------------------------------------------------------------------ heights
 
 def test_height_to_normals_analytic_quadratic():
