@@ -12,7 +12,7 @@
 #   --set strokes.low=20 --set strokes.high=60    more edges on a low-contrast photograph
 #   --set base.iterations=1000        plumper base (100 = flattened, Fig. pigbase)
 #   --set base.z=0.3                  lift the base more
-#   --set normals.depth=5             gentler photo detail
+#   --set normals.gain=0.5            gentler photo detail (alpha2 sets the steepest tilt)
 # The default picture, data/gourd.png, is the procedural `sample_image` gourd written by
 # data/make_samples.py (a file rather than the sample_image node, so that the same node takes
 # your photograph).
@@ -26,7 +26,7 @@ nodes:
   normals:
     type: image_to_normals
     in: {image: src}
-    params: {alpha1: 1.0, alpha2: 1.6, ksize: 3, depth: 10.0}
+    params: {alpha1: 1.0, alpha2: 1.6, ksize: 3, gain: 1.0}
   split:
     type: bilateral_split
     in: {normals: normals}

@@ -46,7 +46,8 @@ def _sobel_scale(ksize: int) -> float:
     """The factor that turns OpenCV's Sobel response into a true derivative per pixel.
 
     The response of the x kernel to the ramp f = x is sum_i i * d_i times the sum of the
-    smoothing kernel; dividing by it makes a ramp of slope 1 read as 1.
+    smoothing kernel (2, 8, 128, 2048 for ksize 1, 3, 5, 7); dividing by it makes a ramp of
+    slope 1 read as 1.
     """
     d, s = cv2.getDerivKernels(1, 0, ksize, normalize=False)
     d = d.ravel().astype(np.float64)
@@ -55,18 +56,24 @@ def _sobel_scale(ksize: int) -> float:
     return 1.0 / (float(np.dot(np.arange(-r, r + 1), d)) * float(s.sum()))
 
 
-def image_derivatives(grey: np.ndarray, ksize: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Sobel derivatives (dx, dy) of a grey image as true per-pixel slopes, in the project's
-    axes: dx along +x (columns), dy along +y, i.e. TOWARD ROW 0 (minus the row derivative).
-    The border is reflected."""
+def sobel_derivatives(grey: np.ndarray, ksize: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel derivatives (dx, dy) of a grey image exactly as OpenCV returns them (unnormalised
+    kernels of aperture ``ksize``, border reflected as cv2.Sobel's default), in the project's
+    axes: dx along +x (columns), dy along +y, i.e. TOWARD ROW 0 (minus the row derivative)."""
     if ksize not in (1, 3, 5, 7):
         raise ValueError(f"ksize must be 1, 3, 5 or 7, got {ksize}")
     g = np.ascontiguousarray(grey, dtype=np.float32)
-    k = _sobel_scale(ksize)
-    dx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=ksize, scale=k, borderType=cv2.BORDER_REFLECT_101)
-    drow = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=ksize, scale=k,
-                     borderType=cv2.BORDER_REFLECT_101)
+    dx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=ksize, borderType=cv2.BORDER_REFLECT_101)
+    drow = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=ksize, borderType=cv2.BORDER_REFLECT_101)
     return dx, -drow
+
+
+def image_derivatives(grey: np.ndarray, ksize: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel derivatives (dx, dy) of a grey image as true per-pixel slopes (the OpenCV
+    response of :func:`sobel_derivatives` divided by the kernel's gain), y toward row 0."""
+    dx, dy = sobel_derivatives(grey, ksize)
+    k = np.float32(_sobel_scale(ksize))
+    return dx * k, dy * k
 
 
 # ----------------------------------------------------------------------------------------------
@@ -74,24 +81,32 @@ def image_derivatives(grey: np.ndarray, ksize: int = 3) -> tuple[np.ndarray, np.
 
 
 def image_to_normals(image: np.ndarray, alpha1: float = 1.0, alpha2: float = 1.6,
-                     ksize: int = 3, depth: float = 10.0) -> np.ndarray:
+                     ksize: int = 3, gain: float = 1.0) -> np.ndarray:
     """Normals of a photograph read as a height field (section 5.1, "Normal Computation from
-    Image").
+    Image"), the paper's formula taken literally.
 
-    The grey image (colour is converted with the Rec. 601 weights) scaled by ``depth`` is the
-    height h (bright = high, white ``depth`` pixels above black). Sobel filters of size
-    ``ksize`` give its derivatives (dx, dy), scaled to true slopes per pixel, with y UP (toward
-    row 0). With the paper's dz = alpha1 * alpha2^|(dx, dy)| the normal is
-    n = normalize(-dx, -dy, dz).
+    The grey image I (colour is converted with the Rec. 601 weights) is filtered by OpenCV's
+    Sobel kernels of aperture ``ksize``, unnormalised, as cv2.Sobel returns them: dx along +x
+    and dy along +y = up (minus the row derivative). With dz = alpha1 * alpha2^|(dx, dy)| the
+    normal is n = normalize(-dx, -dy, dz). ``gain`` multiplies dx and dy first (default 1: the
+    formula exactly).
 
-    With alpha2 > 1, dz grows with the slope, so the tilt atan(|g| / dz) rises for gentle
-    slopes and falls again past |g| = 1 / ln(alpha2): texture and shading come out clearly
-    while the strong contrast edges of a photograph (which the base layer takes care of) are
-    tamed instead of turning into cliffs. alpha2 = 1 gives the plain height-field normals of
-    h / alpha1. The defaults (alpha1 = 1, alpha2 = 1.6, depth = 10) put the largest tilt, about
-    38 degrees, at a grey slope of about 0.2 per pixel (a soft edge), about 10 degrees at 0.02
-    per pixel (texture), 32 degrees at 0.1 and 5 degrees at 1 per pixel (a hard black-to-white
-    step): on the sample photographs the median tilt is about 8 degrees and none exceeds 38.
+    Because the Sobel response is not normalised, the same picture reads steeper with a larger
+    aperture (a ramp of slope s per pixel gives |(dx, dy)| = 2 s, 8 s, 128 s, 2048 s for ksize
+    1, 3, 5, 7); ``alpha1`` and ``gain`` compensate. With alpha2 > 1, dz grows with the
+    derivative, so the tilt atan(|g| / dz) rises for gentle slopes and falls again past
+    |g| = 1 / ln(alpha2), where it peaks at atan(1 / (e alpha1 ln alpha2)): texture and shading
+    come out clearly while the strong contrast edges of a photograph (which the base layer
+    takes care of) are tamed instead of turning into cliffs. alpha2 = 1 gives the plain
+    height-field normals of the grey image scaled by gain / alpha1 times the kernel's gain.
+
+    The defaults (alpha1 = 1, alpha2 = 1.6, ksize = 3) put the largest tilt, 38 degrees, at a
+    Sobel response of 2.1 (a grey slope of 0.27 per pixel, a soft edge), 8 degrees at a slope
+    of 0.02 per pixel (texture), 29 degrees at 0.1, and 31 degrees beside a hard
+    black-to-white step (response 4), which a literal slope would make a cliff. Tilt over all pixels of the full-size photographs of the shared data
+    set (astronaut, coffee, coins): median 4.4 to 5.7 degrees, 90th percentile 23 to 27,
+    99th 37 to 38, none above 38.1; clear detail without harsh cliffs. (alpha2 = 2 caps the
+    tilt at 28 degrees, 1.3 at 54.)
 
     Parameters
     ----------
@@ -100,22 +115,25 @@ def image_to_normals(image: np.ndarray, alpha1: float = 1.0, alpha2: float = 1.6
         The paper's alpha_1 (> 0) and alpha_2 (> 0) of dz = alpha_1 * alpha_2^|(dx, dy)|.
     ksize : {1, 3, 5, 7}
         Sobel aperture.
-    depth : float
-        Height of white over black, in pixels.
+    gain : float
+        Factor on dx and dy before the formula (1 = the formula as written).
 
     Returns
     -------
     (H, W, 3) float32 unit normals, every pixel foreground (dz > 0).
     """
     grey = to_grey(image)
-    dx, dy = image_derivatives(grey, ksize)
-    dx *= np.float32(depth)
-    dy *= np.float32(depth)
-    mag = np.sqrt(dx * dx + dy * dy)
-    # alpha2^|g| can overflow for huge slopes; the exponent is capped where the normal is
+    dx, dy = sobel_derivatives(grey, ksize)
+    if gain != 1.0:
+        dx = dx * np.float32(gain)
+        dy = dy * np.float32(gain)
+    dx = dx.astype(np.float64)
+    dy = dy.astype(np.float64)
+    mag = np.hypot(dx, dy)
+    # alpha2^|g| can overflow for huge derivatives; the exponent is capped where the normal is
     # already (0, 0, 1) to float32 precision or pointing sideways.
-    expo = np.minimum(mag * np.float32(math.log(alpha2)), np.float32(80.0))
-    dz = np.float32(alpha1) * np.exp(expo, dtype=np.float32)
+    expo = np.minimum(mag * math.log(alpha2), 300.0)
+    dz = alpha1 * np.exp(expo)
     n = np.stack([-dx, -dy, dz], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     return n.astype(np.float32)
@@ -545,16 +563,17 @@ def sample_image(name: str = "portrait", size: int = 512) -> np.ndarray:
                    "steeper everywhere)", gt=0),
              Float("alpha2", 1.6, "alpha_2 of dz; > 1 tames strong edges (peak tilt at slope "
                    "1/ln(alpha_2)), 1 = plain height-field normals", gt=0),
-             Int("ksize", 3, "Sobel aperture: 1, 3, 5 or 7", ge=1, le=7),
-             Float("depth", 10.0, "height of white over black, in px", gt=0),
+             Int("ksize", 3, "Sobel aperture (OpenCV's unnormalised kernels)",
+                 choices=(1, 3, 5, 7)),
+             Float("gain", 1.0, "factor on the Sobel derivatives dx, dy (1 = the formula as "
+                   "written)", gt=0, le=1e6),
          ])
-def image_to_normals_node(image, alpha1, alpha2, ksize, depth):
-    """Normals of a photograph read as a height field (bright = high), Sobel derivatives and
-    dz = alpha1 * alpha2^|(dx, dy)| (section 5.1)."""
-    if ksize not in (1, 3, 5, 7):
-        raise InputDataError(f"must be 1, 3, 5 or 7, got {ksize}", field="ksize")
+def image_to_normals_node(image, alpha1, alpha2, ksize, gain):
+    """Normals of a photograph read as a height field (bright = high): OpenCV Sobel
+    derivatives dx, dy, dz = alpha1 * alpha2^|(dx, dy)|, n = normalize(-dx, -dy, dz)
+    (section 5.1)."""
     _check_finite(image, "image")
-    return image_to_normals(image, alpha1=alpha1, alpha2=alpha2, ksize=ksize, depth=depth)
+    return image_to_normals(image, alpha1=alpha1, alpha2=alpha2, ksize=ksize, gain=gain)
 
 
 @declare("sketch", version="1",

@@ -107,15 +107,68 @@ def test_sobel_derivatives_are_true_slopes_with_y_up(ksize):
 def test_image_to_normals_matches_the_formula():
     rng = np.random.default_rng(0)
     img = cv2.GaussianBlur(rng.random((48, 64)).astype(np.float32), (0, 0), 2)
-    a1, a2, depth = 0.8, 1.4, 12.0
-    n = image_to_normals(img, alpha1=a1, alpha2=a2, ksize=1, depth=depth)
-    drow, dcol = np.gradient(img.astype(np.float64))      # central differences = Sobel ksize 1
-    dx, dy = depth * dcol, -depth * drow
+    a1, a2, gain = 0.8, 1.4, 6.0
+    n = image_to_normals(img, alpha1=a1, alpha2=a2, ksize=1, gain=gain)
+    drow, dcol = np.gradient(img.astype(np.float64))      # Sobel ksize 1 = 2 x central diff.
+    dx, dy = gain * 2 * dcol, -gain * 2 * drow
     dz = a1 * a2 ** np.hypot(dx, dy)
     ref = np.stack([-dx, -dy, dz], -1)
     ref /= np.linalg.norm(ref, axis=-1, keepdims=True)
     np.testing.assert_allclose(n[1:-1, 1:-1], ref[1:-1, 1:-1], atol=2e-5)
     assert n.dtype == np.float32 and np.all(n[..., 2] > 0)
+
+
+def sobel_3x3(grey):
+    """OpenCV's unnormalised 3 x 3 Sobel (x: [-1 0 1] across, [1 2 1] down), border reflected
+    without repeating the edge pixel; returns (d/dcol, d/drow)."""
+    g = np.pad(grey.astype(np.float64), 1, mode="reflect")
+    c = lambda i, j: g[1 + i:g.shape[0] - 1 + i, 1 + j:g.shape[1] - 1 + j]  # noqa: E731
+    dcol = (c(-1, 1) + 2 * c(0, 1) + c(1, 1)) - (c(-1, -1) + 2 * c(0, -1) + c(1, -1))
+    drow = (c(1, -1) + 2 * c(1, 0) + c(1, 1)) - (c(-1, -1) + 2 * c(-1, 0) + c(-1, 1))
+    return dcol, drow
+
+
+@pytest.mark.parametrize("a1, a2", [(1.0, 1.6), (0.7, 2.2), (1.5, 1.0)])
+def test_image_to_normals_defaults_are_the_literal_formula(a1, a2):
+    """SPEC section 3 as written: dx, dy = Sobel of the grey image (unnormalised, ksize 3),
+    dy toward row 0; dz = alpha1 * alpha2^|(dx, dy)|; n = normalize(-dx, -dy, dz)."""
+    rng = np.random.default_rng(3)
+    rgb = cv2.GaussianBlur(rng.random((40, 52, 3)).astype(np.float32), (0, 0), 1.5)
+    grey = rgb @ np.array([0.299, 0.587, 0.114], np.float32)
+    dcol, drow = sobel_3x3(grey)
+    dx, dy = dcol, -drow
+    dz = a1 * a2 ** np.hypot(dx, dy)
+    ref = np.stack([-dx, -dy, dz], -1)
+    ref /= np.linalg.norm(ref, axis=-1, keepdims=True)
+    n = image_to_normals(rgb, alpha1=a1, alpha2=a2)
+    np.testing.assert_allclose(n, ref, atol=1e-5)
+    node = photo.image_to_normals_node(rgb, a1, a2, 3, 1.0)
+    np.testing.assert_allclose(node, ref, atol=1e-5)
+    if (a1, a2) == (1.0, 1.6):                              # the node's declared defaults
+        from graph.registry import default_registry
+
+        spec = default_registry().get("image_to_normals")
+        defaults = {p.name: p.default for p in spec.params}
+        assert defaults == {"alpha1": 1.0, "alpha2": 1.6, "ksize": 3, "gain": 1.0}
+
+
+def test_image_to_normals_ksize_choices_and_gain_bounds():
+    from graph.errors import ParamError
+    from graph.registry import default_registry
+
+    spec = default_registry().get("image_to_normals")
+    ks = spec.param("ksize")
+    for k in (1, 3, 5, 7):
+        assert ks.check(k) == k
+    for k in (0, 2, 4, 9):
+        with pytest.raises(ParamError):
+            ks.check(k)
+    # a larger aperture reads the same ramp steeper: |(dx, dy)| = 2 s, 8 s, 128 s, 2048 s
+    yy, xx = np.mgrid[0:30, 0:30].astype(np.float32)
+    ramp = 0.001 * xx
+    for k, f in ((1, 2), (3, 8), (5, 128), (7, 2048)):
+        n = image_to_normals(ramp, alpha2=1.0, ksize=k)
+        np.testing.assert_allclose(-n[15, 15, 0] / n[15, 15, 2], 0.001 * f, rtol=1e-3)
 
 
 def test_colour_is_converted_to_grey():
@@ -135,15 +188,16 @@ def test_bright_blob_becomes_a_bump():
     assert n[40, 32, 1] < -0.1 and n[32, 24, 0] < -0.1
     z = integrate(spec_gradient(n, alpha=-1.0))
     assert np.unravel_index(np.argmax(z), z.shape) == (32, 32)
-    # alpha2 = 1 is the plain height field of depth * grey: the bump has the blob's shape
+    # alpha2 = 1 is the plain height field of 8 * grey (the 3 x 3 Sobel's gain): the bump has
+    # the blob's shape
     assert np.corrcoef(z.ravel(), blob.ravel())[0, 1] > 0.99
-    assert z.max() - z.min() == pytest.approx(10.0, rel=0.15)
+    assert z.max() - z.min() == pytest.approx(8.0, rel=0.15)
 
 
 def test_alpha2_above_one_tames_steep_edges():
     img = np.zeros((20, 40), np.float32)
     img[:, 20:] = 1.0                                   # hard step
-    soft = image_to_normals(img * 0.4)                  # a softer step: slope 0.2 px^-1
+    soft = image_to_normals(img * 0.4)                  # a softer step: Sobel response 1.6
     hard = image_to_normals(img)
     tilt = lambda n: np.degrees(np.arccos(n[10, 19:21, 2])).max()  # noqa: E731
     assert tilt(hard) < tilt(soft)                      # non-monotone: the cliff is tamed
@@ -152,12 +206,16 @@ def test_alpha2_above_one_tames_steep_edges():
 
 
 def test_image_to_normals_node_refuses_bad_input():
-    with pytest.raises(InputDataError):
-        photo.image_to_normals_node(np.zeros((8, 8), np.float32), 1.0, 1.6, 4, 10.0)
+    with pytest.raises(ValueError):
+        image_to_normals(np.zeros((8, 8), np.float32), ksize=4)
     bad = np.zeros((8, 8), np.float32)
     bad[2, 2] = np.nan
     with pytest.raises(InputDataError):
-        photo.image_to_normals_node(bad, 1.0, 1.6, 3, 10.0)
+        photo.image_to_normals_node(bad, 1.0, 1.6, 3, 1.0)
+    huge = np.zeros((8, 8), np.float32)
+    huge[:, 4:] = 1.0
+    n = image_to_normals(huge, alpha2=3.0, ksize=7, gain=1e6)  # exponent capped, no overflow
+    assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-5)
 
 
 # ----------------------------------------------------------------------------------------------
