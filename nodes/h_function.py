@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from graph.context import DEFAULT_MAX_PIXELS
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Int, List, Out, declare
 
@@ -109,8 +110,24 @@ def h_function(shape, kind="constant", *, value=0.0, angle=0.0, low=0.0, high=1.
     return h
 
 
+def _check_h_function(params, inputs):
+    """Plan-time check: the inputs each kind needs, a size when nothing is connected."""
+    from graph.errors import ParamError
+
+    kind = params.get("kind", "constant")
+    if kind == "steps" and "labels" not in inputs:
+        raise ParamError("kind steps needs the labels input connected", field="labels")
+    if kind == "image" and "image" not in inputs:
+        raise ParamError("kind image needs the image input connected", field="image")
+    if not inputs:
+        for name in ("width", "height_px"):
+            if not params.get(name):
+                raise ParamError("with no input connected, width and height_px (> 0) give "
+                                 "the size", field=name)
+
+
 @declare(
-    "h_function", version="1",
+    "h_function", version="1", check=_check_h_function,
     inputs=[In("like", "normals", optional=True, doc="takes its size from these normals"),
             In("labels", "labels", optional=True, doc="labels for kind steps"),
             In("image", "image", optional=True, doc="grey image for kind image"),
@@ -134,7 +151,7 @@ def h_function(shape, kind="constant", *, value=0.0, angle=0.0, low=0.0, high=1.
 )
 def h_function_node(like=None, labels=None, image=None, mask=None, kind="constant", value=0.0,
                     angle=0.0, low=0.0, high=1.0, center=None, radius=None, height=1.0,
-                    levels=(), scale=1.0, blur=0.0, width=0, height_px=0):
+                    levels=(), scale=1.0, blur=0.0, width=0, height_px=0, ctx=None):
     """The auxiliary base function h(u, v) of equation (variational)."""
     shape = next((a.shape[:2] for a in (like, labels, image, mask) if a is not None), None)
     if shape is None:
@@ -143,6 +160,10 @@ def h_function_node(like=None, labels=None, image=None, mask=None, kind="constan
         else:
             raise InputDataError("connect an input (like, labels, image or mask) or set width "
                                  "and height_px", field="like")
+        limit = ctx.max_pixels if ctx is not None else DEFAULT_MAX_PIXELS
+        if width * height_px > limit:
+            raise InputDataError(f"{width} x {height_px} is {width * height_px} pixels, more "
+                                 f"than the limit of {limit}", field="width")
     return h_function(shape, kind, value=value, angle=angle, low=low, high=high, center=center,
                       radius=radius, height=height, levels=levels or (), scale=scale, blur=blur,
                       labels=labels, image=image, mask=mask).astype(np.float32)

@@ -19,8 +19,8 @@ def quantize(values, thresholds=(), count=2, mask=None):
     Parameters
     ----------
     values : (H, W) array (a height, or a grey image)
-    thresholds : ascending floats; empty = ``count`` equal-width bins over the foreground's
-        value range
+    thresholds : strictly ascending floats; empty = ``count`` equal-width bins over the
+        foreground's value range
     count : int
         number of bins when ``thresholds`` is empty
     mask : (H, W) bool, optional
@@ -39,20 +39,32 @@ def quantize(values, thresholds=(), count=2, mask=None):
         t = lo + (hi - lo) * np.arange(1, count) / count
     else:
         t = np.asarray(thresholds, np.float64)
-        if np.any(np.diff(t) < 0):
-            raise InputDataError("thresholds must be ascending", field="thresholds")
+        if np.any(np.diff(t) <= 0):
+            raise InputDataError(f"thresholds {list(thresholds)} must be strictly ascending",
+                                 field="thresholds")
     lab = np.searchsorted(t, np.where(fg, v, -np.inf), side="right").astype(np.int32)
     lab[~fg] = 0
     return lab
 
 
+def _check_quantize(params, inputs):
+    from graph.errors import ParamError
+
+    t = list(params.get("thresholds") or ())
+    if any(b <= a for a, b in zip(t, t[1:])):
+        raise ParamError(f"thresholds {t} must be strictly ascending", field="thresholds")
+    if "height" not in inputs and "image" not in inputs:
+        raise ParamError("connect a height or an image", field="height")
+
+
 @declare(
-    "quantize", version="1",
+    "quantize", version="1", check=_check_quantize,
     inputs=[In("height", "height", optional=True, doc="values to split (or image)"),
             In("image", "image", optional=True, doc="grey image to split (if no height)"),
             In("mask", "mask", optional=True, doc="background -> label 0")],
     outputs=[Out("labels", "labels")],
-    params=[List("thresholds", [], "ascending thresholds; label = how many are <= the value"),
+    params=[List("thresholds", [], "strictly ascending thresholds; label = how many are <= "
+                 "the value"),
             Int("count", 2, "equal-width bins over the foreground range if no thresholds",
                 ge=1)],
 )

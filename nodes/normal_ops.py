@@ -429,6 +429,31 @@ def height_to_normals(height: np.ndarray, mask: np.ndarray | None = None) -> np.
 
 # ------------------------------------------------------------------------------ nodes
 
+def _check_rect(params, name, *, inside):
+    """Plan-time check of a [x, y, w, h] rectangle param: a positive size, and with ``inside``
+    a top-left corner that is not left of or above the image."""
+    from graph.errors import ParamError
+
+    rect = params.get(name)
+    if rect is None:
+        return
+    x, y, w, h = rect
+    if w <= 0 or h <= 0:
+        raise ParamError(f"rectangle [x, y, w, h] = {list(rect)} needs w > 0 and h > 0",
+                         field=name)
+    if inside and (x < 0 or y < 0):
+        raise ParamError(f"rectangle [x, y, w, h] = {list(rect)} starts outside the image "
+                         f"(x and y must be >= 0)", field=name)
+
+
+def _check_transfer(params, inputs):
+    _check_rect(params, "source", inside=True)
+
+
+def _check_edit_region(params, inputs):
+    _check_rect(params, "region", inside=False)
+
+
 @declare("subtract", version="1",
          inputs=[In("a", "normals"), In("b", "normals")],
          outputs=[Out("normals", "normals")])
@@ -458,7 +483,7 @@ def tune_detail_node(detail, beta, gamma, theta_max):
     return tune_detail(detail, beta, gamma, theta_max)
 
 
-@declare("transfer_patch", version="1",
+@declare("transfer_patch", version="1", check=_check_transfer,
          inputs=[In("base", "normals"), In("detail", "normals"),
                  In("patch_mask", "mask", optional=True,
                     doc="pixels of the detail image that form the patch")],
@@ -474,7 +499,7 @@ def transfer_patch_node(base, detail, patch_mask, source, target, mode):
     return transfer_patch(base, detail, patch_mask, source, target, mode)
 
 
-@declare("edit_region", version="1",
+@declare("edit_region", version="1", check=_check_edit_region,
          inputs=[In("normals", "normals"),
                  In("mask", "mask", optional=True,
                     doc="region to edit; unconnected = the whole image (see region)")],

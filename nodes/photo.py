@@ -159,7 +159,7 @@ def sketch(image: np.ndarray, low: float = 50.0, high: float = 150.0, blur: floa
     (H, W) bool mask, true on the strokes.
     """
     if high < low:
-        raise InputDataError(f"high ({high:g}) must not be below low ({low:g})", field="high")
+        raise InputDataError(f"low ({low:g}) must not be above high ({high:g})", field="low")
     grey = to_grey(image)
     u8 = np.clip(np.rint(grey * 255.0), 0, 255).astype(np.uint8)
     if blur > 0:
@@ -576,7 +576,15 @@ def image_to_normals_node(image, alpha1, alpha2, ksize, gain):
     return image_to_normals(image, alpha1=alpha1, alpha2=alpha2, ksize=ksize, gain=gain)
 
 
-@declare("sketch", version="1",
+def _check_sketch(params, inputs):
+    from graph.errors import ParamError
+
+    low, high = params.get("low", 50.0), params.get("high", 150.0)
+    if low > high:
+        raise ParamError(f"low ({low:g}) must not be above high ({high:g})", field="low")
+
+
+@declare("sketch", version="1", check=_check_sketch,
          inputs=[In("image", "image"),
                  In("erase", "mask", optional=True, doc="strokes inside are removed")],
          outputs=[Out("mask", "mask", doc="the strokes")],

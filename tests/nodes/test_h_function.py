@@ -80,3 +80,38 @@ def test_blur_smooths_but_does_not_leak_the_background():
     mask[10:30, 10:30] = True
     c = h_function((40, 40), "constant", value=4, blur=5, mask=mask)
     assert np.allclose(c[mask], 4) and np.all(c[~mask] == 0)
+
+
+def test_param_combinations_refused_while_planning(tmp_path):
+    from tests.nodes._plan import assert_refused, plan_error
+
+    lab = "  l: {type: quantize, in: {image: i}}\n"
+    src = "  i: {type: sample_image, params: {size: 32}}\n"
+    assert_refused(tmp_path, src + "  h: {type: h_function, in: {image: i}, "
+                   "params: {kind: steps}}\n", "node 'h'", "in.labels", "kind steps")
+    assert plan_error(tmp_path, src + lab + "  h: {type: h_function, in: {labels: l}, "
+                      "params: {kind: steps, levels: [0, 1]}}\n") is None
+    assert_refused(tmp_path, src + lab + "  h: {type: h_function, in: {labels: l}, "
+                   "params: {kind: image}}\n", "in.image", "kind image")
+    assert_refused(tmp_path, "  h: {type: h_function, params: {kind: dome}}\n",
+                   "params.width", "width and height_px")
+    assert_refused(tmp_path, "  h: {type: h_function, params: {width: 10}}\n",
+                   "params.height_px")
+    assert plan_error(tmp_path, "  h: {type: h_function, params: {width: 10, height_px: 5}}\n"
+                      ) is None
+    # too few levels for the labels is known only when the labels are
+    with pytest.raises(InputDataError) as e:
+        h_function_node(labels=np.array([[0, 2]], np.int32), kind="steps", levels=[0, 1])
+    assert e.value.field == "levels"
+
+
+def test_size_above_the_pixel_limit_is_refused():
+    from graph.context import Context
+
+    with pytest.raises(InputDataError) as e:
+        h_function_node(width=1_000_000, height_px=1_000_000)
+    assert e.value.field == "width" and "limit" in str(e.value)
+    ctx = Context(max_pixels=100)
+    assert h_function_node(width=10, height_px=10, ctx=ctx).shape == (10, 10)
+    with pytest.raises(InputDataError):
+        h_function_node(width=11, height_px=10, ctx=ctx)

@@ -33,3 +33,19 @@ def test_node_takes_height_or_image():
     np.testing.assert_array_equal(quantize_node(image=img, count=2), [[0, 1]])
     with pytest.raises(InputDataError):
         quantize_node()
+
+
+def test_thresholds_strictly_ascending_and_an_input_refused_while_planning(tmp_path):
+    from tests.nodes._plan import assert_refused, plan_error
+
+    src = "  i: {type: sample_image, params: {size: 32}}\n"
+    for bad in ("[0.5, 0.5]", "[0.6, 0.2]"):
+        assert_refused(tmp_path, src + "  q: {type: quantize, in: {image: i}, "
+                       f"params: {{thresholds: {bad}}}}}\n", "params.thresholds",
+                       "strictly ascending")
+        with pytest.raises(InputDataError):
+            quantize(np.zeros((2, 2)), thresholds=[float(v) for v in bad[1:-1].split(",")])
+    assert plan_error(tmp_path, src + "  q: {type: quantize, in: {image: i}, "
+                      "params: {thresholds: [0.2, 0.6]}}\n") is None
+    assert_refused(tmp_path, "  q: {type: quantize, params: {count: 3}}\n", "in.height",
+                   "connect a height or an image")

@@ -373,3 +373,19 @@ def test_edit_region_smooth_equals_the_filter_inside():
     fg = mask & (np.linalg.norm(n, axis=-1) > 0)
     assert angle(out[fg], full[fg]).max() < 1e-5
     assert np.array_equal(out[~mask], n[~mask])
+
+
+def test_rectangles_refused_while_planning(tmp_path):
+    from tests.nodes._plan import assert_refused, plan_error
+
+    src = "  s: {type: sample, params: {size: 32}}\n"
+    tp = "  t: {type: transfer_patch, in: {base: s.normals, detail: s.normals}, "
+    for bad in ("[0, 0, 0, 5]", "[0, 0, 5, -1]", "[-1, 0, 5, 5]", "[0, -3, 5, 5]"):
+        assert_refused(tmp_path, src + tp + f"params: {{source: {bad}}}}}\n",
+                       "node 't'", "params.source")
+    assert_refused(tmp_path, src + tp + "params: {source: [0, 0, 5]}}\n", "params.source")
+    assert plan_error(tmp_path, src + tp + "params: {source: [0, 0, 5, 5], "
+                      "target: [-2, -2]}}\n") is None
+    er = "  e: {type: edit_region, in: {normals: s.normals}, "
+    assert_refused(tmp_path, src + er + "params: {region: [0, 0, 0, 4]}}\n", "params.region")
+    assert plan_error(tmp_path, src + er + "params: {region: [-4, -4, 10, 10]}}\n") is None

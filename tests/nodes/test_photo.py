@@ -557,3 +557,28 @@ def test_nodes_are_declared():
     assert types["sketch_to_base"].param("region").default == "all"
     assert types["image_to_normals"].param("alpha1").default == 1.0
     assert types["sample_image"].param("name").default == "portrait"
+
+
+# ----------------------------------------------------------------------------------------------
+# plan-time checks
+
+
+def test_sketch_low_above_high_is_refused_while_planning(tmp_path):
+    from tests.nodes._plan import assert_refused, plan_error
+
+    src = "  i: {type: sample_image, params: {size: 32}}\n"
+    assert_refused(tmp_path, src + "  s: {type: sketch, in: {image: i}, "
+                   "params: {low: 200, high: 100}}\n", "node 's'", "params.low", "above high")
+    assert plan_error(tmp_path, src + "  s: {type: sketch, in: {image: i}, "
+                      "params: {low: 100, high: 100}}\n") is None
+    with pytest.raises(InputDataError) as e:
+        sketch(np.zeros((8, 8), np.float32), low=100, high=50)
+    assert e.value.field == "low"
+
+
+def test_image_to_normals_ksize_is_refused_while_planning(tmp_path):
+    from tests.nodes._plan import assert_refused
+
+    assert_refused(tmp_path, "  i: {type: sample_image, params: {size: 32}}\n"
+                   "  n: {type: image_to_normals, in: {image: i}, params: {ksize: 4}}\n",
+                   "params.ksize", "one of 1, 3, 5, 7")
