@@ -12,6 +12,7 @@ import numpy as np
 from graph.context import DEFAULT_MAX_PIXELS
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Int, List, Out, declare
+from graph.types import ANY
 
 KINDS = ("constant", "ramp", "dome", "steps", "image")
 
@@ -128,7 +129,8 @@ def _check_h_function(params, inputs):
 
 @declare(
     "h_function", version="1", check=_check_h_function,
-    inputs=[In("like", "normals", optional=True, doc="takes its size from these normals"),
+    inputs=[In("like", ANY, optional=True,
+               doc="any map (normals, height, mask, ...): h takes its H x W"),
             In("labels", "labels", optional=True, doc="labels for kind steps"),
             In("image", "image", optional=True, doc="grey image for kind image"),
             In("mask", "mask", optional=True, doc="h = 0 outside; ramp spans its extent")],
@@ -153,7 +155,13 @@ def h_function_node(like=None, labels=None, image=None, mask=None, kind="constan
                     angle=0.0, low=0.0, high=1.0, center=None, radius=None, height=1.0,
                     levels=(), scale=1.0, blur=0.0, width=0, height_px=0, ctx=None):
     """The auxiliary base function h(u, v) of equation (variational)."""
-    shape = next((a.shape[:2] for a in (like, labels, image, mask) if a is not None), None)
+    if like is not None:
+        shp = getattr(like, "shape", None)
+        if shp is None or len(shp) < 2 or min(shp[:2]) < 1:
+            raise InputDataError(f"needs a map (an H x W array) to take its size from, got "
+                                 f"{type(like).__name__}", field="like")
+    shape = next((tuple(a.shape[:2]) for a in (like, labels, image, mask) if a is not None),
+                 None)
     if shape is None:
         if width > 0 and height_px > 0:
             shape = (height_px, width)

@@ -115,3 +115,43 @@ def test_size_above_the_pixel_limit_is_refused():
     assert h_function_node(width=10, height_px=10, ctx=ctx).shape == (10, 10)
     with pytest.raises(InputDataError):
         h_function_node(width=11, height_px=10, ctx=ctx)
+
+
+def test_like_takes_the_size_of_any_map():
+    """SPEC: "size from the connected input": like is of type any."""
+    from graph.registry import default_registry
+    from graph.types import ANY, Mesh
+
+    assert default_registry().get("h_function").input("like").type == ANY
+    for like in (np.zeros((6, 9), np.float32),            # a height
+                 np.zeros((6, 9), bool),                  # a mask
+                 np.zeros((6, 9, 3), np.float32),         # normals
+                 np.zeros((6, 9), np.int32)):             # labels
+        h = h_function_node(like=like, kind="dome", height=2.0)
+        assert h.shape == (6, 9) and h.max() == pytest.approx(2.0, rel=0.05)
+    mesh = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    with pytest.raises(InputDataError) as e:
+        h_function_node(like=mesh)
+    assert e.value.field == "like"
+
+
+@pytest.mark.parametrize("port", ["height", "mask", "normals"])
+def test_like_connected_to_a_height_a_mask_or_normals_runs(tmp_path, capsys, port):
+    from tests.helpers import run_cli, write_recipe
+
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          s: {{type: sample, params: {{name: torus, size: 40}}}}
+          h: {{type: h_function, in: {{like: s.{port}}}, params: {{kind: ramp, high: 3}}}}
+        outputs:
+          h.npy: h
+          s.npy: s.{port}
+        """)
+    code, _, err = run_cli(["run", recipe, "--out", tmp_path / "out", "--no-cache", "-q"],
+                           capsys)
+    assert code == 0, err
+    h = np.load(tmp_path / "out" / "h.npy")
+    src = np.load(tmp_path / "out" / "s.npy")
+    assert h.shape[1] == 40 and h.shape == src.shape[:2]
+    assert h[:, 0].max() == pytest.approx(0, abs=1e-6) and h[:, -1].min() == pytest.approx(3)
