@@ -40,6 +40,8 @@ error about twofold, kept more triangles and took over ten times as long.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from scipy import ndimage
@@ -51,6 +53,13 @@ from graph.types import Mesh
 # Local point ids of a grid cell: corners 0..3 counter-clockwise seen from above starting at the
 # bottom-left, then the midpoints of the edges 0-1 (4), 1-2 (5), 2-3 (6), 3-0 (7).
 _WALK = (0, 4, 1, 5, 2, 6, 3, 7)
+
+
+# Sane sizes for a printed or milled solid: 100 m at most on any side, and not so small that
+# float32 STL coordinates lose the grid (an STL of a 1e30 mm plate is broken, not big).
+MAX_MM = 100_000.0
+MIN_WIDTH_MM = 0.1
+MIN_BASE_MM = 0.001
 
 
 def _case_tables():
@@ -152,7 +161,8 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         Foreground. With ``crop="plate"`` the background is set to z = 0; with ``crop="mask"``
         the solid is cut along its outline.
     width_mm, depth_mm, base_mm : float
-        X extent, relief depth above the plate and plate thickness (> 0).
+        X extent, relief depth above the plate and plate thickness, each at most MAX_MM
+        (100 m; width >= 0.1 mm, base >= 0.001 mm), the Y extent width_mm * H / W too.
     crop : {"plate", "mask"}
     adaptive_mm : float
         0: one vertex per sample, two triangles per grid cell. > 0: the top is an adaptive
@@ -179,6 +189,15 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         raise InputDataError(f"unknown crop {crop!r}", field="crop")
     if not base_mm > 0:
         raise InputDataError("base_mm must be > 0 (the solid needs a bottom)", field="base_mm")
+    for name, value, lo in (("width_mm", width_mm, MIN_WIDTH_MM), ("depth_mm", depth_mm, 0.0),
+                            ("base_mm", base_mm, MIN_BASE_MM)):
+        if not (math.isfinite(value) and lo <= value <= MAX_MM):
+            raise InputDataError(f"{value!r} mm is out of range: must be between {lo:g} and "
+                                 f"{MAX_MM:g}", field=name)
+    if width_mm * h / w > MAX_MM:
+        raise InputDataError(f"a {w} x {h} px relief {width_mm:g} mm wide is "
+                             f"{width_mm * h / w:g} mm tall, more than {MAX_MM:g} mm",
+                             field="width_mm")
     use_mask = crop == "mask" and mask is not None
     if use_mask:
         if not mask.any():
@@ -834,13 +853,14 @@ def relief_mesh(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
                  In("mask", "mask", optional=True, doc="foreground; crop: mask cuts along it")],
          outputs=[Out("mesh", "mesh", doc="watertight solid in mm")],
          params=[Float("width_mm", 100.0, "X extent of the solid in mm (Y follows the aspect)",
-                       gt=0),
-                 Float("depth_mm", 5.0, "relief depth above the plate in mm", ge=0),
-                 Float("base_mm", 2.0, "thickness of the base plate in mm", gt=0),
+                       ge=MIN_WIDTH_MM, le=MAX_MM),
+                 Float("depth_mm", 5.0, "relief depth above the plate in mm", ge=0, le=MAX_MM),
+                 Float("base_mm", 2.0, "thickness of the base plate in mm", ge=MIN_BASE_MM,
+                       le=MAX_MM),
                  Choice("crop", "plate", ("plate", "mask"),
                         "plate: the whole rectangle; mask: cut along the mask's outline"),
                  Float("simplify_mm", 0.0, "largest vertical deviation of a simplified top "
-                       "(0 = keep every sample)", ge=0)])
+                       "(0 = keep every sample)", ge=0, le=MAX_MM)])
 def mesh_node(height, mask, width_mm, depth_mm, base_mm, crop, simplify_mm, ctx=None):
     """Watertight, outward-facing solid: the relief on a base plate, in millimetres."""
     if crop == "mask" and mask is None and ctx is not None:

@@ -330,3 +330,31 @@ def test_cut_solid_is_deterministic_and_its_bottom_has_no_inner_vertices():
         assert on_wall[bottom.ravel()].all()
         outline = len(np.unique(bottom))
         assert len(bottom) == outline  # n points in 2 loops (one hole): n + 2*1 - 2 triangles
+
+
+@pytest.mark.parametrize("name, value", [("width_mm", 1e30), ("width_mm", 200000.0),
+                                         ("width_mm", 0.01), ("depth_mm", 1e30),
+                                         ("depth_mm", -1.0), ("base_mm", 1e30),
+                                         ("base_mm", 0.0), ("simplify_mm", 1e30)])
+def test_sizes_out_of_sane_ranges_are_refused(tmp_path, name, value):
+    """1e30 mm used to write a broken STL: sizes are bounded by the declaration (found while
+    planning) and by the function itself."""
+    from tests.nodes._plan import assert_refused
+
+    assert_refused(tmp_path, "  s: {type: sample, params: {size: 32}}\n"
+                   f"  m: {{type: mesh, in: {{height: s.height}}, params: {{{name}: {value}}}}}\n",
+                   "node 'm'", f"params.{name}", "out of range")
+    if name != "simplify_mm":
+        kw = {name: value}
+        with pytest.raises(InputDataError) as e:
+            relief_mesh(_field(6, 8), **kw)
+        assert e.value.field == name
+
+
+def test_largest_sizes_still_make_a_solid_and_tall_pictures_are_bounded():
+    m = relief_mesh(_field(6, 8), width_mm=100000.0, depth_mm=100000.0, base_mm=100000.0)
+    b = _assert_solid(m).bounds
+    assert b[1][0] == pytest.approx(100000.0) and b[1][2] == pytest.approx(200000.0)
+    with pytest.raises(InputDataError) as e:   # Y = 1e5 * 10 / 2 mm
+        relief_mesh(np.ones((10, 2), np.float32), width_mm=100000.0)
+    assert e.value.field == "width_mm" and "tall" in str(e.value)
