@@ -103,10 +103,11 @@ def image_to_normals(image: np.ndarray, alpha1: float = 1.0, alpha2: float = 1.6
     The defaults (alpha1 = 1, alpha2 = 1.6, ksize = 3) put the largest tilt, 38 degrees, at a
     Sobel response of 2.1 (a grey slope of 0.27 per pixel, a soft edge), 8 degrees at a slope
     of 0.02 per pixel (texture), 29 degrees at 0.1, and 31 degrees beside a hard
-    black-to-white step (response 4), which a literal slope would make a cliff. Tilt over all pixels of the full-size photographs of the shared data
-    set (astronaut, coffee, coins): median 4.4 to 5.7 degrees, 90th percentile 23 to 27,
-    99th 37 to 38, none above 38.1; clear detail without harsh cliffs. (alpha2 = 2 caps the
-    tilt at 28 degrees, 1.3 at 54.)
+    black-to-white step (response 4; 76 degrees with alpha2 = 1). Tilt over all pixels of the
+    full-size photographs of the shared data set (astronaut, coffee, coins): median 4.4 to 5.7
+    degrees, 90th percentile 23 to 27, 99th 37 to 38, none above 38.1 (the horse silhouette:
+    flat except its outline); clear detail without harsh cliffs. alpha2 = 2 caps the tilt at
+    28 degrees, 1.3 at 54.
 
     Parameters
     ----------
