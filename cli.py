@@ -95,12 +95,17 @@ def cmd_run(args) -> int:
                 sheet_items.append((f"{step.id}.{port.name}", port.type,
                                     _small(values[port.name])))
 
+    tty = not quiet and sys.stderr.isatty()
+
     def on_start(step):
-        if not quiet and sys.stderr.isatty():
-            print(f"  {step.id} ({step.spec.type}) ...", end="\r", file=sys.stderr, flush=True)
+        if tty:
+            print(f"\r\x1b[K  {step.id} ({step.spec.type}) ...", end="", file=sys.stderr,
+                  flush=True)
 
     outcome = run_plan(plan, store, ctx, out_dir, on_start=on_start, on_done=on_done,
                        report_path=args.report)
+    if tty:
+        print("\r\x1b[K", end="", file=sys.stderr, flush=True)
     if outcome.error is not None:
         raise outcome.error
     if args.sheet:
