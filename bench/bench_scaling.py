@@ -20,7 +20,7 @@ from graph.context import Context  # noqa: E402
 from graph.execute import run_step  # noqa: E402
 from graph.plan import Step  # noqa: E402
 from graph.registry import default_registry  # noqa: E402
-from graph.types import TYPES, freeze  # noqa: E402
+from graph.types import ANY, TYPES, freeze  # noqa: E402
 
 SIZES = (256, 512, 1024, 2048)
 BIG = {"bilateral_split": 4096, "solve": 4096}
@@ -123,7 +123,10 @@ def main():
             inputs = {}
             for port, name in ins.items():
                 decl = spec.input(port)
-                inputs[port] = freeze(TYPES[decl.type].coerce(np.array(d[name])))
+                value = np.array(d[name])
+                if decl.type != ANY:
+                    value = TYPES[decl.type].coerce(value)
+                inputs[port] = freeze(value)
             # warm numba caches once at the smallest size
             if n == sizes[0]:
                 measure(spec, inputs, params)

@@ -96,6 +96,25 @@ def compare(n: int, lam: float, repeat_ours: int, repeat_amg: int, boundary="zer
             f"{diff:.1e}"]
 
 
+def against_spsolve(n: int, lam: float, repeat: int):
+    """Ours against scipy's sparse direct solve (SuperLU) of the same system."""
+    import scipy.sparse.linalg as sla
+
+    mask, g = problem(n)
+    t_ours = timeit(lambda: screened_poisson(g, mask, None, lam, "zero", tol=TOL), repeat=5)
+    A = system_matrix(mask, lam, "zero").tocsc()
+    b, _, fg = system_rhs(g, mask, None, lam, "zero")
+    out = {}
+
+    def run():
+        out["x"] = sla.spsolve(A, b[fg])
+
+    t_sp = timeit(run, repeat=repeat, warmup=0)
+    z = screened_poisson(g, mask, None, lam, "zero", tol=TOL)
+    diff = float(np.abs(out["x"] - z[fg]).max() / np.ptp(z[fg]))
+    return [f"{n}^2", lam, t_ours, t_sp, t_ours / t_sp, f"{diff:.1e}"]
+
+
 def fast_path(n: int, boundary: str, lam: float):
     mask, g = problem(n, full=True)
     it, im = {}, {}
@@ -160,6 +179,8 @@ def main():
     rows = [compare(1024, 0.05, 5, 2), compare(1024, 0.0, 5, 2),
             compare(1024, 0.0, 3, 1, boundary="free"),
             compare(2048, 0.05, 3, 1), compare(2048, 0.0, 3, 1)]
+    direct = [against_spsolve(256, 0.05, 3), against_spsolve(512, 0.05, 3),
+              against_spsolve(1024, 0.05, 1)]
     fast = [fast_path(1024, "zero", 0.05), fast_path(1024, "free", 0.0),
             fast_path(2048, "zero", 0.0)]
     mem = [memory(2048, 0.05), memory(2048, 0.0)]
@@ -177,6 +198,11 @@ solutions relative to the height range.
 BLAS runs on one thread for both (OPENBLAS_NUM_THREADS=1; pyamg was about three times slower
 with OpenBLAS's default threads on this shared machine). Inputs: a disc and a bar (two
 components), the gradient of a wavy dome's normals with alpha = 1.
+
+Against scipy's sparse direct solve (`spsolve`, SuperLU) of the same masked system, zero
+boundary, at the sizes where it finishes in reasonable time (one run at 1024^2):
+
+{table(["size", "lambda", "ours s", "spsolve s", "ratio", "max diff"], direct)}
 
 Whole image foreground: the transform path (zero: DST-I along x and tridiagonal solves along
 y; free: 2-D DCT-II; both exact) against our multigrid solver on the same rectangle.
