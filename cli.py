@@ -86,6 +86,8 @@ def cmd_run(args) -> int:
     _check_target(args.report, "--report")
     _check_target(args.sheet, "--sheet")
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / plan.recipe.name
+    for note in plan.resolved.warnings:
+        ctx.warn(note)
 
     sheet_items = []
     on_done = None
@@ -180,11 +182,14 @@ def _summary(report, verbose):
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     _say("  " + ", ".join(f"{n} {s}" for s, n in counts.items()) + f"; {total:.2f} s in nodes")
     for name, o in report["outputs"].items():
-        _say(f"  wrote {o['path']}")
+        _say(f"  {'kept ' if o.get('kept') else 'wrote'} {o['path']}"
+             + ("  (unchanged)" if o.get("kept") else ""))
 
 
 def cmd_validate(args) -> int:
     plan = _prepare(args)
+    for note in plan.resolved.warnings:
+        _say(f"warning: {note}")
     if not args.quiet:
         print(f"ok: {args.recipe}: {len(plan.recipe.nodes)} nodes, {len(plan.steps)} to run, "
               f"{len(plan.outputs)} outputs")
@@ -359,6 +364,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         _say("error: interrupted")
         return 130
+    except BrokenPipeError:  # e.g. `relief nodes | head`: the reader has gone, nothing to say
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # noqa: BLE001 - the one place where faults become exit codes
         from graph.errors import UserError
         from graph.execute import NodeFailed

@@ -68,6 +68,8 @@ def main():
     late_nodes = med(node_total(lt[0], LATE) for _, _, lt in triples)
     late_wall = med(lt[1] for _, _, lt in triples)
     late_cold = med(node_total(c[0], LATE) for c, _, _ in triples)
+    outs = {k: med(t[i][0]["seconds"].get("outputs", 0.0) for t in triples)
+            for i, k in enumerate(("cold", "warm", "late"))}
     rows = [["cold", cold_nodes, cold_wall, "1.00", "baseline"],
             ["warm (all cached)", warm_nodes, warm_wall, f"{warm_wall / cold_wall:.3f}",
              "<= 0.05"],
@@ -80,7 +82,11 @@ def main():
         per_node.append([nid, r["type"], secs, f"{secs / cold_nodes:.1%}"])
     body = (f"{MESH.name} (63k faces) at {SIZE} px; medians of 3 cold/warm/late triples, each on "
             f"a fresh cache. The late change recomputes {', '.join(LATE)} at "
-            f"{late_nodes / late_cold:.2f}x their cold node time.\n\n"
+            f"{late_nodes / late_cold:.2f}x their cold node time. Node seconds include each "
+            "node's cache write. The rest of the wall time is writing the outputs: "
+            f"{outs['cold']:.2f} s cold, {outs['warm']:.3f} s warm (unchanged outputs are kept), "
+            f"{outs['late']:.2f} s after the late change, most of it the full-resolution STL "
+            "(2.4 million triangles, about 115 MB; `simplify_mm` makes it a few MB).\n\n"
             + table(["run", "node seconds", "wall seconds", "of cold wall", "goal"], rows)
             + "\n\nCold run, per node:\n\n"
             + table(["node", "type", "seconds", "share"], per_node))

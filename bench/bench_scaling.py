@@ -7,7 +7,9 @@ from __future__ import annotations
 import gc
 import math
 import pathlib
+import shutil
 import sys
+import tempfile
 import time
 import tracemalloc
 
@@ -68,6 +70,15 @@ CASES = {
     "mesh": ({"height": "height", "mask": "mask"}, {}),
     "shade": ({"height": "height"}, {}),
     "render_mesh": ({}, {"path": str(SHARED_DATA / "meshes" / "lionstatue.obj")}),
+    "sample": ({}, {"name": "golf"}),
+    "sample_image": ({}, {"name": "portrait"}),
+    "quantize": ({"height": "height", "mask": "mask"}, {"count": 3}),
+    # loaders read a file of the size written just before with the project's own writers
+    "load_normals": ({}, {"file": ("normals", "png")}),
+    "load_image": ({}, {"file": ("image", "png")}),
+    "load_mask": ({}, {"file": ("mask", "png")}),
+    "load_labels": ({}, {"file": ("labels", "png")}),
+    "load_height": ({}, {"file": ("height", "exr")}),
 }
 
 
@@ -94,6 +105,7 @@ def fit_exponent(sizes, times):
 
 def main():
     reg = default_registry()
+    tmp = tempfile.mkdtemp(prefix="relief-scaling-")
     rows, skipped = [], []
     data_cache = {}
     for ntype, (ins, extra) in CASES.items():
@@ -117,9 +129,15 @@ def main():
                                                      **{p.pyname: p.default
                                                         for p in reg.get("sketch").params})
             params = {p.name: p.default for p in spec.params}
-            params.update(extra)
-            if ntype == "render_mesh":
+            params.update({k: v for k, v in extra.items() if k != "file"})
+            if ntype in ("render_mesh", "sample", "sample_image"):
                 params["size"] = n
+            if "file" in extra:
+                kind, ext = extra["file"]
+                path = pathlib.Path(tmp) / f"{kind}-{n}.{ext}"
+                if not path.exists():
+                    reg.writer_for(kind, ext).func(str(path), d[kind], {})
+                params["path"] = str(path)
             inputs = {}
             for port, name in ins.items():
                 decl = spec.input(port)
@@ -139,13 +157,17 @@ def main():
         row += ["" for _ in range(len(SIZES) + 1 - len(times))]
         row.append(f"{k:.2f}")
         rows.append(row)
+    shutil.rmtree(tmp, ignore_errors=True)
     header = ["node"] + [f"{s}^2" for s in SIZES] + ["4096^2", "exponent"]
     body = ("Time of one call (after a warm-up at 256^2 for compiled kernels) and peak memory "
             "allocated through Python's allocator (numpy arrays included; buffers allocated "
             "inside numba kernels are not seen by tracemalloc). The exponent is the slope of "
             "log time against log pixel count from 512^2 up: 1.0 is linear in the pixels.\n\n"
-            "render_mesh renders lionstatue.obj at the given width; sketch_to_base runs 500 "
-            "iterations.\n\n" + table(header, rows))
+            "render_mesh renders lionstatue.obj (and sample the golf ball) at the given width: "
+            "their time is mostly the fixed cost of the model's 63k (80k) faces, so their "
+            "exponent is not a pixel scaling; sketch_to_base runs 500 iterations on its default "
+            "128 px grid. Loaders read a file of that size written by the project's writers "
+            "(16-bit PNG normals, 8-bit PNG image/mask/labels, EXR height).\n\n" + table(header, rows))
     if skipped:
         body += "\n\nSkipped: " + "; ".join(skipped)
     write_section("scaling", "Scaling of every node, 256^2 to 2048^2 (4096^2 for solve and "

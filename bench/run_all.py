@@ -19,6 +19,8 @@ def main(argv: list[str]) -> int:
     only = set(argv)
     scripts = sorted(HERE.glob("bench_*.py"))
     failed = []
+    start = time.perf_counter()
+    times = []
     for script in scripts:
         name = script.stem[len("bench_"):]
         if only and name not in only:
@@ -26,14 +28,22 @@ def main(argv: list[str]) -> int:
         print(f"== {script.name}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call([sys.executable, str(script)], cwd=HERE.parent)
-        print(f"== {script.name}: exit {rc}, {time.perf_counter() - t0:.1f} s", flush=True)
+        took = time.perf_counter() - t0
+        times.append((script.name, took))
+        print(f"== {script.name}: exit {rc}, {took:.1f} s", flush=True)
         if rc:
             failed.append(script.name)
     sections = sorted(RESULTS_DIR.glob("*.md")) if RESULTS_DIR.is_dir() else []
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = [f"# Benchmark results\n\nWritten by `make bench` on {stamp}.\n\nMachine: {machine()}.\n",
-            "Every figure is a median of several runs; ratios are against a baseline timed in the "
-            "same run on the same input.\n"]
+    total = time.perf_counter() - start
+    runs = ", ".join(f"{n} {t:.0f} s" for n, t in times)
+    what = "`make bench`" if not only else f"`bench/run_all.py {' '.join(sorted(only))}`"
+    text = [f"# Benchmark results\n\nWritten by {what} on {stamp}, in {total:.0f} s ({runs}); "
+            "sections of scripts not run this time are kept from their last run.\n\n"
+            f"Machine: {machine()}.\n",
+            "Figures are medians of several runs unless a table says otherwise (a few slow "
+            "baselines run once); ratios are against a baseline timed in the same run on the "
+            "same input, because these machines are shared and noisy.\n"]
     text += [s.read_text() for s in sections]
     out = HERE / "RESULTS.md"
     tmp = out.with_suffix(".md.tmp")

@@ -133,6 +133,8 @@ def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
             final = out_dir / o.name
             entry = fresh.get(o.name) or kept[o.name]
             report[o.name] = {"ref": o.ref, "path": str(final), "sha256": entry["sha256"]}
+            if o.name not in fresh:
+                report[o.name]["kept"] = True  # unchanged since the last run: not rewritten
         if fresh or any(index.get(n) != e for n, e in kept.items()):
             index.update(kept)
             index.update(fresh)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import (OverrideError, ParamError, PresetError, RecipeSyntaxError,
                      UnknownNodeTypeError, did_you_mean)
@@ -134,6 +134,7 @@ class Resolved:
     values: dict[str, dict]  # node id -> param -> value (paths absolute)
     sources: dict[str, dict]  # node id -> param -> "default" | "preset NAME" | "recipe" | "--set"
     presets: list[Preset]
+    warnings: list = field(default_factory=list)  # presets that set types the recipe lacks
 
 
 def _absolute(value, base: pathlib.Path):
@@ -204,5 +205,14 @@ def resolve(recipe: Recipe, registry: Registry, *, cli_presets=(), sets=(),
                                  field=f"params.{p.name}", line=entry.line)
         values[nid] = v
         sources[nid] = src
-    return Resolved(values=values, sources=sources, presets=recipe_presets + cli)
+    used = {entry.type for entry in recipe.nodes.values()}
+    warnings = []
+    for pr in recipe_presets + cli:
+        missing = sorted(t for t in pr.params if t not in used)
+        if missing:
+            what = "nothing here" if len(missing) == len(pr.params) else "only part of it"
+            warnings.append(f"preset '{pr.name}' sets {', '.join(missing)}, which this recipe "
+                            f"does not use ({what} applies)")
+    return Resolved(values=values, sources=sources, presets=recipe_presets + cli,
+                    warnings=warnings)
 

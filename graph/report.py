@@ -11,7 +11,8 @@ from .outputs import atomic_path
 
 def build_report(*, recipe_path: str, name: str | None, results: dict | None = None,
                  outputs: dict | None = None, error: dict | None = None,
-                 warnings: list | None = None, order: list | None = None) -> dict:
+                 warnings: list | None = None, order: list | None = None,
+                 timing: dict | None = None) -> dict:
     nodes = {}
     results = results or {}
     ids = [n for n in (order or []) if n in results] + [n for n in results if n not in
@@ -29,6 +30,9 @@ def build_report(*, recipe_path: str, name: str | None, results: dict | None = N
         "nodes": nodes,
         "outputs": outputs or {},
         "warnings": list(warnings or []),
+        # wall seconds of the stages: executing the nodes (cache reads and writes included)
+        # and writing the outputs
+        "seconds": {k: round(v, 6) for k, v in (timing or {}).items()},
         "error": error,
     }
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import time
 from dataclasses import dataclass, field
 
 from .context import Context
@@ -65,18 +66,23 @@ def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done
     error = None
     failure: BaseException | None = None
     partial: dict = {}
+    timing: dict = {}
     try:
         def done(step, result, values):
             partial[step.id] = result
             if on_done:
                 on_done(step, result, values)
 
+        t0 = time.perf_counter()
         ex = execute(plan, store, ctx, on_start=on_start, on_done=done)
+        timing["execute"] = time.perf_counter() - t0
         params = _display_params(plan)
         meta = {"relief:recipe": plan.recipe.name, "relief:recipe_sha256": plan.recipe.sha256,
                 "relief:params": json.dumps(params, sort_keys=True)}
+        t0 = time.perf_counter()
         outputs = (write_outputs(plan.outputs, ex.outputs, out_dir, meta, ex.keys)
                    if plan.outputs else {})
+        timing["outputs"] = time.perf_counter() - t0
     except UserError as exc:
         failure = exc
         error = {"message": str(exc), "node": exc.node}
@@ -89,7 +95,7 @@ def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done
     results = dict(ex.results) if ex else _partial_results(plan, partial, error)
     report = build_report(recipe_path=plan.recipe.file, name=plan.recipe.name, results=results,
                           outputs=outputs, error=error, warnings=ctx.warnings,
-                          order=list(plan.recipe.nodes))
+                          order=list(plan.recipe.nodes), timing=timing)
     if report_path:
         try:
             write_report(report, report_path)

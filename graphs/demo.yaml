@@ -5,9 +5,10 @@
 #
 #   make demo        (runs: relief run graphs/demo.yaml --out out/demo --sheet out/demo/sheet.png)
 #
-# Any normal map or mesh works in its place: e.g. replace the `scene` node with
-#   scene: {type: render_mesh, params: {path: my_model.obj}}
-# or try another built-in scene with --set scene.name=golf (golf, torus, star_dome, scene).
+# Any mesh works in its place: --set scene.path=my_model.obj (add --set scene.up=z for a Z-up
+# model), or another built-in scene: --set scene.name=golf (golf, torus, star_dome, scene).
+# For a normal map, replace the `scene` node with
+#   scene: {type: load_normals, params: {path: my_normals.png}}
 version: 1
 name: demo
 description: hybrid style (flattened bodies, prominent details) of the sample scene, as an STL

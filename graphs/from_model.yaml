@@ -43,7 +43,7 @@ nodes:
     type: shade
     in: {height: relief}
 outputs:
-  pawn.stl: solid
+  model.stl: solid
   preview.png: look
   height.exr: relief
   normals.png: model.normals

@@ -42,11 +42,11 @@ exact sums) against at most 14 at K = 5, so K = 5 (49 blurs, err 5.6e-5) is the 
 the exact recomputation is cheap (at most 49^2 terms a pixel; owl, human and cat at sigma_c 3
 flag 385 to 2,114 pixels at K = 4, about 10 ms) and K = 4 saves 13 of the 49 blurs.
 
-bench/bench_bilateral.py measured, 1024 x 1024 with a silhouette: 1.1 s at sigma_c 15 against
-8.5 s for ``cv2.bilateralFilter(d=91)`` (0.13x; OpenCV's filter is not this one anyway: L1
-colour distance, 2-3 degrees off) and 0.32 s against 0.34 s at sigma_c 3 (K = 4 there; 0.62 s
-with K = 5). On this shared 2-core machine the ratios moved between runs (0.10-0.13x at
-sigma_c 15, 0.9-1.3x at sigma_c 3); bench/results/bilateral.md holds the last run.
+bench/bench_bilateral.py measures 1024 x 1024 with a silhouette: about 1 s at sigma_c 15, 0.10x
+to 0.25x the time of ``cv2.bilateralFilter(d=91)`` across runs on this shared 2-core machine
+(OpenCV's filter is not this one anyway: an L1 colour distance, 2.4-3.1 degrees off on the test
+crops), and 0.3-0.35 s at sigma_c 3 (K = 4 there), 0.9x to 1.8x OpenCV's time;
+bench/results/bilateral.md holds the last run.
 
 The other candidate, a bilateral grid over the sphere (range kernel sampled at grid normals,
 interpolated in between), was rejected on an error estimate rather than built: linear

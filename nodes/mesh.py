@@ -865,5 +865,9 @@ def mesh_node(height, mask, width_mm, depth_mm, base_mm, crop, simplify_mm, ctx=
     """Watertight, outward-facing solid: the relief on a base plate, in millimetres."""
     if crop == "mask" and mask is None and ctx is not None:
         ctx.warn("crop: mask without a mask input: the whole rectangle is used")
+    if crop == "plate" and mask is not None and not mask.any() and ctx is not None:
+        ctx.warn("the mask is empty: the solid is a plain base plate")
+    elif ctx is not None and np.isfinite(height).all() and np.ptp(height) == 0:
+        ctx.warn("the height field is flat: the solid is a plain base plate")
     return relief_mesh(height, mask, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm,
                        crop=crop, simplify_mm=simplify_mm)

@@ -26,7 +26,8 @@ import pathlib
 
 import numpy as np
 
-from graph.node import Choice, Out, declare
+from graph.errors import InputFileError
+from graph.node import Choice, Out, Path, declare
 from graph.types import Mesh, freeze
 
 from .render_mesh import VIEW_PARAMS, outputs_of, render_mesh
@@ -175,12 +176,24 @@ def write_samples(folder, names=SAMPLES) -> list[pathlib.Path]:
          outputs=[Out("normals", "normals", "unit normals facing the viewer, background zero"),
                   Out("height", "height", "visible depth in pixel units, lowest point 0"),
                   Out("mask", "mask", "true where the scene covers the pixel centre")],
-         params=[Choice("name", "golf", SAMPLES, "which built-in scene")] + VIEW_PARAMS)
-def sample_node(name, size, up, yaw, pitch, roll, margin, smooth, crease, ctx=None):
+         params=[Choice("name", "golf", SAMPLES, "which built-in scene"),
+                 Path("path", "a mesh file (OBJ/STL/PLY/OFF/GLB) to render instead of the "
+                      "built-in scene, so that any recipe starting here takes your model")]
+         + VIEW_PARAMS)
+def sample_node(name, size, up, yaw, pitch, roll, margin, smooth, crease, path=None, ctx=None):
     """A built-in procedural 3D scene (golf, torus, star_dome, scene) rendered like
-    render_mesh."""
-    mesh = build_sample(name)
-    return outputs_of(render_mesh(mesh.vertices, mesh.faces, size=size, up=up, yaw=yaw,
+    render_mesh; with ``path``, that mesh file instead."""
+    if path is not None:
+        from .render_mesh import load_mesh
+
+        try:
+            vertices, faces = load_mesh(path)
+        except InputFileError as exc:
+            raise exc.located(field="path")
+    else:
+        mesh = build_sample(name)
+        vertices, faces = mesh.vertices, mesh.faces
+    return outputs_of(render_mesh(vertices, faces, size=size, up=up, yaw=yaw,
                                   pitch=pitch, roll=roll, margin=margin, smooth=smooth,
                                   crease=crease,
                                   max_pixels=ctx.max_pixels if ctx is not None else None))

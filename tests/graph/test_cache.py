@@ -257,17 +257,25 @@ def test_sigkill_leaves_cache_usable(big, repo_root):
     ref = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "ref", "--no-cache",
                "--report", big / "ref.json", "-q")
     assert ref.wait(timeout=300) == 0
-    for delay in (0.8, 1.6, 2.4):
+    killed = 0
+    for target in (1, 2, 3):  # kill once 1, 2, then 3 of the 4 entries are stored
         p = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "out", "--cache-dir",
                  big / "cache", "-q")
-        time.sleep(delay)
+        deadline = time.time() + 120
+        while p.poll() is None and time.time() < deadline:
+            if evict.info(DiskStore(big / "cache"))["entries"] >= target:
+                break
+            time.sleep(0.005)
         p.send_signal(signal.SIGKILL)
-        p.wait(timeout=60)
-        p.communicate()
+        p.communicate(timeout=60)
+        killed += p.returncode == -signal.SIGKILL
         for f in (big / "out").glob("*") if (big / "out").exists() else []:
-            # whatever exists in the output folder is complete: names are final or hidden tmp
+            # outputs are renamed into place complete, or not at all
             assert f.name in ("merged.npy", "merged.png", "detail.exr", ".relief-outputs.json") \
                 or ".tmp-" in f.name
+            if f.name == "merged.npy":
+                assert np.load(f).shape == (320, 320, 3)
+    assert killed >= 2, "the runs finished before they could be killed mid-way"
     clean = _cli(repo_root, "run", big / "recipe.yaml", "--out", big / "out", "--cache-dir",
                  big / "cache", "--report", big / "clean.json", "-q")
     _, err = clean.communicate(timeout=300)

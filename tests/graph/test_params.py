@@ -99,3 +99,13 @@ def test_exponent_numbers_are_numbers():
     assert load_yaml("a: 1e-3\nb: -2E+2\nc: 1.5e3\nd: abc1e3", "x") == \
         {"a": 0.001, "b": -200.0, "c": 1500.0, "d": "abc1e3"}
     assert parse_set("relief.lambda=1e-3").value == 0.001
+
+
+def test_preset_for_absent_types_warns(tmp_path):
+    path = _setup(tmp_path, recipe_param=False)
+    (tmp_path / "presets" / "solver.yaml").write_text(
+        "description: x\nparams:\n  solve: {lambda: 1.0}\n  bilateral_split: {sigma_c: 2.0}\n")
+    res = resolve(load_recipe(path), default_registry(), cli_presets=["solver"], cwd=tmp_path)
+    assert len(res.warnings) == 1 and "solve" in res.warnings[0] and "part" in res.warnings[0]
+    res = resolve(load_recipe(path), default_registry(), cli_presets=["high"], cwd=tmp_path)
+    assert res.warnings == []

@@ -178,6 +178,8 @@ def test_unchanged_outputs_are_not_rewritten(folder, capsys):
     stamps = {n: (out / n).stat().st_mtime_ns for n in first["outputs"]}
     _, _, again = _run(folder, capsys)
     assert {n: (out / n).stat().st_mtime_ns for n in first["outputs"]} == stamps
+    assert all(o.get("kept") for o in again["outputs"].values())
+    assert not any(o.get("kept") for o in first["outputs"].values())
     assert {n: o["sha256"] for n, o in again["outputs"].items()} == \
         {n: o["sha256"] for n, o in first["outputs"].items()}
     # a file changed by someone else is written again

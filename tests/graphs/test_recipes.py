@@ -69,6 +69,16 @@ def _values(recipe, store, presets=()):
     return plan, got
 
 
+def _values_set(recipe, store, sets):
+    plan = prepare(recipe, default_registry(), sets=sets, preset_search=[PRESET_DIR])
+    got = {}
+    execute(plan, store, Context(quiet=True),
+            on_done=lambda step, result, values: got.update(
+                {(step.id, p): np.asarray(v) for p, v in values.items()
+                 if isinstance(v, np.ndarray)}))
+    return plan, got
+
+
 def _relief(plan, values, through=None):
     """The height that the recipe's first mesh (else first shade) turns into its result;
     with ``through``, the first one downstream of a node of that type."""
@@ -119,11 +129,16 @@ def test_preset_gives_its_look(preset, recipe, store):
         assert range1 > range0
     elif preset == "flattened":
         assert range1 < range0
-    elif preset == "boost-details":
-        _, soft = _values(path, store, ["soften-details"])
-        assert _detail_energy(z1) > _detail_energy(_relief(plan0, soft, through))
-    elif preset == "soften-details":
-        assert _detail_energy(z1) < _detail_energy(z0)
+    elif preset in ("boost-details", "soften-details"):
+        # against the recipe with its detail untouched (every tune_detail at beta 1, gamma 1)
+        plain = [f"{s.id}.{p}=1.0" for s in plan0.steps if s.spec.type == "tune_detail"
+                 for p in ("beta", "gamma")]
+        plan_i, vi = _values_set(path, store, plain)
+        zi = _relief(plan_i, vi, through)
+        if preset == "boost-details":
+            assert _detail_energy(z1) > _detail_energy(zi)
+        else:
+            assert _detail_energy(z1) < _detail_energy(zi)
     elif preset == "hybrid":  # flatter bodies, details prominent: more detail per depth
         assert _detail_energy(z1) / range1 > _detail_energy(z0) / range0
     elif preset == "layered":  # closer to the steps of h
@@ -133,3 +148,25 @@ def test_preset_gives_its_look(preset, recipe, store):
         assert np.abs(z1l - h).mean() < np.abs(z0l - h).mean()
     else:
         raise AssertionError(f"no look defined for preset {preset}")
+
+
+PHOTOS = ["astronaut.png", "coffee.png", "coins.png", "horse.png"]
+
+
+@pytest.mark.parametrize("photo", PHOTOS)
+def test_from_image_on_real_photographs(photo, shared_data, store, tmp_path):
+    """The shipped photograph recipe, pointed at real photographs with --set."""
+    plan = prepare(ROOT / "graphs" / "from_image.yaml", default_registry(),
+                   sets=[f"src.path={shared_data / 'images' / photo}"],
+                   preset_search=[PRESET_DIR])
+    got = {}
+
+    def keep(step, result, values):
+        if step.spec.type == "solve":
+            got["z"] = np.asarray(values["height"])
+
+    outcome = run_plan(plan, store, Context(quiet=True), tmp_path / "out", on_done=keep)
+    assert outcome.error is None, outcome.error
+    z = got["z"]
+    assert np.isfinite(z).all()
+    assert np.ptp(z) > 1.0 and _detail_energy(z) > 0.01  # a relief, with detail, not flat

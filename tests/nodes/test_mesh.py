@@ -358,3 +358,19 @@ def test_largest_sizes_still_make_a_solid_and_tall_pictures_are_bounded():
     with pytest.raises(InputDataError) as e:   # Y = 1e5 * 10 / 2 mm
         relief_mesh(np.ones((10, 2), np.float32), width_mm=100000.0)
     assert e.value.field == "width_mm" and "tall" in str(e.value)
+
+
+def test_empty_mask_or_flat_height_on_a_plate_warns():
+    from graph.context import Context
+    from nodes.mesh import mesh_node
+
+    ctx = Context(quiet=True)
+    z = np.zeros((6, 8), np.float32)
+    mesh_node(z + 1.0, np.zeros((6, 8), bool), 10.0, 2.0, 1.0, "plate", 0.0, ctx)
+    assert ctx.warnings and "mask is empty" in ctx.warnings[-1]
+    mesh_node(z, None, 10.0, 2.0, 1.0, "plate", 0.0, ctx)
+    assert "flat" in ctx.warnings[-1]
+    n = len(ctx.warnings)
+    z[2, 3] = 1.0
+    mesh_node(z, None, 10.0, 2.0, 1.0, "plate", 0.0, ctx)
+    assert len(ctx.warnings) == n  # a real relief: no warning

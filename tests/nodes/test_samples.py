@@ -104,3 +104,15 @@ def test_write_samples_round_trip(tmp_path):
         r = render_mesh(v, f, size=128)
         assert (r.mask == out["mask"]).mean() > 0.999
         assert np.abs(r.normals - out["normals"]).max() < 1e-3
+
+
+def test_sample_renders_a_mesh_file_given_as_path(tmp_path):
+    """`path` swaps the built-in scene for a mesh file: the written sample renders the same."""
+    from nodes.samples import write_samples
+
+    (obj,) = write_samples(tmp_path, names=("torus",))
+    built = sample_node(name="golf", size=96, **VIEW, path=None)
+    fromfile = sample_node(name="golf", size=96, **VIEW, path=str(obj))
+    torus = sample_node(name="torus", size=96, **VIEW)
+    assert (fromfile["mask"] == torus["mask"]).all()
+    assert not (fromfile["mask"] == built["mask"]).all()
