@@ -27,8 +27,9 @@ def store(tmp_path_factory):
     return DiskStore(tmp_path_factory.mktemp("recipe-cache"))
 
 
-def _plan(recipe, presets=()):
-    return prepare(recipe, default_registry(), presets=list(presets), preset_search=[PRESET_DIR])
+def _plan(recipe, presets=(), sets=()):
+    return prepare(recipe, default_registry(), presets=list(presets), sets=list(sets),
+                   preset_search=[PRESET_DIR])
 
 
 def test_there_are_recipes_and_presets():
@@ -58,19 +59,9 @@ def test_recipe_runs_on_embedded_data(recipe, store, tmp_path):
         assert pathlib.Path(o["path"]).stat().st_size > 0
 
 
-def _values(recipe, store, presets=()):
+def _values(recipe, store, presets=(), sets=()):
     """Every value of a run, by (node, port)."""
-    plan = _plan(recipe, presets)
-    got = {}
-    execute(plan, store, Context(quiet=True),
-            on_done=lambda step, result, values: got.update(
-                {(step.id, p): np.asarray(v) for p, v in values.items()
-                 if isinstance(v, np.ndarray)}))
-    return plan, got
-
-
-def _values_set(recipe, store, sets):
-    plan = prepare(recipe, default_registry(), sets=sets, preset_search=[PRESET_DIR])
+    plan = _plan(recipe, presets, sets)
     got = {}
     execute(plan, store, Context(quiet=True),
             on_done=lambda step, result, values: got.update(
@@ -133,7 +124,7 @@ def test_preset_gives_its_look(preset, recipe, store):
         # against the recipe with its detail untouched (every tune_detail at beta 1, gamma 1)
         plain = [f"{s.id}.{p}=1.0" for s in plan0.steps if s.spec.type == "tune_detail"
                  for p in ("beta", "gamma")]
-        plan_i, vi = _values_set(path, store, plain)
+        plan_i, vi = _values(path, store, sets=plain)
         zi = _relief(plan_i, vi, through)
         if preset == "boost-details":
             assert _detail_energy(z1) > _detail_energy(zi)
