@@ -145,10 +145,7 @@ def execute(plan: Plan, store, ctx: Context, *,
                 values = run_step(step, inputs, ctx.for_node(step.id))
                 result.failed = False
             except UserError as exc:
-                if exc.field and step.spec.param(exc.field):
-                    exc.field = f"params.{exc.field}"
-                elif exc.field and step.spec.input(exc.field):
-                    exc.field = f"in.{exc.field}"
+                exc.field = step.spec.qualify(exc.field)
                 exc.located(file=file, node=step.id)
                 raise
             except KeyboardInterrupt:

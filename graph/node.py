@@ -212,6 +212,15 @@ class NodeSpec:
     def param(self, name: str) -> Param | None:
         return next((p for p in self.params if p.name == name), None)
 
+    def qualify(self, field: str | None) -> str | None:
+        """A bare param or port name as the recipe spells its place: ``params.NAME`` or
+        ``in.NAME``; anything else unchanged."""
+        if field and self.param(field):
+            return f"params.{field}"
+        if field and self.input(field):
+            return f"in.{field}"
+        return field
+
     def describe(self) -> dict:
         return {
             "doc": self.doc,

@@ -125,13 +125,9 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
             try:
                 spec.check(dict(resolved.values[nid]), set(wiring[nid]))
             except ParamError as exc:
-                name = (exc.field or "").split(".")[-1]
-                if exc.field and spec.param(exc.field):
-                    exc.field = f"params.{exc.field}"
-                elif exc.field and spec.input(exc.field):
-                    exc.field = f"in.{exc.field}"
-                raise exc.located(file=file, node=nid,
-                                  line=entry.param_lines.get(name, entry.line))
+                line = entry.param_lines.get(exc.field, entry.line)
+                exc.field = spec.qualify(exc.field)
+                raise exc.located(file=file, node=nid, line=line)
 
     try:
         cycle = nx.find_cycle(graph)
