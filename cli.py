@@ -69,22 +69,17 @@ def cmd_run(args) -> int:
     from graph.runner import run_plan
 
     quiet = args.quiet
-    warnings_seen = []
-
-    def warn(msg):
-        warnings_seen.append(msg)
-        _say(f"warning: {msg}")
-
-    ctx = Context(quiet=quiet, max_pixels=args.max_pixels, on_warning=warn)
-    store = _store(args, ctx.warn)
+    ctx = Context(quiet=quiet, max_pixels=args.max_pixels,
+                  on_warning=lambda msg: _say(f"warning: {msg}"))
     try:
+        store = _store(args, ctx.warn)
         plan = _prepare(args)
+        _check_target(args.sheet, "--sheet")
     except Exception:
         if args.report:
             _failed_report(args)
         raise
     _check_target(args.report, "--report")
-    _check_target(args.sheet, "--sheet")
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / plan.recipe.name
     for note in plan.resolved.warnings:
         ctx.warn(note)
