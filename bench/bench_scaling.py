@@ -119,11 +119,9 @@ def main():
         sizes = list(SIZES) + ([BIG[ntype]] if ntype in BIG else [])
         times, peaks = [], []
         for n in sizes:
-            if n not in data_cache:
-                data_cache.clear()
+            if n not in data_cache:  # the inputs of each size are built once (4096^2 each time)
                 data_cache[n] = surface(n)
-
-            d = data_cache[n]
+            d = data_cache[n] if n in SIZES else data_cache.pop(n)
             if "sketch" not in d:
                 d["sketch"] = reg.get("sketch").func(image=d["image"], erase=None,
                                                      **{p.pyname: p.default

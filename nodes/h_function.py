@@ -14,14 +14,14 @@ from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Int, List, Out, declare
 from graph.types import ANY
 
+from .imageio import grey
+
 KINDS = ("constant", "ramp", "dome", "steps", "image")
 
 
 def _grey(image):
-    im = np.asarray(image, np.float64)
-    if im.ndim == 3:
-        return im[..., 0] * 0.299 + im[..., 1] * 0.587 + im[..., 2] * 0.114
-    return im
+    """Rec. 601 grey of an image, float64 (the one conversion of nodes.imageio)."""
+    return grey(np.asarray(image, np.float64)).astype(np.float64)
 
 
 def _masked_blur(h, sigma, mask):

@@ -221,8 +221,10 @@ def grey(arr: np.ndarray) -> np.ndarray:
         return arr[:, :, 0]
     if arr.shape[2] == 2:  # grey + alpha
         return arr[:, :, 0]
-    rgb = arr[:, :, :3].astype(np.float32)
-    return rgb @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    rgb = arr[:, :, :3]
+    if rgb.dtype.kind != "f":
+        rgb = rgb.astype(np.float32)
+    return rgb @ np.array([0.299, 0.587, 0.114], dtype=rgb.dtype)
 
 
 # -- writing -----------------------------------------------------------------------------------

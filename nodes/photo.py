@@ -23,18 +23,15 @@ import numpy as np
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Int, Out, declare
 
+from .imageio import grey
+
 # ----------------------------------------------------------------------------------------------
 # helpers
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
     """Grey H x W float32 of an H x W or H x W x 3 image (Rec. 601 luma weights for colour)."""
-    img = np.asarray(image, dtype=np.float32)
-    if img.ndim == 3:
-        if img.shape[2] == 1:
-            return img[:, :, 0].copy()
-        img = img[:, :, 0] * 0.299 + img[:, :, 1] * 0.587 + img[:, :, 2] * 0.114
-    return np.ascontiguousarray(img, dtype=np.float32)
+    return np.ascontiguousarray(grey(np.asarray(image, dtype=np.float32)), dtype=np.float32)
 
 
 def _check_finite(arr: np.ndarray, field: str):
