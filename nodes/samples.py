@@ -21,12 +21,10 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import pathlib
 
 import numpy as np
 
-from graph.errors import InputFileError
 from graph.node import Choice, Out, Path, declare
 from graph.types import Mesh, freeze
 
@@ -147,15 +145,14 @@ def build_sample(name: str) -> Mesh:
 
 
 def write_obj(path, mesh: Mesh, comment: str = "") -> None:
-    """Write ``mesh`` as a Wavefront OBJ (deterministic text: same mesh, same bytes)."""
-    lines = [f"# {line}" for line in comment.splitlines()] if comment else []
-    v = mesh.vertices
-    f = mesh.faces + 1
-    body = "\n".join(lines + [f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in v.tolist()]
-                     + [f"f {a} {b} {c}" for a, b, c in f.tolist()])
-    tmp = pathlib.Path(str(path) + ".tmp")
-    tmp.write_text(body + "\n")
-    os.replace(tmp, path)
+    """Write ``mesh`` as a Wavefront OBJ with the project's OBJ writer, atomically
+    (deterministic text: same mesh, same bytes)."""
+    from graph.outputs import atomic_path
+
+    from .mesh_io import obj_bytes
+
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(obj_bytes(mesh, {"sample": comment} if comment else None))
 
 
 def write_samples(folder, names=SAMPLES) -> list[pathlib.Path]:
@@ -186,10 +183,7 @@ def sample_node(name, size, up, yaw, pitch, roll, margin, smooth, crease, path=N
     if path is not None:
         from .render_mesh import load_mesh
 
-        try:
-            vertices, faces = load_mesh(path)
-        except InputFileError as exc:
-            raise exc.located(field="path")
+        vertices, faces = load_mesh(path)  # its errors name the file and field "path"
     else:
         mesh = build_sample(name)
         vertices, faces = mesh.vertices, mesh.faces
