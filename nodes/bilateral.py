@@ -69,6 +69,8 @@ from numpy.polynomial import chebyshev as C
 
 from graph.node import Choice, Float, In, Out, declare
 
+from .normal_ops import _FG_EPS
+
 #: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
 MAX_DEGREE = 10
 #: Largest absolute error of the series against exp(s (x - 1)) on [-1, 1] (K = 5 at sigma_s 0.9;
@@ -82,13 +84,12 @@ SERIES_TOL_SMALL_WINDOW = 1e-3
 #: Pixels whose guaranteed error bound exceeds this angle (degrees) are recomputed exactly.
 CHECK_DEG = 0.05
 
-_FG_EPS = 1e-3  # vectors shorter than this are background
-
-
 def _foreground(normals: np.ndarray):
+    """(unit normals in float32, foreground mask), with the foreground rule of the operators
+    (``normal_ops._FG_EPS``; non-finite vectors are background)."""
     n = np.asarray(normals, dtype=np.float32)
     length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
-    fg = length > _FG_EPS
+    fg = np.isfinite(length) & (length > _FG_EPS)
     unit = np.zeros_like(n)
     unit[fg] = n[fg] / length[fg, None]
     return unit, fg

@@ -189,3 +189,17 @@ def test_error_bound_fallback_with_a_short_series(owl, monkeypatch):
     ref = brute_force(crop, 3.0, 0.9)
     got = bl.bilateral_filter(crop, 3.0, 0.9)
     assert angle_deg(got, ref)[fg].max() < 0.1
+
+
+def test_non_finite_vectors_are_background():
+    """A vector with an infinite or NaN component counts as background, as in the operators."""
+    from nodes.bilateral import bilateral_filter
+
+    n = np.zeros((12, 12, 3), np.float32)
+    n[..., 2] = 1.0
+    n[5, 5] = [np.inf, 0, 1]
+    n[6, 6] = [np.nan, 0, 1]
+    out = bilateral_filter(n, 2.0, 0.9)
+    assert np.isfinite(out).all()
+    assert (out[5, 5] == 0).all() and (out[6, 6] == 0).all()
+    np.testing.assert_allclose(out[0, 0], [0, 0, 1], atol=1e-6)
