@@ -44,7 +44,6 @@ import math
 
 import numba
 import numpy as np
-from scipy import ndimage
 
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Out, declare
@@ -315,6 +314,8 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
         bottom[:, 2] = 0.0
         verts = np.concatenate([top, bottom])
         # label each top vertex with the 4-connected piece of the mask it belongs to
+        from scipy import ndimage  # deferred: start-up of the command line
+
         lab = np.pad(ndimage.label(used)[0], 1, mode="edge")
         group = np.empty(n_top, dtype=np.int64)
         group[:n_grid] = lab[inside]

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from graph.errors import InputDataError
 from graph.node import Bool, Choice, Float, In, List, Out, declare
@@ -203,6 +202,8 @@ def _soft_weight(mask: np.ndarray, feather: float) -> np.ndarray:
     m = np.asarray(mask, dtype=np.float64)
     if feather <= 0:
         return m
+    from scipy import ndimage  # deferred: start-up of the command line
+
     return np.clip(ndimage.gaussian_filter(m, feather, mode="nearest"), 0.0, 1.0)
 
 

@@ -39,7 +39,6 @@ The iterative solve stops at a relative residual ``tol`` (1e-6 by default) and r
 from __future__ import annotations
 
 import numpy as np
-import scipy.fft
 from numba import njit
 
 from graph.errors import InputDataError
@@ -216,6 +215,8 @@ def _solve_dst(b, lam2):
     diagonalises the x part; each frequency's column is then a tridiagonal solve along y."""
     H, W = b.shape
     kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(1, W + 1) / (W + 1))
+    import scipy.fft  # deferred: start-up of the command line
+
     bh = scipy.fft.dst(b, type=1, axis=1, workers=-1)
     _tridiagonal_columns(bh, 2.0 + kx + lam2)
     return scipy.fft.idst(bh, type=1, axis=1, workers=-1)
@@ -228,6 +229,8 @@ def _solve_dct(b, lam2):
     H, W = b.shape
     ky = 2.0 - 2.0 * np.cos(np.pi * np.arange(H) / H)
     kx = 2.0 - 2.0 * np.cos(np.pi * np.arange(W) / W)
+    import scipy.fft  # deferred: start-up of the command line
+
     bh = scipy.fft.dctn(b, type=2, workers=-1)
     den = ky[:, None] + kx[None, :] + lam2
     if lam2 == 0.0:
