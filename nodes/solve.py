@@ -939,7 +939,7 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
         if singular:
             # free boundary, lambda = 0: each component's equations sum to zero; remove the
             # rounding so that the system is consistent
-            _project_components(b, act > 0)
+            _component_mean_zero(b, act > 0)
         mg = Multigrid(act, diag, d0=4.0 + lam2)
         pre = _Deflated(mg, act, diag, lam2) if (boundary == "free" and lam2 > 0) else mg
         x, hist = _pcg(mg.segs, diag, b, pre, tol, maxiter, progress)
@@ -953,18 +953,6 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
         _component_mean_zero(z, fg)
     z = np.where(fg, z, 0.0)
     return z
-
-
-def _project_components(b, act):
-    """Make b sum to zero on each 4-connected component of ``act`` (consistency for lambda = 0)."""
-    import scipy.ndimage as ndi
-
-    lab, k = ndi.label(act)
-    s = np.bincount(lab.ravel(), weights=b.ravel(), minlength=k + 1)
-    c = np.bincount(lab.ravel(), minlength=k + 1).astype(np.float64)
-    mean = s / np.maximum(c, 1)
-    mean[0] = 0.0
-    b -= mean[lab]
 
 
 # --------------------------------------------------------------------------------------------
