@@ -173,14 +173,15 @@ def resolve(recipe: Recipe, registry: Registry, *, cli_presets=(), sets=(),
         for p in spec.params:
             v[p.name] = p.default
             src[p.name] = "default"
-        layers = [(pr.params.get(entry.type, {}), f"preset {pr.name}", pr.path.parent,
-                   pr.path) for pr in recipe_presets]
-        layers.append((entry.params, "recipe", recipe.folder, None))
-        layers += [(pr.params.get(entry.type, {}), f"preset {pr.name}", pr.path.parent, pr.path)
-                   for pr in cli]
-        layers.append(({ov.param: ov.value for ov in overrides if ov.node == nid}, "--set", cwd,
-                       None))
-        for params, label, base, pfile in layers:
+        def preset_layers(presets):
+            return [(pr.params.get(entry.type, {}), f"preset {pr.name}", pr.path.parent)
+                    for pr in presets]
+
+        # (values, where they came from, folder their relative paths start from), lowest first
+        layers = (preset_layers(recipe_presets) + [(entry.params, "recipe", recipe.folder)]
+                  + preset_layers(cli)
+                  + [({ov.param: ov.value for ov in overrides if ov.node == nid}, "--set", cwd)])
+        for params, label, base in layers:
             for pname, value in params.items():
                 decl = spec.param(pname)
                 where = dict(file=file, node=nid, field=f"params.{pname}",
