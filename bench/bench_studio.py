@@ -40,10 +40,12 @@ CHROMIUM = pathlib.Path("/usr/bin/chromium")
 N = 10
 BASELINE_N = 3
 # param: (node, name, first value, step, goal in seconds)
-PARAMS = [("lambda", "relief", "lambda", 0.06, 0.01, 0.5),
-          ("beta", "boost", "beta", 1.25, 0.05, 0.5),
-          ("alpha", "grad", "alpha", 1.05, 0.05, 0.5),
-          ("sigma_c", "split", "sigma_c", 6.2, 0.2, 1.5)]
+#: (label, node, param, first value, step between two new values, goal s): the API takes every
+#: second step from the first value on, the browser the steps between (change_values)
+PARAMS = [("lambda", "relief", "lambda", 0.06, 0.005, 0.5),
+          ("beta", "boost", "beta", 1.25, 0.025, 0.5),
+          ("alpha", "grad", "alpha", 1.05, 0.025, 0.5),
+          ("sigma_c", "split", "sigma_c", 6.2, 0.1, 1.5)]
 
 
 def demo_recipe(folder: pathlib.Path) -> pathlib.Path:
@@ -146,7 +148,20 @@ def relief_run(recipe, cache, out, node, param, value):
     return time.perf_counter() - t0
 
 
-def run_case(name, recipe, tmp: pathlib.Path, browser):
+def change_values(start, step):
+    """New values for the API, the browser and the baseline, spread over ONE range so that
+    none of them gets the cheaper or the dearer end of it (a larger sigma_c costs more): the
+    API takes the even slider positions start + 2k step, the browser the odd ones, and the
+    baseline's runs fall between them (half positions, evenly spread), so every value is
+    new to the disk cache."""
+    api = [round(start + step * 2 * k, 6) for k in range(N)]
+    web = [round(start + step * (2 * k + 1), 6) for k in range(N)]
+    run = [round(start + step * (round(2 * N * (j + 0.5) / BASELINE_N) + 0.5), 6)
+           for j in range(BASELINE_N)]
+    return api, web, run
+
+
+def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
     from cli import PRESET_DIR
     from graph.cache import DiskStore, MemoryStore
     from graph.live import Session
@@ -174,20 +189,19 @@ def run_case(name, recipe, tmp: pathlib.Path, browser):
             page.locator('#graph g[data-node="look"]').click()
             page.locator("#pin").click()
         for label, node, param, start, step, goal in PARAMS:
-            # API: 10 new values; browser: 10 more (slider positions on the linear scale)
-            values = [round(start + step * k, 6) for k in range(N)]
-            api_s, nodes_s = api_latency(api, node, param, values)
+            if only and label not in only:
+                continue
+            api_v, web_v, run_v = change_values(start, step)
+            api_s, nodes_s = api_latency(api, node, param, api_v)
             web_s = None
             if page is not None:
                 page.reload()
                 page.locator("#preview[data-change]").wait_for(timeout=600000)
                 page.locator('#graph g[data-node="look"]').click()
                 page.locator("#pin").click()
-                bvalues = [round(start + step * (N + k), 6) for k in range(N)]
-                web_s = browser_latency(page, node, param, bvalues)
+                web_s = browser_latency(page, node, param, web_v)
             base = statistics.median(
-                relief_run(recipe, cache, tmp / f"cli-{name}", node, param,
-                           round(start + step * (2 * N + k), 6)) for k in range(BASELINE_N))
+                relief_run(recipe, cache, tmp / f"cli-{name}", node, param, v) for v in run_v)
             rows.append([name, label, nodes_s, api_s, web_s if web_s is not None else "n/a", base,
                          api_s / base, (web_s / base) if web_s is not None else "n/a", goal,
                          "yes" if max(api_s, web_s or 0) <= goal and
@@ -202,8 +216,17 @@ def run_case(name, recipe, tmp: pathlib.Path, browser):
     return rows, first
 
 
-def main():
+def main(argv=None):
+    """``bench_studio.py [CASE ...] [PARAM ...]`` runs only those (for development: the table
+    is then printed, not saved); no arguments = everything, saved."""
     from graph.runtime import keep_freed_memory
+
+    argv = sys.argv[1:] if argv is None else argv
+    only_cases = {a for a in argv if a in ("demo", "lion")}
+    only = {a for a in argv if a in {p[0] for p in PARAMS}}
+    unknown = set(argv) - only_cases - only
+    if unknown:
+        raise SystemExit(f"unknown case or param: {sorted(unknown)[0][:40]}")
 
     keep_freed_memory()  # what `relief studio` does first (cli.main): graph/runtime.py
     browser = pw = None
@@ -227,7 +250,9 @@ def main():
         if LION.is_file():
             cases.append(("lion", lion_recipe(tmp)))
         for name, recipe in cases:
-            r, first = run_case(name, recipe, tmp, browser)
+            if only_cases and name not in only_cases:
+                continue
+            r, first = run_case(name, recipe, tmp, browser, only)
             rows += r
             firsts.append(f"{name} {first:.1f} s")
     finally:
@@ -240,7 +265,8 @@ def main():
                   "relief run --set s", "API / run", "browser / run", "goal s", "goals met"],
                  rows)
     body += (f"\n\nMedians of {N} changes each (values never used before, so the changed "
-             f"nodes really compute); the baseline is the median of {BASELINE_N} runs of "
+             "nodes really compute; the API, the browser and the baseline take values from "
+             f"the same range, interleaved); the baseline is the median of {BASELINE_N} runs of "
              "`relief run --set` on the same disk cache (a new process: start-up, kernels "
              "loaded, the changed nodes, the mesh and the outputs written). \"nodes s\" is "
              "the time of the nodes the studio computed for an API change (median): the rest "
@@ -251,6 +277,9 @@ def main():
              f"Load average (1 min) at the start and the end: {load[0]:.1f}, {load[1]:.1f} "
              f"on {os.cpu_count()} cores."
              + (f" Browser: not measured ({why})." if why else ""))
+    if argv:
+        print(body)
+        return
     write_section("studio", "Studio: a param change to the new preview", body)
 
 
