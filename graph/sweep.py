@@ -377,6 +377,15 @@ def dask_cluster(workers: int):
                             silence_logs=logging.ERROR)
 
 
+def keep_memory_on_workers(client) -> dict:
+    """The memory settings every command makes (graph/runtime.py), on each worker of a cluster
+    the sweep made itself, as the local pool's workers take them; ``{worker: applied}``. The
+    workers of a cluster given by address are left as their owner set them up."""
+    from .runtime import keep_freed_memory
+
+    return client.run(keep_freed_memory)
+
+
 def run_dask(jobs: list[dict], on_result, *, address=None, workers: int = 2, on_retry=None):
     """Run the cases on a Dask cluster: ``address`` ``tcp://HOST:PORT`` of an existing one, or
     a LocalCluster of ``workers`` processes (loopback only) made for this sweep. The task of a
@@ -387,6 +396,7 @@ def run_dask(jobs: list[dict], on_result, *, address=None, workers: int = 2, on_
     if address is None:
         cluster = dask_cluster(workers)
         client = Client(cluster)
+        keep_memory_on_workers(client)
     else:
         try:
             client = Client(address, timeout="20s")

@@ -210,6 +210,26 @@ def test_a_2_worker_local_cluster_gives_the_bytes_of_sequential_runs(tmp_path, c
     assert sum(e["computed"] for e in idx["cases"]) == 14
 
 
+def test_workers_of_a_cluster_the_sweep_makes_take_the_memory_settings():
+    """What `relief sweep --scheduler dask` does to the LocalCluster it makes: every worker
+    process ends up with glibc's settings of graph/runtime.py (as the pool's workers)."""
+    pytest.importorskip("distributed")
+    from distributed import Client
+
+    from graph import runtime
+    from graph.sweep import dask_cluster, keep_memory_on_workers
+
+    def applied():
+        return runtime._applied
+
+    expected = runtime.keep_freed_memory()  # what this platform allows (and RELIEF_KEEP_MEMORY)
+    with dask_cluster(2) as cluster, Client(cluster) as client:
+        assert set(client.run(applied).values()) == {None}  # nothing set before
+        got = keep_memory_on_workers(client)
+        assert len(got) == 2 and set(got.values()) == {expected}
+        assert set(client.run(applied).values()) == {expected}
+
+
 def test_no_cache_keeps_nothing_but_cases_still_share_work(tmp_path, capsys, monkeypatch,
                                                            reference):
     recipe, ref = reference
