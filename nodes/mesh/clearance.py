@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, prange
 
 
 @njit(cache=True)
@@ -80,11 +80,11 @@ def _envelope(verts, faces, x0, y0, cs, env):
                     env[r, c] = v
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _clear_above(verts, faces, x0, y0, cs, env, margin, out):
     eh, ew = env.shape
     pad = 1e-6 * cs
-    for f in range(faces.shape[0]):
+    for f in prange(faces.shape[0]):
         i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
         ax, ay, az = verts[i, 0], verts[i, 1], verts[i, 2]
         bx, by, bz = verts[j, 0], verts[j, 1], verts[j, 2]

@@ -6,12 +6,30 @@ import numpy as np
 
 from graph.types import Mesh
 
-from ..jit import njit
+from ..jit import njit, prange
+
+
+def bands() -> int:
+    """How many bands of rows the parallel kernels split a grid into: one per numba thread
+    (the results never depend on it)."""
+    import numba
+
+    return max(int(numba.get_num_threads()), 1)
+
+
+@njit(cache=True, parallel=True)
+def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, nb):
+    """numba kernel of :func:`raster_top`: ``nb`` bands of rows in parallel, each meeting every
+    triangle in order (so each grid point sees the triangles in the same order whatever
+    ``nb``)."""
+    for b in prange(nb):
+        _raster_band(verts, faces, x0, y0, spacing, (b * h) // nb, ((b + 1) * h) // nb - 1, w,
+                     out, ids)
 
 
 @njit(cache=True)
-def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids):
-    """numba kernel of :func:`raster_top`."""
+def _raster_band(verts, faces, x0, y0, spacing, rlo, rhi, w, out, ids):
+    """:func:`_raster_top` over the rows ``rlo..rhi``."""
     for f in range(faces.shape[0]):
         ax, ay, az = verts[faces[f, 0], 0], verts[faces[f, 0], 1], verts[faces[f, 0], 2]
         bx, by, bz = verts[faces[f, 1], 0], verts[faces[f, 1], 1], verts[faces[f, 1], 2]
@@ -24,8 +42,10 @@ def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids):
         # row r has y = y0 - r * spacing
         rmin = int(np.ceil((y0 - max(ay, by, cy)) / spacing - 1e-9))
         rmax = int(np.floor((y0 - min(ay, by, cy)) / spacing + 1e-9))
-        cmin, rmin = max(cmin, 0), max(rmin, 0)
-        cmax, rmax = min(cmax, w - 1), min(rmax, h - 1)
+        cmin, rmin = max(cmin, 0), max(rmin, rlo)
+        cmax, rmax = min(cmax, w - 1), min(rmax, rhi)
+        if rmin > rmax or cmin > cmax:
+            continue
         tol = -1e-9 * det
         for r in range(rmin, rmax + 1):
             py = y0 - r * spacing
@@ -41,11 +61,11 @@ def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids):
                     ids[r, c] = f
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _hit_normals(verts, faces, cn, fid, hit, xs, ys, out):
     """numba kernel of :func:`hit_normals`."""
     h, w = fid.shape
-    for r in range(h):
+    for r in prange(h):
         py = ys[r]
         for c in range(w):
             f = fid[r, c] if hit[r, c] else 0
@@ -79,7 +99,7 @@ def raster_top(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, spaci
     """
     if ids is None:
         ids = np.empty((h, w), np.int64)
-    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids)
+    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, min(bands(), max(h, 1)))
 
 
 def hit_normals(verts: np.ndarray, faces: np.ndarray, corner: np.ndarray, ids: np.ndarray,

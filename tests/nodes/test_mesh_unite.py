@@ -289,3 +289,23 @@ def test_clearance_grid_stays_bounded():
     grid = Grid.over(pts, 1e-3)
     assert max(grid.env.shape) <= 4096 + 4
     assert grid.x0 <= 0.0 and grid.x0 + grid.env.shape[1] * grid.cs >= 1e5
+
+
+def test_parallel_raster_gives_the_same_bits_whatever_its_bands():
+    # the top raster splits its rows into one band per thread: each grid point still meets
+    # the triangles in the same order, so the heights and the winning triangles never change
+    from nodes.mesh import raster as raster_mod
+
+    rng = np.random.default_rng(3)
+    verts = np.ascontiguousarray(rng.random((400, 3)) * 10)
+    faces = np.ascontiguousarray(rng.integers(0, 400, (3000, 3)))
+    faces[::7] = faces[::7, ::-1]  # some facing down
+    verts[::5, 2] = 3.0  # ties between triangles
+    results = []
+    for nb in (1, 2, 3, 97):
+        out, ids = np.full((97, 113), -np.inf), np.full((97, 113), -1, np.int64)
+        raster_mod._raster_top(verts, faces, 0.1, 9.9, 0.09, 97, 113, out, ids, nb)
+        results.append((out, ids))
+    assert np.isfinite(results[0][0]).mean() > 0.5
+    for out, ids in results[1:]:
+        assert np.array_equal(out, results[0][0]) and np.array_equal(ids, results[0][1])
