@@ -18,17 +18,17 @@ def bands() -> int:
 
 
 @njit(cache=True, parallel=True)
-def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, nb):
+def _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, nb, clo, chi):
     """numba kernel of :func:`raster_top`: ``nb`` bands of rows in parallel, each meeting every
     triangle in order (so each grid point sees the triangles in the same order whatever
-    ``nb``)."""
+    ``nb``); row r only at the columns ``clo[r]..chi[r]``."""
     for b in prange(nb):
         _raster_band(verts, faces, x0, y0, spacing, (b * h) // nb, ((b + 1) * h) // nb - 1, w,
-                     out, ids)
+                     out, ids, clo, chi)
 
 
 @njit(cache=True)
-def _raster_band(verts, faces, x0, y0, spacing, rlo, rhi, w, out, ids):
+def _raster_band(verts, faces, x0, y0, spacing, rlo, rhi, w, out, ids, clo, chi):
     """:func:`_raster_top` over the rows ``rlo..rhi``."""
     for f in range(faces.shape[0]):
         ax, ay, az = verts[faces[f, 0], 0], verts[faces[f, 0], 1], verts[faces[f, 0], 2]
@@ -49,7 +49,7 @@ def _raster_band(verts, faces, x0, y0, spacing, rlo, rhi, w, out, ids):
         tol = -1e-9 * det
         for r in range(rmin, rmax + 1):
             py = y0 - r * spacing
-            for c in range(cmin, cmax + 1):
+            for c in range(max(cmin, clo[r]), min(cmax, chi[r]) + 1):
                 px = x0 + c * spacing
                 l1 = ((px - ax) * (cy - ay) - (cx - ax) * (py - ay))
                 l2 = ((bx - ax) * (py - ay) - (px - ax) * (by - ay))
@@ -68,7 +68,10 @@ def _hit_normals(verts, faces, cn, fid, hit, xs, ys, out):
     for r in prange(h):
         py = ys[r]
         for c in range(w):
-            f = fid[r, c] if hit[r, c] else 0
+            if not hit[r, c]:
+                out[r, c, 0] = out[r, c, 1] = out[r, c, 2] = 0.0
+                continue
+            f = fid[r, c]
             ax, ay = verts[faces[f, 0], 0], verts[faces[f, 0], 1]
             bx, by = verts[faces[f, 1], 0], verts[faces[f, 1], 1]
             cx, cy = verts[faces[f, 2], 0], verts[faces[f, 2], 1]
@@ -89,24 +92,34 @@ def _hit_normals(verts, faces, cn, fid, hit, xs, ys, out):
 
 
 def raster_top(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, spacing: float,
-               h: int, w: int, out: np.ndarray, ids: np.ndarray | None = None) -> None:
+               h: int, w: int, out: np.ndarray, ids: np.ndarray | None = None,
+               rows: np.ndarray | None = None) -> None:
     """Raise ``out`` (h x w, float64) to the highest upward-facing triangle over each grid point.
 
     Grid point (row r, column c) lies at ``(x0 + c spacing, y0 - r spacing)``; a triangle counts
     when it is counter-clockwise seen from above (walls, bottoms and degenerate triangles do
     not). ``verts`` (float64) and ``faces`` (int64) must be C-contiguous. ``ids`` (h x w
-    int64), if given, receives the index of the triangle that set each value.
+    int64), if given, receives the index of the triangle that set each value. ``rows`` (h x w
+    bool), if given, limits each row to the columns from its first to its last set point (the
+    others keep their values; a row with none set is skipped).
     """
     if ids is None:
         ids = np.empty((h, w), np.int64)
-    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, min(bands(), max(h, 1)))
+    clo, chi = np.zeros(h, np.int64), np.full(h, w - 1, np.int64)
+    if rows is not None:
+        rows = np.asarray(rows, bool)
+        some = rows.any(1)
+        clo = np.where(some, np.argmax(rows, 1), w)
+        chi = np.where(some, w - 1 - np.argmax(rows[:, ::-1], 1), -1)
+    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, min(bands(), max(h, 1)), clo,
+                chi)
 
 
 def hit_normals(verts: np.ndarray, faces: np.ndarray, corner: np.ndarray, ids: np.ndarray,
                 hit: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """Unit smooth normals (h x w x 3) at the grid points ``(xs[c], ys[r])``: the barycentric
     mix (in x, y) of the corner normals ``corner`` (F x 3 x 3) of triangle ``ids[r, c]`` where
-    ``hit``, of triangle 0 elsewhere."""
+    ``hit``, zero elsewhere."""
     out = np.empty(ids.shape + (3,))
     _hit_normals(np.ascontiguousarray(verts, np.float64), np.ascontiguousarray(faces, np.int64),
                  np.ascontiguousarray(corner, np.float64), np.ascontiguousarray(ids, np.int64),

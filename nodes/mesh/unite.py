@@ -8,11 +8,15 @@ above the object and above the inner side and the walls over its whole footprint
 (:mod:`.clearance`, checked conservatively on a grid of sample-spacing cells). No boolean can
 cut a clear triangle, and nothing lies above it, so the union keeps it as it is. The clear
 triangles (``S``) are swapped for a stand-in of few triangles with the same boundary: walls
-straight up from S's boundary loops to a cap above everything. The stand-in, and the space
-between it and S, lie in the prism above S, so outside the object and the rest of the shell
-(S's footprint is checked to be one sheet: the cap, triangulated from the loops, covers the
-loops' area with counter-clockwise triangles only); manifold3d unites the smaller shell with
-the object, leaves the stand-in untouched, and S is put back in its place.
+straight up from S's boundary loops to a level ``H`` above everything, closed there by a cone
+to one point above ``H`` (one loop) or by a flat cap triangulated from the loops (several loops;
+S's footprint checked to be one sheet: the cap covers the loops' area with counter-clockwise
+triangles only). Whatever lies inside S and its stand-in lies above ``H`` or above S's own
+triangles (a ray straight down from any other point meets neither), so outside the object and
+the rest of the shell; manifold3d unites the smaller shell with the object, leaves the
+stand-in untouched, and S is put back in its place. (Seen from above, S's boundary may cross
+itself by a hair where the relief's sheet is pushed sideways along steep normals; the walls
+and the cone cross there too, but only above S or above ``H``.)
 
 The swap is checked: the stand-in must come back with all its triangles, its boundary exactly
 S's boundary on the same points (equal to the bit). When a check fails (or too little of the
@@ -187,27 +191,40 @@ def _unite_without(obj, target_local, outer, inner, sheet, inner_faces, seg, cle
     if starts[-1] != len(edges):
         return None
     loops = [order[a:b] for a, b in zip(starts[:-1].tolist(), starts[1:].tolist())]
-    ring = order  # the boundary vertices, loop after loop: one cap point each
-    xy = outer[ring, :2]
-    cap = np.asarray(manifold3d.triangulate([np.ascontiguousarray(outer[lp, :2])
-                                             for lp in loops]), np.int64).reshape(-1, 3)
-    # S's triangles all face up (checked when found clear); its projection is one sheet when
-    # the boundary loops bound a region that the cap tiles: every cap triangle counter-
-    # clockwise and their areas summing to the loops' (shoelace) area
-    e1, e2 = xy[cap[:, 1]] - xy[cap[:, 0]], xy[cap[:, 2]] - xy[cap[:, 0]]
-    a_cap = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    pa, pb = outer[edges[:, 0], :2], outer[edges[:, 1], :2]
-    a_loops = float(np.sum(pa[:, 0] * pb[:, 1] - pa[:, 1] * pb[:, 0]))
-    if not (a_cap > 0).all() or abs(a_cap.sum() - a_loops) > 1e-9 * abs(a_loops):
-        return None
-    # lifted copies of the boundary vertices, all above everything else
+    ring = order  # the boundary vertices, loop after loop: one lifted point each
+    # everything lies below the level H; the stand-in's walls go straight up to it
     top = max(float(outer[:, 2].max()), float(target_local[:, 2].max()))
-    lift = top + 1.0 - float(outer[ring, 2].min())
+    xy = outer[ring, :2]
+    a, b = edges[:, 0], edges[:, 1]
+    if len(loops) == 1:
+        # one loop (counter-clockwise: S on its left): the cap is a cone to a point above its
+        # centroid, above everything (module docstring)
+        xn = np.roll(xy, -1, 0)
+        cross = xy[:, 0] * xn[:, 1] - xy[:, 1] * xn[:, 0]
+        area = float(cross.sum())
+        if not area > 0:
+            return None
+        centre = ((xy + xn) * cross[:, None]).sum(0) / (3.0 * area)
+        k = np.arange(len(ring))
+        cap = np.stack([k, np.roll(k, -1), np.full_like(k, len(ring))], 1)
+        apex = [[centre[0], centre[1], top + 2.0]]
+    else:
+        cap = np.asarray(manifold3d.triangulate([np.ascontiguousarray(outer[lp, :2])
+                                                 for lp in loops]), np.int64).reshape(-1, 3)
+        # S's triangles all face up (checked when found clear); its projection is one sheet
+        # when the boundary loops bound a region that the cap tiles: every cap triangle
+        # counter-clockwise and their areas summing to the loops' (shoelace) area
+        e1, e2 = xy[cap[:, 1]] - xy[cap[:, 0]], xy[cap[:, 2]] - xy[cap[:, 0]]
+        a_cap = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        pa, pb = outer[a, :2], outer[b, :2]
+        a_loops = float(np.sum(pa[:, 0] * pb[:, 1] - pa[:, 1] * pb[:, 0]))
+        if not (a_cap > 0).all() or abs(a_cap.sum() - a_loops) > 1e-9 * abs(a_loops):
+            return None
+        apex = np.empty((0, 3))
+    # lifted copies of the boundary vertices at the level H = top + 1 (and the cone's apex)
     slot = np.full(n, -1, np.int64)
     slot[ring] = np.arange(len(ring))
-    up = outer[ring].copy()
-    up[:, 2] += lift
-    a, b = edges[:, 0], edges[:, 1]
+    up = np.concatenate([np.column_stack([xy, np.full(len(ring), top + 1.0)]), apex])
     la, lb = 2 * n + slot[a], 2 * n + slot[b]
     stand_in = np.concatenate([np.stack([a, b, lb], 1), np.stack([a, lb, la], 1), 2 * n + cap])
     rest = shell_faces(n, sheet[~clear], inner_faces, seg)

@@ -273,26 +273,30 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     x0, y0 = -0.5 * w * s + 0.5 * s, 0.5 * h * s - 0.5 * s
     depth = np.full((h, w), -np.inf)
     fid = np.full((h, w), -1, np.int64)
-    raster_top(np.ascontiguousarray(local), faces, x0, y0, s, h, w, depth, fid)
+    # only the foreground's samples are placed, less the picture's outermost ones (below): the
+    # raster takes each row from its first such sample to its last, the normals those alone
+    want = np.array(fg, bool)
+    want[[0, -1], :] = False
+    want[:, [0, -1]] = False
+    raster_top(np.ascontiguousarray(local), faces, x0, y0, s, h, w, depth, fid, rows=want)
     hit = np.isfinite(depth)
     xs = x0 + np.arange(w) * s
     ys = y0 - np.arange(h) * s
     # smooth normals at the hit points: barycentric mix of the face's corner normals
-    nrm = hit_normals(local, faces, corner_normals(local, faces, 45.0), fid, hit, xs, ys)
-    inside = hit & fg & (nrm[..., 2] >= MIN_FACING)
+    want &= hit
+    nrm = hit_normals(local, faces, corner_normals(local, faces, 45.0), fid, want, xs, ys)
+    inside = want & (nrm[..., 2] >= MIN_FACING)
+    # the picture's outermost samples are left out (above): the outline is always a cut, kept
+    # at full resolution by the adaptive triangulations below, so that every side of the shell
+    # shares it (and the grid keeps its size, which the adaptive triangulation's cost follows)
     if not inside.any():
+        if min(h, w) < 3:
+            raise InputDataError("the picture is too small to place (at least 3 x 3 samples)",
+                                 field="height")
         raise InputDataError("the projected picture does not meet the target where its "
                              "surface faces the projection: check direction, center and "
                              "width_mm", field="direction")
     surf = np.where(hit, depth, 0.0)  # the surface's height along the projection
-    # the picture's outermost samples are left out: the outline is always a cut, kept at full
-    # resolution by the adaptive triangulations below, so that every side of the shell shares
-    # it (and the grid keeps its size, which the adaptive triangulation's cost follows)
-    inside[[0, -1], :] = False
-    inside[:, [0, -1]] = False
-    if not inside.any():
-        raise InputDataError("the picture is too small to place (at least 3 x 3 samples)",
-                             field="height")
     # one cut grid for every side: the outline, the cut points and the cut cells are shared
     g = _cut_grid(np.where(inside, z_mm, 0.0), inside, xs, ys)
     case, full, partial = _cell_cases(inside)

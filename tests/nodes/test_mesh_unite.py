@@ -304,8 +304,33 @@ def test_parallel_raster_gives_the_same_bits_whatever_its_bands():
     results = []
     for nb in (1, 2, 3, 97):
         out, ids = np.full((97, 113), -np.inf), np.full((97, 113), -1, np.int64)
-        raster_mod._raster_top(verts, faces, 0.1, 9.9, 0.09, 97, 113, out, ids, nb)
+        raster_mod._raster_top(verts, faces, 0.1, 9.9, 0.09, 97, 113, out, ids, nb,
+                               np.zeros(97, np.int64), np.full(97, 112, np.int64))
         results.append((out, ids))
     assert np.isfinite(results[0][0]).mean() > 0.5
     for out, ids in results[1:]:
         assert np.array_equal(out, results[0][0]) and np.array_equal(ids, results[0][1])
+
+
+def test_raster_rows_limit_each_row_to_its_wanted_span():
+    # wrap_mesh rasters only from each row's first wanted sample to its last: the same bits
+    # there as the whole raster, the rest untouched
+    from nodes.mesh.raster import raster_top
+
+    rng = np.random.default_rng(5)
+    verts = np.ascontiguousarray(rng.random((300, 3)) * 10)
+    faces = np.ascontiguousarray(rng.integers(0, 300, (2000, 3)))
+    want = rng.random((61, 70)) < 0.02
+    want[10:20] = False  # rows with nothing wanted
+    full, fid = np.full((61, 70), -np.inf), np.full((61, 70), -1, np.int64)
+    raster_top(verts, faces, 0.1, 9.9, 0.14, 61, 70, full, fid)
+    part, pid = np.full((61, 70), -np.inf), np.full((61, 70), -1, np.int64)
+    raster_top(verts, faces, 0.1, 9.9, 0.14, 61, 70, part, pid, rows=want)
+    cols = np.arange(70)
+    span = np.zeros_like(want)
+    for r in range(61):
+        if want[r].any():
+            span[r] = (cols >= cols[want[r]].min()) & (cols <= cols[want[r]].max())
+    assert np.isfinite(full[span]).mean() > 0.5 and span.sum() > 500
+    assert np.array_equal(part[span], full[span]) and np.array_equal(pid[span], fid[span])
+    assert np.all(part[~span] == -np.inf) and np.all(pid[~span] == -1)
