@@ -98,7 +98,7 @@ def _tri_nested(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
     return abs(0.5 * (z[ay, ax] + z[by, bx]) - z[(ay + by) // 2, (ax + bx) // 2])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip, tol, nested,
                 b0=0, b1=-1, c0=0, c1=-1):
     """Errors of the level's triangles, stored at their split points (hypotenuse midpoints),
@@ -186,7 +186,7 @@ def _put2(err, m, own, child, flag, tol, nested):
     err[m] = e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rtin_level2(err, n, z, hp, wp, cls, tol, nested, b0, b1, c0, c1):
     """Both levels of side 2 of :func:`_rtin_level` on a uniform grid, where a triangle
     covers no more samples than its corners and its split point (and, on the diagonal level,
@@ -237,7 +237,7 @@ def _rtin_level2(err, n, z, hp, wp, cls, tol, nested, b0, b1, c0, c1):
                 _put2(err, m, own, max(bottom, right), f, tol, nested)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _summed_areas(cells, fine, sat_fine, sat_any):
     """Summed-area tables (one row and column larger) of ``fine`` and ``cells | fine``."""
     hp, wp = sat_fine.shape
@@ -257,7 +257,7 @@ def _summed_areas(cells, fine, sat_fine, sat_any):
     return
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
     """Walk the hierarchy from the two top triangles; emit a triangle when its error is within
     ``tol``, or when it is a grid half-cell of one of ``cells``. Triangles are (a, b, c) with

@@ -288,7 +288,7 @@ def _cell_cases(inside):
     return case, full, partial
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _two_per_cell(gid, full, out):
     """Two triangles per cell of ``full``, row by row: (bottom-left, bottom-right, top-right)
     and (bottom-left, top-right, top-left) of the grid's vertex ids ``gid``."""

@@ -35,6 +35,7 @@ grid mapped into space, then closed into one solid:
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -210,7 +211,7 @@ def _frame(direction):
     return u, v, -d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sheet_points(inside, hcut, vcut, xs, ys, surf, nrm, top, wall, R, c, outer, inner,
                   outer_w):
     """The shell's outer and inner points (local frame; the outer ones in world coordinates
@@ -302,24 +303,27 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     case, full, partial = _cell_cases(inside)
     cut_faces, walls = _cut_cells(g, case, partial)
     seg = np.concatenate(walls)  # the outline (the picture's outer ring is never inside)
-    if simplify_mm > 0:  # the outer side within simplify_mm along the projection
-        outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
-        whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
-    else:
-        whole = _whole_cells(g, full, partial, 0.0)
-    sheet_faces = np.concatenate([whole] + cut_faces)
-    # per sheet vertex its surface point and normal, then the outer and inner points
-    outer_l, inner_l, outer_w = (np.empty((g.n_top, 3)) for _ in range(3))
-    R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
-    _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, float(wall_mm), R, c,
-                  outer_l, inner_l, outer_w)
     # the inner side lies inside the object, hidden once united: triangulated adaptively
     # (RTIN's nested bound, within a quarter of the wall of its depth at every sample; the
     # outline and the cells next to it at full resolution, so it meets the outer side's
-    # outline)
+    # outline), in a second thread while this one builds the outer side (its kernels let go
+    # of the interpreter; each side is computed alone, so the result never depends on it)
     depth_in = np.where(inside, surf - nrm[..., 2] * wall_mm, 0.0)
-    inner_faces = np.concatenate([_whole_cells(replace(g, zp=depth_in), full, partial,
-                                               0.25 * wall_mm, nested=True)] + cut_faces)
+    with ThreadPoolExecutor(1) as pool:
+        inner_job = pool.submit(_whole_cells, replace(g, zp=depth_in), full, partial,
+                                0.25 * wall_mm, nested=True)
+        if simplify_mm > 0:  # the outer side within simplify_mm along the projection
+            outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
+            whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
+        else:
+            whole = _whole_cells(g, full, partial, 0.0)
+        sheet_faces = np.concatenate([whole] + cut_faces)
+        # per sheet vertex its surface point and normal, then the outer and inner points
+        outer_l, inner_l, outer_w = (np.empty((g.n_top, 3)) for _ in range(3))
+        R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
+        _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, float(wall_mm), R, c,
+                      outer_l, inner_l, outer_w)
+        inner_faces = np.concatenate([inner_job.result()] + cut_faces)
     try:
         out_v, out_f, _ = unite(verts, faces, outer_l, inner_l, sheet_faces, inner_faces, seg,
                                 R, c, s, outer_w)
