@@ -41,8 +41,18 @@ def _span(ax, ay, bx, by, cx, cy, ya, yb):
     return lo, hi
 
 
+@njit(cache=True, parallel=True)
+def _envelope(verts, faces, x0, y0, cs, env, nb):
+    """Kernel of :meth:`Grid.envelope`: ``nb`` bands of rows in parallel, each meeting every
+    triangle (a cell keeps the largest bound: the order never matters)."""
+    eh = env.shape[0]
+    for b in prange(nb):
+        _envelope_band(verts, faces, x0, y0, cs, env, (b * eh) // nb, ((b + 1) * eh) // nb - 1)
+
+
 @njit(cache=True)
-def _envelope(verts, faces, x0, y0, cs, env):
+def _envelope_band(verts, faces, x0, y0, cs, env, rlo, rhi):
+    """:func:`_envelope` over the rows ``rlo..rhi``."""
     eh, ew = env.shape
     pad = 1e-6 * cs
     for f in range(faces.shape[0]):
@@ -50,8 +60,8 @@ def _envelope(verts, faces, x0, y0, cs, env):
         ax, ay, az = verts[i, 0], verts[i, 1], verts[i, 2]
         bx, by, bz = verts[j, 0], verts[j, 1], verts[j, 2]
         cx, cy, cz = verts[k, 0], verts[k, 1], verts[k, 2]
-        r0 = max(int(np.floor((min(ay, by, cy) - pad - y0) / cs)), 0)
-        r1 = min(int(np.floor((max(ay, by, cy) + pad - y0) / cs)), eh - 1)
+        r0 = max(int(np.floor((min(ay, by, cy) - pad - y0) / cs)), rlo)
+        r1 = min(int(np.floor((max(ay, by, cy) + pad - y0) / cs)), rhi)
         if r0 > r1 or max(ax, bx, cx) < x0 or min(ax, bx, cx) > x0 + ew * cs:
             continue
         zmax = max(az, bz, cz)
@@ -159,8 +169,10 @@ class Grid:
 
     def envelope(self, verts: np.ndarray, faces: np.ndarray) -> None:
         """Raise the cells to the height of the triangles ``faces`` of ``verts`` (x, y, z)."""
+        from .raster import bands
+
         _envelope(np.ascontiguousarray(verts, np.float64), np.ascontiguousarray(faces, np.int64),
-                  self.x0, self.y0, self.cs, self.env)
+                  self.x0, self.y0, self.cs, self.env, min(bands(), self.env.shape[0]))
 
     def clear_above(self, verts: np.ndarray, faces: np.ndarray, margin: float) -> np.ndarray:
         """Per triangle: counter-clockwise seen from above, inside the grid, and every corner

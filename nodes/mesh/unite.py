@@ -78,15 +78,21 @@ def _shell_mesh(parts, faces, R, c):
 
 
 def _clear_sheet(outer, inner, sheet, inner_faces, seg, target_local, target_faces, spacing):
-    """Which sheet triangles stand clear (module docstring), all in the local frame."""
+    """Which sheet triangles stand clear (module docstring), all in the local frame; the
+    inner side's triangles ``inner_faces`` may be a future of them, waited for last."""
     grid = Grid.over(outer, spacing)
     grid.envelope(target_local, target_faces)
-    grid.envelope(inner, inner_faces)
     a, b = seg[:, 0], seg[:, 1]
     quads = np.stack([outer[a], outer[b], inner[a], inner[b]], 1).reshape(-1, 3)
     k = 4 * np.arange(len(seg))[:, None]
     grid.envelope(quads, np.concatenate([k + [1, 0, 2], k + [1, 2, 3]]))
+    grid.envelope(inner, _ready(inner_faces))
     return grid.clear_above(outer, sheet, 1e-3 * spacing)
+
+
+def _ready(faces):
+    """An array, or a future's array once done."""
+    return faces.result() if hasattr(faces, "result") else faces
 
 
 def _member(a, b):
@@ -155,14 +161,17 @@ def unite(obj_verts, obj_faces, outer, inner, sheet, inner_faces, seg, R, c, spa
     """The object (world coordinates) united with the shell given in the local frame
     (``p @ R + c`` is world): ``outer``/``inner`` vertices (n each), the sheet's triangles
     (counter-clockwise seen from +z), the inner side's (likewise, as seen from +z) and the
-    outline ``seg``; ``outer_w``, if given, the outer points in world coordinates. Returns
-    (vertices, faces, whether the clear part was left out)."""
+    outline ``seg``; ``outer_w``, if given, the outer points in world coordinates.
+    ``inner_faces`` may be a future (``concurrent.futures``) of the inner side's triangles:
+    the object and most of the clearance grid are made while it runs. Returns (vertices,
+    faces, whether the clear part was left out)."""
     import manifold3d
 
     n = len(outer)
     obj = _manifold(obj_verts, obj_faces)
     target_local = (obj_verts - c) @ R.T
     clear = _clear_sheet(outer, inner, sheet, inner_faces, seg, target_local, obj_faces, spacing)
+    inner_faces = _ready(inner_faces)
     done = None
     if clear.mean() >= MIN_CLEAR:
         clear, edges = _clear_part(sheet, clear, n, seg)

@@ -252,6 +252,13 @@ def _sheet_points(inside, hcut, vcut, xs, ys, surf, nrm, top, wall, R, c, outer,
                 k += 1
 
 
+def _inner_side(g, depth_in, full, partial, tol, cut_faces):
+    """The inner side's triangles: RTIN's nested bound on the whole cells, then the cut
+    cells'."""
+    return np.concatenate([_whole_cells(replace(g, zp=depth_in), full, partial, tol,
+                                        nested=True)] + cut_faces)
+
+
 def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width_mm,
               wall_mm: float, simplify_mm: float = 0.0) -> Mesh:
     """The relief Z (mm) projected on ``target`` (a trimesh from :func:`load_target`) and
@@ -310,8 +317,8 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     # of the interpreter; each side is computed alone, so the result never depends on it)
     depth_in = np.where(inside, surf - nrm[..., 2] * wall_mm, 0.0)
     with ThreadPoolExecutor(1) as pool:
-        inner_job = pool.submit(_whole_cells, replace(g, zp=depth_in), full, partial,
-                                0.25 * wall_mm, nested=True)
+        inner_job = pool.submit(_inner_side, g, depth_in, full, partial, 0.25 * wall_mm,
+                                cut_faces)
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
             outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
             whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
@@ -323,10 +330,9 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
         _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, float(wall_mm), R, c,
                       outer_l, inner_l, outer_w)
-        inner_faces = np.concatenate([inner_job.result()] + cut_faces)
-    try:
-        out_v, out_f, _ = unite(verts, faces, outer_l, inner_l, sheet_faces, inner_faces, seg,
-                                R, c, s, outer_w)
-    except ValueError as exc:
-        raise InputDataError(str(exc), field="target") from None
+        try:
+            out_v, out_f, _ = unite(verts, faces, outer_l, inner_l, sheet_faces, inner_job, seg,
+                                    R, c, s, outer_w)
+        except ValueError as exc:
+            raise InputDataError(str(exc), field="target") from None
     return Mesh(out_v, out_f)

@@ -334,3 +334,22 @@ def test_raster_rows_limit_each_row_to_its_wanted_span():
     assert np.isfinite(full[span]).mean() > 0.5 and span.sum() > 500
     assert np.array_equal(part[span], full[span]) and np.array_equal(pid[span], fid[span])
     assert np.all(part[~span] == -np.inf) and np.all(pid[~span] == -1)
+
+
+def test_clearance_envelope_is_the_same_whatever_its_bands():
+    # the envelope splits the grid's rows into one band per thread; each cell keeps the
+    # largest bound, so any split gives the same grid
+    from nodes.mesh import clearance
+
+    rng = np.random.default_rng(11)
+    verts = np.ascontiguousarray(rng.random((500, 3)) * [20.0, 15.0, 4.0])
+    faces = np.ascontiguousarray(rng.integers(0, 500, (1500, 3)))
+    grid = Grid.over(verts, 0.3)
+    envs = []
+    for nb in (1, 2, 3, 7):
+        env = np.full_like(grid.env, -np.inf)
+        clearance._envelope(verts, faces, grid.x0, grid.y0, grid.cs, env, nb)
+        envs.append(env)
+    assert np.isfinite(envs[0]).mean() > 0.5
+    for env in envs[1:]:
+        assert np.array_equal(env, envs[0])
