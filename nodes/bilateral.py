@@ -306,23 +306,23 @@ def _parity_groups(coeffs: tuple):
 CONTRACT_BLOCK = 8192
 
 
-def _contract(group, blurred, powers, acc, lo: int, hi: int) -> None:
+def _contract(group, blurred, powers, acc, blocks) -> None:
     """acc[j, t] += sum_{b, c} M[b, j nc + c] blurred[b, t] C_c(p_t) over one parity group, for
-    pixels lo <= t < hi by blocks of ``CONTRACT_BLOCK``: the group's block of M times its
-    blurred channels (BLAS, one thread), each column times its C monomial of the pixel's own
-    normal, summed by coordinate (BLAS).
+    the pixels t of the ``blocks`` (a <= t < b each, at most ``CONTRACT_BLOCK`` of them): the
+    group's block of M times its blurred channels (BLAS, one thread), each column times its C
+    monomial of the pixel's own normal, summed by coordinate (BLAS).
 
     ``blurred``: the group's channels (len(exps) x n), ``powers(i, k)``: (n,) powers of the
-    pixels' own normal coordinates, ``acc``: (3 x n) float32; ``lo`` is a multiple of the
-    block."""
-    chunk = CONTRACT_BLOCK
+    pixels' own normal coordinates, ``acc``: (3 x n) float32."""
+    if not blocks:
+        return
+    chunk = max(b - a for a, b in blocks)
     ncols = group.mat.shape[0]
-    y = np.empty((ncols, min(chunk, hi - lo)), np.float32)
-    part = np.empty((3, min(chunk, hi - lo)), np.float32)
+    y = np.empty((ncols, chunk), np.float32)
+    part = np.empty((3, chunk), np.float32)
     even = [[powers(i, k) for i, k in enumerate(e) if k] for e in group.even]
     odd = [[powers(i, k) for i, k in enumerate(e) if k] for e in group.odd]
-    for a in range(lo, hi, chunk):
-        b = min(hi, a + chunk)
+    for a, b in blocks:
         yy, pp = y[:, :b - a], part[:, :b - a]
         np.matmul(group.mat, blurred[:, a:b], out=yy)
         for i, fs in enumerate(even):
@@ -367,36 +367,133 @@ def _in_parallel(pool, jobs):
         f.result()
 
 
+#: The blurs skip what cannot reach a foreground pixel: the horizontal pass runs per band of
+#: BAND_ROWS rows on the columns within the window radius of that band's foreground, the
+#: vertical pass per band of BAND_COLS columns on the runs of rows that hold foreground (with
+#: their halo), and the contraction on those runs only.
+BAND_ROWS = 64
+BAND_COLS = 128
+#: Every region OpenCV blurs is a multiple of LANES columns wide: then no pixel falls in the
+#: scalar tail of its vector loops (which rounds differently), so a blurred pixel has the same
+#: float whatever region it was computed in (16 = the widest vectors, AVX-512, of 4 bytes).
+LANES = 16
+
+
+def _round_up(n: int, m: int) -> int:
+    return -(-n // m) * m
+
+
+def _lane_span(lo: int, hi: int, w: int) -> tuple[int, int]:
+    """Columns [lo, hi) widened to a multiple of ``LANES`` within [0, w) (w a multiple of
+    LANES)."""
+    width = min(w, _round_up(hi - lo, LANES))
+    lo = min(lo, w - width)
+    return lo, lo + width
+
+
+def _band_layout(fg: np.ndarray, r: int):
+    """Where the blurs are computed (``fg``'s width a multiple of ``LANES``):
+
+    - ``rows``: (b0, b1, c0, c1) per band of ``BAND_ROWS`` rows holding foreground: the
+      horizontal pass of those rows is nonzero only within r columns of the band's foreground,
+      so it is computed on columns [c0, c1) and is zero elsewhere;
+    - ``pieces``: (c0, c1, t, u) per band of ``BAND_COLS`` columns and run of its rows
+      [t, u) holding foreground (runs more than 2 r background rows apart are split): every
+      foreground pixel lies in one piece, and the vertical pass of a piece needs the
+      horizontal pass of its rows and r rows each side only."""
+    h, w = fg.shape
+    rows = []
+    for b0 in range(0, h, BAND_ROWS):
+        b1 = min(h, b0 + BAND_ROWS)
+        cols = np.flatnonzero(fg[b0:b1].any(axis=0))
+        if cols.size:
+            c0, c1 = _lane_span(max(0, int(cols[0]) - r), min(w, int(cols[-1]) + r + 1), w)
+            rows.append((b0, b1, c0, c1))
+    pieces = []
+    for c0 in range(0, w, BAND_COLS):
+        c1 = min(w, c0 + BAND_COLS)
+        held = np.flatnonzero(fg[:, c0:c1].any(axis=1))
+        if not held.size:
+            continue
+        gaps = np.flatnonzero(np.diff(held) > 2 * r + 1)
+        starts = [int(held[0])] + [int(held[g + 1]) for g in gaps]
+        ends = [int(held[g]) + 1 for g in gaps] + [int(held[-1]) + 1]
+        pieces.extend((c0, c1, t, u) for t, u in zip(starts, ends))
+    return rows, pieces
+
+
+#: The bands are used where the blurs they skip outweigh their extra pass over memory (the
+#: horizontal and vertical passes apart instead of OpenCV's one pass): where they cover at most
+#: this share of the two passes over the whole picture.
+BANDS_PAY = 0.8
+
+
+def _bands_pay(band_rows, pieces, h, w, r) -> bool:
+    """Whether the blurs by bands (``_band_layout``) cost less than over the whole picture."""
+    across = sum((b1 - b0) * (c1 - c0) for b0, b1, c0, c1 in band_rows)
+    down = sum((min(h, u + r) - max(0, t - r)) * (c1 - c0) for c0, c1, t, u in pieces)
+    return across + down <= BANDS_PAY * 2 * h * w
+
+
 def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     """The series evaluation on channel-first unit normals; returns (accumulated vectors,
-    3 x H*W float32; flat indices of the pixels whose error bound exceeds ``CHECK_DEG``).
+    3 x H*W float32, zero where no foreground pixel needs them; flat indices of the pixels
+    whose error bound exceeds ``CHECK_DEG``).
 
-    One parity group at a time: its monomials of the normals are blurred into one reused
-    buffer and contracted straight into the result, so the working set is a few images (the
-    blurs write into memory already touched: fresh pages cost as much as a blur here). Two
-    threads share each group's blurs and then its contraction."""
+    One parity group at a time: its monomials of the normals are blurred (only where they can
+    reach a foreground pixel: ``_band_layout``) into one reused buffer that holds the pieces'
+    pixels only, and contracted straight into the result, so the working set is a few images
+    (the blurs write into memory already touched: fresh pages cost as much as a blur here).
+    Two threads share each group's blurs and then its contraction."""
+    _, h, w = unit.shape
+    wp = _round_up(w, LANES)
+    if wp == w:
+        return _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress)
+    # a width of whole vectors (``LANES``), padded with background
+    padded = np.zeros((3, h, wp), np.float32)
+    padded[:, :, :w] = unit
+    fg_padded = np.zeros((h, wp), bool)
+    fg_padded[:, :w] = fg
+    acc, flagged = _series_filter_lanes(padded, fg_padded, sigma_c, coeffs, err, progress)
+    acc = np.ascontiguousarray(acc.reshape(3, h, wp)[:, :, :w]).reshape(3, h * w)
+    return acc, (flagged // wp) * w + flagged % wp
+
+
+def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
+    """:func:`_series_filter` on a picture whose width is a multiple of ``LANES``."""
+    _, h, w = unit.shape
     import cv2
 
-    _, h, w = unit.shape
     groups, const_idx = _parity_groups(tuple(float(c) for c in coeffs))
     top = max(max(e) for grp in groups for e in grp.exps)
     g, r = _kernel(sigma_c)
+    one = np.ones(1, np.float32)
     acc = np.zeros((3, h * w), np.float32)
     flagged = []
     tol = math.radians(CHECK_DEG)
     nb_max = max(len(grp.exps) for grp in groups)
     workers = _workers()
+    band_rows, pieces = _band_layout(fg, r)
+    if not _bands_pay(band_rows, pieces, h, w, r):
+        band_rows = None
     # strips of rows (with a halo of r rows) bound the memory for large pictures
     rows = _strip_rows(h, w, r, nb_max, top)
     hh_max = min(h, rows + 2 * r)
-    blurred = np.empty((nb_max, min(h, rows), w), np.float32)
     pw_buf = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
     bufs = np.empty((workers, hh_max, w), np.float32)  # products of powers, one per thread
+    blurred = np.empty((nb_max, min(h, rows) * w if band_rows is None else
+                        max(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
+                            1)), np.float32)
+    if band_rows is None:  # the strips with their halo, one per thread
+        across = None
+        down = np.empty((workers, hh_max * w if hh_max > min(h, rows) else 0), np.float32)
+    else:  # horizontal passes, one per thread
+        across, down = np.empty((workers, hh_max, w), np.float32), None
     fg32 = np.empty((hh_max, w), np.float32)
-    halo = None if hh_max == min(h, rows) else np.empty((workers, hh_max, w), np.float32)
 
-    def blur(grp, hh, powers, out_rows, k, step):
-        """Blur the group's monomials k, k + step, ... (one thread's share)."""
+    def blur(grp, s0, h0, hh, n_out, powers, parts, k, step):
+        """Blur the group's monomials k, k + step, ... (one thread's share) into ``blurred``:
+        the pieces' pixels (``parts``), or the strip's rows (``parts`` None)."""
         for n in range(k, len(grp.exps), step):
             ea, eb_, ez = grp.exps[n]
             terms = [t for t in (powers[0][ea] if ea else None,
@@ -410,12 +507,24 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
                 src = np.multiply(terms[0], terms[1], out=bufs[k, :hh])
                 if len(terms) == 3:
                     src *= terms[2]
-            # with no halo the filter writes straight into the group's buffer
-            direct = hh == out_rows.stop - out_rows.start
-            dst = blurred[n, :hh] if direct else halo[k, :hh]
-            cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
-            if not direct:
-                blurred[n, :out_rows.stop - out_rows.start] = dst[out_rows]
+            if parts is None:  # the whole strip at once
+                out_rows = slice(s0 - h0, s0 - h0 + n_out // w)
+                direct = hh == n_out // w
+                dst = (blurred[n, :n_out] if direct else down[k, :hh * w]).reshape(hh, w)
+                cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
+                if not direct:
+                    blurred[n, :n_out] = dst[out_rows].ravel()
+                continue
+            mid = across[k]
+            for b0, b1, c0, c1 in band_rows:
+                b0, b1 = max(b0, h0) - h0, min(b1, h0 + hh) - h0
+                if b0 < b1:
+                    cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
+                                    dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
+            for i0, i1, c0, c1, off in parts:
+                dst = blurred[n, off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
+                cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
+                                borderType=cv2.BORDER_CONSTANT)
 
     def power_rows(v, hh, k, step):
         """Powers v_i^2..v_i^top of the rows of one thread's share."""
@@ -442,24 +551,56 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
             powers = [[None, v[i]] + [pw_buf[i, p - 2, :hh] for p in range(2, top + 1)]
                       for i in range(2)] + [[None, v[2]]]
             np.copyto(fg32[:hh], fg[h0:h1])
-            out_rows = slice(s0 - h0, s1 - h0)
-            acc_s = acc[:, s0 * w:s1 * w]
-            n_out = (s1 - s0) * w
-            # the contraction's blocks, split between the threads at block boundaries
-            nblocks = -(-n_out // CONTRACT_BLOCK)
-            cuts = [min(n_out, CONTRACT_BLOCK * (nblocks * k // workers))
-                    for k in range(workers + 1)]
+            if band_rows is None:  # every pixel of the strip's rows
+                parts, pixels, n_out = None, None, (s1 - s0) * w
+                own_pw = [[p[k][s0 - h0:s1 - h0].reshape(-1) if k else None
+                           for k in range(len(p))] for p in powers]
+                acc_s = acc[:, s0 * w:s1 * w]
+            else:
+                across[:, :hh] = 0.0  # the horizontal passes are zero outside their bands
+                # the pieces within this strip's rows: (rows of the vertical pass in the strip,
+                # columns, offset in ``blurred``, which holds the vertical passes whole), and
+                # the ranges of ``blurred`` that are pieces' pixels (the rest is their halo)
+                parts, keep, off = [], [], 0
+                for c0, c1, t, u in pieces:
+                    t, u = max(t, s0), min(u, s1)
+                    if t >= u:
+                        continue
+                    i0, i1 = max(h0, t - r), min(h1, u + r)
+                    parts.append((i0 - h0, i1 - h0, c0, c1, off))
+                    keep.append((off + (t - i0) * (c1 - c0), off + (u - i0) * (c1 - c0),
+                                 t, u, c0, c1))
+                    off += (i1 - i0) * (c1 - c0)
+                n_out = off
+                # the own normals of the pieces' pixels (halo included), and their powers
+                own_v = np.zeros((3, n_out), np.float32)
+                for i0, i1, c0, c1, o in parts:
+                    own_v[:, o:o + (i1 - i0) * (c1 - c0)].reshape(3, i1 - i0, c1 - c0)[:] = \
+                        v[:, i0:i1, c0:c1]
+                own_pw = [[None, own_v[i]] for i in range(3)]
+                for i in range(2):
+                    for p in range(2, top + 1):
+                        own_pw[i].append(own_pw[i][-1] * own_v[i])
+                acc_s = np.zeros((3, n_out), np.float32)
+            # the contraction's blocks (from the start of each piece), split between the
+            # threads at block boundaries
+            ranges = [(0, n_out)] if parts is None else [k[:2] for k in keep]
+            blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
+                      for a in range(a, b, CONTRACT_BLOCK)]
+            cuts = [len(blocks) * k // workers for k in range(workers + 1)]
+            shares = [blocks[cuts[k]:cuts[k + 1]] for k in range(workers)]
 
-            def own(i, k, _p=powers, _rows=out_rows):  # powers of each output pixel's normal
-                return _p[i][k][_rows].reshape(-1)
+            def own(i, k, _p=own_pw):  # powers of each output pixel's normal
+                return _p[i][k]
 
             for grp in groups:
                 nb = len(grp.exps)
-                _in_parallel(pool, [functools.partial(blur, grp, hh, powers, out_rows, k,
-                                                      workers) for k in range(workers)])
-                flat = blurred[:nb, :s1 - s0].reshape(nb, -1)
+                _in_parallel(pool, [functools.partial(blur, grp, s0, h0, hh, n_out, powers,
+                                                      parts, k, workers)
+                                    for k in range(workers)])
+                flat = blurred[:nb, :n_out]
                 _in_parallel(pool, [functools.partial(_contract, grp, flat, own, acc_s,
-                                                      cuts[k], cuts[k + 1])
+                                                      shares[k])
                                     for k in range(workers)])
                 if progress is not None:
                     progress.update(1)
@@ -467,14 +608,28 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
             # the buffer: its group is the last), so the angle error is at most
             # asin(that / |vec|): foreground pixels where this may exceed CHECK_DEG are
             # recomputed exactly (the 1e-6 term covers float32 rounding)
-            length = np.einsum("jn,jn->n", acc_s, acc_s)
-            np.sqrt(length, out=length)
-            bound = blurred[const_idx, :s1 - s0].reshape(-1) * np.float32(err)
-            bound += np.float32(1e-6) * length
-            bad = fg_rows & ~(bound < np.float32(tol) * length)
-            if bad.any():
-                flagged.append(np.flatnonzero(bad) + s0 * w)
-    flagged = np.concatenate(flagged) if flagged else np.zeros(0, np.int64)
+            if parts is None:
+                length = np.einsum("jn,jn->n", acc_s, acc_s)
+                np.sqrt(length, out=length)
+                bound = blurred[const_idx, :n_out] * np.float32(err)
+                bound += np.float32(1e-6) * length
+                bad = fg_rows & ~(bound < np.float32(tol) * length)
+                if bad.any():
+                    flagged.append(np.flatnonzero(bad) + s0 * w)
+                continue
+            acc3 = acc.reshape(3, h, w)
+            for a, b, t, u, c0, c1 in keep:
+                part = acc_s[:, a:b]
+                length = np.einsum("jn,jn->n", part, part)
+                np.sqrt(length, out=length)
+                bound = blurred[const_idx, a:b] * np.float32(err)
+                bound += np.float32(1e-6) * length
+                bad = fg[t:u, c0:c1].ravel() & ~(bound < np.float32(tol) * length)
+                if bad.any():
+                    i, j = np.divmod(np.flatnonzero(bad), c1 - c0)
+                    flagged.append((i + t) * w + j + c0)
+                acc3[:, t:u, c0:c1] = part.reshape(3, u - t, c1 - c0)
+    flagged = np.sort(np.concatenate(flagged)) if flagged else np.zeros(0, np.int64)
     return acc, flagged
 
 

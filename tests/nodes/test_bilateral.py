@@ -379,3 +379,97 @@ def test_a_large_window_takes_the_short_series_where_it_pays(monkeypatch):
     assert _degrees_used(monkeypatch, _dome(40), 9.0)[0] == [5]
     # an explicit method: series keeps its planned degree
     assert bl._degree_for(0.9, 9.0)[0] == 5
+
+
+def test_band_layout_covers_every_foreground_pixel_once():
+    """The pieces of the vertical pass hold every foreground pixel exactly once, the
+    horizontal pass of each band of rows covers its foreground with the window radius each
+    side, and every region blurred is a whole number of vectors (LANES columns) wide."""
+    import nodes.bilateral as bl
+
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        h, w = int(rng.integers(20, 200)), 16 * int(rng.integers(2, 14))
+        fg = np.zeros((h, w), bool)
+        for _ in range(int(rng.integers(1, 5))):  # a few blobs, some far apart
+            y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
+            fg[y:y + int(rng.integers(1, 40)), x:x + int(rng.integers(1, 60))] = True
+        r = int(rng.integers(1, 30))
+        rows, pieces = bl._band_layout(fg, r)
+        seen = np.zeros((h, w), int)
+        for c0, c1, t, u in pieces:
+            assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w and t < u
+            seen[t:u, c0:c1] += 1
+        assert (seen[fg] == 1).all() and seen.max() <= 1
+        covered = np.zeros((h, w), bool)
+        for b0, b1, c0, c1 in rows:
+            assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w
+            covered[b0:b1, c0:c1] = True
+        # every pixel within r columns of a foreground pixel of its row is covered
+        near = np.zeros((h, w), bool)
+        for dx in range(-r, r + 1):
+            shifted = np.zeros_like(fg)
+            if dx >= 0:
+                shifted[:, dx:] = fg[:, :w - dx]
+            else:
+                shifted[:, :dx] = fg[:, -dx:]
+            near |= shifted
+        assert covered[near].all()
+
+
+@pytest.mark.parametrize("sigma_c", [2.0, 4.5])
+def test_blurs_by_bands_give_the_floats_of_the_whole_picture(owl, monkeypatch, sigma_c):
+    """Blurring only where the foreground can be reached (bands of rows, pieces of columns)
+    changes no float against blurring the whole picture, with strips and with one thread too,
+    and stays within the bound of the definition."""
+    import nodes.bilateral as bl
+
+    normals, mask = owl
+    crop = silhouette_crop(normals, mask, 72, 0.3)
+    crop = np.ascontiguousarray(crop[:, :70])  # a width that is no whole number of vectors
+    fg = np.linalg.norm(crop, axis=2) > 0.5
+    monkeypatch.setattr(bl, "_bands_pay", lambda *a: False)
+    whole = bl.bilateral_filter(crop, sigma_c, 0.9)
+    monkeypatch.setattr(bl, "_bands_pay", lambda *a: True)
+    monkeypatch.setattr(bl, "BAND_ROWS", 8)
+    monkeypatch.setattr(bl, "BAND_COLS", 16)
+    layouts = []
+    real_layout = bl._band_layout
+
+    def spy(fg_, r):
+        layouts.append(real_layout(fg_, r))
+        return layouts[-1]
+
+    monkeypatch.setattr(bl, "_band_layout", spy)
+    banded = bl.bilateral_filter(crop, sigma_c, 0.9)
+    assert len(layouts[0][0]) > 1 and len(layouts[0][1]) > 1
+    np.testing.assert_array_equal(banded, whole)
+    monkeypatch.setattr(bl, "_workers", lambda: 1)
+    np.testing.assert_array_equal(bl.bilateral_filter(crop, sigma_c, 0.9), whole)
+    monkeypatch.setattr(bl, "_workers", lambda: 2)
+    monkeypatch.setattr(bl, "_strip_rows", lambda *a: 11)
+    np.testing.assert_array_equal(bl.bilateral_filter(crop, sigma_c, 0.9), whole)
+    assert angle_deg(banded, brute_force(crop, sigma_c, 0.9))[fg].max() < 0.1
+    assert np.all(banded[~fg] == 0)
+
+
+def test_bands_flag_the_same_pixels(owl, monkeypatch):
+    """The pixels whose bound exceeds the threshold (the short series on the owl's back-facing
+    outlier) are the same with the blurs by bands, and the sums are the same floats."""
+    import nodes.bilateral as bl
+
+    normals, _ = owl
+    crop = np.ascontiguousarray(normals[51:111, 374:434])
+    crop[:, :12] = 0.0  # some background to skip
+    unit, fg = bl._foreground(crop)
+    k, coeffs, err = bl.series_degree(0.9, 1e-3)
+    monkeypatch.setattr(bl, "_bands_pay", lambda *a: False)
+    acc, flagged = bl._series_filter(unit, fg, 3.0, coeffs, err)
+    monkeypatch.setattr(bl, "_bands_pay", lambda *a: True)
+    monkeypatch.setattr(bl, "BAND_ROWS", 8)
+    monkeypatch.setattr(bl, "BAND_COLS", 16)
+    acc_b, flagged_b = bl._series_filter(unit, fg, 3.0, coeffs, err)
+    assert flagged.size
+    np.testing.assert_array_equal(flagged_b, flagged)
+    keep = fg.ravel()
+    np.testing.assert_array_equal(acc_b[:, keep], acc[:, keep])
