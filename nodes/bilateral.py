@@ -641,14 +641,16 @@ def _strip_rows(h, w, r, nb, top):
     return max(1, min(h, int(256e6 // per_row) - 2 * r))
 
 
-def _normalise_result(acc, unit, fg):
-    """(H, W, 3) float32 unit vectors of the channel-first sums ``acc`` (3 x H*W); where the
-    weights cancelled exactly (cannot happen for real data) the input is kept."""
+def _normalise_result(acc, unit, fg, res=None):
+    """(H, W, 3) float32 unit vectors of the channel-first sums ``acc`` (3 x H*W), written into
+    ``res`` (zero) if given; where the weights cancelled exactly (cannot happen for real data)
+    the input is kept."""
     h, w = fg.shape
     length = np.einsum("jn,jn->n", acc, acc).reshape(h, w)
     np.sqrt(length, out=length)
     good = fg & (length > 1e-12) & np.isfinite(length)
-    res = np.zeros((h, w, 3), np.float32)
+    if res is None:
+        res = np.zeros((h, w, 3), np.float32)
     for j in range(3):
         np.divide(acc[j].reshape(h, w), length, out=res[..., j], where=good)
     bad = fg & ~good
@@ -755,22 +757,29 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
         raise ValueError("sigma_c and sigma_s must be positive")
     if method not in ("auto", "series", "direct"):
         raise ValueError(f"unknown method {method!r}")
-    unit, fg = _foreground(normals)
+    n = np.asarray(normals, dtype=np.float32)
+    length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
+    fg = np.isfinite(length) & (length > FG_EPS)  # the rule of ``_foreground``
+    out = np.zeros(fg.shape + (3,), np.float32)
     if not fg.any():
-        return np.zeros(fg.shape + (3,), np.float32)
-    # everything outside the foreground's bounding box (grown by the window radius) is
-    # background and contributes nothing: filter that crop only
-    r = int(math.ceil(3.0 * sigma_c))
-    rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
-    y0, y1 = max(0, rows[0] - r), min(fg.shape[0], rows[-1] + r + 1)
-    x0, x1 = max(0, cols[0] - r), min(fg.shape[1], cols[-1] + r + 1)
-    if (y0, x0, y1, x1) != (0, 0) + fg.shape:
-        out = np.zeros(fg.shape + (3,), np.float32)
-        out[y0:y1, x0:x1] = _filter(np.ascontiguousarray(unit[:, y0:y1, x0:x1]),
-                                    np.ascontiguousarray(fg[y0:y1, x0:x1]),
-                                    sigma_c, sigma_s, method, progress)
         return out
-    return _filter(unit, fg, sigma_c, sigma_s, method, progress)
+    # everything outside the foreground's bounding box (grown by the window radius) is
+    # background and contributes nothing: filter that crop only, widened to a whole number of
+    # vectors (``LANES``) where the picture allows
+    r = int(math.ceil(3.0 * sigma_c))
+    h, w = fg.shape
+    rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+    y0, y1 = max(0, rows[0] - r), min(h, rows[-1] + r + 1)
+    x0, x1 = max(0, cols[0] - r), min(w, cols[-1] + r + 1)
+    if _round_up(x1 - x0, LANES) <= w:
+        x1 = min(w, x0 + _round_up(x1 - x0, LANES))
+        x0 = x1 - _round_up(x1 - x0, LANES)
+    unit = np.zeros((3, y1 - y0, x1 - x0), np.float32)  # ``_foreground`` of the crop
+    fg_crop = np.ascontiguousarray(fg[y0:y1, x0:x1])
+    for j in range(3):
+        np.divide(n[y0:y1, x0:x1, j], length[y0:y1, x0:x1], out=unit[j], where=fg_crop)
+    _filter(unit, fg_crop, sigma_c, sigma_s, method, progress, out[y0:y1, x0:x1])
+    return out
 
 
 def _degree_for(sigma_s, sigma_c):
@@ -780,20 +789,22 @@ def _degree_for(sigma_s, sigma_c):
     return series_degree(sigma_s, SERIES_TOL_SMALL_WINDOW if small else None)
 
 
-def _filter(unit, fg, sigma_c, sigma_s, method, progress):
+def _filter(unit, fg, sigma_c, sigma_s, method, progress, out=None):
+    """The filter of channel-first unit normals ``unit`` (``_foreground``), into ``out`` (H x W
+    x 3, zero) if given; returns it."""
     k, coeffs, err = _degree_for(sigma_s, sigma_c)
     if method == "direct" or (method == "auto" and k > MAX_DEGREE):
         pixels = np.flatnonzero(fg.ravel())
         acc = np.zeros((3, fg.size), np.float32)
         acc[:, pixels] = _direct_sums(unit, fg, sigma_c, sigma_s, pixels).T
-        return _normalise_result(acc, unit, fg)
+        return _normalise_result(acc, unit, fg, out)
     short = series_degree(sigma_s, SERIES_TOL_SMALL_WINDOW)
     if short[0] < k and method == "auto" and _short_series_pays(unit, fg, sigma_c, short, k):
         k, coeffs, err = short
     acc, flagged = _series_filter(unit, fg, sigma_c, coeffs, err, progress)
     if flagged.size:
         acc[:, flagged] = _direct_sums(unit, fg, sigma_c, sigma_s, flagged).T
-    return _normalise_result(acc, unit, fg)
+    return _normalise_result(acc, unit, fg, out)
 
 
 #: The shorter series for a large window is tried on the picture shrunk this many times (and
