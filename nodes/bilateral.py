@@ -503,10 +503,12 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                 src = fg32[:hh]  # the constant monomial, on the foreground only
             elif len(terms) == 1:
                 src = terms[0]
-            else:
+            elif parts is None:
                 src = np.multiply(terms[0], terms[1], out=bufs[k, :hh])
                 if len(terms) == 3:
                     src *= terms[2]
+            else:
+                src = bufs[k]  # the products are needed in the bands only
             if parts is None:  # the whole strip at once
                 out_rows = slice(s0 - h0, s0 - h0 + n_out // w)
                 direct = hh == n_out // w
@@ -518,9 +520,15 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
             mid = across[k]
             for b0, b1, c0, c1 in band_rows:
                 b0, b1 = max(b0, h0) - h0, min(b1, h0 + hh) - h0
-                if b0 < b1:
-                    cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
-                                    dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
+                if b0 >= b1:
+                    continue
+                if len(terms) > 1:
+                    band = np.multiply(terms[0][b0:b1, c0:c1], terms[1][b0:b1, c0:c1],
+                                       out=src[b0:b1, c0:c1])
+                    if len(terms) == 3:
+                        band *= terms[2][b0:b1, c0:c1]
+                cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
+                                dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
             for i0, i1, c0, c1, off in parts:
                 dst = blurred[n, off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
                 cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
