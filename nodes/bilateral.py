@@ -72,6 +72,23 @@ Measured side by side in one process (load 3.5, medians): the textured disc at s
 0.94 s CPU (0.62 s wall) instead of 1.20 s (0.77 s), the benchmark input 0.59 s instead of
 0.79 s CPU, the sample scene at sigma_c 12 (edit_region's smooth edit) 0.40 s instead of 0.52 s.
 
+Only where the foreground can be reached: the crop is the foreground's bounding box, but a
+silhouette such as the lion's leaves half of it empty (41% of the 1655 x 1024 picture is
+foreground, 50% of the crop). So the blurs go by bands (``_band_layout``): the horizontal pass
+of each band of ``BAND_ROWS`` rows only on the columns within the window radius of that band's
+foreground (zero elsewhere), the vertical pass of each band of ``BAND_COLS`` columns only on
+its runs of foreground rows (and their halo), and the contraction on those runs: 0.61 of the
+horizontal and 0.70 of the vertical work on the lion at sigma_c 6.2, 0.67 of the pixels to
+contract. The two passes apart cost one more trip through memory than OpenCV's fused one, so
+the bands are taken only where they cover at most ``BANDS_PAY`` of it (not on the sample scene,
+79% foreground). Every region is a whole number of 16-float vectors wide (``LANES``): OpenCV's
+scalar tail loop rounds differently from its vector loop, and with no pixel in a tail a blurred
+pixel has the same float wherever it was computed, so the bands change no float (the lion and
+the sample scene give the bytes of the whole-picture blur). Measured with the studio's two
+filters on the lion in one warm process, medians of 3 runs, load 2 (tools' times, wall):
+bilateral_split at sigma_c 6.2 0.52 -> 0.43 s, edit_region's filter at sigma 12 (on the split's
+base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s).
+
 bench/bench_bilateral.py measures 1024 x 1024 with a silhouette at sigma_c 15, and a textured
 disc (63% foreground), also as the node time in the report of ``relief run`` in a fresh process
 (what a user sees: the modules it loads included). The grouped evaluation replaced one that kept
