@@ -783,7 +783,10 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
     if method not in ("auto", "series", "direct"):
         raise ValueError(f"unknown method {method!r}")
     n = np.asarray(normals, dtype=np.float32)
-    length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
+    length = n[..., 0] * n[..., 0]  # (x^2 + y^2) + z^2, as the einsum of ``_foreground``
+    length += n[..., 1] * n[..., 1]
+    length += n[..., 2] * n[..., 2]
+    np.sqrt(length, out=length)
     fg = np.isfinite(length) & (length > FG_EPS)  # the rule of ``_foreground``
     out = np.zeros(fg.shape + (3,), np.float32)
     if not fg.any():
