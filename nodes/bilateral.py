@@ -452,6 +452,22 @@ def _bands_pay(band_rows, pieces, h, w, r) -> bool:
     return across + down <= BANDS_PAY * 2 * h * w
 
 
+def _blur_rounds(groups):
+    """The groups in rounds of blurs: consecutive groups whose channels fit the buffer of the
+    largest group share one round ([(group, first row in the buffer)] each), so that the two
+    threads get whole rounds of 6 channels, not groups of 3 (2 for one thread, 1 for the
+    other)."""
+    size = max(len(grp.exps) for grp in groups)
+    rounds, used = [], size
+    for grp in groups:
+        if used + len(grp.exps) > size:
+            rounds.append([])
+            used = 0
+        rounds[-1].append((grp, used))
+        used += len(grp.exps)
+    return rounds
+
+
 def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     """The series evaluation on channel-first unit normals; returns (accumulated vectors,
     3 x H*W float32, zero where no foreground pixel needs them; flat indices of the pixels
@@ -482,6 +498,8 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
     import cv2
 
     groups, const_idx = _parity_groups(tuple(float(c) for c in coeffs))
+    rounds = _blur_rounds(groups)
+    const_idx += rounds[-1][-1][1]  # the constant channel's row in the last round
     top = max(max(e) for grp in groups for e in grp.exps)
     g, r = _kernel(sigma_c)
     one = np.ones(1, np.float32)
@@ -508,11 +526,11 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
         across, down = np.empty((workers, hh_max, w), np.float32), None
     fg32 = np.empty((hh_max, w), np.float32)
 
-    def blur(grp, s0, h0, hh, n_out, powers, parts, k, step):
-        """Blur the group's monomials k, k + step, ... (one thread's share) into ``blurred``:
-        the pieces' pixels (``parts``), or the strip's rows (``parts`` None)."""
-        for n in range(k, len(grp.exps), step):
-            ea, eb_, ez = grp.exps[n]
+    def blur(jobs, s0, h0, hh, n_out, powers, parts, k, step):
+        """Blur the monomials of ``jobs`` k, k + step, ... (one thread's share; (exponents, row
+        of ``blurred``) each) into ``blurred``: the pieces' pixels (``parts``), or the strip's
+        rows (``parts`` None)."""
+        for (ea, eb_, ez), n in jobs[k::step]:
             terms = [t for t in (powers[0][ea] if ea else None,
                                  powers[1][eb_] if eb_ else None,
                                  powers[2][ez] if ez else None) if t is not None]
@@ -618,17 +636,18 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
             def own(i, k, _p=own_pw):  # powers of each output pixel's normal
                 return _p[i][k]
 
-            for grp in groups:
-                nb = len(grp.exps)
-                _in_parallel(pool, [functools.partial(blur, grp, s0, h0, hh, n_out, powers,
+            for batch in rounds:
+                jobs = [(e, at + n) for grp, at in batch for n, e in enumerate(grp.exps)]
+                _in_parallel(pool, [functools.partial(blur, jobs, s0, h0, hh, n_out, powers,
                                                       parts, k, workers)
                                     for k in range(workers)])
-                flat = blurred[:nb, :n_out]
-                _in_parallel(pool, [functools.partial(_contract, grp, flat, own, acc_s,
-                                                      shares[k])
-                                    for k in range(workers)])
-                if progress is not None:
-                    progress.update(1)
+                for grp, at in batch:
+                    flat = blurred[at:at + len(grp.exps), :n_out]
+                    _in_parallel(pool, [functools.partial(_contract, grp, flat, own, acc_s,
+                                                          shares[k])
+                                        for k in range(workers)])
+                    if progress is not None:
+                        progress.update(1)
             # |error vector| <= err * sum_q G(p-q) fg(q) (the blurred constant channel, still in
             # the buffer: its group is the last), so the angle error is at most
             # asin(that / |vec|): foreground pixels where this may exceed CHECK_DEG are
