@@ -120,6 +120,7 @@ import contextlib
 import functools
 import math
 import os
+import threading
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
@@ -384,6 +385,29 @@ def _in_parallel(pool, jobs):
         f.result()
 
 
+def _share(pool, jobs, workers):
+    """Run the callables ``jobs`` in their order, each whole by whichever of the ``workers``
+    threads is free (this one included); a job gets the index of its thread (for its scratch
+    buffers). What a job computes does not depend on the thread that runs it."""
+    queue = iter(jobs)
+    lock = threading.Lock()
+
+    def work(k):
+        while True:
+            with lock:
+                job = next(queue, None)
+            if job is None:
+                return
+            job(k)
+
+    futures = [pool.submit(work, k) for k in range(1, workers)]
+    try:
+        work(0)
+    finally:
+        for f in futures:
+            f.result()
+
+
 #: The blurs skip what cannot reach a foreground pixel: the horizontal pass runs per band of
 #: BAND_ROWS rows on the columns within the window radius of that band's foreground, the
 #: vertical pass per band of BAND_COLS columns on the runs of rows that hold foreground (with
@@ -516,7 +540,9 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
     hh_max = min(h, rows + 2 * r)
     pw_buf = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
     bufs = np.empty((workers, hh_max, w), np.float32)  # products of powers, one per thread
-    blurred = np.empty((nb_max, min(h, rows) * w if band_rows is None else
+    # two buffers of blurred channels: one round is contracted while the next is blurred
+    blurred = np.empty((min(2, len(rounds)), nb_max,
+                        min(h, rows) * w if band_rows is None else
                         max(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
                             1)), np.float32)
     if band_rows is None:  # the strips with their halo, one per thread
@@ -526,48 +552,48 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
         across, down = np.empty((workers, hh_max, w), np.float32), None
     fg32 = np.empty((hh_max, w), np.float32)
 
-    def blur(jobs, s0, h0, hh, n_out, powers, parts, k, step):
-        """Blur the monomials of ``jobs`` k, k + step, ... (one thread's share; (exponents, row
-        of ``blurred``) each) into ``blurred``: the pieces' pixels (``parts``), or the strip's
-        rows (``parts`` None)."""
-        for (ea, eb_, ez), n in jobs[k::step]:
-            terms = [t for t in (powers[0][ea] if ea else None,
-                                 powers[1][eb_] if eb_ else None,
-                                 powers[2][ez] if ez else None) if t is not None]
-            if not terms:
-                src = fg32[:hh]  # the constant monomial, on the foreground only
-            elif len(terms) == 1:
-                src = terms[0]
-            elif parts is None:
-                src = np.multiply(terms[0], terms[1], out=bufs[k, :hh])
-                if len(terms) == 3:
-                    src *= terms[2]
-            else:
-                src = bufs[k]  # the products are needed in the bands only
-            if parts is None:  # the whole strip at once
-                out_rows = slice(s0 - h0, s0 - h0 + n_out // w)
-                direct = hh == n_out // w
-                dst = (blurred[n, :n_out] if direct else down[k, :hh * w]).reshape(hh, w)
-                cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
-                if not direct:
-                    blurred[n, :n_out] = dst[out_rows].ravel()
+    def blur(exps, n, into, s0, h0, hh, n_out, powers, parts, k):
+        """Blur the monomial of exponents ``exps`` into row n of ``into`` (a buffer of blurred
+        channels), with the scratch buffers of thread k: the pieces' pixels (``parts``), or
+        the strip's rows (``parts`` None)."""
+        ea, eb_, ez = exps
+        terms = [t for t in (powers[0][ea] if ea else None,
+                             powers[1][eb_] if eb_ else None,
+                             powers[2][ez] if ez else None) if t is not None]
+        if not terms:
+            src = fg32[:hh]  # the constant monomial, on the foreground only
+        elif len(terms) == 1:
+            src = terms[0]
+        elif parts is None:
+            src = np.multiply(terms[0], terms[1], out=bufs[k, :hh])
+            if len(terms) == 3:
+                src *= terms[2]
+        else:
+            src = bufs[k]  # the products are needed in the bands only
+        if parts is None:  # the whole strip at once
+            out_rows = slice(s0 - h0, s0 - h0 + n_out // w)
+            direct = hh == n_out // w
+            dst = (into[n, :n_out] if direct else down[k, :hh * w]).reshape(hh, w)
+            cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
+            if not direct:
+                into[n, :n_out] = dst[out_rows].ravel()
+            return
+        mid = across[k]
+        for b0, b1, c0, c1 in band_rows:
+            b0, b1 = max(b0, h0) - h0, min(b1, h0 + hh) - h0
+            if b0 >= b1:
                 continue
-            mid = across[k]
-            for b0, b1, c0, c1 in band_rows:
-                b0, b1 = max(b0, h0) - h0, min(b1, h0 + hh) - h0
-                if b0 >= b1:
-                    continue
-                if len(terms) > 1:
-                    band = np.multiply(terms[0][b0:b1, c0:c1], terms[1][b0:b1, c0:c1],
-                                       out=src[b0:b1, c0:c1])
-                    if len(terms) == 3:
-                        band *= terms[2][b0:b1, c0:c1]
-                cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
-                                dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
-            for i0, i1, c0, c1, off in parts:
-                dst = blurred[n, off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
-                cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
-                                borderType=cv2.BORDER_CONSTANT)
+            if len(terms) > 1:
+                band = np.multiply(terms[0][b0:b1, c0:c1], terms[1][b0:b1, c0:c1],
+                                   out=src[b0:b1, c0:c1])
+                if len(terms) == 3:
+                    band *= terms[2][b0:b1, c0:c1]
+            cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
+                            dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
+        for i0, i1, c0, c1, off in parts:
+            dst = into[n, off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
+            cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
+                            borderType=cv2.BORDER_CONSTANT)
 
     def power_rows(v, hh, k, step):
         """Powers v_i^2..v_i^top of the rows of one thread's share."""
@@ -625,29 +651,33 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                     for p in range(2, top + 1):
                         own_pw[i].append(own_pw[i][-1] * own_v[i])
                 acc_s = np.zeros((3, n_out), np.float32)
-            # the contraction's blocks (from the start of each piece), split between the
-            # threads at block boundaries
+            # the contraction's blocks (from the start of each piece)
             ranges = [(0, n_out)] if parts is None else [k[:2] for k in keep]
             blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
                       for a in range(a, b, CONTRACT_BLOCK)]
-            cuts = [len(blocks) * k // workers for k in range(workers + 1)]
-            shares = [blocks[cuts[k]:cuts[k + 1]] for k in range(workers)]
 
             def own(i, k, _p=own_pw):  # powers of each output pixel's normal
                 return _p[i][k]
 
-            for batch in rounds:
-                jobs = [(e, at + n) for grp, at in batch for n, e in enumerate(grp.exps)]
-                _in_parallel(pool, [functools.partial(blur, jobs, s0, h0, hh, n_out, powers,
-                                                      parts, k, workers)
-                                    for k in range(workers)])
+            def blurs(i, _a=(s0, h0, hh, n_out, powers, parts)):
+                into = blurred[i % len(blurred)]
+                return [functools.partial(blur, e, at + n, into, *_a)
+                        for grp, at in rounds[i] for n, e in enumerate(grp.exps)]
+
+            def contract(batch, into, k, _acc=acc_s, _own=own, _blocks=blocks, _n=n_out):
                 for grp, at in batch:
-                    flat = blurred[at:at + len(grp.exps), :n_out]
-                    _in_parallel(pool, [functools.partial(_contract, grp, flat, own, acc_s,
-                                                          shares[k])
-                                        for k in range(workers)])
-                    if progress is not None:
-                        progress.update(1)
+                    _contract(grp, into[at:at + len(grp.exps), :_n], _own, _acc, _blocks)
+
+            # one thread contracts a round (in the order of the groups, by the same blocks
+            # whichever thread it is) while the others blur the next; each blur is computed
+            # whole by one thread
+            _share(pool, blurs(0), workers)
+            for i, batch in enumerate(rounds):
+                jobs = [functools.partial(contract, batch, blurred[i % len(blurred)])]
+                _share(pool, jobs + (blurs(i + 1) if i + 1 < len(rounds) else []), workers)
+                if progress is not None:
+                    progress.update(len(batch))
+            last = blurred[(len(rounds) - 1) % len(blurred)]
             # |error vector| <= err * sum_q G(p-q) fg(q) (the blurred constant channel, still in
             # the buffer: its group is the last), so the angle error is at most
             # asin(that / |vec|): foreground pixels where this may exceed CHECK_DEG are
@@ -655,7 +685,7 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
             if parts is None:
                 length = np.einsum("jn,jn->n", acc_s, acc_s)
                 np.sqrt(length, out=length)
-                bound = blurred[const_idx, :n_out] * np.float32(err)
+                bound = last[const_idx, :n_out] * np.float32(err)
                 bound += np.float32(1e-6) * length
                 bad = fg_rows & ~(bound < np.float32(tol) * length)
                 if bad.any():
@@ -666,7 +696,7 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                 part = acc_s[:, a:b]
                 length = np.einsum("jn,jn->n", part, part)
                 np.sqrt(length, out=length)
-                bound = blurred[const_idx, a:b] * np.float32(err)
+                bound = last[const_idx, a:b] * np.float32(err)
                 bound += np.float32(1e-6) * length
                 bad = fg[t:u, c0:c1].ravel() & ~(bound < np.float32(tol) * length)
                 if bad.any():
@@ -678,10 +708,10 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
 
 
 def _strip_rows(h, w, r, nb, top):
-    """Output rows per strip: the blurred channels of a group, the powers, the mask and two
+    """Output rows per strip: two buffers of blurred channels, the powers, the mask and two
     images per thread (for two threads, whatever the machine) of the strip's rows with the
     halo within about 256 MB."""
-    per_row = 4 * w * (nb + 2 * max(top - 1, 0) + 5)
+    per_row = 4 * w * (2 * nb + 2 * max(top - 1, 0) + 5)
     return max(1, min(h, int(256e6 // per_row) - 2 * r))
 
 
