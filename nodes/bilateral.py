@@ -33,10 +33,15 @@ pixel's own normal, and summed into the result. Nothing else is kept, so the wor
 few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred channels, allocated
 afresh on every call): in a new process every fresh megabyte costs about 1 ms of page faults
 here. No compiled kernel is loaded (numba is imported only for the rare case of more than
-``FEW_PIXELS`` exact recomputations). Two threads share each group's blurs (OpenCV on one
-thread per call) and then its contraction (whole blocks of pixels each); every blur and every
-block is computed whole by one thread, and strips of rows change no float either, so one
-thread or two, one strip or several, give the same bytes.
+``FEW_PIXELS`` exact recomputations). The groups are blurred in rounds (two groups of 3
+channels share one, so that every round has 6 channels at K = 4) into two buffers: while one
+thread contracts a round (the contraction is many small numpy calls that hold the interpreter
+lock: shared by two threads it took longer than on one), the other blurs the next (OpenCV on
+one thread per call), and the first joins the blurs when it is done. Every blur and the
+contraction of a round are computed whole by one thread, by the same blocks of pixels in the
+same order, and strips of rows change no float either, so one thread or two, one strip or
+several, give the same bytes. The elementwise steps before and after (the input's lengths,
+the unit normals, the error bounds, the normalisation) run on two halves of the rows at once.
 
 Every pixel also gets a guaranteed bound on the series' error: the error vector is at most
 ``err * sum_q G(p-q)`` (err = max |P - f|, and the blurred constant channel is that sum), so the
@@ -87,7 +92,11 @@ pixel has the same float wherever it was computed, so the bands change no float 
 the sample scene give the bytes of the whole-picture blur). Measured with the studio's two
 filters on the lion in one warm process, medians of 3 runs, load 2 (tools' times, wall):
 bilateral_split at sigma_c 6.2 0.52 -> 0.43 s, edit_region's filter at sigma 12 (on the split's
-base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s).
+base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s). With the rounds, the
+contraction beside the blurs and the elementwise steps on two threads as well, the same two
+filters (sigma_c 6.2 to 6.8 and sigma 12 to 12.6, medians of 12 runs alternating with the code
+before either change, load 2): lion 0.44 -> 0.33 s and 0.64 -> 0.43 s, sample scene 0.23 ->
+0.17 s and 0.39 -> 0.28 s.
 
 bench/bench_bilateral.py measures 1024 x 1024 with a silhouette at sigma_c 15, and a textured
 disc (63% foreground), also as the node time in the report of ``relief run`` in a fresh process
@@ -501,7 +510,7 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     reach a foreground pixel: ``_band_layout``) into one reused buffer that holds the pieces'
     pixels only, and contracted straight into the result, so the working set is a few images
     (the blurs write into memory already touched: fresh pages cost as much as a blur here).
-    Two threads share each group's blurs and then its contraction."""
+    One thread contracts a round of groups while the others blur the next."""
     _, h, w = unit.shape
     wp = _round_up(w, LANES)
     if wp == w:
@@ -642,14 +651,20 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                     off += (i1 - i0) * (c1 - c0)
                 n_out = off
                 # the own normals of the pieces' pixels (halo included), and their powers
-                own_v = np.zeros((3, n_out), np.float32)
-                for i0, i1, c0, c1, o in parts:
-                    own_v[:, o:o + (i1 - i0) * (c1 - c0)].reshape(3, i1 - i0, c1 - c0)[:] = \
-                        v[:, i0:i1, c0:c1]
-                own_pw = [[None, own_v[i]] for i in range(3)]
-                for i in range(2):
-                    for p in range(2, top + 1):
-                        own_pw[i].append(own_pw[i][-1] * own_v[i])
+                own_v = np.empty((3, n_out), np.float32)
+                own_p = np.empty((2, max(top - 1, 0), n_out), np.float32)
+
+                def own_piece(i0, i1, c0, c1, o, k, _v=v, _own=own_v, _p=own_p):
+                    m = (i1 - i0) * (c1 - c0)
+                    _own[:, o:o + m].reshape(3, i1 - i0, c1 - c0)[:] = _v[:, i0:i1, c0:c1]
+                    for i in range(2):
+                        for p in range(2, top + 1):
+                            prev = _own[i, o:o + m] if p == 2 else _p[i, p - 3, o:o + m]
+                            np.multiply(prev, _own[i, o:o + m], out=_p[i, p - 2, o:o + m])
+
+                _share(pool, [functools.partial(own_piece, *part) for part in parts], workers)
+                own_pw = [[None, own_v[i]] + list(own_p[i]) for i in range(2)]
+                own_pw.append([None, own_v[2]])
                 acc_s = np.zeros((3, n_out), np.float32)
             # the contraction's blocks (from the start of each piece)
             ranges = [(0, n_out)] if parts is None else [k[:2] for k in keep]
@@ -692,17 +707,23 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                     flagged.append(np.flatnonzero(bad) + s0 * w)
                 continue
             acc3 = acc.reshape(3, h, w)
-            for a, b, t, u, c0, c1 in keep:
-                part = acc_s[:, a:b]
+            found = [None] * len(keep)
+
+            def check(x, a, b, t, u, c0, c1, k, _acc=acc_s, _last=last):
+                part = _acc[:, a:b]
                 length = np.einsum("jn,jn->n", part, part)
                 np.sqrt(length, out=length)
-                bound = last[const_idx, a:b] * np.float32(err)
+                bound = _last[const_idx, a:b] * np.float32(err)
                 bound += np.float32(1e-6) * length
                 bad = fg[t:u, c0:c1].ravel() & ~(bound < np.float32(tol) * length)
                 if bad.any():
                     i, j = np.divmod(np.flatnonzero(bad), c1 - c0)
-                    flagged.append((i + t) * w + j + c0)
+                    found[x] = (i + t) * w + j + c0
                 acc3[:, t:u, c0:c1] = part.reshape(3, u - t, c1 - c0)
+
+            _share(pool, [functools.partial(check, x, *piece) for x, piece in enumerate(keep)],
+                   workers)
+            flagged.extend(f for f in found if f is not None)
     flagged = np.sort(np.concatenate(flagged)) if flagged else np.zeros(0, np.int64)
     return acc, flagged
 
@@ -715,18 +736,37 @@ def _strip_rows(h, w, r, nb, top):
     return max(1, min(h, int(256e6 // per_row) - 2 * r))
 
 
+def _by_rows(h: int, job) -> None:
+    """job(r0, r1) on the rows [r0, r1) of a picture of h rows, in two halves on two threads
+    where there are two cores (elementwise work: the rows' floats do not depend on it)."""
+    if _workers() < 2 or h < 64:
+        job(0, h)
+        return
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        other = pool.submit(job, h // 2, h)
+        job(0, h // 2)
+        other.result()
+
+
 def _normalise_result(acc, unit, fg, res=None):
     """(H, W, 3) float32 unit vectors of the channel-first sums ``acc`` (3 x H*W), written into
     ``res`` (zero) if given; where the weights cancelled exactly (cannot happen for real data)
     the input is kept."""
     h, w = fg.shape
-    length = np.einsum("jn,jn->n", acc, acc).reshape(h, w)
-    np.sqrt(length, out=length)
-    good = fg & (length > 1e-12) & np.isfinite(length)
     if res is None:
         res = np.zeros((h, w, 3), np.float32)
-    for j in range(3):
-        np.divide(acc[j].reshape(h, w), length, out=res[..., j], where=good)
+    good = np.empty((h, w), bool)
+
+    def rows(r0, r1):
+        part = acc[:, r0 * w:r1 * w]
+        length = np.einsum("jn,jn->n", part, part).reshape(r1 - r0, w)
+        np.sqrt(length, out=length)
+        np.logical_and(fg[r0:r1], (length > 1e-12) & np.isfinite(length), out=good[r0:r1])
+        for j in range(3):
+            np.divide(part[j].reshape(r1 - r0, w), length, out=res[r0:r1, :, j],
+                      where=good[r0:r1])
+
+    _by_rows(h, rows)
     bad = fg & ~good
     if bad.any():
         res[bad] = unit[:, bad].T
@@ -832,11 +872,18 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
     if method not in ("auto", "series", "direct"):
         raise ValueError(f"unknown method {method!r}")
     n = np.asarray(normals, dtype=np.float32)
-    length = n[..., 0] * n[..., 0]  # (x^2 + y^2) + z^2, as the einsum of ``_foreground``
-    length += n[..., 1] * n[..., 1]
-    length += n[..., 2] * n[..., 2]
-    np.sqrt(length, out=length)
-    fg = np.isfinite(length) & (length > FG_EPS)  # the rule of ``_foreground``
+    length = np.empty(n.shape[:2], np.float32)
+    fg = np.empty(n.shape[:2], bool)
+
+    def lengths(r0, r1):  # (x^2 + y^2) + z^2, as the einsum of ``_foreground``, and its rule
+        part = length[r0:r1]
+        np.multiply(n[r0:r1, :, 0], n[r0:r1, :, 0], out=part)
+        part += n[r0:r1, :, 1] * n[r0:r1, :, 1]
+        part += n[r0:r1, :, 2] * n[r0:r1, :, 2]
+        np.sqrt(part, out=part)
+        np.logical_and(np.isfinite(part), part > FG_EPS, out=fg[r0:r1])
+
+    _by_rows(n.shape[0], lengths)
     out = np.zeros(fg.shape + (3,), np.float32)
     if not fg.any():
         return out
@@ -853,8 +900,13 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
         x0 = x1 - _round_up(x1 - x0, LANES)
     unit = np.zeros((3, y1 - y0, x1 - x0), np.float32)  # ``_foreground`` of the crop
     fg_crop = np.ascontiguousarray(fg[y0:y1, x0:x1])
-    for j in range(3):
-        np.divide(n[y0:y1, x0:x1, j], length[y0:y1, x0:x1], out=unit[j], where=fg_crop)
+
+    def units(r0, r1):
+        for j in range(3):
+            np.divide(n[y0 + r0:y0 + r1, x0:x1, j], length[y0 + r0:y0 + r1, x0:x1],
+                      out=unit[j, r0:r1], where=fg_crop[r0:r1])
+
+    _by_rows(y1 - y0, units)
     _filter(unit, fg_crop, sigma_c, sigma_s, method, progress, out[y0:y1, x0:x1])
     return out
 
