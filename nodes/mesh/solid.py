@@ -281,11 +281,25 @@ def _number_grid(zp, inside, hcut, vcut, xs, ys, sdf, has_sdf, gid, hid, vid, to
 def _cell_cases(inside):
     """Phase 3: each cell's marching-squares case (corner flags), the whole cells and the cut
     (partly inside) cells."""
-    case = (inside[1:, :-1].astype(np.uint8) | (inside[1:, 1:] << 1)
-            | (inside[:-1, 1:] << 2) | (inside[:-1, :-1] << 3))
-    full = case == 15
-    partial = (case != 0) & ~full
+    inside = np.ascontiguousarray(inside, np.bool_)
+    shape = (inside.shape[0] - 1, inside.shape[1] - 1)
+    case = np.empty(shape, np.uint8)
+    full, partial = np.empty(shape, np.bool_), np.empty(shape, np.bool_)
+    _cases(inside, case, full, partial)
     return case, full, partial
+
+
+@njit(cache=True, nogil=True)
+def _cases(inside, case, full, partial):
+    """Kernel of :func:`_cell_cases`: bit 0 the cell's bottom-left corner, then
+    counter-clockwise (bottom-right, top-right, top-left)."""
+    for i in range(case.shape[0]):
+        for j in range(case.shape[1]):
+            k = (np.uint8(inside[i + 1, j]) | (np.uint8(inside[i + 1, j + 1]) << 1)
+                 | (np.uint8(inside[i, j + 1]) << 2) | (np.uint8(inside[i, j]) << 3))
+            case[i, j] = k
+            full[i, j] = k == 15
+            partial[i, j] = k != 0 and k != 15
 
 
 @njit(cache=True, nogil=True)

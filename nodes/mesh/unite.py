@@ -68,11 +68,13 @@ def _shell_mesh(parts, faces, R, c):
     sizes = np.cumsum([0] + [len(p) for p, _ in parts])
     used = np.zeros(sizes[-1], bool)
     used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    ids = np.nonzero(used)[0]
+    ids = np.flatnonzero(used)
+    remap = np.empty(sizes[-1], np.int64)  # read only where used
+    remap[ids] = np.arange(len(ids))
+    cuts = np.searchsorted(ids, sizes)
     verts = []
-    for (p, world), lo, hi in zip(parts, sizes[:-1], sizes[1:]):
-        sel = ids[(ids >= lo) & (ids < hi)] - lo
+    for (p, world), lo, a, b in zip(parts, sizes[:-1], cuts[:-1], cuts[1:]):
+        sel = ids[a:b] - lo
         verts.append(p[sel] if world else _world(p[sel], R, c))
     return np.concatenate(verts), remap[faces]
 

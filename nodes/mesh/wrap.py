@@ -319,17 +319,24 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     with ThreadPoolExecutor(1) as pool:
         inner_job = pool.submit(_inner_side, g, depth_in, full, partial, 0.25 * wall_mm,
                                 cut_faces)
+        # per sheet vertex its surface point and normal, then the outer and inner points;
+        # made by the second thread after the inner side when the outer side is adaptive too
+        # (the longer job here)
+        outer_l, inner_l, outer_w = (np.empty((g.n_top, 3)) for _ in range(3))
+        R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
+        points = (_sheet_points, inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top,
+                  float(wall_mm), R, c, outer_l, inner_l, outer_w)
+        points_job = pool.submit(*points) if simplify_mm > 0 else None
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
             outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
             whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
         else:
             whole = _whole_cells(g, full, partial, 0.0)
         sheet_faces = np.concatenate([whole] + cut_faces)
-        # per sheet vertex its surface point and normal, then the outer and inner points
-        outer_l, inner_l, outer_w = (np.empty((g.n_top, 3)) for _ in range(3))
-        R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
-        _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, float(wall_mm), R, c,
-                      outer_l, inner_l, outer_w)
+        if points_job is None:
+            points[0](*points[1:])
+        else:
+            points_job.result()
         try:
             out_v, out_f, _ = unite(verts, faces, outer_l, inner_l, sheet_faces, inner_job, seg,
                                     R, c, s, outer_w)
