@@ -43,8 +43,8 @@ import numpy as np
 from graph.errors import InputDataError, InputFileError
 from graph.types import Mesh
 
-from .solid import (_cell_cases, _cut_cells, _cut_grid, _grid_coords, _grid_top, _whole_cells,
-                    map_heights)
+from .solid import (_cell_cases, _cut_cells, _cut_grid, _grid_coords, _grid_top, _two_per_cell,
+                    _whole_cells, map_heights)
 from ..jit import njit
 from .unite import unite
 
@@ -304,9 +304,10 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         raise InputDataError("the projected picture does not meet the target where its "
                              "surface faces the projection: check direction, center and "
                              "width_mm", field="direction")
-    surf = np.where(hit, depth, 0.0)  # the surface's height along the projection
+    depth[~hit] = 0.0
+    surf = depth  # the surface's height along the projection (0 where none)
     # one cut grid for every side: the outline, the cut points and the cut cells are shared
-    g = _cut_grid(np.where(inside, z_mm, 0.0), inside, xs, ys)
+    g = _cut_grid(z_mm, inside, xs, ys)  # (its heights are read at inside samples only)
     case, full, partial = _cell_cases(inside)
     cut_faces, walls = _cut_cells(g, case, partial)
     seg = np.concatenate(walls)  # the outline (the picture's outer ring is never inside)
@@ -330,9 +331,13 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
             outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
             whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
-        else:
-            whole = _whole_cells(g, full, partial, 0.0)
-        sheet_faces = np.concatenate([whole] + cut_faces)
+            sheet_faces = np.concatenate([whole] + cut_faces)
+        else:  # two triangles per whole cell, written straight into the sheet's array
+            n_whole = 2 * int(np.count_nonzero(full))
+            sheet_faces = np.empty((n_whole + sum(map(len, cut_faces)), 3), np.int64)
+            _two_per_cell(g.gid, full, sheet_faces)
+            if cut_faces:
+                np.concatenate(cut_faces, out=sheet_faces[n_whole:])
         if points_job is None:
             points[0](*points[1:])
         else:
