@@ -229,3 +229,18 @@ def test_wrapped_solids_read_back_from_stl(tmp_path, box_stl):
         t = trimesh.load(path, force="mesh")  # welded on reading
         assert t.is_watertight and t.is_winding_consistent, name
         assert t.volume == pytest.approx(_solid(m).volume, rel=1e-4), name
+
+
+def test_a_picture_off_the_object_or_too_small_is_refused(box_stl):
+    from graph.errors import InputDataError
+
+    target = load_target(box_stl)
+    z, mask = _relief()
+    z_mm = relief_depths(z, mask, DEPTH)
+    with pytest.raises(InputDataError, match="does not meet the target") as exc:
+        wrap_mesh(z_mm, mask, target, [0, 0, -1], [500.0, 0.0, 0.0], 36.0, 1.0)
+    assert exc.value.field == "direction"
+    tiny = np.ones((2, 5))
+    with pytest.raises(InputDataError, match="too small") as exc:
+        wrap_mesh(tiny, tiny > 0, target, [0, 0, -1], None, 20.0, 1.0)
+    assert exc.value.field == "height"
