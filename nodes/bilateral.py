@@ -679,17 +679,23 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                 return [functools.partial(blur, e, at + n, into, *_a)
                         for grp, at in rounds[i] for n, e in enumerate(grp.exps)]
 
-            def contract(batch, into, k, _acc=acc_s, _own=own, _blocks=blocks, _n=n_out):
+            def contract(batch, into, share, k, _acc=acc_s, _own=own, _n=n_out):
                 for grp, at in batch:
-                    _contract(grp, into[at:at + len(grp.exps), :_n], _own, _acc, _blocks)
+                    _contract(grp, into[at:at + len(grp.exps), :_n], _own, _acc, share)
 
             # one thread contracts a round (in the order of the groups, by the same blocks
             # whichever thread it is) while the others blur the next; each blur is computed
             # whole by one thread
             _share(pool, blurs(0), workers)
             for i, batch in enumerate(rounds):
-                jobs = [functools.partial(contract, batch, blurred[i % len(blurred)])]
-                _share(pool, jobs + (blurs(i + 1) if i + 1 < len(rounds) else []), workers)
+                into = blurred[i % len(blurred)]
+                if i + 1 < len(rounds):
+                    jobs = [functools.partial(contract, batch, into, blocks)] + blurs(i + 1)
+                else:  # nothing left to blur: the last round's blocks are shared
+                    cuts = [len(blocks) * k // workers for k in range(workers + 1)]
+                    jobs = [functools.partial(contract, batch, into, blocks[a:b])
+                            for a, b in zip(cuts, cuts[1:])]
+                _share(pool, jobs, workers)
                 if progress is not None:
                     progress.update(len(batch))
             last = blurred[(len(rounds) - 1) % len(blurred)]
