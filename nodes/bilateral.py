@@ -506,11 +506,12 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     3 x H*W float32, zero where no foreground pixel needs them; flat indices of the pixels
     whose error bound exceeds ``CHECK_DEG``).
 
-    One parity group at a time: its monomials of the normals are blurred (only where they can
-    reach a foreground pixel: ``_band_layout``) into one reused buffer that holds the pieces'
-    pixels only, and contracted straight into the result, so the working set is a few images
-    (the blurs write into memory already touched: fresh pages cost as much as a blur here).
-    One thread contracts a round of groups while the others blur the next."""
+    A round of parity groups at a time (``_blur_rounds``): their monomials of the normals are
+    blurred (only where they can reach a foreground pixel: ``_band_layout``) into one of two
+    reused buffers, which hold the pieces' pixels only, and contracted straight into the
+    result, so the working set is a few images (the blurs write into memory already touched:
+    fresh pages cost as much as a blur here). One thread contracts a round while the others
+    blur the next."""
     _, h, w = unit.shape
     wp = _round_up(w, LANES)
     if wp == w:
@@ -630,7 +631,7 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                       for i in range(2)] + [[None, v[2]]]
             np.copyto(fg32[:hh], fg[h0:h1])
             if band_rows is None:  # every pixel of the strip's rows
-                parts, pixels, n_out = None, None, (s1 - s0) * w
+                parts, n_out = None, (s1 - s0) * w
                 own_pw = [[p[k][s0 - h0:s1 - h0].reshape(-1) if k else None
                            for k in range(len(p))] for p in powers]
                 acc_s = acc[:, s0 * w:s1 * w]

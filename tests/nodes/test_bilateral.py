@@ -3,6 +3,7 @@ definition (written here, independently of nodes/bilateral.py), on crops of real
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -473,3 +474,51 @@ def test_bands_flag_the_same_pixels(owl, monkeypatch):
     np.testing.assert_array_equal(flagged_b, flagged)
     keep = fg.ravel()
     np.testing.assert_array_equal(acc_b[:, keep], acc[:, keep])
+
+
+def test_blur_rounds_keep_the_groups_in_order_within_the_buffer():
+    """The rounds hold every parity group once, in order, each within the buffer of the
+    largest group; the constant channel's group is last, and K = 4's groups of 3 share
+    rounds."""
+    import nodes.bilateral as bl
+
+    for tol in (1e-3, 1e-4):
+        _, coeffs, _ = bl.series_degree(0.9, tol)
+        groups, const_idx = bl._parity_groups(tuple(float(c) for c in coeffs))
+        rounds = bl._blur_rounds(groups)
+        size = max(len(g.exps) for g in groups)
+        assert [g for batch in rounds for g, _ in batch] == groups
+        for batch in rounds:
+            at = 0
+            for g, start in batch:
+                assert start == at
+                at += len(g.exps)
+            assert at <= size
+        assert rounds[-1][-1][0].exps[const_idx] == (0, 0, 0)
+    _, coeffs, _ = bl.series_degree(0.9, 1e-3)
+    groups, _ = bl._parity_groups(tuple(float(c) for c in coeffs))
+    assert len(bl._blur_rounds(groups)) < len(groups)
+
+
+def test_share_runs_every_job_once_and_passes_errors_on():
+    import concurrent.futures
+    import threading
+
+    import nodes.bilateral as bl
+
+    seen, lock = [], threading.Lock()
+
+    def job(i, k):
+        assert k in (0, 1)
+        with lock:
+            seen.append(i)
+
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        bl._share(pool, [functools.partial(job, i) for i in range(50)], 2)
+        assert sorted(seen) == list(range(50))
+
+        def bad(k):
+            raise RuntimeError("boom")
+
+        with pytest.raises(RuntimeError, match="boom"):
+            bl._share(pool, [bad] + [functools.partial(job, i) for i in range(5)], 2)
