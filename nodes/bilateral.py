@@ -95,8 +95,13 @@ bilateral_split at sigma_c 6.2 0.52 -> 0.43 s, edit_region's filter at sigma 12 
 base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s). With the rounds, the
 contraction beside the blurs and the elementwise steps on two threads as well, the same two
 filters (sigma_c 6.2 to 6.8 and sigma 12 to 12.6, medians of 12 runs alternating with the code
-before either change, load 2): lion 0.44 -> 0.33 s and 0.64 -> 0.43 s, sample scene 0.23 ->
-0.17 s and 0.39 -> 0.28 s.
+before either change, in one warm process each): with no other work on the machine (load 2
+from these runs themselves) lion 0.41 -> 0.30 s and 0.57 -> 0.38 s (0.98 -> 0.68 s for both),
+sample scene 0.18 -> 0.13 s and 0.32 -> 0.25 s (0.50 -> 0.39 s); with another process busy
+on both cores (load 3) the second thread is worth little, and what stays is the bands' work:
+lion 1.37 -> 1.08 s for both, sample scene 0.66 -> 0.65 s. In a new process (the run report
+of ``relief run``, bench/bench_bilateral.py's textured disc at sigma_c 15, medians of 6
+alternating runs) the node took 0.59 s instead of 0.65 s.
 
 bench/bench_bilateral.py measures 1024 x 1024 with a silhouette at sigma_c 15, and a textured
 disc (63% foreground), also as the node time in the report of ``relief run`` in a fresh process
