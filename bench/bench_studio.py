@@ -200,6 +200,7 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
                 page.locator('#graph g[data-node="look"]').click()
                 page.locator("#pin").click()
                 web_s = browser_latency(page, node, param, web_v)
+            store.flush()  # the studio's cache writes wait for idle moments: not during these
             base = statistics.median(
                 relief_run(recipe, cache, tmp / f"cli-{name}", node, param, v) for v in run_v)
             rows.append([name, label, nodes_s, api_s, web_s if web_s is not None else "n/a", base,

@@ -81,6 +81,11 @@ def error_info(exc: BaseException) -> dict:
             "node": None, "field": None, "line": None}
 
 
+#: Seconds the session must have been idle before results go to the disk cache: a slider's
+#: next value usually comes sooner, and the preview's picture is made in the meantime.
+WRITE_AFTER_IDLE = 0.5
+
+
 class Session:
     """One recipe, live. Thread-safe: ``set``/``request``/``status`` may come from any thread."""
 
@@ -351,14 +356,23 @@ class Session:
                     event = threading.Event()
                     self._running = (nid, event)
                     job = (nid, waiters, plan, change, event)
-            if job is None:
-                if fut.set_running_or_notify_cancel():
-                    try:
-                        fut.set_result(fn())
-                    except BaseException as exc:  # noqa: BLE001 - handed to the waiter
-                        fut.set_exception(exc)
-                continue
-            self._run(*job)
+            # the disk cache is written between bursts of work, not while the next results
+            # are computed (graph/cache/memory.py: pause_writes)
+            pause = getattr(self.store, "pause_writes", None)
+            if pause is not None:
+                pause()
+            try:
+                if job is None:
+                    if fut.set_running_or_notify_cancel():
+                        try:
+                            fut.set_result(fn())
+                        except BaseException as exc:  # noqa: BLE001 - handed to the waiter
+                            fut.set_exception(exc)
+                else:
+                    self._run(*job)
+            finally:
+                if pause is not None:
+                    self.store.resume_writes(WRITE_AFTER_IDLE)
 
     def _run(self, nid, waiters, plan: Plan, change: int, event: threading.Event):
         target = nx.ancestors(plan.graph, nid) | {nid}

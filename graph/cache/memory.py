@@ -13,11 +13,24 @@ background thread writes them to the wrapped store in order (a 1024 px normal ma
 0.5 s to write on a busy disk, which a live preview should not wait for). At most
 ``max_bytes / 2`` wait to be written; past that, ``put`` writes itself. ``flush()`` waits until
 everything is written; ``close()`` flushes and stops the thread.
+
+A live session computes in bursts: a slider passes through many values, each giving new
+results, and writing them all costs the computing it races with (on the 2-core machine this
+project is measured on, a sigma_c change of the studio on the lion scan wrote about 120 MB
+while the next nodes ran and took 2.08 s instead of 1.63 s with nothing written, medians of 8
+alternating changes). So a writer may be told to wait: between ``pause_writes()`` and
+``resume_writes(delay)`` (and ``delay`` seconds after it) nothing is written, except by
+``flush()``. While writes wait and the queue is full, a new result pushes out the OLDEST
+unwritten ones (counted in ``dropped``): in a burst those are the values passed through,
+and the newest, those on screen, are written when the burst ends. A dropped result is only
+a cache entry not made; it stays in memory while memory has room, and is queued again when it
+is read from there (a slider brought back to an earlier value).
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
 
 from ..types import Mesh
@@ -53,6 +66,11 @@ class MemoryStore:
         self._writing: str | None = None
         self._writer: threading.Thread | None = None
         self._stop = False
+        self._paused = 0  # pause_writes() not yet resumed
+        self._quiet_from = 0.0  # monotonic time from which a resumed writer may write
+        self._flushing = 0
+        self.dropped = 0  # unwritten entries let go while writes waited (module docstring)
+        self._unwritten: dict[str, dict] = {}  # of those, the ones still held: key -> ports
 
     @property
     def enabled(self):
@@ -83,18 +101,27 @@ class MemoryStore:
             self._held[key] = (values, size)
             self.bytes += size
             while self.bytes > self.max_bytes and self._held:
-                _, (_, dropped) = self._held.popitem(last=False)
+                gone, (_, dropped) = self._held.popitem(last=False)
                 self.bytes -= dropped
+                self._unwritten.pop(gone, None)
 
     def get(self, key: str, ports: dict[str, str]):
+        again = None
         with self._lock:
             entry = self._held.get(key)
             if entry is None and key in self._pending:  # dropped from memory, not yet written
                 entry = self._pending[key][1:]
-            if entry is not None and all(p in entry[0] for p in ports):
-                self._held.move_to_end(key)
+            hit = entry is not None and all(p in entry[0] for p in ports)
+            if hit:
+                if key in self._held:
+                    self._held.move_to_end(key)
                 self.hits += 1
-                return {p: entry[0][p] for p in ports}
+                found = {p: entry[0][p] for p in ports}
+                again = self._unwritten.pop(key, None)
+        if hit:
+            if again is not None:  # let go unwritten, and wanted again: queued anew
+                self._queue(key, again, entry[0])
+            return found
         self.misses += 1
         values = self.inner.get(key, ports)
         if values is not None:
@@ -119,11 +146,28 @@ class MemoryStore:
             self._hold(key, values)
             return
         self._hold(key, values)
+        self._queue(key, ports, values)
+
+    def _queue(self, key, ports, values):
+        """Queue one entry for the writer (or write it here when the queue is full and writes
+        do not wait)."""
         size = value_bytes(values)
         with self._lock:
+            self._unwritten.pop(key, None)
             if key in self._pending or key == self._writing:
                 return
-            queued = self._pending_bytes + size <= self.max_bytes // 2 and not self._stop
+            budget = self.max_bytes // 2
+            if self._waiting() and size <= budget:
+                for older in list(self._pending):  # oldest first; not the one being written
+                    if self._pending_bytes + size <= budget:
+                        break
+                    if older != self._writing:
+                        gone_ports, _, gone_size = self._pending.pop(older)
+                        self._pending_bytes -= gone_size
+                        self.dropped += 1
+                        if older in self._held:  # queued again if it is wanted again
+                            self._unwritten[older] = gone_ports
+            queued = self._pending_bytes + size <= budget and not self._stop
             if queued:
                 self._pending[key] = (dict(ports), values, size)
                 self._pending_bytes += size
@@ -135,13 +179,39 @@ class MemoryStore:
         if not queued:
             self.inner.put(key, ports, values)
 
+    def _waiting(self) -> bool:
+        """Whether writes wait now (paused or within the delay after a resume; not while a
+        flush or close asks for them). Called with the lock held."""
+        if self._flushing or self._stop:
+            return False
+        return bool(self._paused) or time.monotonic() < self._quiet_from
+
+    def pause_writes(self):
+        """Let nothing be written (but by :meth:`flush`) until :meth:`resume_writes`."""
+        with self._lock:
+            self._paused += 1
+
+    def resume_writes(self, delay: float = 0.0):
+        """End one :meth:`pause_writes`; writing starts ``delay`` seconds later (unless paused
+        again meanwhile)."""
+        with self._lock:
+            self._paused = max(0, self._paused - 1)
+            self._quiet_from = max(self._quiet_from, time.monotonic() + max(0.0, delay))
+            self._written.notify_all()
+
     def _write_loop(self):
         while True:
             with self._lock:
-                while not self._pending and not self._stop:
-                    self._written.wait()
-                if not self._pending:
-                    return
+                while True:
+                    if not self._pending:
+                        if self._stop:
+                            return
+                        self._written.wait()
+                    elif self._waiting():
+                        left = self._quiet_from - time.monotonic()
+                        self._written.wait(left if not self._paused and left > 0 else None)
+                    else:
+                        break
                 key, (ports, values, size) = next(iter(self._pending.items()))
                 self._writing = key
             try:
@@ -162,16 +232,20 @@ class MemoryStore:
             return len(self._pending)
 
     def flush(self, timeout: float | None = None) -> bool:
-        """Wait until every entry is in the wrapped store; False if ``timeout`` passed first."""
-        import time
-
+        """Wait until every entry is in the wrapped store (a pause does not hold it back);
+        False if ``timeout`` passed first."""
         end = None if timeout is None else time.monotonic() + timeout
         with self._lock:
-            while self._pending or self._writing is not None:
-                left = None if end is None else end - time.monotonic()
-                if left is not None and left <= 0:
-                    return False
-                self._written.wait(left)
+            self._flushing += 1
+            self._written.notify_all()
+            try:
+                while self._pending or self._writing is not None:
+                    left = None if end is None else end - time.monotonic()
+                    if left is not None and left <= 0:
+                        return False
+                    self._written.wait(left)
+            finally:
+                self._flushing -= 1
         return True
 
     def close(self):

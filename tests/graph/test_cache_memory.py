@@ -103,3 +103,95 @@ def test_write_behind_past_its_budget_writes_in_the_caller(tmp_path):
     mem.put("z" * 32, PORTS, _val(16))
     assert "z" * 32 in inner.stored  # written at once, not queued
     mem.close()
+
+
+class _CountingStore(_SlowStore):
+    def __init__(self):
+        super().__init__()
+        self.go.set()
+        self.order = []
+
+    def put(self, key, ports, values):
+        self.order.append(key)
+        super().put(key, ports, values)
+
+
+def test_paused_writes_wait_until_resumed_and_its_delay():
+    import time
+
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    mem.pause_writes()
+    mem.put("a" * 32, PORTS, _val(8))
+    time.sleep(0.1)
+    assert inner.order == [] and mem.pending == 1  # held back while paused
+    mem.resume_writes(delay=0.3)
+    t0 = time.monotonic()
+    time.sleep(0.1)
+    assert inner.order == []  # still within the delay
+    while mem.pending and time.monotonic() - t0 < 30:
+        time.sleep(0.01)
+    assert inner.order == ["a" * 32] and time.monotonic() - t0 >= 0.3
+    mem.close()
+
+
+def test_flush_and_close_write_what_a_pause_holds_back():
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    mem.pause_writes()
+    mem.put("b" * 32, PORTS, _val(8))
+    assert mem.flush(timeout=30) is True and inner.order == ["b" * 32]
+    mem.put("c" * 32, PORTS, _val(8))  # still paused
+    mem.close()
+    assert inner.order == ["b" * 32, "c" * 32]
+
+
+def test_a_full_queue_lets_the_oldest_unwritten_go_while_writes_wait():
+    one = value_bytes(_val(16))
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)  # 3 may wait
+    mem.pause_writes()
+    keys = [c * 32 for c in "defgh"]
+    for k in keys:
+        mem.put(k, PORTS, _val(16))
+    assert mem.dropped == 2 and mem.pending == 3
+    assert all(k in mem for k in keys)  # all still held in memory
+    mem.resume_writes()
+    assert mem.flush(timeout=30)
+    assert inner.order == keys[2:]  # the newest three, in order; nothing written twice
+    # not paused: a full queue makes the caller write, nothing is let go
+    more = [c * 32 for c in "ijklmn"]
+    for k in more:
+        mem.put(k, PORTS, _val(16))
+    assert mem.flush(timeout=30) and mem.dropped == 2
+    assert sorted(inner.order[3:]) == more
+    mem.close()
+
+
+def test_a_result_let_go_unwritten_is_queued_again_when_read_from_memory():
+    one = value_bytes(_val(16))
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)  # 3 may wait, 7 held
+    mem.pause_writes()
+    keys = [c * 32 for c in "pqrst"]
+    for k in keys:
+        mem.put(k, PORTS, _val(16))
+    assert mem.dropped == 2  # p and q let go unwritten
+    assert mem.get(keys[0], PORTS) is not None  # back to the first value: p queued again,
+    assert mem.dropped == 3  # which lets the oldest waiting one (r) go
+    mem.resume_writes()
+    assert mem.flush(timeout=30)
+    assert inner.order == [keys[3], keys[4], keys[0]]  # q, r: never wanted again
+    mem.close()
+
+
+def test_a_pending_entry_no_longer_held_is_still_found():
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    mem.pause_writes()
+    mem.put("u" * 32, PORTS, _val(16, 3.0))
+    mem.clear()  # out of memory, still waiting to be written
+    assert "u" * 32 not in mem and mem.pending == 1
+    assert mem.get("u" * 32, PORTS)["height"][0, 0] == 3.0
+    mem.close()
+    assert inner.order == ["u" * 32]

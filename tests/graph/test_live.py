@@ -128,6 +128,60 @@ def test_change_cancels_running_work_and_reruns_with_newest_params(recipe, regis
         s.close()
 
 
+class _Recorder:
+    """A wrapped store that only records what is written, and whether a node ran then."""
+
+    enabled = True
+
+    def __init__(self):
+        self.written = []
+
+    def get(self, key, ports):
+        return None
+
+    def put(self, key, ports, values):
+        self.written.append((key, STARTED.is_set() and CALLS[-1][0] == "start"))
+
+
+def test_results_reach_the_disk_cache_when_the_session_is_idle(recipe, registry, monkeypatch):
+    import graph.live as live
+
+    CALLS.clear()
+    STARTED.clear()
+    monkeypatch.setattr(live, "WRITE_AFTER_IDLE", 0.3)
+    inner = _Recorder()
+    mem = MemoryStore(inner, write_behind=True)
+    s = Session(recipe, registry, mem)
+    try:
+        n1 = s.set("held", "hold", True)
+        fut = s.request("look", n1)
+        assert STARTED.wait(30)
+        threading.Event().wait(0.5)
+        assert inner.written == [] and mem.pending == 1  # `flat` waits while `held` runs
+        s.set("held", "hold", False)
+        fut.result(60)
+        for _ in range(3000):  # written once the session has been idle for 0.3 s
+            if len(inner.written) == 3:
+                break
+            threading.Event().wait(0.01)
+        assert len(inner.written) == 3 and not any(running for _, running in inner.written)
+        assert mem.dropped == 0
+    finally:
+        s.close()
+
+
+def test_close_writes_what_waits_for_an_idle_moment(recipe, registry, monkeypatch):
+    import graph.live as live
+
+    monkeypatch.setattr(live, "WRITE_AFTER_IDLE", 600.0)
+    inner = _Recorder()
+    s = Session(recipe, registry, MemoryStore(inner, write_behind=True))
+    s.result("look", 0, timeout=60)
+    assert inner.written == []
+    s.close()
+    assert len(inner.written) == 3
+
+
 def test_refused_value_changes_nothing_and_says_what_the_cli_says(recipe, registry, tmp_path):
     s = _session(recipe, registry, tmp_path)
     try:
