@@ -26,6 +26,8 @@ the same solid either way.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..jit import njit
@@ -139,23 +141,24 @@ def _clear_part(sheet, clear, n, seg):
         _drop_touching(sheet, clear, pinched)
 
 
-@njit(cache=True)
-def _put_back(sheet, clear, to_result, points, n_kept, out_f, out_v):
-    """S's triangles after the kept ones in ``out_f`` (its last ``len(S)`` rows), on the
-    result's boundary points and on S's own ``points``, numbered from ``n_kept`` as first met
-    and copied to ``out_v``."""
-    k = out_f.shape[0] - 1
-    for f in range(sheet.shape[0] - 1, -1, -1):
+@njit(cache=True, nogil=True)
+def _take_part(sheet, clear, points, local, out_f, out_v):
+    """S's triangles in order into the first rows of ``out_f``, on S's ``points`` numbered as
+    first met (``local``: their number, -1 for none yet) and copied to ``out_v``; returns how
+    many points."""
+    k = 0
+    m = 0
+    for f in range(sheet.shape[0]):
         if clear[f]:
             for j in range(3):
                 i = sheet[f, j]
-                if to_result[i] < 0:
-                    to_result[i] = n_kept
-                    out_v[n_kept] = points[i]
-                    n_kept += 1
-                out_f[k, j] = to_result[i]
-            k -= 1
-    return n_kept
+                if local[i] < 0:
+                    local[i] = m
+                    out_v[m] = points[i]
+                    m += 1
+                out_f[k, j] = local[i]
+            k += 1
+    return m
 
 
 def unite(obj_verts, obj_faces, outer, inner, sheet, inner_faces, seg, R, c, spacing,
@@ -246,7 +249,19 @@ def _unite_without(obj, target_local, outer, inner, sheet, inner_faces, seg, cle
     sm = _manifold(verts, faces)
     if sm.status() != manifold3d.Error.NoError:
         return None
-    v, f = _mesh(obj + sm)
+    # S goes first in the result, its points (the boundary ones included: the check below
+    # finds the union's copies equal to the bit) numbered as met: a second thread writes it
+    # while manifold3d unites (room is left for the union's part, else it is appended)
+    n_s = int(clear.sum())
+    room_f = 2 * (len(faces) + obj.num_tri())
+    room_v = 2 * (len(verts) + obj.num_vert())
+    out_f = np.empty((n_s + room_f, 3), np.int64)
+    out_v = np.empty((n + room_v, 3))
+    local = np.full(n, -1, np.int64)
+    with ThreadPoolExecutor(1) as pool:
+        s_job = pool.submit(_take_part, sheet, clear, outer_w, local, out_f, out_v)
+        v, f = _mesh(obj + sm)
+        m_s = s_job.result()
     # the stand-in comes back as it went in: its triangles are those with a lifted corner
     high = (v - c) @ R[2] > top + 0.5
     mine = high[f].any(1)
@@ -268,16 +283,18 @@ def _unite_without(obj, target_local, outer, inner, sheet, inner_faces, seg, cle
     got = np.sort(back[be[:, 0]] * n + back[be[:, 1]])
     if not np.array_equal(want, got):
         return None
-    # S back in the stand-in's place: its boundary on the result's points (less the lifted
-    # ones, used by the stand-in alone), the rest new
-    keep = np.cumsum(~high) - 1
-    to_result = np.full(n, -1, np.int64)
-    to_result[back[ids]] = keep[ids]
-    n_kept = int(len(v) - high.sum())
-    n_s = int(clear.sum())
-    out_f = np.empty((len(f) - len(stand_in) + n_s, 3), np.int64)
-    out_f[:-n_s] = keep[f[~mine]]
-    out_v = np.empty((n_kept + n, 3))
-    out_v[:n_kept] = v[~high]
-    n_v = _put_back(sheet, clear, to_result, outer_w, n_kept, out_f, out_v)
-    return out_v[:n_v], out_f
+    # the union's part after S: its points less the lifted ones (the stand-in's alone) and
+    # less S's boundary (S's own copies stand for them)
+    kept = ~high
+    kept[ids] = False
+    n_kept = int(np.count_nonzero(kept))
+    number = np.empty(len(v), np.int64)
+    number[kept] = m_s + np.arange(n_kept)
+    number[ids] = local[back[ids]]
+    rest_f = number[f[~mine]]
+    if len(rest_f) <= room_f and n_kept <= n + room_v - m_s:
+        out_f[n_s:n_s + len(rest_f)] = rest_f
+        out_v[m_s:m_s + n_kept] = v[kept]
+        return out_v[:m_s + n_kept], out_f[:n_s + len(rest_f)]
+    return (np.concatenate([out_v[:m_s], v[kept]]),
+            np.concatenate([out_f[:n_s], rest_f]))
