@@ -37,9 +37,11 @@ here. No compiled kernel is loaded (numba is imported only for the rare case of 
 channels share one, so that every round has 6 channels at K = 4) into two buffers: while one
 thread contracts a round (the contraction is many small numpy calls that hold the interpreter
 lock: shared by two threads it took longer than on one), the other blurs the next (OpenCV on
-one thread per call), and the first joins the blurs when it is done. Every blur and the
-contraction of a round are computed whole by one thread, by the same blocks of pixels in the
-same order, and strips of rows change no float either, so one thread or two, one strip or
+one thread per call), and the first joins the blurs when it is done. Every blur is computed
+whole by one thread; the contraction of a round by one thread too, except the last round's,
+whose blocks the threads share (each block whole, every pixel's groups in the same order):
+the same blocks of pixels in the same order either way, and strips of rows change no float
+either, so one thread or two, one strip or
 several, give the same bytes. The elementwise steps before and after (the input's lengths,
 the unit normals, the error bounds, the normalisation) run on two halves of the rows at once.
 
@@ -513,7 +515,7 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
 
     A round of parity groups at a time (``_blur_rounds``): their monomials of the normals are
     blurred (only where they can reach a foreground pixel: ``_band_layout``) into one of two
-    reused buffers, which hold the pieces' pixels only, and contracted straight into the
+    reused buffers, which hold the pieces' pixels and their halo rows only, and contracted straight into the
     result, so the working set is a few images (the blurs write into memory already touched:
     fresh pages cost as much as a blur here). One thread contracts a round while the others
     blur the next."""
@@ -556,10 +558,12 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
     pw_buf = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
     bufs = np.empty((workers, hh_max, w), np.float32)  # products of powers, one per thread
     # two buffers of blurred channels: one round is contracted while the next is blurred
+    # (by bands: a strip's pieces, halo included, fit its rows: pieces of one band of columns
+    # are more than 2 r rows apart, so their rows with the halo do not overlap)
     blurred = np.empty((min(2, len(rounds)), nb_max,
                         min(h, rows) * w if band_rows is None else
-                        max(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
-                            1)), np.float32)
+                        max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
+                                hh_max * w), 1)), np.float32)
     if band_rows is None:  # the strips with their halo, one per thread
         across = None
         down = np.empty((workers, hh_max * w if hh_max > min(h, rows) else 0), np.float32)
@@ -656,6 +660,8 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                                  t, u, c0, c1))
                     off += (i1 - i0) * (c1 - c0)
                 n_out = off
+                if n_out > blurred.shape[2]:
+                    raise RuntimeError("the bands' pieces overflow their buffer")
                 # the own normals of the pieces' pixels (halo included), and their powers
                 own_v = np.empty((3, n_out), np.float32)
                 own_p = np.empty((2, max(top - 1, 0), n_out), np.float32)

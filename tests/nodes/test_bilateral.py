@@ -402,6 +402,18 @@ def test_band_layout_covers_every_foreground_pixel_once():
             assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w and t < u
             seen[t:u, c0:c1] += 1
         assert (seen[fg] == 1).all() and seen.max() <= 1
+        # a strip's pieces with their halo of r rows fit the strip's rows (what the buffer of
+        # blurred channels is sized for): in one band of columns they do not overlap
+        for rows_per_strip in (1, 7, h):
+            for s0 in range(0, h, rows_per_strip):
+                s1 = min(h, s0 + rows_per_strip)
+                h0, h1 = max(0, s0 - r), min(h, s1 + r)
+                used = np.zeros((h, w), int)
+                for c0, c1, t, u in pieces:
+                    t, u = max(t, s0), min(u, s1)
+                    if t < u:
+                        used[max(h0, t - r):min(h1, u + r), c0:c1] += 1
+                assert used.max() <= 1
         covered = np.zeros((h, w), bool)
         for b0, b1, c0, c1 in rows:
             assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w
