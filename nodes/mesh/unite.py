@@ -85,13 +85,18 @@ def _clear_sheet(outer, inner, sheet, inner_faces, seg, target_local, target_fac
     """Which sheet triangles stand clear (module docstring), all in the local frame; the
     inner side's triangles ``inner_faces`` may be a future of them, waited for last."""
     grid = Grid.over(outer, spacing)
-    grid.envelope(target_local, target_faces)
+    margin = 1e-3 * spacing
+    # a target triangle wholly below every sheet point less the margin can block no sheet
+    # triangle (the test compares the cells' bounds with each one's lowest corner less the
+    # margin): left out of the envelope, the answer is the same (the far side of the object)
+    below = target_local[:, 2][target_faces].max(1) < float(outer[:, 2].min()) - margin
+    grid.envelope(target_local, target_faces[~below])
     a, b = seg[:, 0], seg[:, 1]
     quads = np.stack([outer[a], outer[b], inner[a], inner[b]], 1).reshape(-1, 3)
     k = 4 * np.arange(len(seg))[:, None]
     grid.envelope(quads, np.concatenate([k + [1, 0, 2], k + [1, 2, 3]]))
     grid.envelope(inner, _ready(inner_faces))
-    return grid.clear_above(outer, sheet, 1e-3 * spacing)
+    return grid.clear_above(outer, sheet, margin)
 
 
 def _ready(faces):

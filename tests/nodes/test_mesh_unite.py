@@ -353,3 +353,35 @@ def test_clearance_envelope_is_the_same_whatever_its_bands():
     assert np.isfinite(envs[0]).mean() > 0.5
     for env in envs[1:]:
         assert np.array_equal(env, envs[0])
+
+
+def test_clear_sheet_leaves_out_only_target_triangles_that_cannot_matter(monkeypatch):
+    # the target's triangles below every sheet point (the vase's far side) are left out of
+    # the envelope: the clear triangles are exactly those found with all of them in
+    got = {}
+    real = unite_mod.unite
+
+    def spy(*a, **k):
+        a = list(a)
+        a[5] = unite_mod._ready(a[5])
+        got["args"] = a
+        return real(*a, **k)
+
+    monkeypatch.setattr("nodes.mesh.wrap.unite", spy)
+    z, mask = _relief(90)
+    wrap_mesh(relief_depths(z, mask, 2.0), mask, _vase(), [0, 1, 0], [0.0, 0.0, 45.0], 40.0,
+              1.5)
+    obj_v, obj_f, outer, inner, sheet, inner_f, seg, R, c, spacing, _ = got["args"]
+    local = (obj_v - c) @ R.T
+    below = local[:, 2][obj_f].max(1) < outer[:, 2].min() - 1e-3 * spacing
+    assert below.mean() > 0.2  # the far side is really left out
+    clear = unite_mod._clear_sheet(outer, inner, sheet, inner_f, seg, local, obj_f, spacing)
+    grid = Grid.over(outer, spacing)
+    grid.envelope(local, obj_f)
+    grid.envelope(inner, inner_f)
+    a, b = seg[:, 0], seg[:, 1]
+    quads = np.stack([outer[a], outer[b], inner[a], inner[b]], 1).reshape(-1, 3)
+    k = 4 * np.arange(len(seg))[:, None]
+    grid.envelope(quads, np.concatenate([k + [1, 0, 2], k + [1, 2, 3]]))
+    every = grid.clear_above(outer, sheet, 1e-3 * spacing)
+    assert every.mean() > 0.3 and np.array_equal(clear, every)
