@@ -252,6 +252,31 @@ def _sheet_points(inside, hcut, vcut, xs, ys, surf, nrm, top, wall, R, c, outer,
                 k += 1
 
 
+def _along_normal(inside, surf, nrm, zz, k):
+    """Per sample, the depth along the projection of the surface point moved along its
+    normal, outward by ``zz`` (a map) or, when ``zz`` is empty, inward by ``k``; 0 outside
+    ``inside``."""
+    out = np.empty(surf.shape)
+    _along_normal_kernel(np.ascontiguousarray(inside), np.ascontiguousarray(surf),
+                         np.ascontiguousarray(nrm), np.ascontiguousarray(zz, np.float64),
+                         float(k), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _along_normal_kernel(inside, surf, nrm, zz, k, out):
+    by_map = zz.shape[0] > 0
+    for r in range(surf.shape[0]):
+        for q in range(surf.shape[1]):
+            if not inside[r, q]:
+                out[r, q] = 0.0
+            elif by_map:
+                out[r, q] = surf[r, q] + nrm[r, q, 2] * zz[r, q]
+            else:
+                out[r, q] = surf[r, q] - nrm[r, q, 2] * k
+    return
+
+
 def _inner_side(g, depth_in, full, partial, tol, cut_faces):
     """The inner side's triangles: RTIN's nested bound on the whole cells, then the cut
     cells'."""
@@ -316,7 +341,7 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     # outline and the cells next to it at full resolution, so it meets the outer side's
     # outline), in a second thread while this one builds the outer side (its kernels let go
     # of the interpreter; each side is computed alone, so the result never depends on it)
-    depth_in = np.where(inside, surf - nrm[..., 2] * wall_mm, 0.0)
+    depth_in = _along_normal(inside, surf, nrm, np.empty((0, 0)), float(wall_mm))
     with ThreadPoolExecutor(1) as pool:
         inner_job = pool.submit(_inner_side, g, depth_in, full, partial, 0.25 * wall_mm,
                                 cut_faces)
@@ -329,7 +354,7 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
                   float(wall_mm), R, c, outer_l, inner_l, outer_w)
         points_job = pool.submit(*points) if simplify_mm > 0 else None
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
-            outer_depth = np.where(inside, surf + nrm[..., 2] * z_mm, 0.0)
+            outer_depth = _along_normal(inside, surf, nrm, z_mm, 1.0)
             whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
             sheet_faces = np.concatenate([whole] + cut_faces)
         else:  # two triangles per whole cell, written straight into the sheet's array
