@@ -201,6 +201,20 @@ def _sphere_exponents(degree: int) -> list[tuple[int, int, int]]:
     return out
 
 
+def _factors(powers, exps):
+    """The powers whose product is the monomial x^a y^b z^c (``exps``; ``powers[i][k]`` =
+    v_i^k), in the order x, y, z; none for the constant monomial."""
+    return [powers[i][e] for i, e in enumerate(exps) if e]
+
+
+def _product(factors, out):
+    """The product of two or three ``factors``, left to right, into ``out``."""
+    np.multiply(factors[0], factors[1], out=out)
+    if len(factors) == 3:
+        out *= factors[2]
+    return out
+
+
 def _eval_basis(v: np.ndarray, exps, out: np.ndarray | None = None) -> np.ndarray:
     """Monomials x^a y^b z^c of ``v`` (3 x ...) channel-first: len(exps) x ..."""
     top = max(max(e) for e in exps)
@@ -212,17 +226,14 @@ def _eval_basis(v: np.ndarray, exps, out: np.ndarray | None = None) -> np.ndarra
         pw.append(p)
     if out is None:
         out = np.empty((len(exps),) + v.shape[1:], dtype=v.dtype)
-    for n, (a, b, c) in enumerate(exps):
-        terms = [t for t in (pw[0][a] if a else None, pw[1][b] if b else None,
-                             pw[2][c] if c else None) if t is not None]
+    for n, e in enumerate(exps):
+        terms = _factors(pw, e)
         if not terms:
             out[n] = 1.0
         elif len(terms) == 1:
             out[n] = terms[0]
         else:
-            np.multiply(terms[0], terms[1], out=out[n])
-            if len(terms) == 3:
-                out[n] *= terms[2]
+            _product(terms, out[n])
     return out
 
 
@@ -536,214 +547,271 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
 def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
     """:func:`_series_filter` on a picture whose width is a multiple of ``LANES``."""
     _, h, w = unit.shape
-    import cv2
-
     groups, const_idx = _parity_groups(tuple(float(c) for c in coeffs))
     rounds = _blur_rounds(groups)
     const_idx += rounds[-1][-1][1]  # the constant channel's row in the last round
     top = max(max(e) for grp in groups for e in grp.exps)
     g, r = _kernel(sigma_c)
-    one = np.ones(1, np.float32)
     acc = np.zeros((3, h * w), np.float32)
     flagged = []
     tol = math.radians(CHECK_DEG)
-    nb_max = max(len(grp.exps) for grp in groups)
     workers = _workers()
     band_rows, pieces = _band_layout(fg, r)
     if not _bands_pay(band_rows, pieces, h, w, r):
         band_rows = None
     # strips of rows (with a halo of r rows) bound the memory for large pictures
-    rows = _strip_rows(h, w, r, nb_max, top)
-    hh_max = min(h, rows + 2 * r)
-    pw_buf = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
-    bufs = np.empty((workers, hh_max, w), np.float32)  # products of powers, one per thread
-    # two buffers of blurred channels: one round is contracted while the next is blurred
-    # (by bands: a strip's pieces, halo included, fit its rows: pieces of one band of columns
-    # are more than 2 r rows apart, so their rows with the halo do not overlap)
-    blurred = np.empty((min(2, len(rounds)), nb_max,
-                        min(h, rows) * w if band_rows is None else
-                        max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
-                                hh_max * w), 1)), np.float32)
-    if band_rows is None:  # the strips with their halo, one per thread
-        across = None
-        down = np.empty((workers, hh_max * w if hh_max > min(h, rows) else 0), np.float32)
-    else:  # horizontal passes, one per thread
-        across, down = np.empty((workers, hh_max, w), np.float32), None
-    fg32 = np.empty((hh_max, w), np.float32)
-
-    def blur(exps, n, into, s0, h0, hh, n_out, powers, parts, k):
-        """Blur the monomial of exponents ``exps`` into row n of ``into`` (a buffer of blurred
-        channels), with the scratch buffers of thread k: the pieces' pixels (``parts``), or
-        the strip's rows (``parts`` None)."""
-        ea, eb_, ez = exps
-        terms = [t for t in (powers[0][ea] if ea else None,
-                             powers[1][eb_] if eb_ else None,
-                             powers[2][ez] if ez else None) if t is not None]
-        if not terms:
-            src = fg32[:hh]  # the constant monomial, on the foreground only
-        elif len(terms) == 1:
-            src = terms[0]
-        elif parts is None:
-            src = np.multiply(terms[0], terms[1], out=bufs[k, :hh])
-            if len(terms) == 3:
-                src *= terms[2]
-        else:
-            src = bufs[k]  # the products are needed in the bands only
-        if parts is None:  # the whole strip at once
-            out_rows = slice(s0 - h0, s0 - h0 + n_out // w)
-            direct = hh == n_out // w
-            dst = (into[n, :n_out] if direct else down[k, :hh * w]).reshape(hh, w)
-            cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
-            if not direct:
-                into[n, :n_out] = dst[out_rows].ravel()
-            return
-        mid = across[k]
-        for b0, b1, c0, c1 in band_rows:
-            b0, b1 = max(b0, h0) - h0, min(b1, h0 + hh) - h0
-            if b0 >= b1:
-                continue
-            if len(terms) > 1:
-                band = np.multiply(terms[0][b0:b1, c0:c1], terms[1][b0:b1, c0:c1],
-                                   out=src[b0:b1, c0:c1])
-                if len(terms) == 3:
-                    band *= terms[2][b0:b1, c0:c1]
-            cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
-                            dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
-        for i0, i1, c0, c1, off in parts:
-            dst = into[n, off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
-            cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
-                            borderType=cv2.BORDER_CONSTANT)
-
-    def power_rows(v, hh, k, step):
-        """Powers v_i^2..v_i^top of the rows of one thread's share."""
-        part = slice(k * hh // step, (k + 1) * hh // step)
-        for i in range(2):
-            for p in range(2, top + 1):
-                prev = v[i, part] if p == 2 else pw_buf[i, p - 3, part]
-                np.multiply(prev, v[i, part], out=pw_buf[i, p - 2, part])
-
+    rows = _strip_rows(h, w, r, max(len(grp.exps) for grp in groups), top)
+    scratch = _Scratch(h, w, r, rows, rounds, top, workers,
+                       None if band_rows is None else pieces)
     with _one_thread_each(workers) as pool:
         for s0 in range(0, h, rows):
             s1 = min(h, s0 + rows)
-            fg_rows = fg[s0:s1].ravel()
-            if not fg_rows.any():
+            if not fg[s0:s1].any():
                 if progress is not None:
                     progress.update(len(groups))
                 continue
-            h0, h1 = max(0, s0 - r), min(h, s1 + r)
-            hh = h1 - h0
-            v = unit[:, h0:h1]
-            _in_parallel(pool, [functools.partial(power_rows, v, hh, k, workers)
-                                for k in range(workers)])
-            # powers[i][k] = v_i^k (k >= 1)
-            powers = [[None, v[i]] + [pw_buf[i, p - 2, :hh] for p in range(2, top + 1)]
-                      for i in range(2)] + [[None, v[2]]]
-            np.copyto(fg32[:hh], fg[h0:h1])
-            if band_rows is None:  # every pixel of the strip's rows
-                parts, n_out = None, (s1 - s0) * w
-                own_pw = [[p[k][s0 - h0:s1 - h0].reshape(-1) if k else None
-                           for k in range(len(p))] for p in powers]
-                acc_s = acc[:, s0 * w:s1 * w]
-            else:
-                across[:, :hh] = 0.0  # the horizontal passes are zero outside their bands
-                # the pieces within this strip's rows: (rows of the vertical pass in the strip,
-                # columns, offset in ``blurred``, which holds the vertical passes whole), and
-                # the ranges of ``blurred`` that are pieces' pixels (the rest is their halo)
-                parts, keep, off = [], [], 0
-                for c0, c1, t, u in pieces:
-                    t, u = max(t, s0), min(u, s1)
-                    if t >= u:
-                        continue
-                    i0, i1 = max(h0, t - r), min(h1, u + r)
-                    parts.append((i0 - h0, i1 - h0, c0, c1, off))
-                    keep.append((off + (t - i0) * (c1 - c0), off + (u - i0) * (c1 - c0),
-                                 t, u, c0, c1))
-                    off += (i1 - i0) * (c1 - c0)
-                n_out = off
-                if n_out > blurred.shape[2]:
-                    raise RuntimeError("the bands' pieces overflow their buffer")
-                # the own normals of the pieces' pixels (halo included), and their powers
-                own_v = np.empty((3, n_out), np.float32)
-                own_p = np.empty((2, max(top - 1, 0), n_out), np.float32)
-
-                def own_piece(i0, i1, c0, c1, o, k, _v=v, _own=own_v, _p=own_p):
-                    m = (i1 - i0) * (c1 - c0)
-                    _own[:, o:o + m].reshape(3, i1 - i0, c1 - c0)[:] = _v[:, i0:i1, c0:c1]
-                    for i in range(2):
-                        for p in range(2, top + 1):
-                            prev = _own[i, o:o + m] if p == 2 else _p[i, p - 3, o:o + m]
-                            np.multiply(prev, _own[i, o:o + m], out=_p[i, p - 2, o:o + m])
-
-                _share(pool, [functools.partial(own_piece, *part) for part in parts], workers)
-                own_pw = [[None, own_v[i]] + list(own_p[i]) for i in range(2)]
-                own_pw.append([None, own_v[2]])
-                acc_s = np.zeros((3, n_out), np.float32)
-            # the contraction's blocks (from the start of each piece)
-            ranges = [(0, n_out)] if parts is None else [k[:2] for k in keep]
-            blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
-                      for a in range(a, b, CONTRACT_BLOCK)]
-
-            def own(i, k, _p=own_pw):  # powers of each output pixel's normal
-                return _p[i][k]
-
-            def blurs(i, _a=(s0, h0, hh, n_out, powers, parts)):
-                into = blurred[i % len(blurred)]
-                return [functools.partial(blur, e, at + n, into, *_a)
-                        for grp, at in rounds[i] for n, e in enumerate(grp.exps)]
-
-            def contract(batch, into, share, k, _acc=acc_s, _own=own, _n=n_out):
-                for grp, at in batch:
-                    _contract(grp, into[at:at + len(grp.exps), :_n], _own, _acc, share)
-
-            # one thread contracts a round (in the order of the groups, by the same blocks
-            # whichever thread it is) while the others blur the next; each blur is computed
-            # whole by one thread
-            _share(pool, blurs(0), workers)
-            for i, batch in enumerate(rounds):
-                into = blurred[i % len(blurred)]
-                if i + 1 < len(rounds):
-                    jobs = [functools.partial(contract, batch, into, blocks)] + blurs(i + 1)
-                else:  # nothing left to blur: the last round's blocks are shared
-                    cuts = [len(blocks) * k // workers for k in range(workers + 1)]
-                    jobs = [functools.partial(contract, batch, into, blocks[a:b])
-                            for a, b in zip(cuts, cuts[1:])]
-                _share(pool, jobs, workers)
-                if progress is not None:
-                    progress.update(len(batch))
-            last = blurred[(len(rounds) - 1) % len(blurred)]
-            # |error vector| <= err * sum_q G(p-q) fg(q) (the blurred constant channel, still in
-            # the buffer: its group is the last), so the angle error is at most
-            # asin(that / |vec|): foreground pixels where this may exceed CHECK_DEG are
-            # recomputed exactly (the 1e-6 term covers float32 rounding)
-            if parts is None:
-                length = np.einsum("jn,jn->n", acc_s, acc_s)
-                np.sqrt(length, out=length)
-                bound = last[const_idx, :n_out] * np.float32(err)
-                bound += np.float32(1e-6) * length
-                bad = fg_rows & ~(bound < np.float32(tol) * length)
-                if bad.any():
-                    flagged.append(np.flatnonzero(bad) + s0 * w)
-                continue
-            acc3 = acc.reshape(3, h, w)
-            found = [None] * len(keep)
-
-            def check(x, a, b, t, u, c0, c1, k, _acc=acc_s, _last=last):
-                part = _acc[:, a:b]
-                length = np.einsum("jn,jn->n", part, part)
-                np.sqrt(length, out=length)
-                bound = _last[const_idx, a:b] * np.float32(err)
-                bound += np.float32(1e-6) * length
-                bad = fg[t:u, c0:c1].ravel() & ~(bound < np.float32(tol) * length)
-                if bad.any():
-                    i, j = np.divmod(np.flatnonzero(bad), c1 - c0)
-                    found[x] = (i + t) * w + j + c0
-                acc3[:, t:u, c0:c1] = part.reshape(3, u - t, c1 - c0)
-
-            _share(pool, [functools.partial(check, x, *piece) for x, piece in enumerate(keep)],
-                   workers)
-            flagged.extend(f for f in found if f is not None)
+            strip = _Strip(unit, fg, acc, s0, s1, r, top, band_rows, pieces, scratch, pool,
+                           workers)
+            _blur_and_contract(strip, rounds, scratch, g, pool, workers, progress)
+            last = scratch.blurred[(len(rounds) - 1) % len(scratch.blurred)]
+            # the blurred constant channel is still in the buffer: its group is the last
+            flagged.extend(_beyond_bounds(strip, acc, fg, last[const_idx], err, tol, pool,
+                                          workers))
     flagged = np.sort(np.concatenate(flagged)) if flagged else np.zeros(0, np.int64)
     return acc, flagged
+
+
+class _Scratch:
+    """The buffers one filter reuses for all its strips of ``rows`` output rows (``pieces``:
+    ``_band_layout``'s, or None for the blurs over the whole strip):
+
+    - ``powers``: the powers 2..top of the strip's x and y coordinates, halo rows included;
+    - ``products``: one per thread, a monomial that is a product of powers;
+    - ``blurred``: two buffers of blurred channels (one round is contracted while the next is
+      blurred), of the strip's rows or (by bands) of its pieces' pixels with their halo rows:
+      pieces of one band of columns are more than 2 r rows apart, so their rows with the halo
+      do not overlap and fit the strip's rows with its halo;
+    - ``down`` (whole strips): one per thread, a blur of the strip with its halo rows, when
+      the halo does not fit ``blurred``; ``across`` (by bands): one per thread, the horizontal
+      pass of the strip's rows;
+    - ``fg32``: the foreground mask of the strip's rows as floats (the constant monomial)."""
+
+    def __init__(self, h, w, r, rows, rounds, top, workers, pieces):
+        hh_max = min(h, rows + 2 * r)
+        nb_max = max(len(grp.exps) for batch in rounds for grp, _ in batch)
+        self.powers = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
+        self.products = np.empty((workers, hh_max, w), np.float32)
+        if pieces is None:
+            size = min(h, rows) * w
+        else:
+            size = max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
+                           hh_max * w), 1)
+        self.blurred = np.empty((min(2, len(rounds)), nb_max, size), np.float32)
+        if pieces is None:
+            self.across = None
+            self.down = np.empty((workers, hh_max * w if hh_max > min(h, rows) else 0),
+                                 np.float32)
+        else:
+            self.across, self.down = np.empty((workers, hh_max, w), np.float32), None
+        self.fg32 = np.empty((hh_max, w), np.float32)
+        self.one = np.ones(1, np.float32)
+
+
+def _powers(v, out) -> None:
+    """out[i, p - 2] = v[i]^p for i = 0, 1 and p = 2, 3, ..., each power the previous one times
+    v[i] (``out``: 2 x (top - 1) x ...)."""
+    for i in range(2):
+        for p in range(2, out.shape[1] + 2):
+            prev = v[i] if p == 2 else out[i, p - 3]
+            np.multiply(prev, v[i], out=out[i, p - 2])
+
+
+def _strip_pieces(pieces, s0, s1, h0, h1, r):
+    """The pieces (``_band_layout``) within a strip's output rows [s0, s1), whose rows with the
+    halo are [h0, h1): (``parts``: per piece, the rows of its vertical pass relative to h0, its
+    columns and its offset in a buffer of blurred channels, which holds the vertical passes
+    whole; ``keep``: per piece, the range of that buffer that is the piece's own pixels (the
+    rest is their halo), their rows and columns; the buffer's length)."""
+    parts, keep, off = [], [], 0
+    for c0, c1, t, u in pieces:
+        t, u = max(t, s0), min(u, s1)
+        if t >= u:
+            continue
+        i0, i1 = max(h0, t - r), min(h1, u + r)
+        parts.append((i0 - h0, i1 - h0, c0, c1, off))
+        keep.append((off + (t - i0) * (c1 - c0), off + (u - i0) * (c1 - c0), t, u, c0, c1))
+        off += (i1 - i0) * (c1 - c0)
+    return parts, keep, off
+
+
+def _own_piece(v, own_v, own_p, i0, i1, c0, c1, o, k) -> None:
+    """The own normals ``v[:, i0:i1, c0:c1]`` of one piece (halo included) at offset ``o`` of
+    ``own_v`` (3 x n), and their powers into ``own_p`` (2 x (top - 1) x n)."""
+    m = (i1 - i0) * (c1 - c0)
+    own_v[:, o:o + m].reshape(3, i1 - i0, c1 - c0)[:] = v[:, i0:i1, c0:c1]
+    _powers(own_v[:, o:o + m], own_p[:, :, o:o + m])
+
+
+class _Strip:
+    """One strip of output rows [s0, s1) with its halo rows [h0, h1) (``hh`` of them):
+    ``powers[i][k]``, v_i^k (k >= 1) of its normals, halo included; ``parts`` and ``keep``
+    (``_strip_pieces``; ``parts`` None for the blurs over the whole strip); ``n_out``, the
+    pixels the contraction runs on; ``own(i, k)``, their normals' powers; ``acc``, the
+    contraction's sums (a view of the result for a whole strip); ``blocks``, the contraction's
+    blocks (from the start of each piece)."""
+
+    def __init__(self, unit, fg, acc, s0, s1, r, top, band_rows, pieces, scratch, pool,
+                 workers):
+        _, h, w = unit.shape
+        self.s0, self.s1 = s0, s1
+        self.h0, self.h1 = h0, h1 = max(0, s0 - r), min(h, s1 + r)
+        self.hh = hh = h1 - h0
+        self.band_rows = band_rows
+        v = unit[:, h0:h1]
+        pw = scratch.powers
+        _in_parallel(pool, [functools.partial(
+            _powers, v[:, k * hh // workers:(k + 1) * hh // workers],
+            pw[:, :, k * hh // workers:(k + 1) * hh // workers]) for k in range(workers)])
+        self.powers = [[None, v[i]] + [pw[i, p - 2, :hh] for p in range(2, top + 1)]
+                       for i in range(2)] + [[None, v[2]]]
+        np.copyto(scratch.fg32[:hh], fg[h0:h1])
+        if band_rows is None:  # every pixel of the strip's rows
+            self.parts, self.keep, self.n_out = None, None, (s1 - s0) * w
+            self._own = [[p[k][s0 - h0:s1 - h0].reshape(-1) if k else None
+                          for k in range(len(p))] for p in self.powers]
+            self.acc = acc[:, s0 * w:s1 * w]
+            ranges = [(0, self.n_out)]
+        else:
+            scratch.across[:, :hh] = 0.0  # the horizontal passes are zero outside their bands
+            self.parts, self.keep, self.n_out = _strip_pieces(pieces, s0, s1, h0, h1, r)
+            if self.n_out > scratch.blurred.shape[2]:
+                raise RuntimeError("the bands' pieces overflow their buffer")
+            # the own normals of the pieces' pixels (halo included), and their powers
+            own_v = np.empty((3, self.n_out), np.float32)
+            own_p = np.empty((2, max(top - 1, 0), self.n_out), np.float32)
+            _share(pool, [functools.partial(_own_piece, v, own_v, own_p, *part)
+                          for part in self.parts], workers)
+            self._own = [[None, own_v[i]] + list(own_p[i]) for i in range(2)]
+            self._own.append([None, own_v[2]])
+            self.acc = np.zeros((3, self.n_out), np.float32)
+            ranges = [k[:2] for k in self.keep]
+        self.blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
+                       for a in range(a, b, CONTRACT_BLOCK)]
+
+    def own(self, i, k):
+        """Powers v_i^k of the normals of the pixels the contraction runs on."""
+        return self._own[i][k]
+
+
+def _blur_monomial(exps, into, strip, scratch, g, k) -> None:
+    """Blur the monomial of exponents ``exps`` of the strip's normals into ``into`` (a row of
+    a buffer of blurred channels), with the scratch buffers of thread k: the pieces' pixels,
+    or the strip's rows (``strip.parts`` None)."""
+    import cv2
+
+    terms = _factors(strip.powers, exps)
+    hh, w = strip.hh, scratch.fg32.shape[1]
+    if not terms:
+        src = scratch.fg32[:hh]  # the constant monomial, on the foreground only
+    elif len(terms) == 1:
+        src = terms[0]
+    elif strip.parts is None:
+        src = _product(terms, scratch.products[k, :hh])
+    else:
+        src = scratch.products[k]  # the products are needed in the bands only
+    if strip.parts is None:  # the whole strip at once
+        n_out = strip.n_out
+        direct = hh == n_out // w
+        dst = (into[:n_out] if direct else scratch.down[k, :hh * w]).reshape(hh, w)
+        cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
+        if not direct:
+            into[:n_out] = dst[strip.s0 - strip.h0:strip.s0 - strip.h0 + n_out // w].ravel()
+        return
+    mid, one = scratch.across[k], scratch.one
+    for b0, b1, c0, c1 in strip.band_rows:
+        b0, b1 = max(b0, strip.h0) - strip.h0, min(b1, strip.h0 + hh) - strip.h0
+        if b0 >= b1:
+            continue
+        if len(terms) > 1:
+            _product([t[b0:b1, c0:c1] for t in terms], src[b0:b1, c0:c1])
+        cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
+                        dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
+    for i0, i1, c0, c1, off in strip.parts:
+        dst = into[off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
+        cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
+                        borderType=cv2.BORDER_CONSTANT)
+
+
+def _blur_jobs(batch, into, strip, scratch, g):
+    """One job per channel of a round: blur its monomial into its row of ``into``."""
+    return [functools.partial(_blur_monomial, e, into[at + n], strip, scratch, g)
+            for grp, at in batch for n, e in enumerate(grp.exps)]
+
+
+def _contract_round(batch, into, strip, blocks, k) -> None:
+    """Contract a round's groups (in their order) on the ``blocks`` into the strip's sums."""
+    for grp, at in batch:
+        _contract(grp, into[at:at + len(grp.exps), :strip.n_out], strip.own, strip.acc, blocks)
+
+
+def _blur_and_contract(strip, rounds, scratch, g, pool, workers, progress) -> None:
+    """The strip's rounds: one thread contracts a round (in the order of the groups, by the
+    same blocks whichever thread it is) while the others blur the next; each blur is computed
+    whole by one thread."""
+    bufs = scratch.blurred
+    _share(pool, _blur_jobs(rounds[0], bufs[0], strip, scratch, g), workers)
+    for i, batch in enumerate(rounds):
+        into = bufs[i % len(bufs)]
+        if i + 1 < len(rounds):
+            jobs = [functools.partial(_contract_round, batch, into, strip, strip.blocks)] + \
+                _blur_jobs(rounds[i + 1], bufs[(i + 1) % len(bufs)], strip, scratch, g)
+        else:  # nothing left to blur: the last round's blocks are shared
+            blocks = strip.blocks
+            cuts = [len(blocks) * k // workers for k in range(workers + 1)]
+            jobs = [functools.partial(_contract_round, batch, into, strip, blocks[a:b])
+                    for a, b in zip(cuts, cuts[1:])]
+        _share(pool, jobs, workers)
+        if progress is not None:
+            progress.update(len(batch))
+
+
+def _beyond_bound(sums, const, fg, err, tol):
+    """Where the foreground pixels ``fg`` of the sums ``sums`` (3 x n) may be more than the
+    angle ``tol`` (radians) off: the error vector is at most ``err`` times the blurred constant
+    channel ``const`` (sum_q G(p-q) fg(q)), so the angle error at most asin(that / |sum|) (the
+    1e-6 term covers float32 rounding)."""
+    length = np.einsum("jn,jn->n", sums, sums)
+    np.sqrt(length, out=length)
+    bound = const * np.float32(err)
+    bound += np.float32(1e-6) * length
+    return fg & ~(bound < np.float32(tol) * length)
+
+
+def _keep_piece(acc3, strip, const, fg, err, tol, found, x, piece, k) -> None:
+    """One piece's sums into the result ``acc3`` (3 x H x W), and into ``found[x]`` the flat
+    indices of its pixels beyond the bound (``_beyond_bound``), if any."""
+    a, b, t, u, c0, c1 = piece
+    part = strip.acc[:, a:b]
+    bad = _beyond_bound(part, const[a:b], fg[t:u, c0:c1].ravel(), err, tol)
+    if bad.any():
+        i, j = np.divmod(np.flatnonzero(bad), c1 - c0)
+        found[x] = (i + t) * acc3.shape[2] + j + c0
+    acc3[:, t:u, c0:c1] = part.reshape(3, u - t, c1 - c0)
+
+
+def _beyond_bounds(strip, acc, fg, const, err, tol, pool, workers):
+    """The flat indices of the strip's foreground pixels beyond the bound (a list of arrays);
+    by bands, the pieces' sums are written into the result ``acc`` (3 x H*W) as well."""
+    h, w = fg.shape
+    if strip.parts is None:
+        bad = _beyond_bound(strip.acc, const[:strip.n_out], fg[strip.s0:strip.s1].ravel(),
+                            err, tol)
+        return [np.flatnonzero(bad) + strip.s0 * w] if bad.any() else []
+    found = [None] * len(strip.keep)
+    _share(pool, [functools.partial(_keep_piece, acc.reshape(3, h, w), strip, const, fg, err,
+                                    tol, found, x, piece)
+                  for x, piece in enumerate(strip.keep)], workers)
+    return [f for f in found if f is not None]
 
 
 def _strip_rows(h, w, r, nb, top):
