@@ -534,3 +534,99 @@ def test_share_runs_every_job_once_and_passes_errors_on():
 
         with pytest.raises(RuntimeError, match="boom"):
             bl._share(pool, [bad] + [functools.partial(job, i) for i in range(5)], 2)
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_share_gives_jobs_running_at_once_different_thread_indices(workers):
+    """The thread index a job gets selects its scratch buffers: jobs that run at the same time
+    never share one. The first ``workers`` jobs wait for each other, so they must be running
+    at once on different threads."""
+    import concurrent.futures
+    import threading
+    import time
+
+    import nodes.bilateral as bl
+
+    lock = threading.Lock()
+    running = dict.fromkeys(range(workers), 0)
+    seen = []
+    barrier = threading.Barrier(workers, timeout=10)
+
+    def job(i, k):
+        with lock:
+            running[k] += 1
+            seen.append(k)
+            assert running[k] == 1, f"two jobs at once with thread index {k}"
+        if i < workers:
+            barrier.wait()
+        else:
+            time.sleep(0.0005)
+        with lock:
+            running[k] -= 1
+
+    with concurrent.futures.ThreadPoolExecutor(workers - 1) as pool:
+        bl._share(pool, [functools.partial(job, i) for i in range(40)], workers)
+    assert len(seen) == 40
+    assert set(seen[:workers]) == set(range(workers))
+    assert set(seen) <= set(range(workers))
+
+
+def _random_picture(rng):
+    """Unit normals (odd height and width, 21 to 75) on a foreground of random discs and bars,
+    with runs touching all four edges of the picture."""
+    h, w = (int(rng.integers(10, 38)) * 2 + 1 for _ in range(2))
+    yy, xx = np.mgrid[:h, :w]
+    fg = np.zeros((h, w), bool)
+    for _ in range(int(rng.integers(2, 5))):
+        cy, cx = rng.uniform(0, h), rng.uniform(0, w)
+        ry, rx = rng.uniform(2, h / 3), rng.uniform(2, w / 3)
+        fg |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 < 1
+    for edge in (fg[0], fg[-1], fg[:, 0], fg[:, -1]):
+        a = int(rng.integers(0, edge.size - 3))
+        edge[a:a + int(rng.integers(2, edge.size - a + 1))] = True
+    n = rng.normal(size=(h, w, 3)) * 0.3
+    n[..., 2] += 1.0
+    n[rng.random((h, w)) < 0.02] *= -1.0  # some back-facing outliers
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    n[~fg] = 0.0
+    return n.astype(np.float32), fg
+
+
+def test_bands_give_the_floats_of_the_whole_picture_on_random_pictures(monkeypatch):
+    """On random odd-shaped pictures whose foreground touches the edges, the blurs by bands
+    (small bands, so many of them) give the bytes of the blurs over the whole picture, on two
+    threads, on one, and in strips of a few rows; both are within the SPEC's 0.1 degree of
+    the definition."""
+    import nodes.bilateral as bl
+
+    rng = np.random.default_rng(2024)
+    real_layout = bl._band_layout
+    pieces = []
+
+    def spy(fg_, r):
+        layout = real_layout(fg_, r)
+        pieces.append(len(layout[1]))
+        return layout
+
+    for _ in range(8):
+        normals, fg = _random_picture(rng)
+        sigma_c = float(rng.uniform(0.5, 3.0))
+        rows = int(rng.integers(3, 12))
+        with monkeypatch.context() as m:
+            m.setattr(bl, "_bands_pay", lambda *a: False)
+            whole = bl.bilateral_filter(normals, sigma_c, 0.9)
+        with monkeypatch.context() as m:
+            m.setattr(bl, "_bands_pay", lambda *a: True)
+            m.setattr(bl, "BAND_ROWS", 8)
+            m.setattr(bl, "BAND_COLS", 16)
+            m.setattr(bl, "_band_layout", spy)
+            m.setattr(bl, "_workers", lambda: 2)
+            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
+            m.setattr(bl, "_workers", lambda: 1)
+            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
+            m.setattr(bl, "_workers", lambda: 2)
+            m.setattr(bl, "_strip_rows", lambda *a: rows)
+            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
+        assert np.all(whole[~fg] == 0)
+        assert angle_deg(whole, brute_force(normals, sigma_c, 0.9))[fg].max() < 0.1
+    assert len(pieces) == 24 and min(pieces) > 1
