@@ -166,6 +166,11 @@ def _take_part(sheet, clear, points, local, out_f, out_v):
     return m
 
 
+class ShellNotSolid(ValueError):
+    """The relief's shell is no solid on this target (the input's doing, reported to the user;
+    any other failure, in this thread or a helper thread, is the program's)."""
+
+
 def unite(obj_verts, obj_faces, outer, inner, sheet, inner_faces, seg, R, c, spacing,
           outer_w=None):
     """The object (world coordinates) united with the shell given in the local frame
@@ -194,7 +199,7 @@ def unite(obj_verts, obj_faces, outer, inner, sheet, inner_faces, seg, R, c, spa
                                shell_faces(n, sheet, inner_faces, seg), R, c)
     sm = _manifold(verts, faces)
     if sm.status() != manifold3d.Error.NoError:
-        raise ValueError(f"the relief's shell is not a solid ({sm.status()})")
+        raise ShellNotSolid(f"the relief's shell is not a solid ({sm.status()})")
     v, f = _mesh(obj + sm)
     return v, f, False
 

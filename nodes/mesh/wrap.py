@@ -46,7 +46,7 @@ from graph.types import Mesh
 from .solid import (_cell_cases, _cut_cells, _cut_grid, _grid_coords, _grid_top, _two_per_cell,
                     _whole_cells, map_heights)
 from ..jit import njit
-from .unite import unite
+from .unite import ShellNotSolid, unite
 
 MIN_FACING = 0.3  # cos of the steepest surface a projected relief is placed on (~72 degrees)
 
@@ -370,6 +370,6 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         try:
             out_v, out_f, _ = unite(verts, faces, outer_l, inner_l, sheet_faces, inner_job, seg,
                                     R, c, s, outer_w)
-        except ValueError as exc:
+        except ShellNotSolid as exc:
             raise InputDataError(str(exc), field="target") from None
     return Mesh(out_v, out_f)

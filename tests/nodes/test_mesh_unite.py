@@ -385,3 +385,33 @@ def test_clear_sheet_leaves_out_only_target_triangles_that_cannot_matter(monkeyp
     grid.envelope(quads, np.concatenate([k + [1, 0, 2], k + [1, 2, 3]]))
     every = grid.clear_above(outer, sheet, 1e-3 * spacing)
     assert every.mean() > 0.3 and np.array_equal(clear, every)
+
+
+def test_a_failure_in_the_helper_thread_is_not_blamed_on_the_target(monkeypatch):
+    """The inner side is triangulated by a second thread and awaited inside the union: a bug
+    there surfaces as itself, not as the user error of a shell that is no solid."""
+    import nodes.mesh.wrap as wrap_mod
+    from graph.errors import InputDataError
+
+    z, mask = _relief(40)
+    z_mm = relief_depths(z, mask, 3.0)
+    vase = _vase()
+    center = np.array([0.0, 0.0, 45.0])
+
+    def broken(*a, **k):
+        raise ValueError("a bug in the inner side")
+
+    monkeypatch.setattr(wrap_mod, "_inner_side", broken)
+    with pytest.raises(ValueError, match="a bug in the inner side") as got:
+        wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
+    assert not isinstance(got.value, InputDataError)
+    # the shell that is no solid stays the user's error, naming the target
+    monkeypatch.undo()
+
+    def not_solid(*a, **k):
+        raise unite_mod.ShellNotSolid("the relief's shell is not a solid (test)")
+
+    monkeypatch.setattr(wrap_mod, "unite", not_solid)
+    with pytest.raises(InputDataError, match="not a solid") as got:
+        wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
+    assert got.value.field == "target"
