@@ -217,17 +217,10 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
     return rows, first
 
 
-def main(argv=None):
-    """``bench_studio.py [CASE ...] [PARAM ...]`` runs only those (for development: the table
-    is then printed, not saved); no arguments = everything, saved."""
+def one_case(name: str, only=()) -> dict:
+    """One case in this process, as `relief studio` serves one recipe: its rows, the first
+    preview's seconds and why the browser was not measured (if it was not)."""
     from graph.runtime import keep_freed_memory
-
-    argv = sys.argv[1:] if argv is None else argv
-    only_cases = {a for a in argv if a in ("demo", "lion")}
-    only = {a for a in argv if a in {p[0] for p in PARAMS}}
-    unknown = set(argv) - only_cases - only
-    if unknown:
-        raise SystemExit(f"unknown case or param: {sorted(unknown)[0][:40]}")
 
     keep_freed_memory()  # what `relief studio` does first (cli.main): graph/runtime.py
     browser = pw = None
@@ -243,25 +236,52 @@ def main(argv=None):
             why = f"{CHROMIUM} is absent"
     except ImportError:
         why = "playwright is absent"
-    rows, firsts = [], []
-    load = [os.getloadavg()[0]]
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench-studio-"))
     try:
-        cases = [("demo", demo_recipe(tmp))]
-        if LION.is_file():
-            cases.append(("lion", lion_recipe(tmp)))
-        for name, recipe in cases:
-            if only_cases and name not in only_cases:
-                continue
-            r, first = run_case(name, recipe, tmp, browser, only)
-            rows += r
-            firsts.append(f"{name} {first:.1f} s")
+        recipe = (demo_recipe if name == "demo" else lion_recipe)(tmp)
+        rows, first = run_case(name, recipe, tmp, browser, only)
     finally:
-        load.append(os.getloadavg()[0])
         if browser is not None:
             browser.close()
             pw.stop()
         shutil.rmtree(tmp, ignore_errors=True)
+    return {"rows": rows, "first": first, "why": why}
+
+
+def main(argv=None):
+    """``bench_studio.py [CASE ...] [PARAM ...]`` runs only those (for development: the table
+    is then printed, not saved); no arguments = everything, saved. Each case runs in a process
+    of its own, as `relief studio` serves one recipe a process (``--case NAME`` is that
+    process: it prints its result as JSON)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--case"]:
+        result = one_case(argv[1], set(argv[2:]))
+        print("RESULT " + json.dumps(result), flush=True)
+        return
+    only_cases = {a for a in argv if a in ("demo", "lion")}
+    only = {a for a in argv if a in {p[0] for p in PARAMS}}
+    unknown = set(argv) - only_cases - only
+    if unknown:
+        raise SystemExit(f"unknown case or param: {sorted(unknown)[0][:40]}")
+    rows, firsts, why = [], [], ""
+    load = [os.getloadavg()[0]]
+    names = ["demo"] + (["lion"] if LION.is_file() else [])
+    for name in names:
+        if only_cases and name not in only_cases:
+            continue
+        run = subprocess.run([sys.executable, str(pathlib.Path(__file__).resolve()), "--case",
+                              name, *sorted(only)], capture_output=True, text=True, cwd=ROOT)
+        sys.stderr.write(run.stderr[-4000:])
+        got = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+        if run.returncode != 0 or not got:
+            raise SystemExit(f"the {name} case failed (exit {run.returncode})")
+        result = json.loads(got[-1][len("RESULT "):])
+        for row in result["rows"]:
+            print(row, flush=True)
+        rows += result["rows"]
+        firsts.append(f"{name} {result['first']:.1f} s")
+        why = why or result["why"]
+    load.append(os.getloadavg()[0])
     body = table(["case (1024 px)", "change", "nodes s", "studio API s", "studio browser s",
                   "relief run --set s", "API / run", "browser / run", "goal s", "goals met"],
                  rows)
@@ -273,7 +293,7 @@ def main(argv=None):
              "the time of the nodes the studio computed for an API change (median): the rest "
              "of the API figure is the studio's own cost (HTTP, planning, the PNG). Goals: "
              "lambda, beta and alpha <= 0.5 s, sigma_c <= 1.5 s, and at most 0.25 x the "
-             "baseline. First "
+             "baseline. Each case runs in a process of its own (one recipe a studio). First "
              f"preview after start (everything computed, cold cache): {', '.join(firsts)}. "
              f"Load average (1 min) at the start and the end: {load[0]:.1f}, {load[1]:.1f} "
              f"on {os.cpu_count()} cores."
