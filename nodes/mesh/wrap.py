@@ -311,6 +311,7 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     want = np.array(fg, bool)
     want[[0, -1], :] = False
     want[:, [0, -1]] = False
+    placeable = bool(want.any())
     raster_top(np.ascontiguousarray(local), faces, x0, y0, s, h, w, depth, fid, rows=want)
     hit = np.isfinite(depth)
     xs = x0 + np.arange(w) * s
@@ -326,6 +327,10 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         if min(h, w) < 3:
             raise InputDataError("the picture is too small to place (at least 3 x 3 samples)",
                                  field="height")
+        if not placeable:
+            raise InputDataError("the relief's foreground lies only on the picture's outermost "
+                                 "samples, which are never placed (its outline runs inside "
+                                 "them): leave a background border of one sample", field="mask")
         raise InputDataError("the projected picture does not meet the target where its "
                              "surface faces the projection: check direction, center and "
                              "width_mm", field="direction")

@@ -244,3 +244,10 @@ def test_a_picture_off_the_object_or_too_small_is_refused(box_stl):
     with pytest.raises(InputDataError, match="too small") as exc:
         wrap_mesh(tiny, tiny > 0, target, [0, 0, -1], None, 20.0, 1.0)
     assert exc.value.field == "height"
+    # a foreground on the outermost samples only (never placed) is named as such, not as a
+    # picture that misses the object
+    ring = np.zeros((40, 40), bool)
+    ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
+    with pytest.raises(InputDataError, match="outermost samples") as exc:
+        wrap_mesh(np.where(ring, 1.0, 0.0), ring, target, [0, 0, -1], None, 20.0, 1.0)
+    assert exc.value.field == "mask"
