@@ -415,3 +415,25 @@ def test_a_failure_in_the_helper_thread_is_not_blamed_on_the_target(monkeypatch)
     with pytest.raises(InputDataError, match="not a solid") as got:
         wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
     assert got.value.field == "target"
+
+
+def test_the_solid_is_the_same_with_one_numba_thread_or_two():
+    """The parallel kernels (raster, normals, clearance) write their own rows or keep maxima:
+    the solid's bytes do not depend on how many threads run them."""
+    import numba
+
+    z, mask = _relief(64, 80)
+    z_mm = relief_depths(z, mask, 3.0)
+    vase = _vase()
+    center = np.array([0.0, 0.0, 45.0])
+    before = numba.get_num_threads()
+    try:
+        out = {}
+        for n in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(n)
+            m = wrap_mesh(z_mm, mask, vase, [0.3, 1, 0.2], center, 40.0, 1.5)
+            out[n] = (np.asarray(m.vertices).tobytes(), np.asarray(m.faces).tobytes())
+    finally:
+        numba.set_num_threads(before)
+    assert len(set(out.values())) == 1
+    _tm(m)
