@@ -358,9 +358,9 @@ class Session:
                     job = (nid, waiters, plan, change, event)
             # the disk cache is written between bursts of work, not while the next results
             # are computed (graph/cache/memory.py: pause_writes)
-            pause = getattr(self.store, "pause_writes", None)
-            if pause is not None:
-                pause()
+            paused = hasattr(self.store, "pause_writes")
+            if paused:
+                self.store.pause_writes()
             try:
                 if job is None:
                     if fut.set_running_or_notify_cancel():
@@ -371,7 +371,7 @@ class Session:
                 else:
                     self._run(*job)
             finally:
-                if pause is not None:
+                if paused:
                     self.store.resume_writes(WRITE_AFTER_IDLE)
 
     def _run(self, nid, waiters, plan: Plan, change: int, event: threading.Event):

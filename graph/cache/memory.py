@@ -105,23 +105,29 @@ class MemoryStore:
                 self.bytes -= dropped
                 self._unwritten.pop(gone, None)
 
+    def _resident(self, key: str, ports: dict[str, str]) -> dict | None:
+        """The values of ``key`` held in memory or waiting to be written (dropped from memory
+        but not yet written), if they have every port; called with the lock held."""
+        entry = self._held.get(key)
+        if entry is None and key in self._pending:
+            entry = self._pending[key][1:]
+        if entry is not None and all(p in entry[0] for p in ports):
+            return entry[0]
+        return None
+
     def get(self, key: str, ports: dict[str, str]):
         again = None
         with self._lock:
-            entry = self._held.get(key)
-            if entry is None and key in self._pending:  # dropped from memory, not yet written
-                entry = self._pending[key][1:]
-            hit = entry is not None and all(p in entry[0] for p in ports)
-            if hit:
+            values = self._resident(key, ports)
+            if values is not None:
                 if key in self._held:
                     self._held.move_to_end(key)
                 self.hits += 1
-                found = {p: entry[0][p] for p in ports}
                 again = self._unwritten.pop(key, None)
-        if hit:
+        if values is not None:
             if again is not None:  # let go unwritten, and wanted again: queued anew
-                self._queue(key, again, entry[0])
-            return found
+                self._queue(key, again, values)
+            return {p: values[p] for p in ports}
         self.misses += 1
         values = self.inner.get(key, ports)
         if values is not None:
@@ -131,10 +137,7 @@ class MemoryStore:
     def has(self, key: str, ports: dict[str, str]) -> bool:
         """Whether :meth:`get` would find ``key`` (the inner store's check, unread)."""
         with self._lock:
-            entry = self._held.get(key)
-            if entry is None and key in self._pending:
-                entry = self._pending[key][1:]
-            if entry is not None and all(p in entry[0] for p in ports):
+            if self._resident(key, ports) is not None:
                 return True
         has = getattr(self.inner, "has", None)
         return bool(has and has(key, ports))
