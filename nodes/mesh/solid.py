@@ -225,9 +225,10 @@ def _cut_grid(zp, inside, xs, ys, sdf=None) -> _Grid:
     vid = np.empty(vcut.shape, np.int64)
     top = np.empty((n_grid + n_h + n_v, 3))
     has_sdf = sdf is not None
-    _number_grid(np.ascontiguousarray(zp, np.float64), inside, hcut, vcut,
-                 np.asarray(xs, np.float64), np.asarray(ys, np.float64),
-                 np.ascontiguousarray(sdf if has_sdf else zp, np.float64), has_sdf, gid, hid,
+    zp64 = np.ascontiguousarray(zp, np.float64)
+    _number_grid(zp64, inside, hcut, vcut, np.asarray(xs, np.float64),
+                 np.asarray(ys, np.float64),
+                 np.ascontiguousarray(sdf, np.float64) if has_sdf else zp64, has_sdf, gid, hid,
                  vid, top)
     g = _Grid(xs, ys, zp, inside, gid, hcut, vcut, hid, vid, n_grid, n_h, n_v)
     g.top = top

@@ -252,14 +252,14 @@ def _sheet_points(inside, hcut, vcut, xs, ys, surf, nrm, top, wall, R, c, outer,
                 k += 1
 
 
-def _along_normal(inside, surf, nrm, zz, k):
+def _along_normal(inside, surf, nrm, *, outward=None, inward=0.0):
     """Per sample, the depth along the projection of the surface point moved along its
-    normal, outward by ``zz`` (a map) or, when ``zz`` is empty, inward by ``k``; 0 outside
+    normal, outward by the map ``outward`` if given, else inward by ``inward``; 0 outside
     ``inside``."""
     out = np.empty(surf.shape)
+    zz = np.empty((0, 0)) if outward is None else np.ascontiguousarray(outward, np.float64)
     _along_normal_kernel(np.ascontiguousarray(inside), np.ascontiguousarray(surf),
-                         np.ascontiguousarray(nrm), np.ascontiguousarray(zz, np.float64),
-                         float(k), out)
+                         np.ascontiguousarray(nrm), zz, float(inward), out)
     return out
 
 
@@ -346,7 +346,7 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     # outline and the cells next to it at full resolution, so it meets the outer side's
     # outline), in a second thread while this one builds the outer side (its kernels let go
     # of the interpreter; each side is computed alone, so the result never depends on it)
-    depth_in = _along_normal(inside, surf, nrm, np.empty((0, 0)), float(wall_mm))
+    depth_in = _along_normal(inside, surf, nrm, inward=float(wall_mm))
     with ThreadPoolExecutor(1) as pool:
         inner_job = pool.submit(_inner_side, g, depth_in, full, partial, 0.25 * wall_mm,
                                 cut_faces)
@@ -355,11 +355,11 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         # (the longer job here)
         outer_l, inner_l, outer_w = (np.empty((g.n_top, 3)) for _ in range(3))
         R = np.stack([u, v, wv], 0)  # local -> world: p @ R + c
-        points = (_sheet_points, inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top,
-                  float(wall_mm), R, c, outer_l, inner_l, outer_w)
-        points_job = pool.submit(*points) if simplify_mm > 0 else None
+        points = (inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, float(wall_mm), R, c,
+                  outer_l, inner_l, outer_w)
+        points_job = pool.submit(_sheet_points, *points) if simplify_mm > 0 else None
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
-            outer_depth = _along_normal(inside, surf, nrm, z_mm, 1.0)
+            outer_depth = _along_normal(inside, surf, nrm, outward=z_mm)
             whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
             sheet_faces = np.concatenate([whole] + cut_faces)
         else:  # two triangles per whole cell, written straight into the sheet's array
@@ -369,7 +369,7 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
             if cut_faces:
                 np.concatenate(cut_faces, out=sheet_faces[n_whole:])
         if points_job is None:
-            points[0](*points[1:])
+            _sheet_points(*points)
         else:
             points_job.result()
         try:
