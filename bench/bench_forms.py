@@ -132,7 +132,7 @@ def vase():
 
     prof = [(0, 0), (22, 0), (27, 6), (31, 22), (32, 40), (29, 60), (20, 80), (15, 90), (17, 97),
             (17, 100), (0, 100)]
-    m = m3.CrossSection([prof]).revolve(circular_segments=256).to_mesh()
+    m = m3.CrossSection([prof]).revolve(256).to_mesh()
     return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts))
 
 

@@ -42,8 +42,8 @@ def make_pawn():
     """The pawn as a watertight trimesh: a revolved body and a sphere for the head."""
     import manifold3d as m
 
-    body = m.CrossSection([PAWN_PROFILE]).revolve(circular_segments=72)
-    head = m.Manifold.sphere(7.0, circular_segments=48).translate([0, 0, 36.0])
+    body = m.CrossSection([PAWN_PROFILE]).revolve(72)
+    head = m.Manifold.sphere(7.0, 48).translate([0, 0, 36.0])
     return _trimesh_of(body + head)
 
 
@@ -65,7 +65,7 @@ def make_vase():
     """The vase as a watertight trimesh: a revolved profile."""
     import manifold3d as m
 
-    return _trimesh_of(m.CrossSection([VASE_PROFILE]).revolve(circular_segments=128))
+    return _trimesh_of(m.CrossSection([VASE_PROFILE]).revolve(128))
 
 
 def main() -> None:

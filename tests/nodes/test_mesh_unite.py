@@ -33,7 +33,7 @@ def _vase():
 
     prof = [(0, 0), (22, 0), (27, 6), (31, 22), (32, 40), (29, 60), (20, 80), (15, 90),
             (17, 100), (0, 100)]
-    return _target(manifold3d.CrossSection([prof]).revolve(circular_segments=96))
+    return _target(manifold3d.CrossSection([prof]).revolve(96))
 
 
 def _ridge_box():

@@ -148,7 +148,7 @@ def test_relief_on_a_curved_object_follows_its_normal(tmp_path):
     import manifold3d
 
     R = 25.0
-    rod = manifold3d.Manifold.cylinder(60.0, R, circular_segments=256).to_mesh()
+    rod = manifold3d.Manifold.cylinder(60.0, R, -1.0, 256).to_mesh()
     tm = trimesh.Trimesh(np.asarray(rod.vert_properties)[:, :3], np.asarray(rod.tri_verts))
     tm.export(tmp_path / "rod.stl")
     z, mask = _relief()
