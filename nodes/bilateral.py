@@ -32,8 +32,9 @@ multiplied by the group's block of M (BLAS, one thread), each column by its C mo
 pixel's own normal, and summed into the result. Nothing else is kept, so the working set is a
 few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred channels, allocated
 afresh on every call): in a new process every fresh megabyte costs about 1 ms of page faults
-here. No compiled kernel is loaded (numba is imported only for the rare case of more than
-``FEW_PIXELS`` exact recomputations). The groups are blurred in rounds (two groups of 3
+here (the buffers are lent by ``nodes/scratch.py``, so that a long-lived process such as the
+studio touches the same pages on every call). No compiled kernel is loaded (numba is imported
+only for the rare case of more than ``FEW_PIXELS`` exact recomputations). The groups are blurred in rounds (two groups of 3
 channels share one, so that every round has 6 channels at K = 4) into two buffers: while one
 thread contracts a round (the contraction is many small numpy calls that hold the interpreter
 lock: shared by two threads it took longer than on one), the other blurs the next (OpenCV on
@@ -144,6 +145,7 @@ from numpy.polynomial import chebyshev as C
 from graph.node import Choice, Float, In, Out, declare
 
 from .normal_algebra import FG_EPS, ominus
+from .scratch import BUFFERS
 
 #: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
 MAX_DEGREE = 10
@@ -563,7 +565,8 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
     rows = _strip_rows(h, w, r, max(len(grp.exps) for grp in groups), top)
     scratch = _Scratch(h, w, r, rows, rounds, top, workers,
                        None if band_rows is None else pieces)
-    with _one_thread_each(workers) as pool:
+    with contextlib.ExitStack() as done, _one_thread_each(workers) as pool:
+        done.callback(scratch.give)  # after the threads have stopped
         for s0 in range(0, h, rows):
             s1 = min(h, s0 + rows)
             if not fg[s0:s1].any():
@@ -572,11 +575,14 @@ def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
                 continue
             strip = _Strip(unit, fg, acc, s0, s1, r, top, band_rows, pieces, scratch, pool,
                            workers)
-            _blur_and_contract(strip, rounds, scratch, g, pool, workers, progress)
-            last = scratch.blurred[(len(rounds) - 1) % len(scratch.blurred)]
-            # the blurred constant channel is still in the buffer: its group is the last
-            flagged.extend(_beyond_bounds(strip, acc, fg, last[const_idx], err, tol, pool,
-                                          workers))
+            try:
+                _blur_and_contract(strip, rounds, scratch, g, pool, workers, progress)
+                last = scratch.blurred[(len(rounds) - 1) % len(scratch.blurred)]
+                # the blurred constant channel is still in the buffer: its group is the last
+                flagged.extend(_beyond_bounds(strip, acc, fg, last[const_idx], err, tol, pool,
+                                              workers))
+            finally:
+                strip.give()
     flagged = np.sort(np.concatenate(flagged)) if flagged else np.zeros(0, np.int64)
     return acc, flagged
 
@@ -599,22 +605,30 @@ class _Scratch:
     def __init__(self, h, w, r, rows, rounds, top, workers, pieces):
         hh_max = min(h, rows + 2 * r)
         nb_max = max(len(grp.exps) for batch in rounds for grp, _ in batch)
-        self.powers = np.empty((2, max(top - 1, 0), hh_max, w), np.float32)
-        self.products = np.empty((workers, hh_max, w), np.float32)
+        self.lent: list = []  # the buffers of BUFFERS these arrays are made of (give())
+
+        def take(*shape):
+            return BUFFERS.take(shape, np.float32, self.lent)
+
+        self.powers = take(2, max(top - 1, 0), hh_max, w)
+        self.products = take(workers, hh_max, w)
         if pieces is None:
             size = min(h, rows) * w
         else:
             size = max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
                            hh_max * w), 1)
-        self.blurred = np.empty((min(2, len(rounds)), nb_max, size), np.float32)
+        self.blurred = take(min(2, len(rounds)), nb_max, size)
         if pieces is None:
             self.across = None
-            self.down = np.empty((workers, hh_max * w if hh_max > min(h, rows) else 0),
-                                 np.float32)
+            self.down = take(workers, hh_max * w if hh_max > min(h, rows) else 0)
         else:
-            self.across, self.down = np.empty((workers, hh_max, w), np.float32), None
-        self.fg32 = np.empty((hh_max, w), np.float32)
+            self.across, self.down = take(workers, hh_max, w), None
+        self.fg32 = take(hh_max, w)
         self.one = np.ones(1, np.float32)
+
+    def give(self) -> None:
+        """Give every work array back to ``BUFFERS`` (none of them may be used after)."""
+        BUFFERS.give(self.lent)
 
 
 def _powers(v, out) -> None:
@@ -663,6 +677,7 @@ class _Strip:
     def __init__(self, unit, fg, acc, s0, s1, r, top, band_rows, pieces, scratch, pool,
                  workers):
         _, h, w = unit.shape
+        self.lent: list = []  # the buffers of BUFFERS its own arrays are made of (give())
         self.s0, self.s1 = s0, s1
         self.h0, self.h1 = h0, h1 = max(0, s0 - r), min(h, s1 + r)
         self.hh = hh = h1 - h0
@@ -687,13 +702,14 @@ class _Strip:
             if self.n_out > scratch.blurred.shape[2]:
                 raise RuntimeError("the bands' pieces overflow their buffer")
             # the own normals of the pieces' pixels (halo included), and their powers
-            own_v = np.empty((3, self.n_out), np.float32)
-            own_p = np.empty((2, max(top - 1, 0), self.n_out), np.float32)
+            own_v = BUFFERS.take((3, self.n_out), np.float32, self.lent)
+            own_p = BUFFERS.take((2, max(top - 1, 0), self.n_out), np.float32, self.lent)
             _share(pool, [functools.partial(_own_piece, v, own_v, own_p, *part)
                           for part in self.parts], workers)
             self._own = [[None, own_v[i]] + list(own_p[i]) for i in range(2)]
             self._own.append([None, own_v[2]])
-            self.acc = np.zeros((3, self.n_out), np.float32)
+            self.acc = BUFFERS.take((3, self.n_out), np.float32, self.lent)
+            self.acc.fill(0.0)
             ranges = [k[:2] for k in self.keep]
         self.blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
                        for a in range(a, b, CONTRACT_BLOCK)]
@@ -701,6 +717,10 @@ class _Strip:
     def own(self, i, k):
         """Powers v_i^k of the normals of the pixels the contraction runs on."""
         return self._own[i][k]
+
+    def give(self) -> None:
+        """Give its own work arrays back to ``BUFFERS`` (none of them may be used after)."""
+        BUFFERS.give(self.lent)
 
 
 def _blur_monomial(exps, into, strip, scratch, g, k) -> None:
