@@ -33,8 +33,8 @@ pixel's own normal, and summed into the result. Nothing else is kept, so the wor
 few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred channels, allocated
 afresh on every call): in a new process every fresh megabyte costs about 1 ms of page faults
 here (the buffers are lent by ``nodes/scratch.py``, so that a long-lived process such as the
-studio touches the same pages on every call). No compiled kernel is loaded (numba is imported
-only for the rare case of more than ``FEW_PIXELS`` exact recomputations). The groups are blurred in rounds (two groups of 3
+studio touches the same pages on every call). No compiled kernel is loaded for the series (the
+exact sums of flagged pixels use one past ``FEW_TERMS`` terms). The groups are blurred in rounds (two groups of 3
 channels share one, so that every round has 6 channels at K = 4) into two buffers: while one
 thread contracts a round (the contraction is many small numpy calls that hold the interpreter
 lock: shared by two threads it took longer than on one), the other blurs the next (OpenCV on
@@ -144,6 +144,7 @@ from numpy.polynomial import chebyshev as C
 
 from graph.node import Choice, Float, In, Out, declare
 
+from .jit import njit, prange
 from .normal_algebra import FG_EPS, ominus
 from .scratch import BUFFERS
 
@@ -879,9 +880,12 @@ def _normalise_result(acc, unit, fg, res=None):
     return res
 
 
-#: Up to this many flagged pixels are summed exactly with numpy (no compiled kernel to load:
-#: loading it costs more than summing a few thousand windows).
-FEW_PIXELS = 2000
+#: The exact sums of a few windows are made with numpy: up to this many terms in all (the
+#: pixels times the window's (2r+1)^2), about 15 ms of numpy, which is what loading the
+#: compiled kernel costs in a new process (numba already imported by the other nodes: the
+#: lion scan's 500 windows of sigma_c 6.2 took 0.068 s with numpy against 0.016 s for the kernel
+#: warm, its 190 windows of sigma 12 0.026 against 0.008 s).
+FEW_TERMS = 300_000
 
 
 def _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels):
@@ -903,49 +907,46 @@ def _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels):
     return out
 
 
-_DIRECT = None
+@njit(parallel=True, cache=True)
+def _exact_kernel(unit, fg, g, r, inv2s2, pixels, out):
+    """out[t] = the exact sum of the definition at flat pixel ``pixels[t]`` (float64 sums of
+    the float32 channel-first unit normals ``unit``), the pixels in parallel."""
+    h, w = fg.shape
+    for t in prange(pixels.size):
+        i = pixels[t] // w
+        j = pixels[t] % w
+        px, py, pz = np.float64(unit[0, i, j]), np.float64(unit[1, i, j]), np.float64(unit[2, i, j])
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for di in range(max(0, i - r), min(h, i + r + 1)):
+            gi = g[di - i + r]
+            for dj in range(max(0, j - r), min(w, j + r + 1)):
+                if not fg[di, dj]:
+                    continue
+                qx = np.float64(unit[0, di, dj])
+                qy = np.float64(unit[1, di, dj])
+                qz = np.float64(unit[2, di, dj])
+                d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+                wt = gi * g[dj - j + r] * math.exp(-d2 * inv2s2)
+                ax += wt * qx
+                ay += wt * qy
+                az += wt * qz
+        out[t, 0] = ax
+        out[t, 1] = ay
+        out[t, 2] = az
 
 
 def _direct_sums(unit, fg, sigma_c, sigma_s, pixels):
-    """Exact sums of the definition at the given flat pixel indices (numba, in parallel; with
-    numpy for up to ``FEW_PIXELS`` of them). ``unit`` is channel-first."""
-    global _DIRECT
-    if pixels.size <= FEW_PIXELS:
-        return _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels)
-    if _DIRECT is None:
-        from numba import njit, prange
-
-        @njit(parallel=True, cache=True)
-        def run(unit, fg, g, r, inv2s2, pixels, out):
-            h, w = fg.shape
-            for t in prange(pixels.size):
-                i = pixels[t] // w
-                j = pixels[t] % w
-                px, py, pz = unit[i, j, 0], unit[i, j, 1], unit[i, j, 2]
-                ax = 0.0
-                ay = 0.0
-                az = 0.0
-                for di in range(max(0, i - r), min(h, i + r + 1)):
-                    gi = g[di - i + r]
-                    for dj in range(max(0, j - r), min(w, j + r + 1)):
-                        if not fg[di, dj]:
-                            continue
-                        qx, qy, qz = unit[di, dj, 0], unit[di, dj, 1], unit[di, dj, 2]
-                        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-                        wt = gi * g[dj - j + r] * math.exp(-d2 * inv2s2)
-                        ax += wt * qx
-                        ay += wt * qy
-                        az += wt * qz
-                out[t, 0] = ax
-                out[t, 1] = ay
-                out[t, 2] = az
-
-        _DIRECT = run
+    """Exact sums of the definition at the given flat pixel indices (``unit`` channel-first):
+    with numpy up to ``FEW_TERMS`` terms, else the compiled kernel, in parallel."""
     g, r = _kernel(sigma_c)
+    if pixels.size * (2 * r + 1) ** 2 <= FEW_TERMS:
+        return _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels)
     out = np.zeros((pixels.size, 3), np.float64)
-    if pixels.size:
-        _DIRECT(np.moveaxis(unit, 0, -1).astype(np.float64), fg, g.astype(np.float64), r,
-                1.0 / (2.0 * sigma_s ** 2), pixels.astype(np.int64), out)
+    _exact_kernel(np.ascontiguousarray(unit, dtype=np.float32), np.ascontiguousarray(fg),
+                  g.astype(np.float64), r, 1.0 / (2.0 * sigma_s ** 2), pixels.astype(np.int64),
+                  out)
     return out
 
 
@@ -1052,6 +1053,9 @@ PREDICT_MARGIN = 3.0
 #: Seconds of one term of an exact sum over seconds of one tap of one pixel of a blur (15 ns
 #: against 0.14 ns, measured at sigma_c 15 on this machine).
 EXACT_OVER_BLUR = 107.0
+#: The shorter series is taken only where it is predicted to recompute at most this many
+#: pixels (a wrong guess costs time only; this bounds how much).
+FEW_PIXELS = 2000
 
 
 def _short_series_pays(unit, fg, sigma_c, short, k_long) -> bool:
@@ -1060,7 +1064,7 @@ def _short_series_pays(unit, fg, sigma_c, short, k_long) -> bool:
     more pixels exactly, (2r+1)^2 terms each. Their number is predicted from a pass at
     1/``PREDICT_SCALE`` of the size (about 1/50 of the work); a wrong guess costs time, never
     accuracy (every pixel keeps its bound). The prediction must also stay within
-    ``FEW_PIXELS``, so that no compiled kernel is loaded for it."""
+    ``FEW_PIXELS``."""
     import cv2
 
     f = PREDICT_SCALE

@@ -11,6 +11,7 @@ do not take. Nothing is written except numba's cache.
 
 from __future__ import annotations
 
+import math
 import pathlib
 import sys
 import tempfile
@@ -73,19 +74,19 @@ class _Quiet:
 
 
 def _exact_sums():
-    """The filter's exact sums in their compiled form: taken only when more than
-    ``bilateral.FEW_PIXELS`` pixels need them, which no 48 px recipe reaches (a whole 48 x 48
-    picture of foreground does)."""
+    """The filter's exact sums in their compiled form: taken only for more than
+    ``bilateral.FEW_TERMS`` terms, which no 48 px recipe reaches (a whole 48 x 48 picture of
+    foreground at sigma_c 3 does)."""
     import numpy as np
 
     from . import bilateral
 
-    side = SIZE
-    assert side * side > bilateral.FEW_PIXELS
+    side, sigma_c = SIZE, 3.0
+    assert side * side * (2 * math.ceil(3 * sigma_c) + 1) ** 2 > bilateral.FEW_TERMS
     rng = np.random.default_rng(0)
     n = np.dstack([rng.normal(0, 0.2, (side, side)), rng.normal(0, 0.2, (side, side)),
                    np.ones((side, side))]).astype(np.float32)
-    bilateral.bilateral_filter(n, 1.0, 0.9, method="direct")
+    bilateral.bilateral_filter(n, sigma_c, 0.9, method="direct")
 
 
 def warm(verbose: bool = True) -> int:

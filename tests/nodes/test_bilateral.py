@@ -127,6 +127,29 @@ def test_exact_paths(owl):
     assert angle_deg(got, ref)[fg].max() < 0.1
 
 
+def test_the_exact_kernel_and_the_numpy_sums_agree(owl, monkeypatch):
+    """The two ways of the exact sums (numpy up to FEW_TERMS terms, the compiled kernel past
+    it) give the same sums (float64 rounding apart), at the image border too."""
+    import nodes.bilateral as bl
+
+    normals, mask = owl
+    crop = silhouette_crop(normals, mask, 64)
+    unit, fg = bl._foreground(crop)
+    pixels = np.flatnonzero(fg.ravel())[::7]
+    assert pixels.size > 100
+    numpy_sums = bl._direct_sums_few(unit, fg, 5.0, 0.9, pixels)
+    calls = []
+    real = bl._exact_kernel
+    monkeypatch.setattr(bl, "_exact_kernel", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(bl, "FEW_TERMS", 0)
+    kernel_sums = bl._direct_sums(unit, fg, 5.0, 0.9, pixels)
+    assert calls == [1]
+    np.testing.assert_allclose(kernel_sums, numpy_sums, rtol=1e-12, atol=1e-12)
+    monkeypatch.setattr(bl, "FEW_TERMS", pixels.size * 31 ** 2)  # r = 15: numpy again
+    assert np.array_equal(bl._direct_sums(unit, fg, 5.0, 0.9, pixels), numpy_sums)
+    assert calls == [1]
+
+
 def test_outlier_pixel_antiparallel_to_its_neighbours():
     # a pixel facing away from every neighbour: the weighted sum nearly cancels, the case where
     # a truncated series alone is worst; the result must still match the definition
