@@ -34,11 +34,16 @@ few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred channe
 afresh on every call): in a new process every fresh megabyte costs about 1 ms of page faults
 here (the buffers are lent by ``nodes/scratch.py``, so that a long-lived process such as the
 studio touches the same pages on every call). No compiled kernel is loaded for the series (the
-exact sums of flagged pixels use one past ``FEW_TERMS`` terms). The groups are blurred in rounds (two groups of 3
-channels share one, so that every round has 6 channels at K = 4) into two buffers: while one
-thread contracts a round (the contraction is many small numpy calls that hold the interpreter
-lock: shared by two threads it took longer than on one), the other blurs the next (OpenCV on
-one thread per call), and the first joins the blurs when it is done. Every blur is computed
+exact sums of flagged pixels use one past ``FEW_TERMS`` terms). The groups are blurred in
+rounds (two groups of 3 channels share one, so that every round has 6 channels at K = 4) into
+three buffers, as tasks that wait only for what they need (``_run_tasks``): a round is
+contracted by one thread (the contraction is many small numpy calls that hold the interpreter
+lock: shared by two threads it took longer than on one) once its blurs and the round before
+are done, while the other thread blurs up to two rounds ahead (OpenCV on one thread per call),
+so neither waits at the end of a round for the other's last blur (rounds with a barrier
+between them left a thread idle 0.03 to 0.11 s a filter on the lion and the sample scene;
+without it the split and the smooth edit of a sigma_c change in a warm session took 3 to 13%
+less). Every blur is computed
 whole by one thread; the contraction of a round by one thread too, except the last round's,
 whose blocks the threads share (each block whole, every pixel's groups in the same order):
 the same blocks of pixels in the same order either way, and strips of rows change no float
@@ -348,6 +353,9 @@ def _parity_groups(coeffs: tuple):
     return groups, groups[-1].exps.index((0, 0, 0))
 
 
+#: Buffers of blurred channels: the threads may blur up to this many rounds minus one ahead of
+#: the round being contracted (``_blur_and_contract``).
+BUFFERS_OF_ROUNDS = 3
 #: Pixels per block of the contraction (its products stay in the processor's cache). The
 #: blocks start at fixed offsets of a strip, whichever thread computes them, so every pixel's
 #: arithmetic is the same in every process.
@@ -528,11 +536,11 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     whose error bound exceeds ``CHECK_DEG``).
 
     A round of parity groups at a time (``_blur_rounds``): their monomials of the normals are
-    blurred (only where they can reach a foreground pixel: ``_band_layout``) into one of two
-    reused buffers, which hold the pieces' pixels and their halo rows only, and contracted straight into the
-    result, so the working set is a few images (the blurs write into memory already touched:
-    fresh pages cost as much as a blur here). One thread contracts a round while the others
-    blur the next."""
+    blurred (only where they can reach a foreground pixel: ``_band_layout``) into one of
+    ``BUFFERS_OF_ROUNDS`` reused buffers, which hold the pieces' pixels and their halo rows
+    only, and contracted straight into the result, so the working set is a few images (the
+    blurs write into memory already touched: fresh pages cost as much as a blur here). One
+    thread contracts a round while the others blur the next ones."""
     _, h, w = unit.shape
     wp = _round_up(w, LANES)
     if wp == w:
@@ -594,8 +602,8 @@ class _Scratch:
 
     - ``powers``: the powers 2..top of the strip's x and y coordinates, halo rows included;
     - ``products``: one per thread, a monomial that is a product of powers;
-    - ``blurred``: two buffers of blurred channels (one round is contracted while the next is
-      blurred), of the strip's rows or (by bands) of its pieces' pixels with their halo rows:
+    - ``blurred``: ``BUFFERS_OF_ROUNDS`` buffers of blurred channels (one round is contracted
+      while the next ones are blurred), of the strip's rows or (by bands) of its pieces' pixels with their halo rows:
       pieces of one band of columns are more than 2 r rows apart, so their rows with the halo
       do not overlap and fit the strip's rows with its halo;
     - ``down`` (whole strips): one per thread, a blur of the strip with its halo rows, when
@@ -618,7 +626,7 @@ class _Scratch:
         else:
             size = max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
                            hh_max * w), 1)
-        self.blurred = take(min(2, len(rounds)), nb_max, size)
+        self.blurred = take(min(BUFFERS_OF_ROUNDS, len(rounds)), nb_max, size)
         if pieces is None:
             self.across = None
             self.down = take(workers, hh_max * w if hh_max > min(h, rows) else 0)
@@ -775,25 +783,90 @@ def _contract_round(batch, into, strip, blocks, k) -> None:
         _contract(grp, into[at:at + len(grp.exps), :strip.n_out], strip.own, strip.acc, blocks)
 
 
+def _run_tasks(pool, tasks, workers) -> None:
+    """Run ``tasks``, [(job, indices of the earlier tasks it waits for)], each ``job(k)`` whole
+    by one of the ``workers`` threads (this one included; k is the thread's index, for its
+    scratch buffers): a free thread takes the first task of the list that is ready. The first
+    error stops further tasks from starting and is raised here once the running ones are
+    done. What a task computes does not depend on the thread that runs it."""
+    cond = threading.Condition()
+    started, done, failed = [False] * len(tasks), [False] * len(tasks), []
+
+    def work(k):
+        while True:
+            with cond:
+                while True:
+                    if failed or all(started):
+                        return
+                    i = next((i for i, (_, after) in enumerate(tasks)
+                              if not started[i] and all(done[a] for a in after)), None)
+                    if i is not None:
+                        break
+                    cond.wait()
+                started[i] = True
+            try:
+                tasks[i][0](k)
+            except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
+                with cond:
+                    failed.append(exc)
+                    cond.notify_all()
+                return
+            with cond:
+                done[i] = True
+                cond.notify_all()
+
+    futures = [pool.submit(work, k) for k in range(1, workers)]
+    try:
+        work(0)
+    finally:
+        for f in futures:
+            f.result()  # work() raises nothing
+    if failed:
+        raise failed[0]
+
+
 def _blur_and_contract(strip, rounds, scratch, g, pool, workers, progress) -> None:
-    """The strip's rounds: one thread contracts a round (in the order of the groups, by the
-    same blocks whichever thread it is) while the others blur the next; each blur is computed
-    whole by one thread."""
+    """The strip's rounds as tasks (``_run_tasks``): the blurs of a round go into one of the
+    buffers of blurred channels once the contraction of the round that used it last is done;
+    a round is contracted (in the order of the groups, by the same blocks whichever thread it
+    is) once its blurs and the round before are, the last round's blocks shared by the
+    threads. So no thread waits for the slowest blur of a round while there is work: with
+    three buffers the threads blur two rounds ahead. Each blur is computed whole by one
+    thread."""
     bufs = scratch.blurred
-    _share(pool, _blur_jobs(rounds[0], bufs[0], strip, scratch, g), workers)
+    tasks, contracted = [], []
+
+    def counted(job, n):
+        def run(k):
+            job(k)
+            if progress is not None:
+                progress.update(n)
+        return run
+
+    def blurs(i):  # the blurs of round i as tasks; returns their indices
+        after = [contracted[i - len(bufs)]] if i >= len(bufs) else []
+        first = len(tasks)
+        tasks.extend((job, after) for job in
+                     _blur_jobs(rounds[i], bufs[i % len(bufs)], strip, scratch, g))
+        return list(range(first, len(tasks)))
+
+    blurred = blurs(0)
     for i, batch in enumerate(rounds):
         into = bufs[i % len(bufs)]
+        after = blurred + contracted[-1:]
         if i + 1 < len(rounds):
-            jobs = [functools.partial(_contract_round, batch, into, strip, strip.blocks)] + \
-                _blur_jobs(rounds[i + 1], bufs[(i + 1) % len(bufs)], strip, scratch, g)
+            tasks.append((counted(functools.partial(_contract_round, batch, into, strip,
+                                                    strip.blocks), len(batch)), after))
+            contracted.append(len(tasks) - 1)
+            blurred = blurs(i + 1)
         else:  # nothing left to blur: the last round's blocks are shared
             blocks = strip.blocks
             cuts = [len(blocks) * k // workers for k in range(workers + 1)]
-            jobs = [functools.partial(_contract_round, batch, into, strip, blocks[a:b])
-                    for a, b in zip(cuts, cuts[1:])]
-        _share(pool, jobs, workers)
-        if progress is not None:
-            progress.update(len(batch))
+            tasks.extend((functools.partial(_contract_round, batch, into, strip, blocks[a:b]),
+                          after) for a, b in zip(cuts, cuts[1:]))
+    _run_tasks(pool, tasks, workers)
+    if progress is not None:
+        progress.update(len(rounds[-1]))
 
 
 def _beyond_bound(sums, const, fg, err, tol):
@@ -838,7 +911,7 @@ def _beyond_bounds(strip, acc, fg, const, err, tol, pool, workers):
 def _strip_rows(h, w, r, nb, top):
     """Output rows per strip: two buffers of blurred channels, the powers, the mask and two
     images per thread (for two threads, whatever the machine) of the strip's rows with the
-    halo within about 256 MB."""
+    halo within about 256 MB (the third buffer of ``BUFFERS_OF_ROUNDS`` adds up to a sixth)."""
     per_row = 4 * w * (2 * nb + 2 * max(top - 1, 0) + 5)
     return max(1, min(h, int(256e6 // per_row) - 2 * r))
 

@@ -594,6 +594,81 @@ def test_share_gives_jobs_running_at_once_different_thread_indices(workers):
     assert set(seen) <= set(range(workers))
 
 
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_run_tasks_starts_a_task_only_after_those_it_waits_for(workers):
+    """Every task runs once, after every task it waits for has finished; tasks running at once
+    have different thread indices."""
+    import concurrent.futures
+    import threading
+    import time
+
+    import nodes.bilateral as bl
+
+    rng = np.random.default_rng(workers)
+    n = 60
+    after = [sorted(set(rng.integers(0, i, size=min(i, 3)).tolist())) if i else []
+             for i in range(n)]
+    lock = threading.Lock()
+    begun, ended, running = {}, {}, set()
+    clock = iter(range(10 ** 6))
+
+    def job(i, k):
+        with lock:
+            assert k not in running, f"two tasks at once with thread index {k}"
+            running.add(k)
+            begun[i] = next(clock)
+        time.sleep(float(rng.random()) * 0.002)
+        with lock:
+            running.discard(k)
+            ended[i] = next(clock)
+
+    tasks = [(functools.partial(job, i), after[i]) for i in range(n)]
+    with concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
+        bl._run_tasks(pool, tasks, workers)
+    assert sorted(begun) == list(range(n))
+    for i in range(n):
+        assert all(ended[a] < begun[i] for a in after[i]), i
+
+
+def test_run_tasks_raises_the_first_error_and_starts_nothing_after_it():
+    import concurrent.futures
+    import threading
+
+    import nodes.bilateral as bl
+
+    ran, lock = [], threading.Lock()
+
+    def job(i, k):
+        with lock:
+            ran.append(i)
+
+    def bad(k):
+        raise RuntimeError("boom")
+
+    # task 2 fails; 3 and 4 wait for it (directly or not): they never start
+    tasks = [(functools.partial(job, 0), []), (functools.partial(job, 1), [0]), (bad, [1]),
+             (functools.partial(job, 3), [2]), (functools.partial(job, 4), [3])]
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        with pytest.raises(RuntimeError, match="boom"):
+            bl._run_tasks(pool, tasks, 2)
+    assert sorted(ran) == [0, 1]
+
+
+def test_the_rounds_fill_three_buffers_and_give_the_bytes_of_two(owl, monkeypatch):
+    """With one buffer of blurred channels per round in flight less, the threads wait more but
+    compute the same floats."""
+    import nodes.bilateral as bl
+
+    normals, mask = owl
+    crop = silhouette_crop(normals, mask, 96)
+    three = bl.bilateral_filter(crop, 4.0, 0.9)
+    monkeypatch.setattr(bl, "BUFFERS_OF_ROUNDS", 2)
+    two = bl.bilateral_filter(crop, 4.0, 0.9)
+    monkeypatch.setattr(bl, "BUFFERS_OF_ROUNDS", 1)
+    one = bl.bilateral_filter(crop, 4.0, 0.9)
+    assert three.tobytes() == two.tobytes() == one.tobytes()
+
+
 def _random_picture(rng):
     """Unit normals (odd height and width, 21 to 75) on a foreground of random discs and bars,
     with runs touching all four edges of the picture."""
