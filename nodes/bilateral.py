@@ -603,9 +603,10 @@ class _Scratch:
     - ``powers``: the powers 2..top of the strip's x and y coordinates, halo rows included;
     - ``products``: one per thread, a monomial that is a product of powers;
     - ``blurred``: ``BUFFERS_OF_ROUNDS`` buffers of blurred channels (one round is contracted
-      while the next ones are blurred), of the strip's rows or (by bands) of its pieces' pixels with their halo rows:
-      pieces of one band of columns are more than 2 r rows apart, so their rows with the halo
-      do not overlap and fit the strip's rows with its halo;
+      while the next ones are blurred), of the strip's rows or (by bands) of its pieces'
+      pixels with their halo rows: pieces of one band of columns are more than 2 r rows
+      apart, so their rows with the halo do not overlap and fit the strip's rows with its
+      halo;
     - ``down`` (whole strips): one per thread, a blur of the strip with its halo rows, when
       the halo does not fit ``blurred``; ``across`` (by bands): one per thread, the horizontal
       pass of the strip's rows;
@@ -954,10 +955,11 @@ def _normalise_result(acc, unit, fg, res=None):
 
 
 #: The exact sums of a few windows are made with numpy: up to this many terms in all (the
-#: pixels times the window's (2r+1)^2), about 15 ms of numpy, which is what loading the
-#: compiled kernel costs in a new process (numba already imported by the other nodes: the
-#: lion scan's 500 windows of sigma_c 6.2 took 0.068 s with numpy against 0.016 s for the kernel
-#: warm, its 190 windows of sigma 12 0.026 against 0.008 s).
+#: pixels times the window's (2r+1)^2), about 25 ms of numpy, which is what loading the
+#: compiled kernel costs in a new process once numba's threads are started (23 ms; every
+#: recipe's gradient node starts them, which costs about 0.5 s wherever it happens first).
+#: The lion scan's 500 windows of sigma_c 6.2 took 0.068 s with numpy against 0.016 s for the
+#: kernel warm, its 190 windows of sigma 12 0.026 against 0.008 s.
 FEW_TERMS = 300_000
 
 
@@ -988,7 +990,9 @@ def _exact_kernel(unit, fg, g, r, inv2s2, pixels, out):
     for t in prange(pixels.size):
         i = pixels[t] // w
         j = pixels[t] % w
-        px, py, pz = np.float64(unit[0, i, j]), np.float64(unit[1, i, j]), np.float64(unit[2, i, j])
+        px = np.float64(unit[0, i, j])
+        py = np.float64(unit[1, i, j])
+        pz = np.float64(unit[2, i, j])
         ax = 0.0
         ay = 0.0
         az = 0.0
