@@ -46,10 +46,14 @@ without it the split and the smooth edit of a sigma_c change in a warm session t
 less). Every blur is computed
 whole by one thread; the contraction of a round by one thread too, except the last round's,
 whose blocks the threads share (each block whole, every pixel's groups in the same order):
-the same blocks of pixels in the same order either way, and strips of rows change no float
-either, so one thread or two, one strip or
-several, give the same bytes. The elementwise steps before and after (the input's lengths,
-the unit normals, the error bounds, the normalisation) run on two halves of the rows at once.
+the same blocks of pixels in the same order either way, so one thread or two give the same
+bytes. Strips of rows (only for pictures too large for one; their rows follow from the size and
+the params, so a picture gets the same bytes on every run) may change the last bit of a few
+pixels: the lion at sigma_c 15 forced into 2 to 6 strips differed from one strip at 1,300 to
+3,200 of its 700,000 foreground pixels, by at most 2.4e-7 (probably as the contraction's blocks
+start elsewhere; the sample crop of the tests shows no difference). The elementwise steps
+before and after (the input's lengths, the unit normals, the error bounds, the normalisation)
+run on two halves of the rows at once.
 
 Every pixel also gets a guaranteed bound on the series' error: the error vector is at most
 ``err * sum_q G(p-q)`` (err = max |P - f|, and the blurred constant channel is that sum), so the
