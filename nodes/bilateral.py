@@ -916,7 +916,7 @@ def _beyond_bounds(strip, acc, fg, const, err, tol, pool, workers):
 def _strip_rows(h, w, r, nb, top):
     """Output rows per strip: two buffers of blurred channels, the powers, the mask and two
     images per thread (for two threads, whatever the machine) of the strip's rows with the
-    halo within about 256 MB (the third buffer of ``BUFFERS_OF_ROUNDS`` adds up to a sixth)."""
+    halo within about 256 MB (the third buffer of ``BUFFERS_OF_ROUNDS`` adds about a quarter)."""
     per_row = 4 * w * (2 * nb + 2 * max(top - 1, 0) + 5)
     return max(1, min(h, int(256e6 // per_row) - 2 * r))
 

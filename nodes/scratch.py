@@ -3,7 +3,7 @@
 Why
 ---
 The bilateral filter needs about 150 MB of work buffers at 1024 px (the powers of the normals,
-two rounds of blurred channels, the pieces' own normals). glibc serves a block over 32 MiB
+the rounds of blurred channels, the pieces' own normals). glibc serves a block over 32 MiB
 from a fresh ``mmap`` every time (graph/runtime.py: that is its largest threshold), and a block
 made by a thread other than the main one from a heap of that thread's own, which glibc hands
 back to the system when it empties. Either way every call touches new pages. The studio runs
