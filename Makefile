@@ -26,7 +26,7 @@ $(WARM): $(STAMP) $(KERNEL_SOURCES)
 demo: $(WARM)
 	$(VENV)/bin/relief run graphs/demo.yaml --out out/demo --sheet out/demo/sheet.png
 
-test: $(STAMP)
+test: $(WARM)
 	$(PY) -m pytest -q -p no:cacheprovider
 
 bench: $(WARM)
