@@ -430,24 +430,9 @@ def _in_parallel(pool, jobs):
 def _share(pool, jobs, workers):
     """Run the callables ``jobs`` in their order, each whole by whichever of the ``workers``
     threads is free (this one included); a job gets the index of its thread (for its scratch
-    buffers). What a job computes does not depend on the thread that runs it."""
-    queue = iter(jobs)
-    lock = threading.Lock()
-
-    def work(k):
-        while True:
-            with lock:
-                job = next(queue, None)
-            if job is None:
-                return
-            job(k)
-
-    futures = [pool.submit(work, k) for k in range(1, workers)]
-    try:
-        work(0)
-    finally:
-        for f in futures:
-            f.result()
+    buffers). What a job computes does not depend on the thread that runs it. (``_run_tasks``
+    with no task waiting for another.)"""
+    _run_tasks(pool, [(job, ()) for job in jobs], workers)
 
 
 #: The blurs skip what cannot reach a foreground pixel: the horizontal pass runs per band of
@@ -796,15 +781,18 @@ def _run_tasks(pool, tasks, workers) -> None:
     done. What a task computes does not depend on the thread that runs it."""
     cond = threading.Condition()
     started, done, failed = [False] * len(tasks), [False] * len(tasks), []
+    first = [0]  # every task before it has started
 
     def work(k):
         while True:
             with cond:
                 while True:
-                    if failed or all(started):
+                    while first[0] < len(tasks) and started[first[0]]:
+                        first[0] += 1
+                    if failed or first[0] == len(tasks):
                         return
-                    i = next((i for i, (_, after) in enumerate(tasks)
-                              if not started[i] and all(done[a] for a in after)), None)
+                    i = next((i for i in range(first[0], len(tasks)) if not started[i]
+                              and all(done[a] for a in tasks[i][1])), None)
                     if i is not None:
                         break
                     cond.wait()
