@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, prange
 
 
 @njit(cache=True)
@@ -24,49 +24,77 @@ def residual_norms(act, diag, x, b):
     return rr, bb
 
 
-@njit(cache=True)
-def _apply0s(segs, diag, x, y):
+# The conjugate gradients' vector steps run over fixed pieces of the segments side by side
+# (``chunks``: segment bounds); a sum is the sum of the pieces' sums in order, the same on
+# any number of threads.
+
+
+@njit(cache=True, parallel=True)
+def _apply0s(segs, chunks, diag, x, y):
     """y = A x at active pixels (y stays 0 elsewhere); returns x . y."""
-    s = 0.0
-    for c in range(segs.shape[0]):
-        i = segs[c, 0]
-        for j in range(segs[c, 1], segs[c, 2]):
-            v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1] + x[i, j + 1])
-            y[i, j] = v
-            s += v * x[i, j]
-    return s
+    k = chunks.shape[0] - 1
+    piece = np.zeros(k)
+    for t in prange(k):
+        acc = 0.0
+        for c in range(chunks[t], chunks[t + 1]):
+            i = segs[c, 0]
+            for j in range(segs[c, 1], segs[c, 2]):
+                v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
+                                            + x[i, j + 1])
+                y[i, j] = v
+                acc += v * x[i, j]
+        piece[t] = acc
+    total = 0.0
+    for t in range(k):
+        total += piece[t]
+    return total
 
 
-@njit(cache=True)
-def _dot_s(segs, a, b):
-    s = 0.0
-    for c in range(segs.shape[0]):
-        i = segs[c, 0]
-        for j in range(segs[c, 1], segs[c, 2]):
-            s += a[i, j] * b[i, j]
-    return s
+@njit(cache=True, parallel=True)
+def _dot_s(segs, chunks, a, b):
+    k = chunks.shape[0] - 1
+    piece = np.zeros(k)
+    for t in prange(k):
+        acc = 0.0
+        for c in range(chunks[t], chunks[t + 1]):
+            i = segs[c, 0]
+            for j in range(segs[c, 1], segs[c, 2]):
+                acc += a[i, j] * b[i, j]
+        piece[t] = acc
+    total = 0.0
+    for t in range(k):
+        total += piece[t]
+    return total
 
 
-@njit(cache=True)
-def _cg_update_s(segs, x, r, p, Ap, alpha):
+@njit(cache=True, parallel=True)
+def _cg_update_s(segs, chunks, x, r, p, Ap, alpha):
     """x += alpha p; r -= alpha Ap; returns |r|^2."""
-    s = 0.0
-    for c in range(segs.shape[0]):
-        i = segs[c, 0]
-        for j in range(segs[c, 1], segs[c, 2]):
-            x[i, j] += alpha * p[i, j]
-            v = r[i, j] - alpha * Ap[i, j]
-            r[i, j] = v
-            s += v * v
-    return s
+    k = chunks.shape[0] - 1
+    piece = np.zeros(k)
+    for t in prange(k):
+        acc = 0.0
+        for c in range(chunks[t], chunks[t + 1]):
+            i = segs[c, 0]
+            for j in range(segs[c, 1], segs[c, 2]):
+                x[i, j] += alpha * p[i, j]
+                v = r[i, j] - alpha * Ap[i, j]
+                r[i, j] = v
+                acc += v * v
+        piece[t] = acc
+    total = 0.0
+    for t in range(k):
+        total += piece[t]
+    return total
 
 
-@njit(cache=True)
-def _cg_direction_s(segs, p, z, beta):
-    for c in range(segs.shape[0]):
-        i = segs[c, 0]
-        for j in range(segs[c, 1], segs[c, 2]):
-            p[i, j] = z[i, j] + beta * p[i, j]
+@njit(cache=True, parallel=True)
+def _cg_direction_s(segs, chunks, p, z, beta):
+    for t in prange(chunks.shape[0] - 1):
+        for c in range(chunks[t], chunks[t + 1]):
+            i = segs[c, 0]
+            for j in range(segs[c, 1], segs[c, 2]):
+                p[i, j] = z[i, j] + beta * p[i, j]
 
 
 @njit(cache=True)
@@ -142,14 +170,15 @@ class Deflated:
         return z
 
 
-def pcg(segs, diag, b, pre, tol, maxiter, progress=None, work=None):
-    """Conjugate gradients on the level-0 operator (active pixels ``segs``), preconditioned by
-    ``pre.cycle``. All vectors are zero off the active pixels.
+def pcg(segs, chunks, diag, b, pre, tol, maxiter, progress=None, work=None):
+    """Conjugate gradients on the level-0 operator (active pixels ``segs``, in the pieces
+    ``chunks`` of segment bounds), preconditioned by ``pre.cycle``. All vectors are zero off
+    the active pixels.
 
     ``work``: a list to keep the work vectors in for the next call with the same ``segs``
     (they are zero off the active pixels, and that never changes); x is returned, not kept."""
     x = np.zeros_like(b)
-    bnorm = np.sqrt(_dot_s(segs, b, b))
+    bnorm = np.sqrt(_dot_s(segs, chunks, b, b))
     history = []
     if bnorm == 0.0:
         return x, history
@@ -165,13 +194,13 @@ def pcg(segs, diag, b, pre, tol, maxiter, progress=None, work=None):
             work.extend((r, z, Ap, p))
     pre.cycle(r, z)
     p[...] = z
-    rz = _dot_s(segs, r, z)
+    rz = _dot_s(segs, chunks, r, z)
     for it in range(maxiter):
-        pAp = _apply0s(segs, diag, p, Ap)
+        pAp = _apply0s(segs, chunks, diag, p, Ap)
         if pAp <= 0.0:
             break
         alpha = rz / pAp
-        rr = _cg_update_s(segs, x, r, p, Ap, alpha)
+        rr = _cg_update_s(segs, chunks, x, r, p, Ap, alpha)
         rel = np.sqrt(rr) / bnorm
         history.append(rel)
         if progress is not None:
@@ -179,8 +208,8 @@ def pcg(segs, diag, b, pre, tol, maxiter, progress=None, work=None):
         if rel <= tol:
             break
         pre.cycle(r, z)
-        rz_new = _dot_s(segs, r, z)
-        _cg_direction_s(segs, p, z, rz_new / rz)
+        rz_new = _dot_s(segs, chunks, r, z)
+        _cg_direction_s(segs, chunks, p, z, rz_new / rz)
         rz = rz_new
     return x, history
 

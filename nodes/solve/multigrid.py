@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, prange
 from .assembly import ghost
 
 # Geometric multigrid on a masked grid. Every level's arrays carry a one-pixel ghost frame
@@ -61,20 +61,19 @@ def _prolong_seg(segs, c, xc, x, cy, cx):
 
 
 @njit(cache=True)
-def _gs0_forward(segs, idiag, diag, x, b, r, from_zero, residual):
-    """One Gauss-Seidel sweep over the active pixels in reading order.
+def _gs0_forward_run(segs, c0, c1, rc0, rc1, idiag, diag, x, b, r, from_zero, residual):
+    """One Gauss-Seidel sweep over the segments c0 <= c < c1 in reading order.
 
-    ``from_zero``: x is taken as 0 on entry and not read (every active pixel is overwritten),
-    which saves clearing it. ``residual``: r = b - A x is written too, two rows behind the
-    sweep, where x is final (one pass over the grid instead of two). The pixel to the left,
-    just computed, enters the sum last, so that the sweep's dependency chain is one addition
-    and one product per pixel."""
-    ns = segs.shape[0]
-    rc = 0  # the next segment whose residual is due
-    for c in range(ns):
+    ``from_zero``: x is taken as 0 on entry and not read (every active pixel of the run is
+    overwritten), which saves clearing it. ``residual``: r = b - A x is written too for the
+    segments rc0 <= c < rc1 (within the run), two rows behind the sweep, where x is final (one
+    pass over the grid instead of two). The pixel to the left, just computed, enters the sum
+    last, so that the sweep's dependency chain is one addition and one product per pixel."""
+    rc = rc0  # the next segment whose residual is due
+    for c in range(c0, c1):
         i = segs[c, 0]
         if residual:
-            while rc < c and segs[rc, 0] <= i - 2:
+            while rc < rc1 and segs[rc, 0] <= i - 2:
                 _residual_seg(segs, rc, diag, x, b, r)
                 rc += 1
         for j in range(segs[c, 1], segs[c, 2]):
@@ -84,23 +83,23 @@ def _gs0_forward(segs, idiag, diag, x, b, r, from_zero, residual):
                 x[i, j] = ((b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j + 1])
                            + x[i, j - 1]) * idiag[i, j]
     if residual:
-        while rc < ns:
+        while rc < rc1:
             _residual_seg(segs, rc, diag, x, b, r)
             rc += 1
 
 
 @njit(cache=True)
-def _gs0_backward(segs, idiag, x, b, xc, cy, cx, prolong):
-    """One Gauss-Seidel sweep over the active pixels in reverse reading order; with
-    ``prolong`` the coarse correction P xc is added to each row just before the sweep first
-    reads it (one pass instead of two). The pixel to the right enters the sum last."""
-    ns = segs.shape[0]
-    pc = ns - 1  # the last segment not yet corrected
-    for cc in range(ns):
-        c = ns - 1 - cc
+def _gs0_backward_run(segs, c0, c1, pc0, pc1, idiag, x, b, xc, cy, cx, prolong):
+    """One Gauss-Seidel sweep over the segments c0 <= c < c1 in reverse reading order; with
+    ``prolong`` the coarse correction P xc is added to the segments pc0 <= c < pc1 (within the
+    run), each row just before the sweep first reads it (one pass instead of two). The pixel to
+    the right enters the sum last."""
+    pc = pc1 - 1  # the last segment not yet corrected
+    for cc in range(c1 - c0):
+        c = c1 - 1 - cc
         i = segs[c, 0]
         if prolong:
-            while pc >= 0 and segs[pc, 0] >= i - 1:
+            while pc >= pc0 and segs[pc, 0] >= i - 1:
                 _prolong_seg(segs, pc, xc, x, cy, cx)
                 pc -= 1
         j0, j1 = segs[c, 1], segs[c, 2]
@@ -108,6 +107,47 @@ def _gs0_backward(segs, idiag, x, b, xc, cy, cx, prolong):
             j = j1 - 1 - jj
             x[i, j] = ((b[i, j] + x[i - 1, j] + x[i + 1, j] + x[i, j - 1])
                        + x[i, j + 1]) * idiag[i, j]
+
+
+@njit(cache=True, parallel=True)
+def _gs0_forward(segs, part, sep, idiag, diag, x, b, r, from_zero, residual):
+    """The level-0 forward sweep in the order of the row bands (see :func:`_row_parts`): the
+    bands, which share no pixel pair, side by side, then the separator rows between them.
+
+    ``part[p]`` = (c0, c1, rc0, rc1): band p's segments and those whose residual the band can
+    write (rows not next to a separator); ``sep[q]`` = (c0, c1, rc0, rc1): separator q's row
+    and the three rows around it, whose residual is written once it is swept."""
+    if from_zero:
+        # the bands' first and last rows read the separators as "x before the sweep": 0
+        for q in range(sep.shape[0]):
+            for c in range(sep[q, 0], sep[q, 1]):
+                i = segs[c, 0]
+                for j in range(segs[c, 1], segs[c, 2]):
+                    x[i, j] = 0.0
+    for p in prange(part.shape[0]):
+        _gs0_forward_run(segs, part[p, 0], part[p, 1], part[p, 2], part[p, 3], idiag, diag, x,
+                         b, r, from_zero, residual)
+    for q in range(sep.shape[0]):
+        _gs0_forward_run(segs, sep[q, 0], sep[q, 1], 0, 0, idiag, diag, x, b, r, False, False)
+        if residual:
+            for c in range(sep[q, 2], sep[q, 3]):
+                _residual_seg(segs, c, diag, x, b, r)
+
+
+@njit(cache=True, parallel=True)
+def _gs0_backward(segs, part, sep, idiag, x, b, xc, cy, cx, prolong):
+    """The level-0 backward sweep: the exact reverse of :func:`_gs0_forward`'s order (the
+    separator rows first, then the bands side by side, each from its end), so that the V-cycle
+    stays symmetric. With ``prolong`` the coarse correction is added to each row before the
+    sweep first reads it: the rows around the separators first, the rest inside the bands."""
+    for q in range(sep.shape[0]):
+        if prolong:
+            for c in range(sep[q, 2], sep[q, 3]):
+                _prolong_seg(segs, c, xc, x, cy, cx)
+        _gs0_backward_run(segs, sep[q, 0], sep[q, 1], 0, 0, idiag, x, b, xc, cy, cx, False)
+    for p in prange(part.shape[0]):
+        _gs0_backward_run(segs, part[p, 0], part[p, 1], part[p, 2], part[p, 3], idiag, x, b,
+                          xc, cy, cx, prolong)
 
 
 @njit(cache=True, inline="always")
@@ -120,9 +160,9 @@ def _offdiag9(S, x, i, j):
 
 
 @njit(cache=True)
-def _residual9(act, S, x, b, r):
-    n, m = act.shape[0] - 2, act.shape[1] - 2
-    for i in range(1, n + 1):
+def _residual9_rows(act, S, x, b, r, i0, i1):
+    m = act.shape[1] - 2
+    for i in range(i0, i1):
         for j in range(1, m + 1):
             if act[i, j]:
                 r[i, j] = b[i, j] - S[i, j, 4] * x[i, j] - _offdiag9(S, x, i, j)
@@ -130,14 +170,22 @@ def _residual9(act, S, x, b, r):
                 r[i, j] = 0.0
 
 
+@njit(cache=True, parallel=True)
+def _residual9_bands(act, S, x, b, r, rows):
+    """r = b - A x on a 9-point level, the row bands rows[k] <= i < rows[k + 1] side by side."""
+    for k in prange(rows.shape[0] - 1):
+        _residual9_rows(act, S, x, b, r, rows[k], rows[k + 1])
+
+
 @njit(cache=True)
-def _gs9(act, idiag, S, x, b, forward):
-    """One Gauss-Seidel sweep on a 9-point level (``idiag``: inverse diagonal, 0 if inactive).
-    The neighbour just computed (left going forward, right going backward) enters last, so
-    that the dependency chain is one product, one subtraction and one product per point."""
-    n, m = idiag.shape[0] - 2, idiag.shape[1] - 2
-    for ii in range(n):
-        i = ii + 1 if forward else n - ii
+def _gs9_run(act, idiag, S, x, b, forward, i0, i1):
+    """One Gauss-Seidel sweep over the rows i0 <= i < i1 of a 9-point level (``idiag``: inverse
+    diagonal, 0 if inactive). The neighbour just computed (left going forward, right going
+    backward) enters last, so that the dependency chain is one product, one subtraction and
+    one product per point."""
+    m = idiag.shape[1] - 2
+    for ii in range(i1 - i0):
+        i = i0 + ii if forward else i1 - 1 - ii
         for jj in range(m):
             j = jj + 1 if forward else m - jj
             if act[i, j]:
@@ -151,6 +199,21 @@ def _gs9(act, idiag, S, x, b, forward):
                 x[i, j] = v * idiag[i, j]
 
 
+@njit(cache=True, parallel=True)
+def _gs9_bands(act, idiag, S, x, b, forward, lo, hi, seps):
+    """One Gauss-Seidel sweep of a 9-point level in the order of its row bands (see
+    :func:`_row_parts`): forward, the bands lo[p] <= i < hi[p] side by side, then the separator
+    rows; backward, the exact reverse."""
+    if not forward:
+        for q in range(seps.shape[0]):
+            _gs9_run(act, idiag, S, x, b, False, seps[q], seps[q] + 1)
+    for p in prange(lo.shape[0]):
+        _gs9_run(act, idiag, S, x, b, forward, lo[p], hi[p])
+    if forward:
+        for q in range(seps.shape[0]):
+            _gs9_run(act, idiag, S, x, b, True, seps[q], seps[q] + 1)
+
+
 @njit(cache=True)
 def _coarse_of(q, coarsen):
     """Coarse points interpolating to fine index q along one axis: (J0, w0, J1, w1)."""
@@ -162,10 +225,11 @@ def _coarse_of(q, coarsen):
 
 
 @njit(cache=True)
-def _restrict(actc, r, bc, cy, cx):
-    """bc = P^T r (r is zero at inactive fine points; bc zero at inactive coarse points)."""
-    nc, mc = actc.shape[0] - 2, actc.shape[1] - 2
-    for I in range(1, nc + 1):
+def _restrict_rows(actc, r, bc, cy, cx, I0, I1):
+    """bc = P^T r on the coarse rows I0 <= I < I1 (r is zero at inactive fine points; bc zero
+    at inactive coarse points)."""
+    mc = actc.shape[1] - 2
+    for I in range(I0, I1):
         fi = 2 * I - 1 if cy else I
         for J in range(1, mc + 1):
             if not actc[I, J]:
@@ -184,17 +248,31 @@ def _restrict(actc, r, bc, cy, cx):
             bc[I, J] = s
 
 
+@njit(cache=True, parallel=True)
+def _restrict_bands(actc, r, bc, cy, cx, rows):
+    """:func:`_restrict_rows` on the coarse row bands rows[k] <= I < rows[k + 1] side by side."""
+    for k in prange(rows.shape[0] - 1):
+        _restrict_rows(actc, r, bc, cy, cx, rows[k], rows[k + 1])
+
+
 @njit(cache=True)
-def _prolong_add(act, xc, x, cy, cx):
-    """x += P xc at active fine points."""
-    n, m = act.shape[0] - 2, act.shape[1] - 2
-    for i in range(1, n + 1):
+def _prolong_rows(act, xc, x, cy, cx, i0, i1):
+    """x += P xc at the active fine points of the rows i0 <= i < i1."""
+    m = act.shape[1] - 2
+    for i in range(i0, i1):
         I0, a0, I1, a1 = _coarse_of(i, cy)
         for j in range(1, m + 1):
             if act[i, j]:
                 J0, b0, J1, b1 = _coarse_of(j, cx)
                 x[i, j] += (a0 * (b0 * xc[I0, J0] + b1 * xc[I0, J1])
                             + a1 * (b0 * xc[I1, J0] + b1 * xc[I1, J1]))
+
+
+@njit(cache=True, parallel=True)
+def _prolong_bands(act, xc, x, cy, cx, rows):
+    """:func:`_prolong_rows` on the fine row bands rows[k] <= i < rows[k + 1] side by side."""
+    for k in prange(rows.shape[0] - 1):
+        _prolong_rows(act, xc, x, cy, cx, rows[k], rows[k + 1])
 
 
 @njit(cache=True, inline="always")
@@ -375,8 +453,68 @@ def _inverse_diagonal(act, d):
     return out
 
 
+#: a grid is swept in row bands when it has this many active points a band: 2 or 4 bands, by
+#: the grid alone and never by the number of threads, so that a solve's bytes are the same on
+#: every machine
+BAND_POINTS = 16384
+
+
+def _row_parts(counts, bands=None):
+    """Row bands of a grid for Gauss-Seidel sweeps that run side by side.
+
+    ``counts[i]``: active points in row i of the ghost-framed grid. The interior rows are cut
+    into bands of about equal active points, separated by single rows; a band's rows touch no
+    other band's (the 5- and 9-point stencils reach one row), so the bands can be swept at the
+    same time, and then the separators. That is Gauss-Seidel in another order of the points:
+    as good a smoother, and its reverse order (separators first) keeps the V-cycle symmetric.
+
+    Returns ``lo, hi, seps``: band p holds rows lo[p] <= i < hi[p]; separator q is row seps[q]
+    = hi[q] = lo[q + 1] - 1. One band (no separator) for small grids; ``bands`` forces a count.
+    """
+    n = len(counts) - 2
+    total = int(counts.sum())
+    if bands is None:
+        bands = 4 if total >= 4 * BAND_POINTS else 2 if total >= 2 * BAND_POINTS else 1
+    while bands > 1:
+        cum = np.cumsum(counts)
+        seps = [int(np.searchsorted(cum, total * q / bands)) for q in range(1, bands)]
+        # every band keeps at least 3 rows
+        edges = [0] + seps + [n + 1]
+        if all(b - a >= 4 for a, b in zip(edges[:-1], edges[1:])):
+            break
+        bands //= 2
+    if bands <= 1:
+        return np.array([1]), np.array([n + 1]), np.zeros(0, np.int64)
+    seps = np.array(seps, np.int64)
+    lo = np.concatenate(([1], seps + 1))
+    hi = np.concatenate((seps, [n + 1]))
+    return lo, hi, seps
+
+
+def _even_rows(n, bands):
+    """Bounds 1 = rows[0] < ... < rows[bands] = n + 1 of equal row bands (for the pointwise
+    steps, whose results do not depend on them)."""
+    return np.linspace(1, n + 1, bands + 1).astype(np.int64)
+
+
+def _level0_parts(segs, n, lo, hi, seps):
+    """The segment ranges of the level-0 bands and separators (see :func:`_gs0_forward`)."""
+    start = np.searchsorted(segs[:, 0], np.arange(n + 3)).astype(np.int64)
+    k = len(lo)
+    part = np.empty((k, 4), np.int64)
+    for p in range(k):
+        ra = lo[p] + 1 if p > 0 else lo[p]
+        rb = hi[p] - 1 if p < k - 1 else hi[p]
+        part[p] = start[lo[p]], start[hi[p]], start[ra], start[max(ra, rb)]
+    sep = np.empty((len(seps), 4), np.int64)
+    for q, s in enumerate(seps):
+        sep[q] = start[s], start[s + 1], start[s - 1], start[s + 2]
+    return part, sep
+
+
 class _Level:
-    __slots__ = ("act", "diag", "idiag", "S", "uni", "ref", "cy", "cx", "x", "b", "r")
+    __slots__ = ("act", "diag", "idiag", "S", "uni", "ref", "cy", "cx", "x", "b", "r", "lo",
+                 "hi", "seps", "rows")
 
 
 def _coarse_size(n, coarsen):
@@ -391,11 +529,14 @@ class Multigrid:
     ``cycle(b, out)`` writes an approximate solution of A x = b (zero at inactive points) to
     ``out``; it is a symmetric positive (semi-)definite operator, so it serves as a
     preconditioner for conjugate gradients. Coarse stencils are stored in ``dtype``.
+
+    Each level is smoothed in row bands side by side (:func:`_row_parts`), 2 or 4 by the
+    level's size; ``bands`` forces the count on every level with rows enough (for tests).
     """
 
     COARSEST = 600
 
-    def __init__(self, act, diag, nu=1, d0=4.0, dtype=np.float32):
+    def __init__(self, act, diag, nu=1, d0=4.0, dtype=np.float32, bands=None):
         self.nu = nu
         self.levels = []
         lev = _Level()
@@ -427,6 +568,10 @@ class Multigrid:
             prev.cy, prev.cx = cy, cx
             self.levels.append(new)
             n, m = nca, mca
+        for k, lev in enumerate(self.levels):
+            counts = lev.act.sum(axis=1, dtype=np.int64)
+            lev.lo, lev.hi, lev.seps = _row_parts(counts, bands)
+            lev.rows = _even_rows(lev.act.shape[0] - 2, len(lev.lo))
         for lev in self.levels[1:]:
             shape = lev.act.shape
             # x is cleared by every cycle, b fully written by the restriction; r needs its frame
@@ -435,6 +580,10 @@ class Multigrid:
         self.levels[0].idiag = _inverse_diagonal(act, diag)
         self.segs = _segments(act)
         lev = self.levels[0]
+        self.part, self.sep = _level0_parts(self.segs, act.shape[0] - 2, lev.lo, lev.hi,
+                                            lev.seps)
+        # the conjugate gradients' sums run over fixed pieces of the segments
+        self.chunks = np.linspace(0, len(self.segs), 9).astype(np.int64)
         lev.x = None
         lev.r = np.zeros(lev.act.shape)
         self.work = []  # the conjugate gradients' vectors, kept with the hierarchy
@@ -465,7 +614,10 @@ class Multigrid:
 
     def _smooth(self, lev, x, b, forward):
         for _ in range(self.nu):
-            _gs9(lev.act, lev.idiag, lev.S, x, b, forward)
+            if len(lev.lo) > 1:
+                _gs9_bands(lev.act, lev.idiag, lev.S, x, b, forward, lev.lo, lev.hi, lev.seps)
+            else:
+                _gs9_run(lev.act, lev.idiag, lev.S, x, b, forward, 1, lev.act.shape[0] - 1)
 
     def _vcycle(self, level, x, b):
         lev = self.levels[level]
@@ -477,24 +629,35 @@ class Multigrid:
         if level == 0:
             # x is cleared by the first sweep; the last one also leaves the residual
             for k in range(self.nu):
-                _gs0_forward(self.segs, lev.idiag, lev.diag, x, b, lev.r, k == 0,
-                             k == self.nu - 1)
+                _gs0_forward(self.segs, self.part, self.sep, lev.idiag, lev.diag, x, b, lev.r,
+                             k == 0, k == self.nu - 1)
         else:
             self._smooth(lev, x, b, True)
-            _residual9(lev.act, lev.S, x, b, lev.r)
-        _restrict(nxt.act, lev.r, nxt.b, lev.cy, lev.cx)
+            if len(lev.rows) > 2:
+                _residual9_bands(lev.act, lev.S, x, b, lev.r, lev.rows)
+            else:
+                _residual9_rows(lev.act, lev.S, x, b, lev.r, 1, lev.act.shape[0] - 1)
+        if len(nxt.rows) > 2:
+            _restrict_bands(nxt.act, lev.r, nxt.b, lev.cy, lev.cx, nxt.rows)
+        else:
+            _restrict_rows(nxt.act, lev.r, nxt.b, lev.cy, lev.cx, 1, nxt.act.shape[0] - 1)
         nxt.x[...] = 0.0
         self._vcycle(level + 1, nxt.x, nxt.b)
         if level == 0:
             for k in range(self.nu):
-                _gs0_backward(self.segs, lev.idiag, x, b, nxt.x, lev.cy, lev.cx, k == 0)
+                _gs0_backward(self.segs, self.part, self.sep, lev.idiag, x, b, nxt.x, lev.cy,
+                              lev.cx, k == 0)
         else:
-            _prolong_add(lev.act, nxt.x, x, lev.cy, lev.cx)
+            if len(lev.rows) > 2:
+                _prolong_bands(lev.act, nxt.x, x, lev.cy, lev.cx, lev.rows)
+            else:
+                _prolong_rows(lev.act, nxt.x, x, lev.cy, lev.cx, 1, lev.act.shape[0] - 1)
             self._smooth(lev, x, b, False)
 
     def nbytes(self) -> int:
         """The memory the hierarchy holds (its arrays and those it refers to)."""
         total = self.segs.nbytes + self.coarse_L.nbytes + sum(a.nbytes for a in self.work)
+        total += self.part.nbytes + self.sep.nbytes + self.chunks.nbytes
         for lev in self.levels:
             for name in _Level.__slots__:
                 a = getattr(lev, name, None)

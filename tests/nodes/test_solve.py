@@ -407,7 +407,7 @@ def test_a_new_system_lets_the_kept_hierarchies_go_first():
     poisson._HIERARCHIES.clear()
 
 
-def _small_hierarchy(boundary="zero", lam=0.1):
+def _small_hierarchy(boundary="zero", lam=0.1, bands=None):
     from nodes.solve.assembly import assemble_padded
     from nodes.solve.multigrid import Multigrid
 
@@ -415,41 +415,152 @@ def _small_hierarchy(boundary="zero", lam=0.1):
     mask = ((xx - 20) ** 2 + (yy - 27) ** 2 < 19 ** 2) & ~((xx - 24) ** 2 + (yy - 20) ** 2 < 16)
     g = np.random.default_rng(11).normal(size=(57, 44, 2))
     act, diag, b, _ = assemble_padded(g, mask, None, lam, boundary)
-    return Multigrid(act, diag, d0=4.0 + lam * lam), act, diag, b
+    return Multigrid(act, diag, d0=4.0 + lam * lam, bands=bands), act, diag, b
 
 
-def test_fused_level0_sweeps_equal_the_separate_steps():
+@pytest.mark.parametrize("bands", [1, 2, 4])
+def test_fused_level0_sweeps_equal_the_separate_steps(bands):
     """The first forward sweep (x taken as 0, the residual written behind it) and the first
     backward sweep (the coarse correction added row by row ahead of it) give exactly what
-    clearing x, sweeping, computing the residual, and prolonging then sweeping give."""
+    clearing x, sweeping, computing the residual, and prolonging then sweeping give, also
+    when the grid is swept in bands."""
     from nodes.solve import multigrid as M
 
-    mg, act, diag, b = _small_hierarchy()
+    mg, act, diag, b = _small_hierarchy(bands=bands)
+    assert len(mg.sep) == bands - 1
     lev, nxt = mg.levels[0], mg.levels[1]
     on = act > 0
     garbage = np.where(on, 7.5, 0.0)  # active values that must not be read
     x1, r1 = garbage.copy(), np.zeros_like(b)
-    M._gs0_forward(mg.segs, lev.idiag, diag, x1, b, r1, True, True)
+    M._gs0_forward(mg.segs, mg.part, mg.sep, lev.idiag, diag, x1, b, r1, True, True)
     x2, r2 = np.zeros_like(b), np.zeros_like(b)
-    M._gs0_forward(mg.segs, lev.idiag, diag, x2, b, r2, False, False)
+    M._gs0_forward(mg.segs, mg.part, mg.sep, lev.idiag, diag, x2, b, r2, False, False)
     assert np.array_equal(x1, x2)
     A = system_matrix(on[1:-1, 1:-1], 0.1)
     want = b[1:-1, 1:-1][on[1:-1, 1:-1]] - A @ x2[1:-1, 1:-1][on[1:-1, 1:-1]]
     np.testing.assert_allclose(r1[1:-1, 1:-1][on[1:-1, 1:-1]], want, rtol=0, atol=1e-12)
+    assert np.all(r1[~on] == 0)
     xc = np.random.default_rng(2).normal(size=nxt.act.shape) * (nxt.act > 0)
     y1 = x2.copy()
-    M._gs0_backward(mg.segs, lev.idiag, y1, b, xc, lev.cy, lev.cx, True)
+    M._gs0_backward(mg.segs, mg.part, mg.sep, lev.idiag, y1, b, xc, lev.cy, lev.cx, True)
     y2 = x2.copy()
-    M._prolong_add(act, xc, y2, lev.cy, lev.cx)
-    M._gs0_backward(mg.segs, lev.idiag, y2, b, xc, lev.cy, lev.cx, False)
+    M._prolong_rows(act, xc, y2, lev.cy, lev.cx, 1, act.shape[0] - 1)
+    M._gs0_backward(mg.segs, mg.part, mg.sep, lev.idiag, y2, b, xc, lev.cy, lev.cx, False)
     assert np.array_equal(y1, y2)
 
 
+def _gauss_seidel(A, b, x, order, inv=None):
+    """Textbook Gauss-Seidel: x_k = (b_k - sum_{l != k} A_kl x_l) / A_kk, k in ``order``
+    (``inv``: the inverse diagonal to use, as the kernel stores it)."""
+    A = A.tocsr()
+    x = x.copy()
+    inv = 1.0 / A.diagonal() if inv is None else inv
+    for k in order:
+        row = A.getrow(k)
+        off = row.dot(x)[0] - A[k, k] * x[k]
+        x[k] = (b[k] - off) * inv[k]
+    return x
+
+
+@pytest.mark.parametrize("bands", [2, 4])
+def test_banded_sweeps_are_gauss_seidel_in_band_then_separator_order(bands):
+    """The bands' sweeps side by side are Gauss-Seidel in one order of the points: the bands in
+    reading order, then the separator rows; the backward sweep is the exact reverse. Checked
+    against a textbook sweep of the sparse matrix, on level 0 and on a 9-point level."""
+    from nodes.solve import multigrid as M
+
+    mg, act, diag, b = _small_hierarchy(bands=bands)
+    lev = mg.levels[0]
+    on = act > 0
+    ii, jj = np.nonzero(on)  # reading order of the active points
+    A = system_matrix(on[1:-1, 1:-1], 0.1)
+    seps = set(lev.seps.tolist())
+    order = [k for k in range(len(ii)) if ii[k] not in seps]
+    order += [k for k in range(len(ii)) if ii[k] in seps]
+    rng = np.random.default_rng(8)
+    x0 = np.where(on, rng.normal(size=act.shape), 0.0)
+    want = _gauss_seidel(A, b[on], x0[on], order)
+    got = x0.copy()
+    M._gs0_forward(mg.segs, mg.part, mg.sep, lev.idiag, diag, got, b, lev.r, False, False)
+    np.testing.assert_allclose(got[on], want, rtol=0, atol=1e-12)
+    want = _gauss_seidel(A, b[on], x0[on], order[::-1])
+    got = x0.copy()
+    M._gs0_backward(mg.segs, mg.part, mg.sep, lev.idiag, got, b, got, lev.cy, lev.cx, False)
+    np.testing.assert_allclose(got[on], want, rtol=0, atol=1e-12)
+    # a coarse level, 9-point, in bands when it has rows enough
+    lv = mg.levels[1]
+    assert len(lv.lo) == bands
+    onc = lv.act > 0
+    ci, cj = np.nonzero(onc)
+    idx = -np.ones(onc.shape, np.int64)
+    idx[ci, cj] = np.arange(len(ci))
+    rows, cols, vals = [], [], []
+    for k in range(9):
+        t = idx[ci + k // 3 - 1, cj + k % 3 - 1]
+        ok = t >= 0
+        rows += list(np.nonzero(ok)[0])
+        cols += list(t[ok])
+        vals += list(lv.S[ci, cj, k][ok].astype(np.float64))
+    Ac = sp.csr_matrix((vals, (rows, cols)), shape=(len(ci), len(ci)))
+    seps = set(lv.seps.tolist())
+    order = [k for k in range(len(ci)) if ci[k] not in seps]
+    order += [k for k in range(len(ci)) if ci[k] in seps]
+    bc = np.where(onc, rng.normal(size=onc.shape), 0.0)
+    for forward in (True, False):
+        x0 = np.where(onc, rng.normal(size=onc.shape), 0.0)
+        want = _gauss_seidel(Ac, bc[onc], x0[onc], order if forward else order[::-1],
+                             lv.idiag[onc])
+        got = x0.copy()
+        mg._smooth(lv, got, bc, forward)
+        np.testing.assert_allclose(got[onc], want, rtol=0, atol=1e-12)
+
+
+def test_row_bands_split_the_points_evenly_and_keep_rows_apart():
+    from nodes.solve.multigrid import BAND_POINTS, _row_parts
+
+    rng = np.random.default_rng(3)
+    counts = np.concatenate(([0], rng.integers(0, 900, size=400), [0]))
+    for bands in (2, 4):
+        lo, hi, seps = _row_parts(counts, bands)
+        assert len(lo) == bands and np.array_equal(hi[:-1], seps)
+        assert lo[0] == 1 and hi[-1] == len(counts) - 1
+        assert np.all(lo[1:] == seps + 1) and np.all(hi - lo >= 3)
+        share = np.array([counts[a:b].sum() for a, b in zip(lo, hi)]) / counts.sum()
+        assert np.all(np.abs(share - 1 / bands) < 0.01)
+    # by size alone: a small grid is one band, a large one four; too few rows, fewer bands
+    assert len(_row_parts(np.full(12, 100))[0]) == 1
+    assert len(_row_parts(np.full(402, 4 * BAND_POINTS // 400 + 1))[0]) == 4
+    assert len(_row_parts(np.full(12, 10 ** 6))[0]) == 2
+    assert len(_row_parts(np.full(6, 10 ** 6))[0]) == 1
+
+
+def test_a_solve_gives_the_same_bytes_on_one_thread_or_two():
+    """The bands and the conjugate gradients' pieces depend on the grid only: a large solve
+    (four bands on its finest levels) is the same on any number of threads."""
+    import numba
+
+    yy, xx = np.mgrid[0:360, 0:320]
+    mask = (xx - 160) ** 2 / 155 ** 2 + (yy - 180) ** 2 / 175 ** 2 < 1
+    assert mask.sum() >= 4 * 16384
+    g = np.random.default_rng(6).normal(size=(360, 320, 2)).astype(np.float32)
+    before = numba.get_num_threads()
+    out = []
+    try:
+        for n in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(n)
+            out.append(screened_poisson(g, mask, None, 0.05, "zero"))
+            out.append(screened_poisson(g, mask, None, 0.3, "free"))
+    finally:
+        numba.set_num_threads(before)
+    assert all(np.array_equal(a, b) for a, b in zip(out[:2], out[2:]))
+
+
 @pytest.mark.parametrize("boundary,lam", [("zero", 0.1), ("zero", 0.0), ("free", 0.5)])
-def test_the_v_cycle_is_a_symmetric_positive_operator(boundary, lam):
+@pytest.mark.parametrize("bands", [None, 2, 4])
+def test_the_v_cycle_is_a_symmetric_positive_operator(boundary, lam, bands):
     """What conjugate gradients needs of its preconditioner: u . V v = v . V u (up to the
-    rounding of the coarse stencils, stored in float32), u . V u > 0."""
-    mg, act, diag, b = _small_hierarchy(boundary, lam)
+    rounding of the coarse stencils, stored in float32), u . V u > 0; also in bands."""
+    mg, act, diag, b = _small_hierarchy(boundary, lam, bands)
     on = act > 0
     rng = np.random.default_rng(5)
     u, v = (np.where(on, rng.normal(size=act.shape), 0.0) for _ in range(2))
