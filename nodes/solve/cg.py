@@ -29,63 +29,73 @@ def residual_norms(act, diag, x, b):
 # any number of threads.
 
 
+@njit(cache=True)
+def _apply_run(segs, c0, c1, diag, x, y):
+    s = 0.0
+    for c in range(c0, c1):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1] + x[i, j + 1])
+            y[i, j] = v
+            s += v * x[i, j]
+    return s
+
+
+@njit(cache=True)
+def _dot_run(segs, c0, c1, a, b):
+    s = 0.0
+    for c in range(c0, c1):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            s += a[i, j] * b[i, j]
+    return s
+
+
+@njit(cache=True)
+def _update_run(segs, c0, c1, x, r, p, Ap, alpha):
+    s = 0.0
+    for c in range(c0, c1):
+        i = segs[c, 0]
+        for j in range(segs[c, 1], segs[c, 2]):
+            x[i, j] += alpha * p[i, j]
+            v = r[i, j] - alpha * Ap[i, j]
+            r[i, j] = v
+            s += v * v
+    return s
+
+
+@njit(cache=True, inline="always")
+def _in_order(piece):
+    total = 0.0
+    for t in range(piece.shape[0]):
+        total += piece[t]
+    return total
+
+
 @njit(cache=True, parallel=True)
 def _apply0s(segs, chunks, diag, x, y):
     """y = A x at active pixels (y stays 0 elsewhere); returns x . y."""
-    k = chunks.shape[0] - 1
-    piece = np.zeros(k)
-    for t in prange(k):
-        acc = 0.0
-        for c in range(chunks[t], chunks[t + 1]):
-            i = segs[c, 0]
-            for j in range(segs[c, 1], segs[c, 2]):
-                v = diag[i, j] * x[i, j] - (x[i - 1, j] + x[i + 1, j] + x[i, j - 1]
-                                            + x[i, j + 1])
-                y[i, j] = v
-                acc += v * x[i, j]
-        piece[t] = acc
-    total = 0.0
-    for t in range(k):
-        total += piece[t]
-    return total
+    piece = np.zeros(chunks.shape[0] - 1)
+    for t in prange(piece.shape[0]):
+        piece[t] = _apply_run(segs, chunks[t], chunks[t + 1], diag, x, y)
+    return _in_order(piece)
 
 
 @njit(cache=True, parallel=True)
 def _dot_s(segs, chunks, a, b):
-    k = chunks.shape[0] - 1
-    piece = np.zeros(k)
-    for t in prange(k):
-        acc = 0.0
-        for c in range(chunks[t], chunks[t + 1]):
-            i = segs[c, 0]
-            for j in range(segs[c, 1], segs[c, 2]):
-                acc += a[i, j] * b[i, j]
-        piece[t] = acc
-    total = 0.0
-    for t in range(k):
-        total += piece[t]
-    return total
+    piece = np.zeros(chunks.shape[0] - 1)
+    for t in prange(piece.shape[0]):
+        piece[t] = _dot_run(segs, chunks[t], chunks[t + 1], a, b)
+    return _in_order(piece)
 
 
 @njit(cache=True, parallel=True)
 def _cg_update_s(segs, chunks, x, r, p, Ap, alpha):
     """x += alpha p; r -= alpha Ap; returns |r|^2."""
-    k = chunks.shape[0] - 1
-    piece = np.zeros(k)
-    for t in prange(k):
-        acc = 0.0
-        for c in range(chunks[t], chunks[t + 1]):
-            i = segs[c, 0]
-            for j in range(segs[c, 1], segs[c, 2]):
-                x[i, j] += alpha * p[i, j]
-                v = r[i, j] - alpha * Ap[i, j]
-                r[i, j] = v
-                acc += v * v
-        piece[t] = acc
-    total = 0.0
-    for t in range(k):
-        total += piece[t]
-    return total
+    piece = np.zeros(chunks.shape[0] - 1)
+    for t in prange(piece.shape[0]):
+        piece[t] = _update_run(segs, chunks[t], chunks[t + 1], x, r, p, Ap, alpha)
+    return _in_order(piece)
 
 
 @njit(cache=True, parallel=True)
