@@ -30,7 +30,19 @@ Solvers, chosen by measurement (bench/bench_solve.py):
   smoothing; a Cholesky factor on the coarsest grid, singular columns dropped). For the free
   boundary with lambda > 0 the cycle is balanced with the constant of every 4-connected
   component (small components would otherwise converge one CG step at a time). Its cost grows
-  linearly with the pixel count; kernels are compiled with numba and run on one thread.
+  linearly with the pixel count; kernels are compiled with numba.
+
+Two cores at once: every grid of 32,768 active points or more is smoothed in 2 or 4 row bands
+of equal points, split by single rows (``multigrid._row_parts``). No stencil joins two bands, so
+their sweeps run side by side, and the separator rows follow (on the way up they come first):
+Gauss-Seidel in another order of the points, which smooths as well (the same iteration counts
+on every system of ``bench/bench_solve.py``) and keeps the V-cycle symmetric. The residual, the
+restriction and the prolongation run in row bands, the conjugate gradients' vector steps in 8
+fixed pieces of the rows, their sums added in order. The bands and pieces follow from the grid
+alone, so a solve gives the same bytes on one thread or two. Measured alternately with the
+sequential smoother on this 2-core machine: 0.6 to 0.8 of its time (1024^2, 54 % mask, lambda
+0.05: 0.13 -> 0.09-0.10 s; 2048^2: 0.49 -> 0.31-0.36 s; the lion's solve with a kept hierarchy
+0.18-0.19 -> 0.14-0.15 s); not half, as the sweeps are bound by memory more than by arithmetic.
 
 The iterative solve stops at a relative residual ``tol`` (1e-6 by default) and reports through
 ``info``; ``bench/bench_solve.py`` compares it with pyamg on the same system.
