@@ -155,6 +155,7 @@ from graph.node import Choice, Float, In, Out, declare
 
 from .jit import njit, prange
 from .normal_algebra import FG_EPS, ominus
+from .halves import in_halves
 from .scratch import BUFFERS
 
 #: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
@@ -171,13 +172,30 @@ SERIES_TOL_SMALL_WINDOW = 1e-3
 #: (the SPEC allows 0.1 degree; float32 rounding stays far below the 0.02 left).
 CHECK_DEG = 0.08
 
+def _is_foreground(length, out=None):
+    """The foreground rule of the operators (``normal_algebra.FG_EPS``) on vector lengths:
+    longer than FG_EPS and finite (non-finite vectors are background)."""
+    return np.logical_and(np.isfinite(length), length > FG_EPS, out=out)
+
+
+def _lengths(n, length, fg, r0, r1) -> None:
+    """Rows [r0, r1) of the lengths of the vectors ``n`` (H x W x 3 float32), (x^2 + y^2) + z^2
+    then the root, into ``length``, and :func:`_is_foreground` of them into ``fg``."""
+    part = length[r0:r1]
+    np.multiply(n[r0:r1, :, 0], n[r0:r1, :, 0], out=part)
+    part += n[r0:r1, :, 1] * n[r0:r1, :, 1]
+    part += n[r0:r1, :, 2] * n[r0:r1, :, 2]
+    np.sqrt(part, out=part)
+    _is_foreground(part, out=fg[r0:r1])
+
+
 def _foreground(normals: np.ndarray):
     """(unit normals channel-first, 3 x H x W float32, zero on the background; foreground mask),
-    with the foreground rule of the operators (``normal_algebra.FG_EPS``; non-finite vectors
-    are background)."""
+    as :func:`bilateral_filter` makes them."""
     n = np.asarray(normals, dtype=np.float32)
-    length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
-    fg = np.isfinite(length) & (length > FG_EPS)
+    length = np.empty(n.shape[:2], np.float32)
+    fg = np.empty(n.shape[:2], bool)
+    _by_rows(n.shape[0], functools.partial(_lengths, n, length, fg))
     unit = np.zeros((3,) + n.shape[:2], np.float32)
     for j in range(3):
         np.divide(n[..., j], length, out=unit[j], where=fg)
@@ -417,14 +435,6 @@ def _one_thread_each(workers):
             yield pool
     finally:
         cv2.setNumThreads(before)
-
-
-def _in_parallel(pool, jobs):
-    """Run the callables ``jobs`` (one per worker), the first in this thread."""
-    futures = [pool.submit(job) for job in jobs[1:]]
-    jobs[0]()
-    for f in futures:
-        f.result()
 
 
 def _share(pool, jobs, workers):
@@ -683,9 +693,9 @@ class _Strip:
         self.band_rows = band_rows
         v = unit[:, h0:h1]
         pw = scratch.powers
-        _in_parallel(pool, [functools.partial(
-            _powers, v[:, k * hh // workers:(k + 1) * hh // workers],
-            pw[:, :, k * hh // workers:(k + 1) * hh // workers]) for k in range(workers)])
+        cuts = [k * hh // workers for k in range(workers + 1)]
+        _share(pool, [lambda k, a=a, b=b: _powers(v[:, a:b], pw[:, :, a:b])
+                      for a, b in zip(cuts, cuts[1:])], workers)
         self.powers = [[None, v[i]] + [pw[i, p - 2, :hh] for p in range(2, top + 1)]
                        for i in range(2)] + [[None, v[2]]]
         np.copyto(scratch.fg32[:hh], fg[h0:h1])
@@ -910,15 +920,9 @@ def _strip_rows(h, w, r, nb, top):
 
 
 def _by_rows(h: int, job) -> None:
-    """job(r0, r1) on the rows [r0, r1) of a picture of h rows, in two halves on two threads
-    where there are two cores (elementwise work: the rows' floats do not depend on it)."""
-    if _workers() < 2 or h < 64:
-        job(0, h)
-        return
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        other = pool.submit(job, h // 2, h)
-        job(0, h // 2)
-        other.result()
+    """job(r0, r1) on the rows [r0, r1) of a picture of h rows, in two halves at once where
+    there are two cores (elementwise work: the rows' floats do not depend on it)."""
+    in_halves(h, job, least=64)
 
 
 def _normalise_result(acc, unit, fg, res=None):
@@ -1050,16 +1054,7 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
     n = np.asarray(normals, dtype=np.float32)
     length = np.empty(n.shape[:2], np.float32)
     fg = np.empty(n.shape[:2], bool)
-
-    def lengths(r0, r1):  # (x^2 + y^2) + z^2, as the einsum of ``_foreground``, and its rule
-        part = length[r0:r1]
-        np.multiply(n[r0:r1, :, 0], n[r0:r1, :, 0], out=part)
-        part += n[r0:r1, :, 1] * n[r0:r1, :, 1]
-        part += n[r0:r1, :, 2] * n[r0:r1, :, 2]
-        np.sqrt(part, out=part)
-        np.logical_and(np.isfinite(part), part > FG_EPS, out=fg[r0:r1])
-
-    _by_rows(n.shape[0], lengths)
+    _by_rows(n.shape[0], functools.partial(_lengths, n, length, fg))
     out = np.zeros(fg.shape + (3,), np.float32)
     if not fg.any():
         return out
@@ -1144,7 +1139,7 @@ def _short_series_pays(unit, fg, sigma_c, short, k_long) -> bool:
     small_fg = cv2.resize(fg.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
     small = np.stack([cv2.resize(c, size, interpolation=cv2.INTER_AREA) for c in unit])
     length = np.sqrt(np.einsum("jhw,jhw->hw", small, small))
-    small_fg &= length > FG_EPS
+    small_fg &= _is_foreground(length)
     np.divide(small, length, out=small, where=small_fg)
     small[:, ~small_fg] = 0.0
     if not small_fg.any():

@@ -29,9 +29,9 @@ its kernel. On a 1024 x 1024 picture in a new process numba took 0.42-0.44 s.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
+
+from .halves import in_halves
 
 FG_EPS = 1e-3  # vectors shorter than this (or not finite) are background
 
@@ -66,20 +66,6 @@ def azimuth(u: np.ndarray, rho: np.ndarray):
 #: Pixels per block of the rotation: its temporaries (about 20 of them) stay in the processor's
 #: cache, and the per-block overhead of numpy stays small.
 ROTATION_BLOCK = 32768
-
-_POOL = None
-
-
-def _pool():
-    """One helper thread for the rotation (created on first use): a block is computed whole by
-    one thread, so the bytes do not depend on how many threads ran."""
-    global _POOL
-    if _POOL is None:
-        import concurrent.futures
-
-        _POOL = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="rotate")
-    return _POOL
-
 
 def _planes(cv2, rows: np.ndarray) -> np.ndarray:
     """The coordinate planes (3 x n, float32) of n rows of 3, split by OpenCV."""
@@ -204,18 +190,12 @@ def _rotate(v: np.ndarray, b: np.ndarray, inverse: bool) -> np.ndarray:
     out = np.empty(vf.shape, np.float32)
     starts = range(0, out.shape[0], ROTATION_BLOCK)
 
-    def run(part):
-        for a in part:
+    def run(i0, i1):  # blocks i0 <= i < i1, each computed whole by one thread
+        for a in starts[i0:i1]:
             e = a + ROTATION_BLOCK
             _rotate_rows(vf[a:e], bf[a:e], inverse, out[a:e])
 
-    if len(starts) > 1 and (os.cpu_count() or 1) > 1:
-        half = len(starts) // 2
-        other = _pool().submit(run, starts[half:])
-        run(starts[:half])
-        other.result()
-    else:
-        run(starts)
+    in_halves(len(starts), run)
     return out.reshape(shape)
 
 

@@ -203,5 +203,7 @@ def test_lengths_past_float32_squares_and_thread_independence(monkeypatch):
     np.testing.assert_allclose(only_huge, _reference_ominus(a[:1], [[0, 1.0, 1.0]]), atol=2e-6)
     big_a, big_b = _random_pairs(3 * na.ROTATION_BLOCK + 11, 8)
     two = oplus(big_a, big_b)
-    monkeypatch.setattr(na.os, "cpu_count", lambda: 1)
+    from nodes import halves
+
+    monkeypatch.setattr(halves.os, "cpu_count", lambda: 1)  # both halves in this thread
     np.testing.assert_array_equal(oplus(big_a, big_b), two)
