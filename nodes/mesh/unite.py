@@ -35,6 +35,9 @@ from .clearance import Grid
 from .topology import boundary_edges, order_loops
 
 MIN_CLEAR = 0.05  # below this share of the sheet's triangles standing clear: unite all
+#: room reserved after S for the union's part, times the union's input sizes (a union larger
+#: than that is appended instead: the same arrays, one copy more)
+ROOM = 2
 
 
 def shell_faces(n: int, sheet: np.ndarray, inner: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -263,8 +266,8 @@ def _unite_without(obj, target_local, outer, inner, sheet, inner_faces, seg, cle
     # finds the union's copies equal to the bit) numbered as met: a second thread writes it
     # while manifold3d unites (room is left for the union's part, else it is appended)
     n_s = int(clear.sum())
-    room_f = 2 * (len(faces) + obj.num_tri())
-    room_v = 2 * (len(verts) + obj.num_vert())
+    room_f = ROOM * (len(faces) + obj.num_tri())
+    room_v = ROOM * (len(verts) + obj.num_vert())
     out_f = np.empty((n_s + room_f, 3), np.int64)
     out_v = np.empty((n + room_v, 3))
     local = np.full(n, -1, np.int64)

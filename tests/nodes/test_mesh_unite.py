@@ -112,6 +112,31 @@ def test_relief_on_a_vase_leaves_its_clear_part_out_and_gives_the_same_solid(mon
     assert a.volume > vase.volume
 
 
+def test_a_union_larger_than_its_reserved_room_is_appended_to_the_same_arrays(monkeypatch):
+    """No room reserved after S: the union's part is appended instead of written in place,
+    and the solid has the same bytes."""
+    z, mask = _relief(96, 96)
+    z_mm = relief_depths(z, mask, 3.0)
+    vase = _vase()
+    center = np.array([0.0, 0.0, 45.0])
+    seen = []
+    real = unite_mod.unite
+
+    def spy(*a, **k):
+        out = real(*a, **k)
+        seen.append(out[2])
+        return out
+
+    monkeypatch.setattr("nodes.mesh.wrap.unite", spy)
+    placed = wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
+    monkeypatch.setattr(unite_mod, "ROOM", 0)
+    appended = wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
+    assert seen == [True, True]  # both left the clear part out
+    np.testing.assert_array_equal(np.asarray(appended.vertices), np.asarray(placed.vertices))
+    np.testing.assert_array_equal(np.asarray(appended.faces), np.asarray(placed.faces))
+    _tm(appended)
+
+
 def test_relief_in_a_hollow_and_beside_a_higher_wall(monkeypatch):
     z, mask = _relief(80, 120)
     z_mm = relief_depths(z, mask, 2.0)
