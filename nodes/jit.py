@@ -66,6 +66,14 @@ def _bind(namespace: dict, numba):
             namespace[name] = numba.prange
 
 
+def threads() -> int:
+    """numba's thread count (numba is imported here): one band of rows each for the parallel
+    kernels whose results do not depend on how a grid is cut."""
+    import numba
+
+    return max(int(numba.get_num_threads()), 1)
+
+
 def njit(*args, **options):
     """``numba.njit`` with the same options, deferred to the kernel's first call."""
     if len(args) == 1 and callable(args[0]) and not options:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit, prange
+from ..jit import njit, prange, threads
 
 
 @njit(cache=True)
@@ -169,10 +169,8 @@ class Grid:
 
     def envelope(self, verts: np.ndarray, faces: np.ndarray) -> None:
         """Raise the cells to the height of the triangles ``faces`` of ``verts`` (x, y, z)."""
-        from .raster import bands
-
         _envelope(np.ascontiguousarray(verts, np.float64), np.ascontiguousarray(faces, np.int64),
-                  self.x0, self.y0, self.cs, self.env, min(bands(), self.env.shape[0]))
+                  self.x0, self.y0, self.cs, self.env, min(threads(), self.env.shape[0]))
 
     def clear_above(self, verts: np.ndarray, faces: np.ndarray, margin: float) -> np.ndarray:
         """Per triangle: counter-clockwise seen from above, inside the grid, and every corner

@@ -6,15 +6,7 @@ import numpy as np
 
 from graph.types import Mesh
 
-from ..jit import njit, prange
-
-
-def bands() -> int:
-    """How many bands of rows the parallel kernels split a grid into: one per numba thread
-    (the results never depend on it)."""
-    import numba
-
-    return max(int(numba.get_num_threads()), 1)
+from ..jit import njit, prange, threads
 
 
 @njit(cache=True, parallel=True)
@@ -111,7 +103,7 @@ def raster_top(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, spaci
         some = rows.any(1)
         clo = np.where(some, np.argmax(rows, 1), w)
         chi = np.where(some, w - 1 - np.argmax(rows[:, ::-1], 1), -1)
-    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, min(bands(), max(h, 1)), clo,
+    _raster_top(verts, faces, x0, y0, spacing, h, w, out, ids, min(threads(), max(h, 1)), clo,
                 chi)
 
 
