@@ -56,9 +56,9 @@ def _relief(n, m=None):
     return np.where(mask, z, 0.0).astype(np.float32), mask
 
 
-def _both(monkeypatch, *args, **kw):
-    """wrap_mesh with the clear part left out (checked it was) and with the whole shell
-    united (the stand-in never built)."""
+def _spy_unite(monkeypatch):
+    """The list that each call of ``unite`` from wrap_mesh appends to: whether it left the
+    clear part out."""
     seen = []
     real = unite_mod.unite
 
@@ -68,6 +68,13 @@ def _both(monkeypatch, *args, **kw):
         return out
 
     monkeypatch.setattr("nodes.mesh.wrap.unite", spy)
+    return seen
+
+
+def _both(monkeypatch, *args, **kw):
+    """wrap_mesh with the clear part left out (checked it was) and with the whole shell
+    united (the stand-in never built)."""
+    seen = _spy_unite(monkeypatch)
     fast = wrap_mesh(*args, **kw)
     monkeypatch.setattr(unite_mod, "MIN_CLEAR", 2.0)  # never enough: the whole shell
     whole = wrap_mesh(*args, **kw)
@@ -119,15 +126,7 @@ def test_a_union_larger_than_its_reserved_room_is_appended_to_the_same_arrays(mo
     z_mm = relief_depths(z, mask, 3.0)
     vase = _vase()
     center = np.array([0.0, 0.0, 45.0])
-    seen = []
-    real = unite_mod.unite
-
-    def spy(*a, **k):
-        out = real(*a, **k)
-        seen.append(out[2])
-        return out
-
-    monkeypatch.setattr("nodes.mesh.wrap.unite", spy)
+    seen = _spy_unite(monkeypatch)
     placed = wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
     monkeypatch.setattr(unite_mod, "ROOM", 0)
     appended = wrap_mesh(z_mm, mask, vase, [0, 1, 0], center, 40.0, 1.5)
