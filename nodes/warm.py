@@ -6,7 +6,8 @@ Kernels are compiled for the argument types they are called with (dtype, dimensi
 read-only or not), so they are warmed the way runs call them: every shipped recipe in
 ``graphs/`` runs through the engine at a small size (``size`` params set to 48), with no cache
 and no output, followed by a small recipe of the solver, filter and mesh paths the shipped ones
-do not take. Nothing is written except numba's cache.
+do not take, and by the two kernels' paths that only larger pictures take (the filter's exact
+sums in compiled form, the solve's row bands). Nothing is written except numba's cache.
 """
 
 from __future__ import annotations
@@ -89,6 +90,24 @@ def _exact_sums():
     bilateral.bilateral_filter(n, sigma_c, 0.9, method="direct")
 
 
+def _banded_solve():
+    """The multigrid's kernels of row bands side by side: taken only on levels of at least
+    ``2 * multigrid.BAND_POINTS`` active points, which no 48 px recipe reaches, so a masked
+    solve of a disc large enough for bands on its two finest levels (about 0.05 s)."""
+    import numpy as np
+
+    from .solve import multigrid, screened_poisson
+
+    side = 480
+    yy, xx = np.mgrid[0:side, 0:side] - (side - 1) / 2.0
+    mask = xx * xx + yy * yy < (0.47 * side) ** 2
+    assert mask.sum() // 4 >= 2 * multigrid.BAND_POINTS  # level 1 has bands too
+    g = np.random.default_rng(0).normal(0.0, 0.1, (side, side, 2)).astype(np.float32)
+    info: dict = {}
+    screened_poisson(g, mask, None, 0.05, "zero", info=info)
+    assert info["iterations"] > 0
+
+
 def warm(verbose: bool = True) -> int:
     """Run the recipes; returns how many failed (each is reported on stderr)."""
     from graph.context import Context  # the engine is imported only when warming
@@ -113,13 +132,14 @@ def warm(verbose: bool = True) -> int:
             if verbose:
                 print(f"warm: {path.name}: {status}, {time.perf_counter() - t0:.1f} s",
                       file=sys.stderr)
-    try:
-        _exact_sums()
-    except Exception as exc:  # noqa: BLE001 - best effort, as above
-        failed += 1
-        if verbose:
-            print(f"warm: the filter's exact sums: failed ({type(exc).__name__}: {exc})",
-                  file=sys.stderr)
+    for what, job in (("the filter's exact sums", _exact_sums),
+                      ("the solve's row bands", _banded_solve)):
+        try:
+            job()
+        except Exception as exc:  # noqa: BLE001 - best effort, as above
+            failed += 1
+            if verbose:
+                print(f"warm: {what}: failed ({type(exc).__name__}: {exc})", file=sys.stderr)
     if verbose:
         print(f"warm: numba kernels compiled in {time.perf_counter() - t_all:.1f} s",
               file=sys.stderr)

@@ -568,7 +568,7 @@ class Multigrid:
             prev.cy, prev.cx = cy, cx
             self.levels.append(new)
             n, m = nca, mca
-        for k, lev in enumerate(self.levels):
+        for lev in self.levels:
             counts = lev.act.sum(axis=1, dtype=np.int64)
             lev.lo, lev.hi, lev.seps = _row_parts(counts, bands)
             lev.rows = _even_rows(lev.act.shape[0] - 2, len(lev.lo))

@@ -49,3 +49,26 @@ def test_the_exact_sums_are_warmed_in_their_compiled_form(monkeypatch):
     monkeypatch.setattr(bilateral, "_exact_kernel", spy)
     warm._exact_sums()
     assert calls and calls[0] == warm.SIZE * warm.SIZE
+
+
+def test_the_solve_s_row_bands_are_warmed(monkeypatch):
+    """No 48 px recipe has a grid large enough for row bands, so the warm-up solves a larger
+    disc: every banded kernel must run, with separators, on level 0 and a coarser level (else
+    a user's first 1024 px solve compiled them, about 10 s)."""
+    from nodes.solve import multigrid
+
+    calls = {}
+    for name in ("_gs0_forward", "_gs0_backward", "_gs9_bands", "_residual9_bands",
+                 "_restrict_bands", "_prolong_bands"):
+        real = getattr(multigrid, name)
+
+        def spy(*args, _real=real, _name=name):
+            calls.setdefault(_name, []).append(args)
+            return _real(*args)
+
+        monkeypatch.setattr(multigrid, name, spy)
+    warm._banded_solve()
+    assert set(calls) == {"_gs0_forward", "_gs0_backward", "_gs9_bands", "_residual9_bands",
+                          "_restrict_bands", "_prolong_bands"}
+    assert all(args[2].shape[0] > 0 for args in calls["_gs0_forward"])  # its separators
+    assert all(len(args[8]) > 0 for args in calls["_gs9_bands"])
