@@ -123,9 +123,7 @@ def main():
                 data_cache[n] = surface(n)
             d = data_cache[n] if n in SIZES else data_cache.pop(n)
             if "sketch" not in d:
-                d["sketch"] = reg.get("sketch").func(image=d["image"], erase=None,
-                                                     **{p.pyname: p.default
-                                                        for p in reg.get("sketch").params})
+                d["sketch"] = reg.get("sketch").call(image=d["image"])
             params = {p.name: p.default for p in spec.params}
             params.update({k: v for k, v in extra.items() if k != "file"})
             if ntype in ("render_mesh", "sample", "sample_image"):
