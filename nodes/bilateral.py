@@ -153,9 +153,9 @@ from numpy.polynomial import chebyshev as C
 
 from graph.node import Choice, Float, In, Out, declare
 
+from .halves import in_halves
 from .jit import njit, prange
 from .normal_algebra import FG_EPS, ominus
-from .halves import in_halves
 from .scratch import BUFFERS
 
 #: Largest series degree used before switching to the direct sum ((MAX_DEGREE+2)^2 blurs).
@@ -171,6 +171,7 @@ SERIES_TOL_SMALL_WINDOW = 1e-3
 #: Pixels whose guaranteed error bound exceeds this angle (degrees) are recomputed exactly
 #: (the SPEC allows 0.1 degree; float32 rounding stays far below the 0.02 left).
 CHECK_DEG = 0.08
+
 
 def _is_foreground(length, out=None):
     """The foreground rule of the operators (``normal_algebra.FG_EPS``) on vector lengths:
