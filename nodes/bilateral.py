@@ -960,13 +960,11 @@ def _normalise_result(acc, unit, fg, res=None):
 FEW_TERMS = 300_000
 
 
-def _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels):
-    """Exact sums of the definition at a few flat pixel indices, one window at a time
-    (``unit`` channel-first)."""
-    g, r = _kernel(sigma_c)
-    g = g.astype(np.float64)
+def _direct_sums_few(unit, fg, g, r, inv2s2, pixels):
+    """Exact sums of the definition at a few flat pixel indices, one window at a time, with
+    numpy (the arguments of :func:`_exact_kernel`: ``unit`` channel-first, ``g`` the float64
+    taps of radius ``r``, ``inv2s2`` = 1 / (2 sigma_s^2))."""
     h, w = fg.shape
-    inv2s2 = 1.0 / (2.0 * sigma_s ** 2)
     out = np.zeros((pixels.size, 3), np.float64)
     for t, flat in enumerate(pixels):
         i, j = divmod(int(flat), w)
@@ -1015,12 +1013,13 @@ def _direct_sums(unit, fg, sigma_c, sigma_s, pixels):
     """Exact sums of the definition at the given flat pixel indices (``unit`` channel-first):
     with numpy up to ``FEW_TERMS`` terms, else the compiled kernel, in parallel."""
     g, r = _kernel(sigma_c)
+    g = g.astype(np.float64)
+    inv2s2 = 1.0 / (2.0 * sigma_s ** 2)
     if pixels.size * (2 * r + 1) ** 2 <= FEW_TERMS:
-        return _direct_sums_few(unit, fg, sigma_c, sigma_s, pixels)
+        return _direct_sums_few(unit, fg, g, r, inv2s2, pixels)
     out = np.zeros((pixels.size, 3), np.float64)
-    _exact_kernel(np.ascontiguousarray(unit, dtype=np.float32), np.ascontiguousarray(fg),
-                  g.astype(np.float64), r, 1.0 / (2.0 * sigma_s ** 2), pixels.astype(np.int64),
-                  out)
+    _exact_kernel(np.ascontiguousarray(unit, dtype=np.float32), np.ascontiguousarray(fg), g, r,
+                  inv2s2, pixels.astype(np.int64), out)
     return out
 
 

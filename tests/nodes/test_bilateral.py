@@ -137,7 +137,9 @@ def test_the_exact_kernel_and_the_numpy_sums_agree(owl, monkeypatch):
     unit, fg = bl._foreground(crop)
     pixels = np.flatnonzero(fg.ravel())[::7]
     assert pixels.size > 100
-    numpy_sums = bl._direct_sums_few(unit, fg, 5.0, 0.9, pixels)
+    g, r = bl._kernel(5.0)
+    numpy_sums = bl._direct_sums_few(unit, fg, g.astype(np.float64), r, 1.0 / (2.0 * 0.9 ** 2),
+                                     pixels)
     calls = []
     real = bl._exact_kernel
     monkeypatch.setattr(bl, "_exact_kernel", lambda *a: calls.append(1) or real(*a))
