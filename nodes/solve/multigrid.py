@@ -512,6 +512,15 @@ def _level0_parts(segs, n, lo, hi, seps):
     return part, sep
 
 
+def _pointwise(rows, banded, serial, *args) -> None:
+    """A pointwise step over a level's rows: ``banded(*args, rows)`` on its row bands side by
+    side, or ``serial(*args, rows[0], rows[1])`` where it has one band (no parallel launch)."""
+    if len(rows) > 2:
+        banded(*args, rows)
+    else:
+        serial(*args, rows[0], rows[1])
+
+
 class _Level:
     __slots__ = ("act", "diag", "idiag", "S", "uni", "ref", "cy", "cx", "x", "b", "r", "lo",
                  "hi", "seps", "rows")
@@ -633,14 +642,10 @@ class Multigrid:
                              k == 0, k == self.nu - 1)
         else:
             self._smooth(lev, x, b, True)
-            if len(lev.rows) > 2:
-                _residual9_bands(lev.act, lev.S, x, b, lev.r, lev.rows)
-            else:
-                _residual9_rows(lev.act, lev.S, x, b, lev.r, 1, lev.act.shape[0] - 1)
-        if len(nxt.rows) > 2:
-            _restrict_bands(nxt.act, lev.r, nxt.b, lev.cy, lev.cx, nxt.rows)
-        else:
-            _restrict_rows(nxt.act, lev.r, nxt.b, lev.cy, lev.cx, 1, nxt.act.shape[0] - 1)
+            _pointwise(lev.rows, _residual9_bands, _residual9_rows, lev.act, lev.S, x, b,
+                       lev.r)
+        _pointwise(nxt.rows, _restrict_bands, _restrict_rows, nxt.act, lev.r, nxt.b, lev.cy,
+                   lev.cx)
         nxt.x[...] = 0.0
         self._vcycle(level + 1, nxt.x, nxt.b)
         if level == 0:
@@ -648,10 +653,8 @@ class Multigrid:
                 _gs0_backward(self.segs, self.part, self.sep, lev.idiag, x, b, nxt.x, lev.cy,
                               lev.cx, k == 0)
         else:
-            if len(lev.rows) > 2:
-                _prolong_bands(lev.act, nxt.x, x, lev.cy, lev.cx, lev.rows)
-            else:
-                _prolong_rows(lev.act, nxt.x, x, lev.cy, lev.cx, 1, lev.act.shape[0] - 1)
+            _pointwise(lev.rows, _prolong_bands, _prolong_rows, lev.act, nxt.x, x, lev.cy,
+                       lev.cx)
             self._smooth(lev, x, b, False)
 
     def nbytes(self) -> int:
