@@ -21,39 +21,35 @@ with B the polynomials of degree <= K+1 restricted to the sphere ((K+2)^2 of the
 x^2 + y^2 + z^2 = 1 makes higher powers of z redundant) and C those of degree <= K ((K+1)^2).
 The filter becomes (K+2)^2 Gaussian blurs of the images B_b(N) (times the foreground mask), a
 small matrix product and a contraction with C(N(p)) per pixel. The square (L-inf) window makes
-the truncated Gaussian exactly separable, so each blur is one ``cv2.sepFilter2D`` with a
-(2r+1)-tap kernel and zero borders (= the window clipped at the border): the only approximation
-left is P ~ f.
+the truncated Gaussian exactly separable, so each blur is a row pass and a column pass of
+2r+1 taps with zero borders (= the window clipped at the border; ``nodes/blur.py``): the only
+approximation left is P ~ f.
 
 M is block-sparse by the parities of the monomials' exponents (8 parity groups of 3 to 10 B
-monomials at K = 5), and within a group each C monomial feeds one output coordinate only. So
-the filter runs one group at a time: the group's monomials are blurred into one reused buffer,
-multiplied by the group's block of M (BLAS, one thread), each column by its C monomial of the
-pixel's own normal, and summed into the result. Nothing else is kept, so the working set is a
-few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred channels, allocated
-afresh on every call): in a new process every fresh megabyte costs about 1 ms of page faults
-here (the buffers are lent by ``nodes/scratch.py``, so that a long-lived process such as the
-studio touches the same pages on every call). No compiled kernel is loaded for the series (the
-exact sums of flagged pixels use one past ``FEW_TERMS`` terms). The groups are blurred in
-rounds (two groups of 3 channels share one, so that every round has 6 channels at K = 4) into
-three buffers, as tasks that wait only for what they need (``_run_tasks``): a round is
-contracted by one thread (the contraction is many small numpy calls that hold the interpreter
-lock: shared by two threads it took longer than on one) once its blurs and the round before
-are done, while the other thread blurs up to two rounds ahead (OpenCV on one thread per call),
-so neither waits at the end of a round for the other's last blur (rounds with a barrier
-between them left a thread idle 0.03 to 0.11 s a filter on the lion and the sample scene;
-without it the split and the smooth edit of a sigma_c change in a warm session took 3 to 13%
-less). Every blur is computed
-whole by one thread; the contraction of a round by one thread too, except the last round's,
-whose blocks the threads share (each block whole, every pixel's groups in the same order):
-the same blocks of pixels in the same order either way, so one thread or two give the same
-bytes. Strips of rows (only for pictures too large for one; their rows follow from the size and
-the params, so a picture gets the same bytes on every run) may change the last bit of a few
-pixels: the lion at sigma_c 15 forced into 2 to 6 strips differed from one strip at 1,300 to
-3,200 of its 700,000 foreground pixels, by at most 2.4e-7 (probably as the contraction's blocks
-start elsewhere; the sample crop of the tests shows no difference). The elementwise steps
-before and after (the input's lengths, the unit normals, the error bounds, the normalisation)
-run on two halves of the rows at once.
+monomials at K = 5), and within a group each C monomial feeds one output coordinate only. So the
+filter runs one group at a time: the group's monomials are blurred into one reused buffer,
+multiplied by the group's block of M, each column by its C monomial of the pixel's own normal,
+and summed into the result (``_contract_kernel``, per pixel). Nothing else is kept, so the
+working set is a few images (about 90 MB at 1024^2 instead of the 200 MB of all 49 blurred
+channels, allocated afresh on every call): in a new process every fresh megabyte costs about 1
+ms of page faults here (the buffers are lent by ``nodes/scratch.py``, so that a long-lived
+process such as the studio touches the same pages on every call). The series loads three small
+serial kernels (the two blur passes and the contraction: about 15 ms from numba's cache in a
+process that has loaded numba; the exact sums of flagged pixels use a fourth past ``FEW_TERMS``
+terms). The groups are blurred in rounds (two groups of 3 channels share one, so that every
+round has 6 channels at K = 4) into three buffers, as tasks that wait only for what they need
+(``_run_tasks``): a round is contracted by one thread once its blurs and the round before are
+done, while the other thread blurs up to two rounds ahead, so neither waits at the end of a
+round for the other's last blur (rounds with a barrier between them left a thread idle 0.03 to
+0.11 s a filter on the lion and the sample scene; without it the split and the smooth edit of a
+sigma_c change in a warm session took 3 to 13% less). Every blur is computed whole by one
+thread; the contraction of a round by one thread too, except the last round's, whose blocks the
+threads share (every pixel's groups in the same order). A blurred pixel has the same float in
+whatever region it is blurred (``nodes/blur.py``) and the contraction of a pixel depends on no
+other, so one thread or two, strips of rows (for pictures too large for one) and the bands below
+give the same bytes (the lion at sigma_c 15 in 1, 2, 3 and 6 strips, with and without bands, on
+one and two threads: identical). The elementwise steps before and after (the input's lengths,
+the unit normals, the error bounds, the normalisation) run on two halves of the rows at once.
 
 Every pixel also gets a guaranteed bound on the series' error: the error vector is at most
 ``err * sum_q G(p-q)`` (err = max |P - f|, and the blurred constant channel is that sum), so the
@@ -80,7 +76,7 @@ With the 0.08 degree threshold K = 4 pays for larger windows too on most picture
 15: no pixel to recompute on the benchmark's two inputs, 416 on the sample scene at 1024^2)
 but not on all (1,496 on the lion at 1024^2, 1,678 on the human at 512^2, at about 125 us each
 against 13 blurs of 12.8 ms a megapixel). So for windows past ``SMALL_WINDOW`` (in ``auto``)
-the filter first runs K = 4 on the picture shrunk 4 times (sigma_c too), about 30 to 60 ms at
+the filter first runs K = 4 on the picture shrunk 4 times (sigma_c too), about 15 to 30 ms at
 1024^2, counts the pixels it would recompute, and takes K = 4 when that count (x 16, x a margin
 of 3: the shrunk picture shows 1 to 10 times fewer) costs less than the blurs it saves and
 stays within ``FEW_PIXELS``. On the shared maps and renders at sigma_c 12 and 15 this picks K =
@@ -93,27 +89,26 @@ Only where the foreground can be reached: the crop is the foreground's bounding 
 silhouette such as the lion's leaves half of it empty (41% of the 1655 x 1024 picture is
 foreground, 50% of the crop). So the blurs go by bands (``_band_layout``): the horizontal pass
 of each band of ``BAND_ROWS`` rows only on the columns within the window radius of that band's
-foreground (zero elsewhere), the vertical pass of each band of ``BAND_COLS`` columns only on
-its runs of foreground rows (and their halo), and the contraction on those runs: 0.61 of the
+foreground (zero elsewhere), the vertical pass of each band of ``BAND_COLS`` columns only at its
+runs of foreground rows (reading their halo), and the contraction on those runs: 0.61 of the
 horizontal and 0.70 of the vertical work on the lion at sigma_c 6.2, 0.67 of the pixels to
-contract. The two passes apart cost one more trip through memory than OpenCV's fused one, so
-the bands are taken only where they cover at most ``BANDS_PAY`` of it (not on the sample scene,
-79% foreground). Every region is a whole number of 16-float vectors wide (``LANES``): OpenCV's
-scalar tail loop rounds differently from its vector loop, and with no pixel in a tail a blurred
-pixel has the same float wherever it was computed, so the bands change no float (the lion and
-the sample scene give the bytes of the whole-picture blur). Measured with the studio's two
-filters on the lion in one warm process, medians of 3 runs, load 2 (tools' times, wall):
-bilateral_split at sigma_c 6.2 0.52 -> 0.43 s, edit_region's filter at sigma 12 (on the split's
-base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s). With the rounds, the
-contraction beside the blurs and the elementwise steps on two threads as well, the same two
+contract. The column passes of the pieces run on rows of 128 floats, about twice the cost a
+pixel of whole rows, so the bands are taken only where they cover at most ``BANDS_PAY`` of the
+work (not on the sample scene, 79% foreground); with nodes/blur.py's passes they are about even
+with the whole picture on the lion (split 0.27 against 0.26 s, smooth edit 0.42 against 0.41 s,
+medians of 8, in one process). Measured with OpenCV's blurs, before nodes/blur.py, with the
+studio's two filters on the lion in one warm process, medians of 3 runs, load 2 (tools' times,
+wall): bilateral_split at sigma_c 6.2 0.52 -> 0.43 s, edit_region's filter at sigma 12 (on the
+split's base) 0.83 -> 0.66 s; the sample scene is unchanged (0.23 and 0.44 s). With the rounds,
+the contraction beside the blurs and the elementwise steps on two threads as well, the same two
 filters (sigma_c 6.2 to 6.8 and sigma 12 to 12.6, medians of 12 runs alternating with the code
-before either change, in one warm process each): with no other work on the machine (load 2
-from these runs themselves) lion 0.41 -> 0.30 s and 0.57 -> 0.38 s (0.98 -> 0.68 s for both),
-sample scene 0.18 -> 0.13 s and 0.32 -> 0.25 s (0.50 -> 0.39 s); with another process busy
-on both cores (load 3) the second thread is worth little, and what stays is the bands' work:
-lion 1.37 -> 1.08 s for both, sample scene 0.66 -> 0.65 s. In a new process (the run report
-of ``relief run``, bench/bench_bilateral.py's textured disc at sigma_c 15, medians of 6
-alternating runs) the node took 0.59 s instead of 0.65 s.
+before either change, in one warm process each): with no other work on the machine (load 2 from
+these runs themselves) lion 0.41 -> 0.30 s and 0.57 -> 0.38 s (0.98 -> 0.68 s for both), sample
+scene 0.18 -> 0.13 s and 0.32 -> 0.25 s (0.50 -> 0.39 s); with another process busy on both
+cores (load 3) the second thread is worth little, and what stays is the bands' work: lion 1.37
+-> 1.08 s for both, sample scene 0.66 -> 0.65 s. In a new process (the run report of ``relief
+run``, bench/bench_bilateral.py's textured disc at sigma_c 15, medians of 6 alternating runs)
+the node took 0.59 s instead of 0.65 s.
 
 bench/bench_bilateral.py measures 1024 x 1024 with a silhouette at sigma_c 15, and a textured
 disc (63% foreground), also as the node time in the report of ``relief run`` in a fresh process
@@ -128,6 +123,15 @@ float32 rotation), a benchmark run at load 3 gave in process 0.62 s at sigma_c 1
 10.3 s, which suffers more from the load; 4.2 s on a quiet machine), and in the run report
 0.82 s (benchmark input) and 1.03 s (textured disc). bench/results/bilateral.md holds the
 last run on a quiet machine.
+
+The blurs were ``cv2.sepFilter2D`` calls and the contraction numpy calls (BLAS products and
+elementwise steps on blocks of 8,192 pixels) until nodes/blur.py's passes and
+``_contract_kernel`` replaced them. On the sample scene at 1024^2, in one process (medians of 5,
+CPU seconds of the 36 blurs / of the contraction): the split at sigma_c 6.2 0.32 / 0.10 s ->
+0.14 / 0.043 s, the smooth edit at sigma 12 (with its shrunk prediction) 0.64 / 0.10 s -> 0.25 /
+0.047 s; wall, medians of 8: split 0.23 -> 0.14 s, smooth edit 0.42 -> 0.21 s, and on the lion
+0.41 -> 0.27 s and 0.60 -> 0.41 s. The floats change by float32 rounding (another order of the
+same sums), within the bound as before.
 
 The other candidate, a bilateral grid over the sphere (range kernel sampled at grid normals,
 interpolated in between), was rejected on an error estimate rather than built: linear
@@ -153,6 +157,7 @@ from numpy.polynomial import chebyshev as C
 
 from graph.node import Choice, Float, In, Out, declare
 
+from .blur import pass_cols, pass_rows, taps
 from .halves import in_halves
 from .jit import njit, prange
 from .normal_algebra import FG_EPS, ominus
@@ -338,6 +343,11 @@ class _Group:
             self.odd[j] = odd
             self.even.append((a - a % 2, b - b % 2, 0))
         self.odd = [o or (0, 0, 0) for o in self.odd]
+        # the same, as arrays for the compiled contraction
+        self.col_j = np.ascontiguousarray(js, dtype=np.int64)
+        self.col_x = np.array([e[0] for e in self.even], np.int64)
+        self.col_y = np.array([e[1] for e in self.even], np.int64)
+        self.odd_xyz = np.array(self.odd, np.int64)
 
 
 @functools.lru_cache(maxsize=16)
@@ -379,39 +389,96 @@ def _parity_groups(coeffs: tuple):
 #: Buffers of blurred channels: the threads may blur up to this many rounds minus one ahead of
 #: the round being contracted (``_blur_and_contract``).
 BUFFERS_OF_ROUNDS = 3
-#: Pixels per block of the contraction (its products stay in the processor's cache). The
-#: blocks start at fixed offsets of a strip, whichever thread computes them, so every pixel's
-#: arithmetic is the same in every process.
+#: Pixels per block of the contraction: the unit the threads share in the last round (a pixel's
+#: sums do not depend on the blocks).
 CONTRACT_BLOCK = 8192
 
 
-def _contract(group, blurred, powers, acc, blocks) -> None:
-    """acc[j, t] += sum_{b, c} M[b, j nc + c] blurred[b, t] C_c(p_t) over one parity group, for
-    the pixels t of the ``blocks`` (a <= t < b each, at most ``CONTRACT_BLOCK`` of them): the
-    group's block of M times its blurred channels (BLAS, one thread), each column times its C
-    monomial of the pixel's own normal, summed by coordinate (BLAS).
+def _contract(group, blurred, normals, acc, at, blocks) -> None:
+    """acc[j, at + t] += sum_{b, c} M[b, j nc + c] blurred[b, t] C_c(p_t) over one parity group,
+    for the pixels t of the ``blocks`` ([(a, b)]: a <= t < b), in :func:`_contract_kernel`.
 
-    ``blurred``: the group's channels (len(exps) x n), ``powers(i, k)``: (n,) powers of the
-    pixels' own normal coordinates, ``acc``: (3 x n) float32."""
+    ``blurred``: the group's channels (len(exps) x n), ``normals``: the (n,) x, y and z of the
+    pixels' own normals, ``acc``: (3 x m) float32 (all three C-contiguous)."""
     if not blocks:
         return
-    chunk = max(b - a for a, b in blocks)
-    ncols = group.mat.shape[0]
-    y = np.empty((ncols, chunk), np.float32)
-    part = np.empty((3, chunk), np.float32)
-    even = [[powers(i, k) for i, k in enumerate(e) if k] for e in group.even]
-    odd = [[powers(i, k) for i, k in enumerate(e) if k] for e in group.odd]
-    for a, b in blocks:
-        yy, pp = y[:, :b - a], part[:, :b - a]
-        np.matmul(group.mat, blurred[:, a:b], out=yy)
-        for i, fs in enumerate(even):
-            for f in fs:
-                yy[i] *= f[a:b]
-        np.matmul(group.pick, yy, out=pp)
-        for j, fs in enumerate(odd):
-            for f in fs:
-                pp[j] *= f[a:b]
-        acc[:, a:b] += pp
+    x, y, z = normals
+    _contract_kernel(group.mat, group.col_j, group.col_x, group.col_y, group.odd_xyz,
+                     blurred, x, y, z, acc, at, np.asarray(blocks, np.int64).reshape(-1, 2))
+
+
+#: Pixels the compiled contraction takes at a time (its rows of powers and sums stay in the
+#: processor's cache).
+CONTRACT_RUN = 1024
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def _contract_kernel(mat, col_j, col_x, col_y, odd, blurred, x, y, z, acc, at, blocks):
+    """The contraction of one parity group (``_Group``'s arrays) on the pixels of ``blocks``,
+    ``CONTRACT_RUN`` pixels at a time. Per pixel t and column i of the group's block of M:
+    ``s = m_i0 B_0 + (m_i1 B_1 + m_i2 B_2) + ...`` (pairs, in order), times x^a y^b of the
+    column's even factor (the powers as products in order, as ``_powers``), summed over the
+    columns of each coordinate j in order, times the coordinate's odd factor, added to
+    acc[j, at + t]. Nothing depends on the other pixels, so the blocks change no float."""
+    ncols, nb = mat.shape
+    top = 0
+    for i in range(ncols):
+        top = max(top, col_x[i], col_y[i])
+    px = np.empty((top + 1, CONTRACT_RUN), np.float32)
+    py = np.empty((top + 1, CONTRACT_RUN), np.float32)
+    s = np.empty(CONTRACT_RUN, np.float32)
+    part = np.empty((3, CONTRACT_RUN), np.float32)
+    for blk in range(blocks.shape[0]):
+        for a in range(blocks[blk, 0], blocks[blk, 1], CONTRACT_RUN):
+            n = min(CONTRACT_RUN, blocks[blk, 1] - a)
+            xs = x[a:a + n]
+            ys = y[a:a + n]
+            zs = z[a:a + n]
+            for t in range(n):
+                px[0, t] = 1.0
+                py[0, t] = 1.0
+            for k in range(1, top + 1):
+                for t in range(n):
+                    px[k, t] = px[k - 1, t] * xs[t]
+                    py[k, t] = py[k - 1, t] * ys[t]
+            part[:, :n] = 0.0
+            for i in range(ncols):
+                m0 = mat[i, 0]
+                b0 = blurred[0, a:a + n]
+                for t in range(n):
+                    s[t] = m0 * b0[t]
+                e = 1
+                while e + 1 < nb:
+                    me = mat[i, e]
+                    be = blurred[e, a:a + n]
+                    mf = mat[i, e + 1]
+                    bf = blurred[e + 1, a:a + n]
+                    for t in range(n):
+                        s[t] += me * be[t] + mf * bf[t]
+                    e += 2
+                if e < nb:
+                    me = mat[i, e]
+                    be = blurred[e, a:a + n]
+                    for t in range(n):
+                        s[t] += me * be[t]
+                ex = px[col_x[i]]
+                ey = py[col_y[i]]
+                pj = part[col_j[i]]
+                for t in range(n):
+                    pj[t] += s[t] * ex[t] * ey[t]
+            for j in range(3):
+                pj = part[j]
+                aj = acc[j, at + a:at + a + n]
+                ox, oy, oz = odd[j, 0], odd[j, 1], odd[j, 2]
+                for t in range(n):
+                    v = pj[t]
+                    if ox:
+                        v *= xs[t]
+                    if oy:
+                        v *= ys[t]
+                    if oz:
+                        v *= zs[t]
+                    aj[t] += v
 
 
 def _workers() -> int:
@@ -422,20 +489,13 @@ def _workers() -> int:
 
 @contextlib.contextmanager
 def _one_thread_each(workers):
-    """OpenCV on one thread per call (two single-threaded blurs at once ran 1.8x one on one
-    thread, against 1.4x for OpenCV's own two threads, and OpenCV's threads cost 40% more CPU
-    time on a busy machine) and BLAS on one thread (small products)."""
-    import cv2
+    """The filter's pool of ``workers - 1`` threads (besides the caller), and BLAS on one
+    thread (every blur and contraction is one thread's too)."""
     from threadpoolctl import threadpool_limits
 
-    before = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        with threadpool_limits(1, user_api="blas"), \
-                concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
-            yield pool
-    finally:
-        cv2.setNumThreads(before)
+    with threadpool_limits(1, user_api="blas"), \
+            concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
+        yield pool
 
 
 def _share(pool, jobs, workers):
@@ -452,26 +512,8 @@ def _share(pool, jobs, workers):
 #: their halo), and the contraction on those runs only.
 BAND_ROWS = 64
 BAND_COLS = 128
-#: Every region OpenCV blurs is a multiple of LANES columns wide: then no pixel falls in the
-#: scalar tail of its vector loops (which rounds differently), so a blurred pixel has the same
-#: float whatever region it was computed in (16 = the widest vectors, AVX-512, of 4 bytes).
-LANES = 16
-
-
-def _round_up(n: int, m: int) -> int:
-    return -(-n // m) * m
-
-
-def _lane_span(lo: int, hi: int, w: int) -> tuple[int, int]:
-    """Columns [lo, hi) widened to a multiple of ``LANES`` within [0, w) (w a multiple of
-    LANES)."""
-    width = min(w, _round_up(hi - lo, LANES))
-    lo = min(lo, w - width)
-    return lo, lo + width
-
-
 def _band_layout(fg: np.ndarray, r: int):
-    """Where the blurs are computed (``fg``'s width a multiple of ``LANES``):
+    """Where the blurs are computed:
 
     - ``rows``: (b0, b1, c0, c1) per band of ``BAND_ROWS`` rows holding foreground: the
       horizontal pass of those rows is nonzero only within r columns of the band's foreground,
@@ -486,7 +528,7 @@ def _band_layout(fg: np.ndarray, r: int):
         b1 = min(h, b0 + BAND_ROWS)
         cols = np.flatnonzero(fg[b0:b1].any(axis=0))
         if cols.size:
-            c0, c1 = _lane_span(max(0, int(cols[0]) - r), min(w, int(cols[-1]) + r + 1), w)
+            c0, c1 = max(0, int(cols[0]) - r), min(w, int(cols[-1]) + r + 1)
             rows.append((b0, b1, c0, c1))
     pieces = []
     for c0 in range(0, w, BAND_COLS):
@@ -501,9 +543,10 @@ def _band_layout(fg: np.ndarray, r: int):
     return rows, pieces
 
 
-#: The bands are used where the blurs they skip outweigh their extra pass over memory (the
-#: horizontal and vertical passes apart instead of OpenCV's one pass): where they cover at most
-#: this share of the two passes over the whole picture.
+#: The bands are used where the blurs they skip outweigh their cost (the column passes of the
+#: pieces run on rows of ``BAND_COLS`` floats, slower a pixel than on whole rows of the picture,
+#: and the bands' row passes are zeroed around): where they cover at most this share of the two
+#: passes over the whole picture.
 BANDS_PAY = 0.8
 
 
@@ -542,27 +585,11 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     blurs write into memory already touched: fresh pages cost as much as a blur here). One
     thread contracts a round while the others blur the next ones."""
     _, h, w = unit.shape
-    wp = _round_up(w, LANES)
-    if wp == w:
-        return _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress)
-    # a width of whole vectors (``LANES``), padded with background
-    padded = np.zeros((3, h, wp), np.float32)
-    padded[:, :, :w] = unit
-    fg_padded = np.zeros((h, wp), bool)
-    fg_padded[:, :w] = fg
-    acc, flagged = _series_filter_lanes(padded, fg_padded, sigma_c, coeffs, err, progress)
-    acc = np.ascontiguousarray(acc.reshape(3, h, wp)[:, :, :w]).reshape(3, h * w)
-    return acc, (flagged // wp) * w + flagged % wp
-
-
-def _series_filter_lanes(unit, fg, sigma_c, coeffs, err, progress):
-    """:func:`_series_filter` on a picture whose width is a multiple of ``LANES``."""
-    _, h, w = unit.shape
     groups, const_idx = _parity_groups(tuple(float(c) for c in coeffs))
     rounds = _blur_rounds(groups)
     const_idx += rounds[-1][-1][1]  # the constant channel's row in the last round
     top = max(max(e) for grp in groups for e in grp.exps)
-    g, r = _kernel(sigma_c)
+    g, r = taps(sigma_c)
     acc = np.zeros((3, h * w), np.float32)
     flagged = []
     tol = math.radians(CHECK_DEG)
@@ -603,13 +630,9 @@ class _Scratch:
     - ``powers``: the powers 2..top of the strip's x and y coordinates, halo rows included;
     - ``products``: one per thread, a monomial that is a product of powers;
     - ``blurred``: ``BUFFERS_OF_ROUNDS`` buffers of blurred channels (one round is contracted
-      while the next ones are blurred), of the strip's rows or (by bands) of its pieces'
-      pixels with their halo rows: pieces of one band of columns are more than 2 r rows
-      apart, so their rows with the halo do not overlap and fit the strip's rows with its
-      halo;
-    - ``down`` (whole strips): one per thread, a blur of the strip with its halo rows, when
-      the halo does not fit ``blurred``; ``across`` (by bands): one per thread, the horizontal
-      pass of the strip's rows;
+      while the next ones are blurred), of the strip's rows or (by bands) of its pieces' own
+      pixels (every foreground pixel lies in one piece, so they fit the strip's rows);
+    - ``across``: one per thread, the row pass of the strip's rows with the halo rows;
     - ``fg32``: the foreground mask of the strip's rows as floats (the constant monomial)."""
 
     def __init__(self, h, w, r, rows, rounds, top, workers, pieces):
@@ -625,16 +648,12 @@ class _Scratch:
         if pieces is None:
             size = min(h, rows) * w
         else:
-            size = max(min(sum(min(h, u - t + 2 * r) * (c1 - c0) for c0, c1, t, u in pieces),
-                           hh_max * w), 1)
+            # the pieces' own pixels: each foreground pixel lies in one piece
+            size = max(min(sum((u - t) * (c1 - c0) for c0, c1, t, u in pieces),
+                           min(h, rows) * w), 1)
         self.blurred = take(min(BUFFERS_OF_ROUNDS, len(rounds)), nb_max, size)
-        if pieces is None:
-            self.across = None
-            self.down = take(workers, hh_max * w if hh_max > min(h, rows) else 0)
-        else:
-            self.across, self.down = take(workers, hh_max, w), None
+        self.across = take(workers, hh_max, w)
         self.fg32 = take(hh_max, w)
-        self.one = np.ones(1, np.float32)
 
     def give(self) -> None:
         """Give every work array back to ``BUFFERS`` (none of them may be used after)."""
@@ -652,37 +671,35 @@ def _powers(v, out) -> None:
 
 def _strip_pieces(pieces, s0, s1, h0, h1, r):
     """The pieces (``_band_layout``) within a strip's output rows [s0, s1), whose rows with the
-    halo are [h0, h1): (``parts``: per piece, the rows of its vertical pass relative to h0, its
-    columns and its offset in a buffer of blurred channels, which holds the vertical passes
-    whole; ``keep``: per piece, the range of that buffer that is the piece's own pixels (the
-    rest is their halo), their rows and columns; the buffer's length)."""
+    halo are [h0, h1): (``parts``: per piece, the rows its column pass reads, relative to h0;
+    ``keep``: per piece, the range of a buffer of blurred channels that holds its own pixels,
+    their rows and columns; the buffer's length). ``parts`` and ``keep`` are in the same order."""
     parts, keep, off = [], [], 0
     for c0, c1, t, u in pieces:
         t, u = max(t, s0), min(u, s1)
         if t >= u:
             continue
-        i0, i1 = max(h0, t - r), min(h1, u + r)
-        parts.append((i0 - h0, i1 - h0, c0, c1, off))
-        keep.append((off + (t - i0) * (c1 - c0), off + (u - i0) * (c1 - c0), t, u, c0, c1))
-        off += (i1 - i0) * (c1 - c0)
+        parts.append((max(h0, t - r) - h0, min(h1, u + r) - h0))
+        keep.append((off, off + (u - t) * (c1 - c0), t, u, c0, c1))
+        off += (u - t) * (c1 - c0)
     return parts, keep, off
 
 
-def _own_piece(v, own_v, own_p, i0, i1, c0, c1, o, k) -> None:
-    """The own normals ``v[:, i0:i1, c0:c1]`` of one piece (halo included) at offset ``o`` of
-    ``own_v`` (3 x n), and their powers into ``own_p`` (2 x (top - 1) x n)."""
-    m = (i1 - i0) * (c1 - c0)
-    own_v[:, o:o + m].reshape(3, i1 - i0, c1 - c0)[:] = v[:, i0:i1, c0:c1]
-    _powers(own_v[:, o:o + m], own_p[:, :, o:o + m])
+def _own_piece(v, own_v, h0, piece, k) -> None:
+    """The own normals of one piece's pixels (``_strip_pieces``' ``keep``: range [a, b) of
+    ``own_v``, 3 x n, rows [t, u), columns [c0, c1)) from ``v``, the strip's rows from h0."""
+    a, b, t, u, c0, c1 = piece
+    own_v[:, a:b].reshape(3, u - t, c1 - c0)[:] = v[:, t - h0:u - h0, c0:c1]
 
 
 class _Strip:
     """One strip of output rows [s0, s1) with its halo rows [h0, h1) (``hh`` of them):
     ``powers[i][k]``, v_i^k (k >= 1) of its normals, halo included; ``parts`` and ``keep``
     (``_strip_pieces``; ``parts`` None for the blurs over the whole strip); ``n_out``, the
-    pixels the contraction runs on; ``own(i, k)``, their normals' powers; ``acc``, the
-    contraction's sums (a view of the result for a whole strip); ``blocks``, the contraction's
-    blocks (from the start of each piece)."""
+    pixels the contraction runs on; ``normals``, their own normals' x, y and z; ``acc``, the
+    contraction's sums (a view of the result for a whole strip; ``sums``: the C-contiguous
+    array and the offset the contraction writes them at); ``blocks``, the contraction's blocks
+    (from the start of each piece)."""
 
     def __init__(self, unit, fg, acc, s0, s1, r, top, band_rows, pieces, scratch, pool,
                  workers):
@@ -702,31 +719,26 @@ class _Strip:
         np.copyto(scratch.fg32[:hh], fg[h0:h1])
         if band_rows is None:  # every pixel of the strip's rows
             self.parts, self.keep, self.n_out = None, None, (s1 - s0) * w
-            self._own = [[p[k][s0 - h0:s1 - h0].reshape(-1) if k else None
-                          for k in range(len(p))] for p in self.powers]
+            self.normals = [v[i, s0 - h0:s1 - h0].reshape(-1) for i in range(3)]
             self.acc = acc[:, s0 * w:s1 * w]
+            self.sums = (acc, s0 * w)  # the contraction's array and offset (C-contiguous)
             ranges = [(0, self.n_out)]
         else:
             scratch.across[:, :hh] = 0.0  # the horizontal passes are zero outside their bands
             self.parts, self.keep, self.n_out = _strip_pieces(pieces, s0, s1, h0, h1, r)
             if self.n_out > scratch.blurred.shape[2]:
                 raise RuntimeError("the bands' pieces overflow their buffer")
-            # the own normals of the pieces' pixels (halo included), and their powers
+            # the own normals of the pieces' pixels
             own_v = BUFFERS.take((3, self.n_out), np.float32, self.lent)
-            own_p = BUFFERS.take((2, max(top - 1, 0), self.n_out), np.float32, self.lent)
-            _share(pool, [functools.partial(_own_piece, v, own_v, own_p, *part)
-                          for part in self.parts], workers)
-            self._own = [[None, own_v[i]] + list(own_p[i]) for i in range(2)]
-            self._own.append([None, own_v[2]])
+            _share(pool, [functools.partial(_own_piece, v, own_v, h0, piece)
+                          for piece in self.keep], workers)
+            self.normals = list(own_v)
             self.acc = BUFFERS.take((3, self.n_out), np.float32, self.lent)
             self.acc.fill(0.0)
+            self.sums = (self.acc, 0)
             ranges = [k[:2] for k in self.keep]
         self.blocks = [(a, min(b, a + CONTRACT_BLOCK)) for a, b in ranges
                        for a in range(a, b, CONTRACT_BLOCK)]
-
-    def own(self, i, k):
-        """Powers v_i^k of the normals of the pixels the contraction runs on."""
-        return self._own[i][k]
 
     def give(self) -> None:
         """Give its own work arrays back to ``BUFFERS`` (none of them may be used after)."""
@@ -735,10 +747,8 @@ class _Strip:
 
 def _blur_monomial(exps, into, strip, scratch, g, k) -> None:
     """Blur the monomial of exponents ``exps`` of the strip's normals into ``into`` (a row of
-    a buffer of blurred channels), with the scratch buffers of thread k: the pieces' pixels,
-    or the strip's rows (``strip.parts`` None)."""
-    import cv2
-
+    a buffer of blurred channels), with the scratch buffers of thread k: the pieces' own pixels,
+    or the strip's rows (``strip.parts`` None). ``g``: the half kernel of :func:`blur.taps`."""
     terms = _factors(strip.powers, exps)
     hh, w = strip.hh, scratch.fg32.shape[1]
     if not terms:
@@ -749,27 +759,24 @@ def _blur_monomial(exps, into, strip, scratch, g, k) -> None:
         src = _product(terms, scratch.products[k, :hh])
     else:
         src = scratch.products[k]  # the products are needed in the bands only
-    if strip.parts is None:  # the whole strip at once
-        n_out = strip.n_out
-        direct = hh == n_out // w
-        dst = (into[:n_out] if direct else scratch.down[k, :hh * w]).reshape(hh, w)
-        cv2.sepFilter2D(src, cv2.CV_32F, g, g, dst=dst, borderType=cv2.BORDER_CONSTANT)
-        if not direct:
-            into[:n_out] = dst[strip.s0 - strip.h0:strip.s0 - strip.h0 + n_out // w].ravel()
+    mid = scratch.across[k]
+    if strip.parts is None:  # the whole strip at once: the rows pass with the halo rows
+        pass_rows(src, 0, hh, 0, w, g, mid)
+        t = strip.s0 - strip.h0
+        n = strip.n_out // w
+        pass_cols(mid, 0, hh, 0, w, t, t + n, g, into[:strip.n_out].reshape(n, w))
         return
-    mid, one = scratch.across[k], scratch.one
     for b0, b1, c0, c1 in strip.band_rows:
         b0, b1 = max(b0, strip.h0) - strip.h0, min(b1, strip.h0 + hh) - strip.h0
         if b0 >= b1:
             continue
         if len(terms) > 1:
             _product([t[b0:b1, c0:c1] for t in terms], src[b0:b1, c0:c1])
-        cv2.sepFilter2D(src[b0:b1, c0:c1], cv2.CV_32F, g, one,
-                        dst=mid[b0:b1, c0:c1], borderType=cv2.BORDER_CONSTANT)
-    for i0, i1, c0, c1, off in strip.parts:
-        dst = into[off:off + (i1 - i0) * (c1 - c0)].reshape(i1 - i0, c1 - c0)
-        cv2.sepFilter2D(mid[i0:i1, c0:c1], cv2.CV_32F, one, g, dst=dst,
-                        borderType=cv2.BORDER_CONSTANT)
+        pass_rows(src, b0, b1, c0, c1, g, mid)
+    # the column pass of each piece at its own rows (from its rows with the halo)
+    for (i0, i1), (a, b, t, u, c0, c1) in zip(strip.parts, strip.keep):
+        pass_cols(mid, i0, i1, c0, c1, t - strip.h0, u - strip.h0, g,
+                   into[a:b].reshape(u - t, c1 - c0))
 
 
 def _blur_jobs(batch, into, strip, scratch, g):
@@ -781,7 +788,7 @@ def _blur_jobs(batch, into, strip, scratch, g):
 def _contract_round(batch, into, strip, blocks, k) -> None:
     """Contract a round's groups (in their order) on the ``blocks`` into the strip's sums."""
     for grp, at in batch:
-        _contract(grp, into[at:at + len(grp.exps), :strip.n_out], strip.own, strip.acc, blocks)
+        _contract(grp, into[at:at + len(grp.exps)], strip.normals, *strip.sums, blocks)
 
 
 def _run_tasks(pool, tasks, workers) -> None:
@@ -1059,16 +1066,12 @@ def bilateral_filter(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float =
     if not fg.any():
         return out
     # everything outside the foreground's bounding box (grown by the window radius) is
-    # background and contributes nothing: filter that crop only, widened to a whole number of
-    # vectors (``LANES``) where the picture allows
+    # background and contributes nothing: filter that crop only
     r = int(math.ceil(3.0 * sigma_c))
     h, w = fg.shape
     rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
     y0, y1 = max(0, rows[0] - r), min(h, rows[-1] + r + 1)
     x0, x1 = max(0, cols[0] - r), min(w, cols[-1] + r + 1)
-    if _round_up(x1 - x0, LANES) <= w:
-        x1 = min(w, x0 + _round_up(x1 - x0, LANES))
-        x0 = x1 - _round_up(x1 - x0, LANES)
     unit = np.zeros((3, y1 - y0, x1 - x0), np.float32)  # ``_foreground`` of the crop
     fg_crop = np.ascontiguousarray(fg[y0:y1, x0:x1])
 
@@ -1115,7 +1118,8 @@ PREDICT_SCALE = 4
 #: the prediction for the full picture.
 PREDICT_MARGIN = 3.0
 #: Seconds of one term of an exact sum over seconds of one tap of one pixel of a blur (15 ns
-#: against 0.14 ns, measured at sigma_c 15 on this machine).
+#: against 0.14 ns with OpenCV's blurs on an earlier machine; 10.5 ns of CPU on two threads
+#: against 0.10 ns on one with nodes/blur.py's, at sigma_c 15 on the lion: 103).
 EXACT_OVER_BLUR = 107.0
 #: The shorter series is taken only where it is predicted to recompute at most this many
 #: pixels (a wrong guess costs time only; this bounds how much).

@@ -292,20 +292,22 @@ def test_progress_counts_one_step_per_group_and_strip(cat, monkeypatch):
         assert bar.n == bl._strip_count(40, 40, 0.9, 4.0) > 0
 
 
-def test_a_split_imports_no_compiled_kernels():
-    """bilateral_split of an ordinary picture loads neither numba nor a kernel: the blurs are
-    OpenCV's, the products BLAS, the rotation numpy (a new process pays no kernel loading)."""
+def test_a_split_loads_only_its_blurs_and_contraction():
+    """bilateral_split of an ordinary picture loads three small serial kernels (the two blur
+    passes and the contraction), not the exact sums' parallel kernel nor any other (a new
+    process pays only for what a split needs)."""
     import subprocess
     import sys
 
-    code = ("import sys, numpy as np; from nodes.bilateral import bilateral_split; "
+    code = ("import numpy as np; from nodes.bilateral import bilateral_split; "
+            "from nodes.jit import KERNELS; "
             "n = np.zeros((64, 64, 3), np.float32); n[8:56, 8:56] = (0.1, -0.2, 0.97); "
             "n[30, 30] = (0.9, 0.1, 0.4); b, d = bilateral_split(n, 6.0, 0.9); "
             "assert np.isfinite(d).all() and (d[8:56, 8:56, 2] > 0).all(); "
-            "print('numba' in sys.modules)")
+            "print(sorted(k.__name__ for k in KERNELS if k._ready and k.compiled.signatures))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=str(__import__("pathlib").Path(__file__).parents[2]))
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "['_contract_kernel', 'pass_cols', 'pass_rows']"
 
 
 def test_one_thread_or_two_give_the_same_floats(owl, monkeypatch):
@@ -410,12 +412,12 @@ def test_a_large_window_takes_the_short_series_where_it_pays(monkeypatch):
 def test_band_layout_covers_every_foreground_pixel_once():
     """The pieces of the vertical pass hold every foreground pixel exactly once, the
     horizontal pass of each band of rows covers its foreground with the window radius each
-    side, and every region blurred is a whole number of vectors (LANES columns) wide."""
+    side, on pictures of any width."""
     import nodes.bilateral as bl
 
     rng = np.random.default_rng(3)
     for trial in range(20):
-        h, w = int(rng.integers(20, 200)), 16 * int(rng.integers(2, 14))
+        h, w = int(rng.integers(20, 200)), int(rng.integers(20, 220))
         fg = np.zeros((h, w), bool)
         for _ in range(int(rng.integers(1, 5))):  # a few blobs, some far apart
             y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
@@ -424,7 +426,7 @@ def test_band_layout_covers_every_foreground_pixel_once():
         rows, pieces = bl._band_layout(fg, r)
         seen = np.zeros((h, w), int)
         for c0, c1, t, u in pieces:
-            assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w and t < u
+            assert 0 <= c0 < c1 <= w and t < u
             seen[t:u, c0:c1] += 1
         assert (seen[fg] == 1).all() and seen.max() <= 1
         # a strip's pieces with their halo of r rows fit the strip's rows (what the buffer of
@@ -441,7 +443,7 @@ def test_band_layout_covers_every_foreground_pixel_once():
                 assert used.max() <= 1
         covered = np.zeros((h, w), bool)
         for b0, b1, c0, c1 in rows:
-            assert (c1 - c0) % bl.LANES == 0 and 0 <= c0 < c1 <= w
+            assert 0 <= c0 < c1 <= w
             covered[b0:b1, c0:c1] = True
         # every pixel within r columns of a foreground pixel of its row is covered
         near = np.zeros((h, w), bool)
