@@ -323,17 +323,15 @@ class _Group:
     """One parity group of the B monomials and its block of M.
 
     ``exps``: the group's B monomials; ``mat``: (columns x len(exps)) float32, the block of M
-    transposed; ``pick``: (3 x columns) float32 of 0 and 1, which output coordinate j each
-    column adds to. The C monomial of a column is ``even`` (even powers of x and y) times
-    ``odd[j]`` of its coordinate j (x, y and z to the powers 0 or 1: every C monomial that
-    feeds j in one group has the same parities), so the odd factor multiplies each coordinate's
-    sum once instead of every column."""
+    transposed; ``col_j``: which output coordinate j each column adds to. The C monomial of a
+    column is ``even`` (even powers of x and y: ``col_x``, ``col_y``) times ``odd[j]`` of its
+    coordinate j (x, y and z to the powers 0 or 1, ``odd_xyz``: every C monomial that feeds j in
+    one group has the same parities), so the odd factor multiplies each coordinate's sum once
+    instead of every column."""
 
     def __init__(self, exps, mat, cexps, js):
         self.exps = exps
         self.mat = mat
-        self.pick = np.zeros((3, len(js)), np.float32)
-        self.pick[js, np.arange(len(js))] = 1.0
         self.odd = [None] * 3
         self.even = []
         for (a, b, c), j in zip(cexps, js):
@@ -343,7 +341,6 @@ class _Group:
             self.odd[j] = odd
             self.even.append((a - a % 2, b - b % 2, 0))
         self.odd = [o or (0, 0, 0) for o in self.odd]
-        # the same, as arrays for the compiled contraction
         self.col_j = np.ascontiguousarray(js, dtype=np.int64)
         self.col_x = np.array([e[0] for e in self.even], np.int64)
         self.col_y = np.array([e[1] for e in self.even], np.int64)
