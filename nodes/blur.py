@@ -8,10 +8,12 @@ Each output pixel of a pass is, in this order of float32 operations::
 
     acc = g0 x[0];  acc += g1 (x[-1] + x[1]) + g2 (x[-2] + x[2]);  acc += g3 (...) + g4 (...); ...
 
-(taps in pairs, the last one alone when r is odd; a value beyond the region is 0). No step
-depends on where the pixel lies in the region, and numba keeps the order (no fast-math), so a
-pixel blurred within any region that holds its window has the same float as in the whole
-picture, and the compiled vector loops and their scalar tails agree bit for bit.
+(taps in pairs, the last one alone when r is odd; a value beyond the region is 0, and taps
+farther than the region is wide or tall are left out: they add zeros only, so a sigma far larger
+than the picture costs what one as large as the picture does). No step depends on where the
+pixel lies in the region, and numba keeps the order (no fast-math), so a pixel blurred within
+any region that holds its window has the same float as in the whole picture (up to the sign of
+a zero), and the compiled vector loops and their scalar tails agree bit for bit.
 
 Why these loops and not ``cv2.sepFilter2D``, which the filter used before: they are 1.4 to 3
 times faster here. Both passes fold the symmetric kernel (one multiplication per pair of taps)
@@ -47,8 +49,8 @@ def taps(sigma: float) -> tuple[np.ndarray, int]:
 def pass_rows(src, b0, b1, c0, c1, g, dst):
     """(compiled, unchecked: C-contiguous 2-D float32 arrays, src not dst)
     dst[i, c0:c1] = the row pass of src[i, c0:c1] (zero beyond those columns), i in [b0, b1)."""
-    r = g.shape[0] - 1
     n = c1 - c0
+    r = min(g.shape[0] - 1, n - 1)  # taps beyond the region's width add zeros only
     line = np.zeros(n + 2 * r, np.float32)
     g0 = g[0]
     for i in range(b0, b1):
@@ -81,7 +83,7 @@ def pass_cols(src, i0, i1, c0, c1, t, u, g, dst):
     """(compiled, unchecked: C-contiguous 2-D float32 arrays, src not dst, i0 <= t <= u <= i1)
     dst[i - t, :] = the column pass at row i of src[i0:i1, c0:c1] (zero beyond those rows),
     i in [t, u) (dst: (u - t) x (c1 - c0))."""
-    r = g.shape[0] - 1
+    r = min(g.shape[0] - 1, i1 - i0 - 1)  # taps beyond the region's height add zeros only
     n = c1 - c0
     zero = np.zeros(n, np.float32)
     g0 = g[0]

@@ -35,10 +35,12 @@ def test_taps_are_the_normalised_truncated_gaussian():
 
 
 @pytest.mark.parametrize("shape,sigma", [((40, 53), 0.4), ((37, 64), 1.0), ((61, 29), 2.5),
-                                         ((50, 71), 4.2), ((5, 7), 6.3), ((1, 30), 2.0)])
+                                         ((50, 71), 4.2), ((5, 7), 6.3), ((1, 30), 2.0),
+                                         ((6, 9), 30.0), ((1, 1), 3.0)])
 def test_blur_matches_the_definition(shape, sigma):
-    """Odd and even radii, pictures narrower and shorter than the window, a single row: the
-    two passes equal the 2-D sum of the definition to float32 rounding."""
+    """Odd and even radii, pictures narrower and shorter than the window (the taps beyond the
+    picture left out), a single row, a single pixel: the two passes equal the 2-D sum of the
+    definition to float32 rounding."""
     rng = np.random.default_rng(int(sigma * 10))
     a = rng.normal(0.0, 1.0, shape).astype(np.float32)
     got = bl.blur(a, sigma)
