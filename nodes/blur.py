@@ -47,10 +47,12 @@ def taps(sigma: float) -> tuple[np.ndarray, int]:
 
 @njit(cache=True, nogil=True, boundscheck=False)
 def pass_rows(src, b0, b1, c0, c1, g, dst):
-    """(compiled, unchecked: C-contiguous 2-D float32 arrays, src not dst)
-    dst[i, c0:c1] = the row pass of src[i, c0:c1] (zero beyond those columns), i in [b0, b1)."""
+    """dst[i, c0:c1] = the row pass of src[i, c0:c1] (zero beyond those columns), i in [b0, b1).
+
+    Compiled and unchecked: src and dst C-contiguous 2-D float32 arrays that hold those rows and
+    columns, not the same array; ``g`` the half kernel of :func:`taps`."""
     n = c1 - c0
-    r = min(g.shape[0] - 1, n - 1)  # taps beyond the region's width add zeros only
+    r = max(min(g.shape[0] - 1, n - 1), 0)  # taps beyond the region's width add zeros only
     line = np.zeros(n + 2 * r, np.float32)
     g0 = g[0]
     for i in range(b0, b1):
@@ -80,10 +82,12 @@ def pass_rows(src, b0, b1, c0, c1, g, dst):
 
 @njit(cache=True, nogil=True, boundscheck=False)
 def pass_cols(src, i0, i1, c0, c1, t, u, g, dst):
-    """(compiled, unchecked: C-contiguous 2-D float32 arrays, src not dst, i0 <= t <= u <= i1)
-    dst[i - t, :] = the column pass at row i of src[i0:i1, c0:c1] (zero beyond those rows),
-    i in [t, u) (dst: (u - t) x (c1 - c0))."""
-    r = min(g.shape[0] - 1, i1 - i0 - 1)  # taps beyond the region's height add zeros only
+    """dst[i - t, :] = the column pass at row i of src[i0:i1, c0:c1] (zero beyond those rows),
+    i in [t, u).
+
+    Compiled and unchecked: src and dst C-contiguous 2-D float32 arrays, not the same array,
+    dst (u - t) x (c1 - c0), i0 <= t <= u <= i1; ``g`` the half kernel of :func:`taps`."""
+    r = max(min(g.shape[0] - 1, i1 - i0 - 1), 0)  # taps beyond the region's height: zeros
     n = c1 - c0
     zero = np.zeros(n, np.float32)
     g0 = g[0]

@@ -87,6 +87,8 @@ def test_regions_give_the_floats_of_the_whole_picture():
                 assert np.array_equal(out, whole[t:u, c0:c1])
 
 
-def test_blur_rejects_what_it_cannot_blur():
+def test_blur_rejects_what_it_cannot_blur_and_takes_empty_pictures():
     with pytest.raises(ValueError):
         bl.blur(np.zeros((2, 3, 4), np.float32), 1.0)
+    for shape in ((0, 5), (4, 0), (0, 0)):
+        assert bl.blur(np.zeros(shape, np.float32), 2.0).shape == shape
