@@ -757,7 +757,7 @@ def _blur_monomial(exps, into, strip, scratch, g, k) -> None:
     else:
         src = scratch.products[k]  # the products are needed in the bands only
     mid = scratch.across[k]
-    if strip.parts is None:  # the whole strip at once: the rows pass with the halo rows
+    if strip.parts is None:  # the whole strip at once: the row pass with the halo rows
         pass_rows(src, 0, hh, 0, w, g, mid)
         t = strip.s0 - strip.h0
         n = strip.n_out // w
