@@ -313,10 +313,9 @@ def _series_tensor(coeffs: np.ndarray):
 
 
 def _kernel(sigma_c: float) -> tuple[np.ndarray, int]:
-    r = int(math.ceil(3.0 * sigma_c))
-    i = np.arange(-r, r + 1, dtype=np.float64)
-    g = np.exp(-(i ** 2) / (2.0 * sigma_c ** 2))
-    return (g / g.sum()).astype(np.float32), r
+    """The whole truncated Gaussian (2r + 1 float32 taps) of :func:`blur.taps`, and r."""
+    half, r = taps(sigma_c)
+    return np.concatenate([half[:0:-1], half]), r
 
 
 class _Group:
@@ -324,27 +323,24 @@ class _Group:
 
     ``exps``: the group's B monomials; ``mat``: (columns x len(exps)) float32, the block of M
     transposed; ``col_j``: which output coordinate j each column adds to. The C monomial of a
-    column is ``even`` (even powers of x and y: ``col_x``, ``col_y``) times ``odd[j]`` of its
-    coordinate j (x, y and z to the powers 0 or 1, ``odd_xyz``: every C monomial that feeds j in
-    one group has the same parities), so the odd factor multiplies each coordinate's sum once
+    column is an even factor (x^col_x y^col_y, even powers) times the odd factor ``odd_xyz[j]``
+    of its coordinate j (x, y and z to the powers 0 or 1: every C monomial that feeds j in one
+    group has the same parities), so the odd factor multiplies each coordinate's sum once
     instead of every column."""
 
     def __init__(self, exps, mat, cexps, js):
         self.exps = exps
         self.mat = mat
-        self.odd = [None] * 3
-        self.even = []
+        odds = [None] * 3
         for (a, b, c), j in zip(cexps, js):
             odd = (a % 2, b % 2, c)
-            if self.odd[j] not in (None, odd):
+            if odds[j] not in (None, odd):
                 raise RuntimeError("the series tensor is not block-sparse by parity")
-            self.odd[j] = odd
-            self.even.append((a - a % 2, b - b % 2, 0))
-        self.odd = [o or (0, 0, 0) for o in self.odd]
+            odds[j] = odd
         self.col_j = np.ascontiguousarray(js, dtype=np.int64)
-        self.col_x = np.array([e[0] for e in self.even], np.int64)
-        self.col_y = np.array([e[1] for e in self.even], np.int64)
-        self.odd_xyz = np.array(self.odd, np.int64)
+        self.col_x = np.array([a - a % 2 for a, _, _ in cexps], np.int64)
+        self.col_y = np.array([b - b % 2 for _, b, _ in cexps], np.int64)
+        self.odd_xyz = np.array([o or (0, 0, 0) for o in odds], np.int64)
 
 
 @functools.lru_cache(maxsize=16)
@@ -484,17 +480,6 @@ def _workers() -> int:
     return 2 if (os.cpu_count() or 1) >= 2 else 1
 
 
-@contextlib.contextmanager
-def _one_thread_each(workers):
-    """The filter's pool of ``workers - 1`` threads (besides the caller), and BLAS on one
-    thread (every blur and contraction is one thread's too)."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1, user_api="blas"), \
-            concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
-        yield pool
-
-
 def _share(pool, jobs, workers):
     """Run the callables ``jobs`` in their order, each whole by whichever of the ``workers``
     threads is free (this one included); a job gets the index of its thread (for its scratch
@@ -598,7 +583,9 @@ def _series_filter(unit, fg, sigma_c, coeffs, err, progress=None):
     rows = _strip_rows(h, w, r, max(len(grp.exps) for grp in groups), top)
     scratch = _Scratch(h, w, r, rows, rounds, top, workers,
                        None if band_rows is None else pieces)
-    with contextlib.ExitStack() as done, _one_thread_each(workers) as pool:
+    # the pool: workers - 1 threads besides this one
+    with contextlib.ExitStack() as done, \
+            concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
         done.callback(scratch.give)  # after the threads have stopped
         for s0 in range(0, h, rows):
             s1 = min(h, s0 + rows)
