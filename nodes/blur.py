@@ -1,8 +1,9 @@
 """The truncated Gaussian blur of the bilateral filter's channels, as two compiled passes.
 
-The filter's window is the square ``|p - q|_inf <= r``, ``r = ceil(3 sigma)``, with zero outside
-the picture (SPEC section 3), so its Gaussian is exactly separable: a pass along the rows with
-the taps ``g(k) = exp(-k^2 / 2 sigma^2) / sum``, ``|k| <= r``, then one along the columns.
+The filter's window is the square ``|p - q|_inf <= r``, ``r = ceil(3 sigma)`` (:func:`radius`),
+with zero outside the picture (the filter's definition: docs/nodes.md), so its Gaussian is
+exactly separable: a pass along the rows with the taps ``g(k) = exp(-k^2 / 2 sigma^2) / sum``,
+``|k| <= r`` (:func:`taps`), then one along the columns.
 
 Each output pixel of a pass is, in this order of float32 operations::
 
@@ -15,14 +16,9 @@ pixel lies in the region, and numba keeps the order (no fast-math), so a pixel b
 any region that holds its window has the same float as in the whole picture (up to the sign of
 a zero), and the compiled vector loops and their scalar tails agree bit for bit.
 
-Why these loops and not ``cv2.sepFilter2D``, which the filter used before: they are 1.4 to 3
-times faster here. Both passes fold the symmetric kernel (one multiplication per pair of taps)
-and add two pairs per trip through a row, so the running sums are loaded and stored half as
-often. Measured on one thread, float32 random pictures, medians of 10 (ns a pixel, both
-passes, against ``cv2.sepFilter2D`` with the same taps and zero borders): 1024 x 1024 at sigma
-6.3 4.9 against 10.4, at sigma 12 6.8 against 20.2; 1024 x 1664 at sigma 6.3 4.5 against 6.4,
-at sigma 12 7.7 against 14.0. Written the plain way (one tap a trip, the column pass over
-whole rows of 1664 floats) the same loops took 19 to 34 ns a pixel for one pass at sigma 12.
+Both passes fold the symmetric kernel (one multiplication per pair of taps) and add two pairs
+per trip through a row, so the running sums are loaded and stored half as often as with one
+tap a trip.
 """
 
 from __future__ import annotations
@@ -34,11 +30,18 @@ import numpy as np
 from .jit import njit
 
 
+def radius(sigma: float) -> int:
+    """``r = ceil(3 sigma)``: the truncated Gaussian of ``sigma`` has the taps ``-r..r``, and the
+    bilateral filter of spatial sigma ``sigma`` the window ``|p - q|_inf <= r`` (docs/nodes.md),
+    ``2 r + 1`` pixels wide. The one place this radius is computed."""
+    return int(math.ceil(3.0 * float(sigma)))
+
+
 def taps(sigma: float) -> tuple[np.ndarray, int]:
-    """The half kernel ``g[0..r]`` (float32, normalised over ``-r..r``) and ``r = ceil(3 sigma)``.
+    """The half kernel ``g[0..r]`` (float32, normalised over ``-r..r``) and ``r`` (:func:`radius`).
 
     The full kernel is ``g[r], ..., g[1], g[0], g[1], ..., g[r]``."""
-    r = int(math.ceil(3.0 * float(sigma)))
+    r = radius(sigma)
     k = np.arange(-r, r + 1, dtype=np.float64)
     g = np.exp(-(k * k) / (2.0 * float(sigma) ** 2))
     g = (g / g.sum()).astype(np.float32)

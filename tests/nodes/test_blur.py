@@ -23,10 +23,20 @@ def reference(a: np.ndarray, sigma: float) -> np.ndarray:
     return out
 
 
+def test_radius_is_ceil_three_sigma():
+    """The window radius ceil(3 sigma), an int, for the sigmas of the node, numpy's floats and
+    whole numbers; a sigma whose triple is whole gives that number, not one more."""
+    for sigma, r in ((0.2, 1), (1.0, 3), (2, 6), (6.2, 19), (6.3, 19), (12.0, 36), (15.0, 45),
+                     (np.float64(4.5), 14), (0.01, 1), (500.0, 1500)):
+        got = bl.radius(sigma)
+        assert got == r and type(got) is int
+
+
 def test_taps_are_the_normalised_truncated_gaussian():
     for sigma in (0.2, 1.0, 6.3, 12.0):
         g, r = bl.taps(sigma)
-        assert r == int(np.ceil(3.0 * sigma)) and g.shape == (r + 1,) and g.dtype == np.float32
+        assert r == int(np.ceil(3.0 * sigma)) == bl.radius(sigma)
+        assert g.shape == (r + 1,) and g.dtype == np.float32
         full = np.concatenate([g[:0:-1], g]).astype(np.float64)
         assert abs(full.sum() - 1.0) < 1e-6
         assert np.all(np.diff(g) < 0)  # decreasing away from the centre
