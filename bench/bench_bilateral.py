@@ -3,10 +3,10 @@
 Input: a procedural 1024 x 1024 normal image with a silhouette (a five-lobed dome with ripples
 and noise on a background of zero vectors), sigma_s = 0.9. ``bilateral_split`` (our filter plus
 the (-) operator) is timed against ``cv2.bilateralFilter`` on the same float32 image in the same
-run (OpenCV's filter is only a baseline: it uses an L1 colour distance, so it is not the SPEC's
-filter; its deviation from the definition is reported too). Then: the maximum deviation of our
-filter from a brute-force evaluation of the definition on a crop around the silhouette, and the
-scaling from 256^2 to 2048^2.
+run (OpenCV's filter is only a baseline: it uses an L1 colour distance, so it is not the filter
+of docs/nodes.md; its deviation from the definition is reported too). Then: the maximum
+deviation of our filter from a brute-force evaluation of the definition on a crop around the
+silhouette, and the scaling from 256^2 to 2048^2.
 
 Then what a user sees: the node time of ``bilateral_split`` in the run report of ``relief run``
 (a fresh process and a fresh cache, so kernel loading, the (-) operator and the cache write are
@@ -20,7 +20,6 @@ in this process right after each run. The median of three runs of each.
 from __future__ import annotations
 
 import json
-import math
 import pathlib
 import statistics
 import subprocess
@@ -38,8 +37,9 @@ from tests.nodes.test_bilateral import brute_force  # noqa: E402  (the tests' re
 import cv2  # noqa: E402
 
 from nodes.bilateral import (CHECK_DEG, SERIES_TOL_SMALL_WINDOW,  # noqa: E402
-                             _degree_for, _foreground, _short_series_pays,
-                             bilateral_filter, bilateral_split, series_degree)
+                             bilateral_filter, bilateral_split, degree_for, foreground,
+                             series_degree, short_series_pays)
+from nodes.blur import radius  # noqa: E402
 
 
 def test_image(size: int, seed: int = 0) -> np.ndarray:
@@ -102,7 +102,7 @@ def max_angle_deg(a, b, fg):
 
 
 def opencv(n, sigma_c):
-    d = 2 * math.ceil(3 * sigma_c) + 1
+    d = 2 * radius(sigma_c) + 1
     out = cv2.bilateralFilter(n, d, 0.9, sigma_c)
     length = np.linalg.norm(out, axis=2, keepdims=True)
     return np.where(length > 1e-6, out / np.maximum(length, 1e-6), 0)
@@ -120,13 +120,13 @@ def main():
 
     rows = []
     for sc in (15.0, 12.0, 6.2, 3.0):  # 12 and 6.2: the studio's smooth edit and split
-        d = 2 * math.ceil(3 * sc) + 1
+        d = 2 * radius(sc) + 1
         ours = timeit(lambda: bilateral_split(n, sc, 0.9), repeat=3, warmup=1)
         base = timeit(lambda: cv2.bilateralFilter(n, d, 0.9, sc), repeat=3,
                       warmup=0 if sc > 10 else 1)
-        k, _, err = _degree_for(0.9, sc)
+        k, _, err = degree_for(0.9, sc)
         short = series_degree(0.9, SERIES_TOL_SMALL_WINDOW)
-        if short[0] < k and _short_series_pays(*_foreground(n), sc, short, k):
+        if short[0] < k and short_series_pays(*foreground(n), sc, short, k):
             k, _, err = short  # what method auto picks for this picture
         rows.append([f"{sc:g}", f"{k} ({err:.1e})", f"{ours:.3f}",
                      f"cv2.bilateralFilter(d={d}, sigmaColor=0.9, sigmaSpace={sc:g})",

@@ -81,5 +81,5 @@ class WorkBuffers:
             self._free.clear()
 
 
-#: The process's pool for the filters (nodes/bilateral.py).
+#: The process's pool for the filters (nodes/bilateral/).
 BUFFERS = WorkBuffers()

@@ -180,10 +180,11 @@ def test_the_real_nodes_reach_their_kernels_and_nothing_else():
     assert ("nodes.solve.cg", "pcg") in solve
     compose = code_units("nodes.normal_ops", "compose_node")
     assert ("nodes.normal_algebra", "_rotate_rows") in compose
-    assert not any(mod == "nodes.bilateral" for mod, _ in compose)
+    assert not any(mod.split(".")[:2] == ["nodes", "bilateral"] for mod, _ in compose)
     assert ("nodes.normal_ops", "tune_detail") not in compose
-    split = code_units("nodes.bilateral", "bilateral_split_node")
+    split = code_units("nodes.bilateral.node", "bilateral_split_node")
     assert ("nodes.normal_algebra", "ominus") in split
+    assert ("nodes.bilateral.kernels", "contract_kernel") in split
     assert not any(mod == "nodes.normal_ops" for mod, _ in split)
 
 

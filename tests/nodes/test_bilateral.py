@@ -1,5 +1,5 @@
-"""The bilateral filter on normals against a brute-force evaluation of SPEC section 3's
-definition (written here, independently of nodes/bilateral.py), on crops of real normal maps."""
+"""The bilateral filter on normals against a brute-force evaluation of the definition in
+docs/nodes.md (written here, independently of nodes/bilateral/), on crops of real normal maps."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nodes.bilateral import bilateral_filter, bilateral_split, bilateral_split_node
+from nodes.bilateral import (CHECK_DEG, bands, bilateral_filter, bilateral_split,
+                             bilateral_split_node, cost, evaluate, exact, filtering, node,
+                             schedule, series, vectors)
 from nodes.normal_ops import oplus
 
 
@@ -130,25 +132,23 @@ def test_exact_paths(owl):
 def test_the_exact_kernel_and_the_numpy_sums_agree(owl, monkeypatch):
     """The two ways of the exact sums (numpy up to FEW_TERMS terms, the compiled kernel past
     it) give the same sums (float64 rounding apart), at the image border too."""
-    import nodes.bilateral as bl
-
     normals, mask = owl
     crop = silhouette_crop(normals, mask, 64)
-    unit, fg = bl._foreground(crop)
+    unit, fg = vectors.foreground(crop)
     pixels = np.flatnonzero(fg.ravel())[::7]
     assert pixels.size > 100
-    g, r = bl._kernel(5.0)
-    numpy_sums = bl._direct_sums_few(unit, fg, g.astype(np.float64), r, 1.0 / (2.0 * 0.9 ** 2),
-                                     pixels)
+    g, r = exact._kernel(5.0)
+    numpy_sums = exact._direct_sums_few(unit, fg, g.astype(np.float64), r,
+                                        1.0 / (2.0 * 0.9 ** 2), pixels)
     calls = []
-    real = bl._exact_kernel
-    monkeypatch.setattr(bl, "_exact_kernel", lambda *a: calls.append(1) or real(*a))
-    monkeypatch.setattr(bl, "FEW_TERMS", 0)
-    kernel_sums = bl._direct_sums(unit, fg, 5.0, 0.9, pixels)
+    real = exact.exact_kernel
+    monkeypatch.setattr(exact, "exact_kernel", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(exact, "FEW_TERMS", 0)
+    kernel_sums = exact.direct_sums(unit, fg, 5.0, 0.9, pixels)
     assert calls == [1]
     np.testing.assert_allclose(kernel_sums, numpy_sums, rtol=1e-12, atol=1e-12)
-    monkeypatch.setattr(bl, "FEW_TERMS", pixels.size * 31 ** 2)  # r = 15: numpy again
-    assert np.array_equal(bl._direct_sums(unit, fg, 5.0, 0.9, pixels), numpy_sums)
+    monkeypatch.setattr(exact, "FEW_TERMS", pixels.size * 31 ** 2)  # r = 15: numpy again
+    assert np.array_equal(exact.direct_sums(unit, fg, 5.0, 0.9, pixels), numpy_sums)
     assert calls == [1]
 
 
@@ -204,16 +204,14 @@ def test_pre_filter_is_applied_first(cat):
 def test_error_bound_fallback_with_a_short_series(owl, monkeypatch):
     # with a degree-4 series alone the owl's back-facing outlier at row 81, column 404 is
     # ~1.2 degrees off at sigma_c 3; the per-pixel error bound must catch it and recompute it
-    import nodes.bilateral as bl
-
-    monkeypatch.setattr(bl, "SERIES_TOL", 1e-3)
-    assert bl.series_degree(0.9)[0] == 4
+    monkeypatch.setattr(series, "SERIES_TOL", 1e-3)
+    assert series.series_degree(0.9)[0] == 4
     normals, _ = owl
     crop = np.ascontiguousarray(normals[61:101, 384:424])
     fg = np.linalg.norm(crop, axis=2) > 0.5
     assert crop[20, 20, 2] < 0  # the outlier
     ref = brute_force(crop, 3.0, 0.9)
-    got = bl.bilateral_filter(crop, 3.0, 0.9)
+    got = bilateral_filter(crop, 3.0, 0.9)
     assert angle_deg(got, ref)[fg].max() < 0.1
 
 
@@ -234,21 +232,19 @@ def test_non_finite_vectors_are_background():
 def test_strips_with_halos_match_one_strip(owl, monkeypatch):
     """Large pictures are filtered in strips of rows with a halo of the window radius; forced
     onto a small crop (strips of 7 rows, radius 9), the result is the one-strip result."""
-    import nodes.bilateral as bl
-
     normals, mask = owl
     crop = silhouette_crop(normals, mask, 48)
     fg = np.linalg.norm(crop, axis=2) > 0.5
-    whole = bl.bilateral_filter(crop, 3.0, 0.9)
+    whole = bilateral_filter(crop, 3.0, 0.9)
     calls = []
-    real = bl._strip_rows
+    real = evaluate._strip_rows
 
     def seven(*args):
         calls.append(real(*args))
         return 7
 
-    monkeypatch.setattr(bl, "_strip_rows", seven)
-    strips = bl.bilateral_filter(crop, 3.0, 0.9)
+    monkeypatch.setattr(evaluate, "_strip_rows", seven)
+    strips = bilateral_filter(crop, 3.0, 0.9)
     assert calls and calls[0] >= crop.shape[0]  # unpatched, one strip would hold it all
     # the same floats: a blurred row depends only on its window, a pixel only on its own sums
     np.testing.assert_array_equal(strips, whole)
@@ -258,22 +254,18 @@ def test_strips_with_halos_match_one_strip(owl, monkeypatch):
 
 def test_strips_without_foreground_are_skipped(monkeypatch):
     """A strip holding only background costs no blur, and its rows stay zero."""
-    import nodes.bilateral as bl
-
     n = np.zeros((40, 30, 3), np.float32)
     n[25:, 5:25, 2] = 1.0
     n[25:, 5:25, 0] = np.linspace(-0.3, 0.3, 20)
     n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-9)
     fg = np.linalg.norm(n, axis=2) > 0.5
-    monkeypatch.setattr(bl, "_strip_rows", lambda *a: 6)
-    got = bl._filter(*bl._foreground(n), 1.0, 0.9, "auto", None)
+    monkeypatch.setattr(evaluate, "_strip_rows", lambda *a: 6)
+    got = filtering._filter(*vectors.foreground(n), 1.0, 0.9, "auto", None)
     assert np.all(got[:25] == 0)
     assert angle_deg(got, brute_force(n, 1.0, 0.9))[fg].max() < 0.1
 
 
 def test_progress_counts_one_step_per_group_and_strip(cat, monkeypatch):
-    import nodes.bilateral as bl
-
     normals, mask = cat
     crop = np.ascontiguousarray(silhouette_crop(normals, mask, 40))
 
@@ -285,11 +277,11 @@ def test_progress_counts_one_step_per_group_and_strip(cat, monkeypatch):
 
     for rows in (None, 9):
         if rows:
-            monkeypatch.setattr(bl, "_strip_rows", lambda *a: rows)
+            monkeypatch.setattr(evaluate, "_strip_rows", lambda *a: rows)
         bar = Count()
         # the whole picture is filtered (no crop: the foreground reaches every border region)
-        bl._filter(*bl._foreground(crop), 4.0, 0.9, "auto", bar)
-        assert bar.n == bl._strip_count(40, 40, 0.9, 4.0) > 0
+        filtering._filter(*vectors.foreground(crop), 4.0, 0.9, "auto", bar)
+        assert bar.n == node._strip_count(40, 40, 0.9, 4.0) > 0
 
 
 def test_a_split_loads_only_its_blurs_and_contraction():
@@ -307,25 +299,23 @@ def test_a_split_loads_only_its_blurs_and_contraction():
             "print(sorted(k.__name__ for k in KERNELS if k._ready and k.compiled.signatures))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=str(__import__("pathlib").Path(__file__).parents[2]))
-    assert out.stdout.strip() == "['_contract_kernel', 'pass_cols', 'pass_rows']"
+    assert out.stdout.strip() == "['contract_kernel', 'pass_cols', 'pass_rows']"
 
 
 def test_one_thread_or_two_give_the_same_floats(owl, monkeypatch):
     """The threads share whole blurs and whole blocks of the contraction: a machine with one
     core gets the same bytes (reproducible caches)."""
-    import nodes.bilateral as bl
-
     import cv2
 
     normals, mask = owl
     crop = np.ascontiguousarray(normals[40:240, 300:420])  # more than one contraction block
-    assert crop.shape[0] * crop.shape[1] > bl.CONTRACT_BLOCK
+    assert crop.shape[0] * crop.shape[1] > evaluate.CONTRACT_BLOCK
     before = cv2.getNumThreads()
-    monkeypatch.setattr(bl, "_workers", lambda: 2)
-    two = bl.bilateral_filter(crop, 5.0, 0.9)
+    monkeypatch.setattr(evaluate, "worker_count", lambda: 2)
+    two = bilateral_filter(crop, 5.0, 0.9)
     assert cv2.getNumThreads() == before  # OpenCV's own threads are given back
-    monkeypatch.setattr(bl, "_workers", lambda: 1)
-    one = bl.bilateral_filter(crop, 5.0, 0.9)
+    monkeypatch.setattr(evaluate, "worker_count", lambda: 1)
+    one = bilateral_filter(crop, 5.0, 0.9)
     np.testing.assert_array_equal(one, two)
 
 
@@ -334,25 +324,23 @@ def test_the_bound_holds_where_the_series_is_kept(owl, where, sigma_c):
     """Every pixel the series keeps (its bound within CHECK_DEG) is within CHECK_DEG of the
     definition, with the short series (K = 4) whose errors reach past the threshold on the
     owl (its back-facing outlier, and a silhouette); those are the pixels flagged."""
-    import nodes.bilateral as bl
-
     normals, mask = owl
     crop = (np.ascontiguousarray(normals[61:101, 384:424]) if where == "outlier"
             else silhouette_crop(normals, mask, 40, 0.1))
-    unit, fg = bl._foreground(crop)
-    k, coeffs, err = bl.series_degree(0.9, 1e-3)
+    unit, fg = vectors.foreground(crop)
+    k, coeffs, err = series.series_degree(0.9, 1e-3)
     assert k == 4
-    acc, flagged = bl._series_filter(unit, fg, sigma_c, coeffs, err)
-    series = bl._normalise_result(acc, unit, fg)
-    dev = angle_deg(series, brute_force(crop, sigma_c, 0.9))
+    acc, flagged = evaluate.series_filter(unit, fg, sigma_c, coeffs, err)
+    alone = vectors.normalise_result(acc, unit, fg)
+    dev = angle_deg(alone, brute_force(crop, sigma_c, 0.9))
     kept = fg.ravel().copy()
     kept[flagged] = False
     kept = kept.reshape(fg.shape)
     assert flagged.size and kept.sum() > 0.9 * fg.sum()
-    assert dev[kept].max() <= bl.CHECK_DEG + 1e-3
+    assert dev[kept].max() <= CHECK_DEG + 1e-3
     assert dev[fg].max() > 0.06  # the series alone is not within the threshold
-    fixed = bl.bilateral_filter(crop, sigma_c, 0.9)  # auto: K = 4 here, flagged recomputed
-    assert angle_deg(fixed, brute_force(crop, sigma_c, 0.9))[fg].max() <= bl.CHECK_DEG + 1e-3
+    fixed = bilateral_filter(crop, sigma_c, 0.9)  # auto: K = 4 here, flagged recomputed
+    assert angle_deg(fixed, brute_force(crop, sigma_c, 0.9))[fg].max() <= CHECK_DEG + 1e-3
 
 
 def _dome(size, noise=0.0, seed=0):
@@ -369,19 +357,17 @@ def _dome(size, noise=0.0, seed=0):
 
 def _degrees_used(monkeypatch, normals, sigma_c):
     """The series degrees of the full-size filter passes of one bilateral_filter call."""
-    import nodes.bilateral as bl
-
     seen = []
-    real = bl._series_filter
+    real = evaluate.series_filter
 
     def spy(unit, fg, sc, coeffs, err, progress=None):
         if sc == sigma_c:
             seen.append(len(coeffs) - 1)
         return real(unit, fg, sc, coeffs, err, progress)
 
-    monkeypatch.setattr(bl, "_series_filter", spy)
-    out = bl.bilateral_filter(normals, sigma_c, 0.9)
-    monkeypatch.setattr(bl, "_series_filter", real)
+    monkeypatch.setattr(filtering, "series_filter", spy)
+    out = bilateral_filter(normals, sigma_c, 0.9)
+    monkeypatch.setattr(filtering, "series_filter", real)
     return seen, out
 
 
@@ -390,31 +376,27 @@ def test_a_large_window_takes_the_short_series_where_it_pays(monkeypatch):
     size predicts no pixel to recompute, so K = 4 (36 blurs) is used, and the result is still
     within the bound of the definition; on noisy normals the prediction is large and K = 5
     stays."""
-    import nodes.bilateral as bl
-
-    assert math.ceil(3 * 9.0) > bl.SMALL_WINDOW
+    assert math.ceil(3 * 9.0) > cost.SMALL_WINDOW
     smooth = _dome(96)
     fg = np.linalg.norm(smooth, axis=2) > 0.5
     seen, got = _degrees_used(monkeypatch, smooth, 9.0)
     assert seen == [4]
-    assert angle_deg(got, brute_force(smooth, 9.0, 0.9))[fg].max() <= bl.CHECK_DEG + 1e-3
+    assert angle_deg(got, brute_force(smooth, 9.0, 0.9))[fg].max() <= CHECK_DEG + 1e-3
     noisy = _dome(96, noise=1.5)
     seen, got = _degrees_used(monkeypatch, noisy, 9.0)
     assert seen == [5]
     fg = np.linalg.norm(noisy, axis=2) > 0.5
-    assert angle_deg(got, brute_force(noisy, 9.0, 0.9))[fg].max() <= bl.CHECK_DEG + 1e-3
+    assert angle_deg(got, brute_force(noisy, 9.0, 0.9))[fg].max() <= CHECK_DEG + 1e-3
     # too small a picture to predict from: the long series
     assert _degrees_used(monkeypatch, _dome(40), 9.0)[0] == [5]
     # an explicit method: series keeps its planned degree
-    assert bl._degree_for(0.9, 9.0)[0] == 5
+    assert cost.degree_for(0.9, 9.0)[0] == 5
 
 
 def test_band_layout_covers_every_foreground_pixel_once():
     """The pieces of the vertical pass hold every foreground pixel exactly once, the
     horizontal pass of each band of rows covers its foreground with the window radius each
     side, on pictures of any width."""
-    import nodes.bilateral as bl
-
     rng = np.random.default_rng(3)
     for trial in range(20):
         h, w = int(rng.integers(20, 200)), int(rng.integers(20, 220))
@@ -423,7 +405,7 @@ def test_band_layout_covers_every_foreground_pixel_once():
             y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
             fg[y:y + int(rng.integers(1, 40)), x:x + int(rng.integers(1, 60))] = True
         r = int(rng.integers(1, 30))
-        rows, pieces = bl._band_layout(fg, r)
+        rows, pieces = bands.band_layout(fg, r)
         seen = np.zeros((h, w), int)
         for c0, c1, t, u in pieces:
             assert 0 <= c0 < c1 <= w and t < u
@@ -462,33 +444,31 @@ def test_blurs_by_bands_give_the_floats_of_the_whole_picture(owl, monkeypatch, s
     """Blurring only where the foreground can be reached (bands of rows, pieces of columns)
     changes no float against blurring the whole picture, with strips and with one thread too,
     and stays within the bound of the definition."""
-    import nodes.bilateral as bl
-
     normals, mask = owl
     crop = silhouette_crop(normals, mask, 72, 0.3)
     crop = np.ascontiguousarray(crop[:, :70])  # a width that is no whole number of vectors
     fg = np.linalg.norm(crop, axis=2) > 0.5
-    monkeypatch.setattr(bl, "_bands_pay", lambda *a: False)
-    whole = bl.bilateral_filter(crop, sigma_c, 0.9)
-    monkeypatch.setattr(bl, "_bands_pay", lambda *a: True)
-    monkeypatch.setattr(bl, "BAND_ROWS", 8)
-    monkeypatch.setattr(bl, "BAND_COLS", 16)
+    monkeypatch.setattr(evaluate, "bands_pay", lambda *a: False)
+    whole = bilateral_filter(crop, sigma_c, 0.9)
+    monkeypatch.setattr(evaluate, "bands_pay", lambda *a: True)
+    monkeypatch.setattr(bands, "BAND_ROWS", 8)
+    monkeypatch.setattr(bands, "BAND_COLS", 16)
     layouts = []
-    real_layout = bl._band_layout
+    real_layout = bands.band_layout
 
     def spy(fg_, r):
         layouts.append(real_layout(fg_, r))
         return layouts[-1]
 
-    monkeypatch.setattr(bl, "_band_layout", spy)
-    banded = bl.bilateral_filter(crop, sigma_c, 0.9)
+    monkeypatch.setattr(evaluate, "band_layout", spy)
+    banded = bilateral_filter(crop, sigma_c, 0.9)
     assert len(layouts[0][0]) > 1 and len(layouts[0][1]) > 1
     np.testing.assert_array_equal(banded, whole)
-    monkeypatch.setattr(bl, "_workers", lambda: 1)
-    np.testing.assert_array_equal(bl.bilateral_filter(crop, sigma_c, 0.9), whole)
-    monkeypatch.setattr(bl, "_workers", lambda: 2)
-    monkeypatch.setattr(bl, "_strip_rows", lambda *a: 11)
-    np.testing.assert_array_equal(bl.bilateral_filter(crop, sigma_c, 0.9), whole)
+    monkeypatch.setattr(evaluate, "worker_count", lambda: 1)
+    np.testing.assert_array_equal(bilateral_filter(crop, sigma_c, 0.9), whole)
+    monkeypatch.setattr(evaluate, "worker_count", lambda: 2)
+    monkeypatch.setattr(evaluate, "_strip_rows", lambda *a: 11)
+    np.testing.assert_array_equal(bilateral_filter(crop, sigma_c, 0.9), whole)
     assert angle_deg(banded, brute_force(crop, sigma_c, 0.9))[fg].max() < 0.1
     assert np.all(banded[~fg] == 0)
 
@@ -496,19 +476,17 @@ def test_blurs_by_bands_give_the_floats_of_the_whole_picture(owl, monkeypatch, s
 def test_bands_flag_the_same_pixels(owl, monkeypatch):
     """The pixels whose bound exceeds the threshold (the short series on the owl's back-facing
     outlier) are the same with the blurs by bands, and the sums are the same floats."""
-    import nodes.bilateral as bl
-
     normals, _ = owl
     crop = np.ascontiguousarray(normals[51:111, 374:434])
     crop[:, :12] = 0.0  # some background to skip
-    unit, fg = bl._foreground(crop)
-    k, coeffs, err = bl.series_degree(0.9, 1e-3)
-    monkeypatch.setattr(bl, "_bands_pay", lambda *a: False)
-    acc, flagged = bl._series_filter(unit, fg, 3.0, coeffs, err)
-    monkeypatch.setattr(bl, "_bands_pay", lambda *a: True)
-    monkeypatch.setattr(bl, "BAND_ROWS", 8)
-    monkeypatch.setattr(bl, "BAND_COLS", 16)
-    acc_b, flagged_b = bl._series_filter(unit, fg, 3.0, coeffs, err)
+    unit, fg = vectors.foreground(crop)
+    k, coeffs, err = series.series_degree(0.9, 1e-3)
+    monkeypatch.setattr(evaluate, "bands_pay", lambda *a: False)
+    acc, flagged = evaluate.series_filter(unit, fg, 3.0, coeffs, err)
+    monkeypatch.setattr(evaluate, "bands_pay", lambda *a: True)
+    monkeypatch.setattr(bands, "BAND_ROWS", 8)
+    monkeypatch.setattr(bands, "BAND_COLS", 16)
+    acc_b, flagged_b = evaluate.series_filter(unit, fg, 3.0, coeffs, err)
     assert flagged.size
     np.testing.assert_array_equal(flagged_b, flagged)
     keep = fg.ravel()
@@ -519,12 +497,10 @@ def test_blur_rounds_keep_the_groups_in_order_within_the_buffer():
     """The rounds hold every parity group once, in order, each within the buffer of the
     largest group; the constant channel's group is last, and K = 4's groups of 3 share
     rounds."""
-    import nodes.bilateral as bl
-
     for tol in (1e-3, 1e-4):
-        _, coeffs, _ = bl.series_degree(0.9, tol)
-        groups, const_idx = bl._parity_groups(tuple(float(c) for c in coeffs))
-        rounds = bl._blur_rounds(groups)
+        _, coeffs, _ = series.series_degree(0.9, tol)
+        groups, const_idx = series.parity_groups(tuple(float(c) for c in coeffs))
+        rounds = evaluate._blur_rounds(groups)
         size = max(len(g.exps) for g in groups)
         assert [g for batch in rounds for g, _ in batch] == groups
         for batch in rounds:
@@ -534,16 +510,14 @@ def test_blur_rounds_keep_the_groups_in_order_within_the_buffer():
                 at += len(g.exps)
             assert at <= size
         assert rounds[-1][-1][0].exps[const_idx] == (0, 0, 0)
-    _, coeffs, _ = bl.series_degree(0.9, 1e-3)
-    groups, _ = bl._parity_groups(tuple(float(c) for c in coeffs))
-    assert len(bl._blur_rounds(groups)) < len(groups)
+    _, coeffs, _ = series.series_degree(0.9, 1e-3)
+    groups, _ = series.parity_groups(tuple(float(c) for c in coeffs))
+    assert len(evaluate._blur_rounds(groups)) < len(groups)
 
 
 def test_share_runs_every_job_once_and_passes_errors_on():
     import concurrent.futures
     import threading
-
-    import nodes.bilateral as bl
 
     seen, lock = [], threading.Lock()
 
@@ -553,14 +527,14 @@ def test_share_runs_every_job_once_and_passes_errors_on():
             seen.append(i)
 
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        bl._share(pool, [functools.partial(job, i) for i in range(50)], 2)
+        schedule.share(pool, [functools.partial(job, i) for i in range(50)], 2)
         assert sorted(seen) == list(range(50))
 
         def bad(k):
             raise RuntimeError("boom")
 
         with pytest.raises(RuntimeError, match="boom"):
-            bl._share(pool, [bad] + [functools.partial(job, i) for i in range(5)], 2)
+            schedule.share(pool, [bad] + [functools.partial(job, i) for i in range(5)], 2)
 
 
 @pytest.mark.parametrize("workers", [2, 3])
@@ -571,8 +545,6 @@ def test_share_gives_jobs_running_at_once_different_thread_indices(workers):
     import concurrent.futures
     import threading
     import time
-
-    import nodes.bilateral as bl
 
     lock = threading.Lock()
     running = dict.fromkeys(range(workers), 0)
@@ -592,7 +564,7 @@ def test_share_gives_jobs_running_at_once_different_thread_indices(workers):
             running[k] -= 1
 
     with concurrent.futures.ThreadPoolExecutor(workers - 1) as pool:
-        bl._share(pool, [functools.partial(job, i) for i in range(40)], workers)
+        schedule.share(pool, [functools.partial(job, i) for i in range(40)], workers)
     assert len(seen) == 40
     assert set(seen[:workers]) == set(range(workers))
     assert set(seen) <= set(range(workers))
@@ -605,8 +577,6 @@ def test_run_tasks_starts_a_task_only_after_those_it_waits_for(workers):
     import concurrent.futures
     import threading
     import time
-
-    import nodes.bilateral as bl
 
     rng = np.random.default_rng(workers)
     n = 60
@@ -628,7 +598,7 @@ def test_run_tasks_starts_a_task_only_after_those_it_waits_for(workers):
 
     tasks = [(functools.partial(job, i), after[i]) for i in range(n)]
     with concurrent.futures.ThreadPoolExecutor(max(1, workers - 1)) as pool:
-        bl._run_tasks(pool, tasks, workers)
+        schedule.run_tasks(pool, tasks, workers)
     assert sorted(begun) == list(range(n))
     for i in range(n):
         assert all(ended[a] < begun[i] for a in after[i]), i
@@ -637,8 +607,6 @@ def test_run_tasks_starts_a_task_only_after_those_it_waits_for(workers):
 def test_run_tasks_raises_the_first_error_and_starts_nothing_after_it():
     import concurrent.futures
     import threading
-
-    import nodes.bilateral as bl
 
     ran, lock = [], threading.Lock()
 
@@ -654,22 +622,20 @@ def test_run_tasks_raises_the_first_error_and_starts_nothing_after_it():
              (functools.partial(job, 3), [2]), (functools.partial(job, 4), [3])]
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         with pytest.raises(RuntimeError, match="boom"):
-            bl._run_tasks(pool, tasks, 2)
+            schedule.run_tasks(pool, tasks, 2)
     assert sorted(ran) == [0, 1]
 
 
 def test_the_rounds_fill_three_buffers_and_give_the_bytes_of_two(owl, monkeypatch):
     """With one buffer of blurred channels per round in flight less, the threads wait more but
     compute the same floats."""
-    import nodes.bilateral as bl
-
     normals, mask = owl
     crop = silhouette_crop(normals, mask, 96)
-    three = bl.bilateral_filter(crop, 4.0, 0.9)
-    monkeypatch.setattr(bl, "BUFFERS_OF_ROUNDS", 2)
-    two = bl.bilateral_filter(crop, 4.0, 0.9)
-    monkeypatch.setattr(bl, "BUFFERS_OF_ROUNDS", 1)
-    one = bl.bilateral_filter(crop, 4.0, 0.9)
+    three = bilateral_filter(crop, 4.0, 0.9)
+    monkeypatch.setattr(evaluate, "BUFFERS_OF_ROUNDS", 2)
+    two = bilateral_filter(crop, 4.0, 0.9)
+    monkeypatch.setattr(evaluate, "BUFFERS_OF_ROUNDS", 1)
+    one = bilateral_filter(crop, 4.0, 0.9)
     assert three.tobytes() == two.tobytes() == one.tobytes()
 
 
@@ -697,12 +663,10 @@ def _random_picture(rng):
 def test_bands_give_the_floats_of_the_whole_picture_on_random_pictures(monkeypatch):
     """On random odd-shaped pictures whose foreground touches the edges, the blurs by bands
     (small bands, so many of them) give the bytes of the blurs over the whole picture, on two
-    threads, on one, and in strips of a few rows; both are within the SPEC's 0.1 degree of
-    the definition."""
-    import nodes.bilateral as bl
-
+    threads, on one, and in strips of a few rows; both are within 0.1 degree of the
+    definition (docs/nodes.md)."""
     rng = np.random.default_rng(2024)
-    real_layout = bl._band_layout
+    real_layout = bands.band_layout
     pieces = []
 
     def spy(fg_, r):
@@ -715,20 +679,20 @@ def test_bands_give_the_floats_of_the_whole_picture_on_random_pictures(monkeypat
         sigma_c = float(rng.uniform(0.5, 3.0))
         rows = int(rng.integers(3, 12))
         with monkeypatch.context() as m:
-            m.setattr(bl, "_bands_pay", lambda *a: False)
-            whole = bl.bilateral_filter(normals, sigma_c, 0.9)
+            m.setattr(evaluate, "bands_pay", lambda *a: False)
+            whole = bilateral_filter(normals, sigma_c, 0.9)
         with monkeypatch.context() as m:
-            m.setattr(bl, "_bands_pay", lambda *a: True)
-            m.setattr(bl, "BAND_ROWS", 8)
-            m.setattr(bl, "BAND_COLS", 16)
-            m.setattr(bl, "_band_layout", spy)
-            m.setattr(bl, "_workers", lambda: 2)
-            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
-            m.setattr(bl, "_workers", lambda: 1)
-            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
-            m.setattr(bl, "_workers", lambda: 2)
-            m.setattr(bl, "_strip_rows", lambda *a: rows)
-            np.testing.assert_array_equal(bl.bilateral_filter(normals, sigma_c, 0.9), whole)
+            m.setattr(evaluate, "bands_pay", lambda *a: True)
+            m.setattr(bands, "BAND_ROWS", 8)
+            m.setattr(bands, "BAND_COLS", 16)
+            m.setattr(evaluate, "band_layout", spy)
+            m.setattr(evaluate, "worker_count", lambda: 2)
+            np.testing.assert_array_equal(bilateral_filter(normals, sigma_c, 0.9), whole)
+            m.setattr(evaluate, "worker_count", lambda: 1)
+            np.testing.assert_array_equal(bilateral_filter(normals, sigma_c, 0.9), whole)
+            m.setattr(evaluate, "worker_count", lambda: 2)
+            m.setattr(evaluate, "_strip_rows", lambda *a: rows)
+            np.testing.assert_array_equal(bilateral_filter(normals, sigma_c, 0.9), whole)
         assert np.all(whole[~fg] == 0)
         assert angle_deg(whole, brute_force(normals, sigma_c, 0.9))[fg].max() < 0.1
     assert len(pieces) == 24 and min(pieces) > 1

@@ -87,7 +87,7 @@ def test_threads_get_disjoint_buffers():
 def test_a_filter_again_touches_no_new_buffer_and_gives_the_same_bytes(disc, monkeypatch):
     """The second filter of a picture the same size is made entirely in lent buffers (by
     bands on two discs far apart, on the whole picture else)."""
-    import nodes.bilateral as bl
+    from nodes.bilateral import bilateral_filter, evaluate
     from nodes.scratch import BUFFERS
 
     rng = np.random.default_rng(3)
@@ -98,11 +98,11 @@ def test_a_filter_again_touches_no_new_buffer_and_gives_the_same_bytes(disc, mon
                  | ((yy - 240) ** 2 + (xx - 150) ** 2 < 45 ** 2))
     n[~two_discs if disc else (yy < 20)] = 0.0
     pays = []
-    real = bl._bands_pay
-    monkeypatch.setattr(bl, "_bands_pay", lambda *a: pays.append(real(*a)) or pays[-1])
-    first = bl.bilateral_filter(n, 6.0, 0.9)
+    real = evaluate.bands_pay
+    monkeypatch.setattr(evaluate, "bands_pay", lambda *a: pays.append(real(*a)) or pays[-1])
+    first = bilateral_filter(n, 6.0, 0.9)
     made = BUFFERS.made
-    second = bl.bilateral_filter(n, 6.0, 0.9)
+    second = bilateral_filter(n, 6.0, 0.9)
     assert pays == [disc, disc]
     assert BUFFERS.made == made and BUFFERS.held() > 0
     assert first.tobytes() == second.tobytes()

@@ -38,15 +38,15 @@ def test_the_extra_recipe_takes_the_paths_the_shipped_ones_may_not(tmp_path):
 def test_the_exact_sums_are_warmed_in_their_compiled_form(monkeypatch):
     """No 48 px recipe needs more than FEW_TERMS exact terms, so the warm-up calls the filter
     on a whole picture of foreground: the compiled kernel (not the numpy path) must run."""
-    from nodes import bilateral
+    from nodes.bilateral import exact
 
-    real, calls = bilateral._exact_kernel, []
+    real, calls = exact.exact_kernel, []
 
     def spy(*args):
         calls.append(args[5].size)
         return real(*args)
 
-    monkeypatch.setattr(bilateral, "_exact_kernel", spy)
+    monkeypatch.setattr(exact, "exact_kernel", spy)
     warm._exact_sums()
     assert calls and calls[0] == warm.SIZE * warm.SIZE
 
