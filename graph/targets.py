@@ -3,7 +3,9 @@ report and the contact sheet.
 
 A run that would fail to write, or would overwrite one of its own inputs (the recipe, a
 preset, a file a node reads), is refused with exit code 2 before a node computes, so that a
-failing run writes nothing and a run never destroys what it reads.
+failing run writes nothing and a run never destroys what it reads. A target where something
+other than a regular file stands (a device such as ``/dev/null``, a FIFO, a socket, a link) is
+refused too: it is never replaced (:func:`graph.files.check_replaceable`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import os
 import pathlib
 import tempfile
 
-from .errors import OutputError, SettingError
+from .errors import OutputError, SettingError, clip
+from .files import kind_of
 
 NAME_BYTES = 200  # longest file or folder name in an output path (temporary names add ~25)
 PATH_BYTES = 4000  # longest whole path written
@@ -80,12 +83,22 @@ def writable_folder(folder: pathlib.Path, field: str, what: str):
                            field=field) from None
 
 
+def special_kind(path) -> str | None:
+    """What stands at a target path if it is neither absent nor a regular file (see
+    :func:`graph.files.kind_of`), else ``None``."""
+    kind = kind_of(path)
+    return None if kind in (None, "file") else kind
+
+
 def check_file_target(path, field: str, what: str, inputs=()):
     """A single file the run will write (``--report``, ``--sheet``)."""
     p = pathlib.Path(path)
     _encodable(p, field)
     if p.is_dir():
-        raise SettingError(f"{path} is a folder", field=field)
+        raise SettingError(f"{clip(path)} is a folder", field=field)
+    kind = special_kind(p)
+    if kind:
+        raise SettingError(f"{what} {clip(path)} is a {kind}; it is never replaced", field=field)
     for inp in inputs:
         if _same(p, inp):
             raise SettingError(f"{what} {path} is an input of this run ({inp}); it would be "
@@ -108,8 +121,12 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
             final = out_dir / o.name
             field = f"outputs.{o.name}"
             if final.is_dir():
-                raise OutputError(f"output path {final} is a folder", field=field,
+                raise OutputError(f"output path {clip(final)} is a folder", field=field,
                                   file=plan.recipe.file)
+            kind = special_kind(final)
+            if kind:
+                raise OutputError(f"output path {clip(final)} is a {kind}; it is never "
+                                  "replaced", field=field, file=plan.recipe.file)
             for parent in final.parents:
                 if parent == out_dir:
                     break

@@ -1,6 +1,7 @@
 """graph.files: atomic replacement and file digests."""
 
 import hashlib
+import os
 
 import pytest
 
@@ -41,3 +42,62 @@ def test_sha256_of_a_file_matches_hashlib(tmp_path):
     p = tmp_path / "x.bin"
     p.write_bytes(data)
     assert sha256_file(p) == hashlib.sha256(data).hexdigest()
+
+
+def _specials(tmp_path):
+    """A FIFO, a link (to a file) and, as root, a character device (a copy of /dev/null's
+    numbers): the things a target may be that are never replaced."""
+    import stat
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    (tmp_path / "real.txt").write_text("mine")
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "real.txt")
+    found = {"FIFO": fifo, "link": link}
+    if os.geteuid() == 0:
+        dev = tmp_path / "null"
+        os.mknod(dev, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+        found["device"] = dev
+    return found
+
+
+def _same_thing(path, before):
+    st = os.lstat(path)
+    return (st.st_mode, st.st_ino, st.st_rdev) == before
+
+
+def test_kind_of_names_what_stands_there(tmp_path):
+    from graph.files import kind_of
+
+    assert kind_of(tmp_path / "absent") is None
+    (tmp_path / "f").write_text("x")
+    assert kind_of(tmp_path / "f") == "file" and kind_of(tmp_path) == "folder"
+    for kind, path in _specials(tmp_path).items():
+        assert kind_of(path) == kind
+
+
+def test_only_a_regular_file_is_ever_replaced(tmp_path):
+    from graph.files import atomic_path
+
+    for kind, path in _specials(tmp_path).items():
+        st = os.lstat(path)
+        before = (st.st_mode, st.st_ino, st.st_rdev)
+        with pytest.raises(FileExistsError, match=kind):
+            with atomic_path(path) as tmp:
+                tmp.write_text("replacement")
+        assert _same_thing(path, before)
+        assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+    assert (tmp_path / "real.txt").read_text() == "mine"
+
+
+def test_a_special_file_appearing_while_writing_is_not_replaced(tmp_path):
+    from graph.files import atomic_path
+
+    final = tmp_path / "out.txt"
+    with pytest.raises(FileExistsError):
+        with atomic_path(final) as tmp:
+            tmp.write_text("new")
+            os.mkfifo(final)
+    assert os.path.exists(final) and not final.is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]

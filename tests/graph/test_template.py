@@ -44,3 +44,65 @@ def test_unknown_reference_is_a_user_error(tmp_path, capsys):
         resolve(load_recipe(path), default_registry())
     code, _, err = run_cli(["validate", path], capsys)
     assert code == 2 and err.startswith("error:") and "cap" in err and "text" in err
+
+
+def _quoting(tmp_path, long_chars: int, references: int, captions: int = 1):
+    """A recipe whose captions quote a ``long_chars`` text ``references`` times each."""
+    refs = " ".join(["${src_cap.text}"] * references)
+    lines = ["version: 1", "nodes:",
+             "  src: {type: sample, params: {name: torus, size: 32}}",
+             "  look: {type: shade, in: {height: src.height}}",
+             f"  src_cap: {{type: caption, in: {{image: look}}, params: {{text: '{'x' * long_chars}'}}}}"]
+    lines += [f"  cap{i}: {{type: caption, in: {{image: look}}, params: {{text: '{refs}'}}}}"
+              for i in range(captions)]
+    return write_recipe(tmp_path, "\n".join(lines) + "\n")
+
+
+def test_expansion_within_bounds_is_exact(tmp_path):
+    from graph.template import TEXT_CHARS
+
+    n = TEXT_CHARS // 1001  # n quotes of 1000 characters and n - 1 spaces fit
+    path = _quoting(tmp_path, 1000, n)
+    text = resolve(load_recipe(path), default_registry()).values["cap0"]["text"]
+    assert text == " ".join(["x" * 1000] * n)
+
+
+def test_one_text_past_its_bound_is_refused(tmp_path, capsys):
+    from graph.template import TEXT_CHARS
+
+    path = _quoting(tmp_path, 1000, TEXT_CHARS // 1000 + 1)
+    with pytest.raises(ParamError, match=f"past {TEXT_CHARS} characters"):
+        resolve(load_recipe(path), default_registry())
+    code, out, err = run_cli(["validate", path], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error:")
+    assert "cap0" in err and "text" in err and len(err) < 400
+
+
+def test_a_bomb_is_refused_before_it_grows(tmp_path):
+    """2000 references to a 2000-character text would be 4 MB a caption: the first caption is
+    refused as soon as its pieces pass the bound, long before the whole text exists."""
+    import tracemalloc
+
+    path = _quoting(tmp_path, 2000, 2000)
+    recipe = load_recipe(path)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ParamError):
+            resolve(recipe, default_registry())
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 2_000_000
+
+
+def test_many_texts_together_are_bounded(tmp_path):
+    from graph.template import TEXT_CHARS, TOTAL_CHARS
+
+    per = TEXT_CHARS // 1001  # each caption is within its own bound
+    captions = TOTAL_CHARS // (per * 1001) + 1  # but together they pass the recipe's
+    path = _quoting(tmp_path, 1000, per, captions)
+    with pytest.raises(ParamError, match="together"):
+        resolve(load_recipe(path), default_registry())
+    fewer = _quoting(tmp_path, 1000, per, captions - 1)
+    resolve(load_recipe(fewer), default_registry())  # just within: accepted
