@@ -9,11 +9,18 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fnmatch
+import glob
 import hashlib
 import os
 import pathlib
 import stat
+import time
 import uuid
+
+GLOB_MATCHES = 10_000  # files one pattern may match
+GLOB_ENTRIES = 200_000  # folder entries one pattern may look at
+GLOB_SECONDS = 10.0  # and the time it may take
 
 
 def tmp_name(final: pathlib.Path) -> pathlib.Path:
@@ -80,3 +87,82 @@ def sha256_file(path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+class GlobTooLarge(ValueError):
+    """A pattern that matched or looked at more than its bounds allow."""
+
+
+def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | None = None,
+                 seconds: float | None = None) -> list[str]:
+    """The regular files that ``pattern`` matches, sorted, as :func:`glob.glob` with
+    ``recursive=True`` finds them (``**`` is any number of folders; names starting with a dot
+    match only a part that starts with one), but bounded: a ``**`` never enters a link to a
+    folder (two links to ``.`` would make the walk endless), and past ``matches`` files,
+    ``entries`` folder entries looked at or ``seconds`` (default :data:`GLOB_MATCHES`,
+    :data:`GLOB_ENTRIES`, :data:`GLOB_SECONDS`), :class:`GlobTooLarge` says which."""
+    matches = GLOB_MATCHES if matches is None else matches
+    entries = GLOB_ENTRIES if entries is None else entries
+    seconds = GLOB_SECONDS if seconds is None else seconds
+    parts = pathlib.PurePath(pattern).parts
+    if not parts:
+        return []
+    start = time.monotonic()
+    found: set[str] = set()
+    looked = 0
+
+    def listing(folder: str):
+        nonlocal looked
+        try:
+            with os.scandir(folder or os.curdir) as it:
+                for entry in it:
+                    looked += 1
+                    if looked > entries:
+                        raise GlobTooLarge(f"it looks at more than {entries} folder entries")
+                    if looked % 1024 == 0 and time.monotonic() - start > seconds:
+                        raise GlobTooLarge(f"it takes more than {seconds:g} s")
+                    yield entry
+        except (FileNotFoundError, NotADirectoryError, PermissionError):
+            return
+
+    def add(path: str):
+        if os.path.isfile(path) and path not in found:
+            found.add(path)
+            if len(found) > matches:
+                raise GlobTooLarge(f"it matches more than {matches} files")
+
+    def walk(folder: str, rest: tuple):
+        head, rest = rest[0], rest[1:]
+        if head == "**":
+            if rest:
+                walk(folder, rest)
+            for entry in listing(folder):
+                if entry.name.startswith("."):
+                    continue
+                if not rest:
+                    add(entry.path)
+                if entry.is_dir(follow_symlinks=False):
+                    walk(entry.path, (head,) + rest)
+        elif glob.has_magic(head):
+            hidden = head.startswith(".")
+            for entry in listing(folder):
+                if (entry.name.startswith(".") and not hidden) or \
+                        not fnmatch.fnmatchcase(entry.name, head):
+                    continue
+                if not rest:
+                    add(entry.path)
+                elif entry.is_dir():
+                    walk(entry.path, rest)
+        else:
+            path = os.path.join(folder, head)
+            if not rest:
+                add(path)
+            elif os.path.isdir(path):
+                walk(path, rest)
+
+    literal = 0
+    while literal < len(parts) - 1 and not glob.has_magic(parts[literal]):
+        literal += 1
+    root = os.path.join(*parts[:literal]) if literal else ""
+    walk(root, parts[literal:])
+    return sorted(found)

@@ -17,7 +17,6 @@ for and read, not computed again.
 from __future__ import annotations
 
 import csv
-import glob
 import io
 import itertools
 import json
@@ -29,6 +28,7 @@ import traceback
 from dataclasses import dataclass, field
 
 from .errors import OverrideError, RecipeSyntaxError, UserError
+from .files import GlobTooLarge, bounded_glob
 from .recipe import ID_RE, load_yaml
 
 MAX_CASES = 10_000
@@ -117,7 +117,12 @@ def parse_over(text: str, cwd: pathlib.Path | None = None) -> Axis:
     pattern = os.path.expanduser(pattern.strip())
     cwd = cwd or pathlib.Path.cwd()
     full = pattern if os.path.isabs(pattern) else str(cwd / pattern)
-    files = sorted(p for p in glob.glob(full, recursive=True) if os.path.isfile(p))
+    try:
+        files = bounded_glob(full)
+    except GlobTooLarge as exc:
+        raise OverrideError(f"--over {node}.{param}: the pattern {pattern[:80]!r} is too large "
+                            f"({exc}); name a smaller folder or a narrower pattern",
+                            field="--over") from None
     if not files:
         raise OverrideError(f"--over {node}.{param}: no file matches {pattern[:80]!r}",
                             field="--over")

@@ -1,5 +1,6 @@
 """graph.files: atomic replacement and file digests."""
 
+import glob
 import hashlib
 import os
 
@@ -101,3 +102,53 @@ def test_a_special_file_appearing_while_writing_is_not_replaced(tmp_path):
             os.mkfifo(final)
     assert os.path.exists(final) and not final.is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def _tree(root):
+    """Folders two deep with files, hidden names among them."""
+    for folder in ["a", "a/b", "a/.hidden", "c", "c/d/e"]:
+        (root / folder).mkdir(parents=True, exist_ok=True)
+    for name in ["x.npy", "a/y.npy", "a/b/z.npy", "a/b/w.txt", "a/.hidden/h.npy", "c/d/e/v.npy",
+                 ".dot.npy", "a/.y.npy"]:
+        (root / name).write_bytes(b"1")
+
+
+@pytest.mark.parametrize("pattern", ["*.npy", "**/*.npy", "a/**/*.npy", "*/*.npy", "**",
+                                     "a/b/z.npy", "a/**", "**/b/*", "c/**/e/*.npy", ".*.npy",
+                                     "a/.*.npy", "**/.hidden/*", "[ac]/*.npy", "nothing/*"])
+def test_bounded_glob_finds_what_glob_finds(tmp_path, pattern):
+    from graph.files import bounded_glob
+
+    _tree(tmp_path)
+    full = str(tmp_path / pattern)
+    expected = sorted(p for p in glob.glob(full, recursive=True) if os.path.isfile(p))
+    assert bounded_glob(full) == expected
+
+
+def test_bounded_glob_ends_on_links_to_folders_above(tmp_path):
+    """Two links to the folder itself: glob's ** walks them without end (a path grows by
+    one link a level); the bounded walk does not enter them and ends at once."""
+    from graph.files import bounded_glob
+
+    _tree(tmp_path)
+    (tmp_path / "a" / "up1").symlink_to(tmp_path)
+    (tmp_path / "a" / "up2").symlink_to(tmp_path / "a")
+    found = bounded_glob(str(tmp_path / "**" / "*.npy"))
+    assert found == sorted(str(tmp_path / n) for n in ["x.npy", "a/y.npy", "a/b/z.npy",
+                                                      "c/d/e/v.npy"])
+
+
+def test_bounded_glob_refuses_past_its_bounds(tmp_path):
+    from graph.files import GlobTooLarge, bounded_glob
+
+    for i in range(30):
+        (tmp_path / f"f{i}.npy").write_bytes(b"1")
+    assert len(bounded_glob(str(tmp_path / "*.npy"), matches=30)) == 30
+    with pytest.raises(GlobTooLarge, match="more than 29 files"):
+        bounded_glob(str(tmp_path / "*.npy"), matches=29)
+    with pytest.raises(GlobTooLarge, match="more than 10 folder entries"):
+        bounded_glob(str(tmp_path / "**" / "*.txt"), entries=10)
+    with pytest.raises(GlobTooLarge, match="more than 0 s"):
+        for i in range(1100):
+            (tmp_path / f"g{i}").write_bytes(b"")
+        bounded_glob(str(tmp_path / "*.txt"), seconds=0)

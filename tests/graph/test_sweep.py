@@ -243,3 +243,17 @@ def test_no_cache_keeps_nothing_but_cases_still_share_work(tmp_path, capsys, mon
     assert sorted(p.name for p in out.iterdir()) == sorted(list(ref) + ["index.csv",
                                                                        "index.json"])
     assert not (tmp_path / "user-cache").exists()
+
+
+def test_an_over_pattern_past_its_bounds_is_one_line(tmp_path, capsys, monkeypatch):
+    import graph.files
+
+    models = tmp_path / "m"
+    models.mkdir()
+    for i in range(5):
+        (models / f"p{i}.obj").write_text("v 0 0 0\n")
+    (models / "loop").symlink_to(models)  # a ** never enters it
+    monkeypatch.setattr(graph.files, "GLOB_MATCHES", 4)
+    with pytest.raises(OverrideError, match="more than 4 files") as info:
+        parse_over(f"src.path={models}/**/*.obj")
+    assert "src.path" in str(info.value) and "narrower" in str(info.value)
