@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from .errors import (InputFileError, RecipeSchemaError, RecipeSyntaxError, did_you_mean,
+from .errors import (InputFileError, RecipeSchemaError, RecipeSyntaxError, clip, did_you_mean,
                      quote)
 
 ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -120,13 +120,25 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = Fal
             raise RecipeSyntaxError("a mapping key must be a plain value",
                                     line=key_node.start_mark.line + 1) from None
         if key in result:
-            raise RecipeSyntaxError(f"duplicate key '{key}'", line=key_node.start_mark.line + 1)
+            raise RecipeSyntaxError(f"duplicate key '{clip(key, 80)}'", line=key_node.start_mark.line + 1)
         result[key] = loader.construct_object(value_node, deep=True)
         result.lines[key] = key_node.start_mark.line + 1
     return result
 
 
+def _construct_int(loader: _Loader, node: yaml.ScalarNode):
+    """An integer, refused as a user's mistake when Python will not convert it (more than
+    ``sys.get_int_max_str_digits()`` digits, 4300 by default)."""
+    try:
+        return yaml.SafeLoader.construct_yaml_int(loader, node)
+    except ValueError:
+        digits = sum(c.isdigit() for c in str(node.value))
+        raise RecipeSyntaxError(f"an integer of {digits} digits is longer than can be read",
+                                line=node.start_mark.line + 1) from None
+
+
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 # YAML 1.1 reads 1e-3 (no dot) as a string; users mean a number, as YAML 1.2 reads it
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",

@@ -209,3 +209,24 @@ def test_an_alias_inside_its_own_collection_is_refused():
     # an alias of a sibling is fine, and counted
     assert load_yaml("a: &x [1, 2]\nb: *x\nc: [*x, *x]\n", "f.yaml") == {
         "a": [1, 2], "b": [1, 2], "c": [[1, 2], [1, 2]]}
+
+
+@pytest.mark.parametrize("where", ["recipe", "--set", "--grid"])
+def test_an_integer_too_long_to_read_is_a_user_error(tmp_path, capsys, where):
+    from tests.helpers import run_cli
+
+    huge = "9" * 5000
+    size = huge if where == "recipe" else 24
+    path = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          src: {{type: sample, params: {{name: torus, size: {size}}}}}
+          look: {{type: shade, in: {{height: src.height}}}}
+        """)
+    argv = {"recipe": ["validate", path], "--set": ["validate", path, "--set", f"src.size={huge}"],
+            "--grid": ["sweep", path, "--grid", f"src.size=8,{huge}", "--out", tmp_path / "o"]}
+    code, _, err = run_cli(argv[where], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), err
+    assert "5000 digits" in err and len(err) < 1200
+    assert not (tmp_path / "o").exists()
