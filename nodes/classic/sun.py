@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from graph.errors import ParamError
 from graph.node import Float, In, Int, Out, declare
 
 from .fields import MASK_IN, check_height, foreground, inner_slopes
@@ -38,6 +39,36 @@ def spline_weight(t):
 
 def _centres(n, sub):
     return np.arange(min(sub // 2, n - 1), n, sub)
+
+
+#: longest the node may be expected to take (:func:`work_seconds`) on a 512 x 512 picture
+#: before it is refused; a larger picture may take longer in proportion to its pixels
+WORK_SECONDS = 30.0
+# cost of one window histogram (Python and numpy call overhead) and of one array element it
+# touches (window pixels, two passes over the bins, the blend), measured with margin on a
+# 2-core machine under load: 157 to 557 us a window, 2.6 to 6.1 ns an element
+WINDOW_SECONDS = 60e-6
+ELEMENT_SECONDS = 6e-9
+
+
+def work_seconds(shape, bins, window, levels, sub) -> float:
+    """About how long :func:`equalize` takes on a picture of ``shape`` with these params (an
+    upper estimate): every level's window histograms, each costing a fixed overhead plus its
+    window's pixels, two passes over the ``bins`` and its blend of (3 ``sub``)^2 pixels."""
+    H, W = shape
+    centres = len(_centres(H, sub)) * len(_centres(W, sub))
+    blend = min(H, 3 * sub + 1) * min(W, 3 * sub + 1)
+    elements = 0
+    for k in range(levels):
+        side = 2 * ((window << k) // 2) + 1
+        elements += centres * (min(H, side) * min(W, side) + 2 * bins + 3 * blend)
+    return centres * levels * WINDOW_SECONDS + elements * ELEMENT_SECONDS
+
+
+def work_limit(pixels: int) -> float:
+    """The longest :func:`work_seconds` accepted for a picture of ``pixels``: 30 s up to
+    512 x 512, proportionally more above."""
+    return WORK_SECONDS * max(1.0, pixels / 512 ** 2)
 
 
 def equalize(height, mask=None, bins=10000, window=32, levels=4, sub=16, clip=1.0,
@@ -170,5 +201,12 @@ def equalize_height_node(height, mask, bins, window, levels, sub, clip, ctx):
     several window sizes."""
     fg = foreground(height.shape, mask)
     check_height(height, fg)
+    H, W = height.shape
+    cost, limit = work_seconds(height.shape, bins, window, levels, sub), work_limit(H * W)
+    if cost > limit:
+        raise ParamError(f"bins {bins}, window {window}, levels {levels} and sub {sub} would "
+                         f"take about {cost / 60:.1f} min on a {W} x {H} picture (the limit is "
+                         f"{limit:.0f} s): raise sub, or lower levels, window or bins",
+                         field="sub")
     with ctx.progress(levels, "equalize") as bar:
         return equalize(height, fg, bins, window, levels, sub, clip, progress=bar)

@@ -93,3 +93,63 @@ def test_histogram_flatter_than_the_input():
     # locally the order is kept: just inside the dome's rim stands above just outside it
     inside, outside = (r > 26) & (r < 30), (r > 30) & (r < 34)
     assert out[inside].mean() > out[outside].mean()
+
+
+def _work_elements(shape, bins, window, levels, sub):
+    """Windows and touched elements counted by walking the centres as equalize does."""
+    H, W = shape
+    from nodes.classic.sun import _centres
+
+    windows = elements = 0
+    for k in range(levels):
+        half = (window << k) // 2
+        for yc in _centres(H, sub):
+            for xc in _centres(W, sub):
+                rows = min(H, yc + half + 1) - max(0, yc - half)
+                cols = min(W, xc + half + 1) - max(0, xc - half)
+                windows += 1
+                elements += rows * cols + 2 * bins
+    return windows, elements
+
+
+@pytest.mark.parametrize("shape,args", [((40, 56), (100, 8, 2, 4)), ((33, 17), (10, 64, 3, 1)),
+                                         ((64, 64), (1000, 32, 1, 16))])
+def test_work_estimate_covers_every_window(shape, args):
+    from nodes.classic.sun import ELEMENT_SECONDS, WINDOW_SECONDS, work_seconds
+
+    windows, elements = _work_elements(shape, *args)
+    # the estimate counts every window and at least every pixel and bin each one touches
+    assert work_seconds(shape, *args) >= windows * WINDOW_SECONDS + elements * ELEMENT_SECONDS
+
+
+def test_combinations_that_would_run_for_minutes_are_refused_before_work(tmp_path, capsys,
+                                                                        monkeypatch):
+    import nodes.classic.sun as sun
+    from tests.helpers import run_cli, write_recipe
+
+    called = []
+    monkeypatch.setattr(sun, "equalize", lambda *a, **k: called.append(1))
+    path = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          src: {type: sample, params: {name: torus, size: 256}}
+          eq: {type: equalize_height, in: {height: src.height, mask: src.mask},
+               params: {bins: 100000, window: 8192, levels: 8, sub: 1}}
+        outputs: {h.npy: eq}
+        """)
+    code, _, err = run_cli(["run", path, "--out", tmp_path / "o", "--no-cache"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "node 'eq'" in err and "min" in err, err
+    assert called == [] and not (tmp_path / "o").exists()
+
+
+def test_shipped_settings_are_accepted_at_large_sizes():
+    from nodes.classic.sun import work_limit, work_seconds
+
+    for side in (256, 512, 1024, 2048, 4096):
+        pixels = side * side
+        # the sun preset and the compare recipe's settings
+        assert work_seconds((side, side), 10000, 32, 4, 16) <= work_limit(pixels)
+        assert work_seconds((side, side), 1000, 32, 2, 16) <= work_limit(pixels)
+    assert work_limit(100) == work_limit(512 * 512) == 30.0
+    assert work_limit(1024 * 1024) == 120.0
