@@ -65,6 +65,57 @@ def decode_normals(raw: np.ndarray, convention: str = "opengl") -> tuple[np.ndar
     return normals, mask
 
 
+#: a map is taken for one convention when its implied gradient curls at most this fraction
+#: of what it curls read the other way (the shared maps: 0.12 to 0.51; a symmetric one, 1.0)
+CURL_RATIO = 0.6
+CURL_CELLS = 256  # fewest 2 x 2 cells of usable normals to tell anything
+CURL_ROWS = 512  # rows summed at a time, so that a huge map costs bounded memory
+
+
+def green_curls(normals: np.ndarray, mask: np.ndarray) -> tuple[float, float, int]:
+    """How far a normal map's implied gradient is from integrable, read each way.
+
+    A true height field's gradient g = (p, q) = (-nx / nz, -ny / nz) has no curl:
+    dq/dx - dp/dy = 0. Read with its green channel flipped, q becomes -q and the curl
+    -dq/dx - dp/dy is about -2 dp/dy instead. The means of |curl| over the 2 x 2 cells whose
+    four pixels are foreground with nz >= 0.3 (steeper ones are too noisy), for the map as
+    given (y up: OpenGL) and with G flipped (DirectX), and the number of cells.
+    """
+    H = normals.shape[0]
+    sums = np.zeros(2)
+    cells = 0
+    for r0 in range(0, max(H - 1, 0), CURL_ROWS):
+        n = normals[r0:r0 + CURL_ROWS + 1]
+        ok = mask[r0:r0 + CURL_ROWS + 1] & (n[..., 2] >= 0.3)
+        nz = np.where(ok, n[..., 2], np.float32(1))
+        p = np.where(ok, -n[..., 0] / nz, np.float32(0))
+        q = np.where(ok, -n[..., 1] / nz, np.float32(0))
+        cell = ok[:-1, :-1] & ok[1:, :-1] & ok[:-1, 1:] & ok[1:, 1:]
+        dqdx = 0.5 * ((q[:-1, 1:] - q[:-1, :-1]) + (q[1:, 1:] - q[1:, :-1]))
+        dpdy = -0.5 * ((p[1:, :-1] - p[:-1, :-1]) + (p[1:, 1:] - p[:-1, 1:]))  # rows go down
+        sums += (np.abs(dqdx - dpdy)[cell].sum(dtype=np.float64),
+                 np.abs(dqdx + dpdy)[cell].sum(dtype=np.float64))
+        cells += int(cell.sum())
+    if cells == 0:
+        return 0.0, 0.0, 0
+    return float(sums[0] / cells), float(sums[1] / cells), cells
+
+
+def guess_convention(normals: np.ndarray, mask: np.ndarray) -> str | None:
+    """``"opengl"`` when ``normals`` (y up) are clearly closer to a height field's normals as
+    they are, ``"directx"`` when clearly closer with y flipped (:func:`green_curls`: one curl
+    below :data:`CURL_RATIO` of the other), else ``None`` (a map symmetric top to bottom, a
+    flat or tiny one, tells nothing)."""
+    opengl, directx, cells = green_curls(normals, mask)
+    if cells < CURL_CELLS:
+        return None
+    if opengl < CURL_RATIO * directx:
+        return "opengl"
+    if directx < CURL_RATIO * opengl:
+        return "directx"
+    return None
+
+
 def threshold_mask(raw: np.ndarray, threshold: float = 0.5, invert: bool = False) -> np.ndarray:
     """Foreground where the grey level (0..1) exceeds ``threshold``; alpha 0 is background.
     A boolean array (a mask saved as ``.npy``) is taken as it is: true = 1."""
@@ -88,14 +139,19 @@ def _read_mask(path, shape, max_pixels, threshold=0.5, invert=False):
          params=[Path("path", "normal map: PNG/TIFF (8 or 16 bit), EXR or NPY", required=True,
                       probe=_probe),
                  Path("mask", "optional mask image: white = object", probe=_probe),
-                 Choice("convention", "opengl", ["opengl", "directx"],
-                        "directx maps have G pointing down; they are flipped")])
+                 Choice("convention", "opengl", ["opengl", "directx", "auto"],
+                        "directx maps have G pointing down; they are flipped. auto: the "
+                        "reading whose implied gradient curls clearly less (else opengl); "
+                        "either named one is warned about when the map looks like the other")])
 def load_normals(path, mask, convention, ctx):
     """Read a normal map; background where alpha is 0, the vector length is outside
-    [0.5, 1.5], or the mask file is black."""
+    [0.5, 1.5], or the mask file is black. The green channel's direction is checked
+    (:func:`guess_convention`): ``auto`` follows it, a named convention it contradicts is
+    warned about."""
     max_pixels = ctx.max_pixels
     try:
-        normals, fg = decode_normals(read_raster(path, max_pixels), convention)
+        normals, fg = decode_normals(read_raster(path, max_pixels),
+                                     "opengl" if convention == "auto" else convention)
     except InputFileError as exc:
         if exc.field is None and not exc.message.startswith(_name(path)):
             exc.message = f"{_name(path)}: {exc.message}"
@@ -108,6 +164,16 @@ def load_normals(path, mask, convention, ctx):
         normals[~fg] = 0
     if not fg.any():
         ctx.warn(f"{_name(path)}: no foreground pixel")
+        return {"normals": normals, "mask": fg}
+    if guess_convention(normals, fg) == "directx":  # G reads better the other way
+        if convention == "auto":  # as decoding with G flipped gives it (background stays +0)
+            normals[:, :, 1] = np.where(fg, -normals[:, :, 1], np.float32(0))
+        else:
+            other = "directx" if convention == "opengl" else "opengl"
+            ctx.warn(f"{_name(path)}: the map looks like the {other} convention (green "
+                     f"{'down' if other == 'directx' else 'up'}), not {convention}: read as "
+                     f"{convention}, its implied gradient is far from a height field's; set "
+                     f"convention: {other} or auto")
     return {"normals": normals, "mask": fg}
 
 

@@ -168,3 +168,73 @@ def test_vase_mat_is_readable(shared_data):
     """The gradient data set used by the solve tests is where the loaders' tests expect it."""
     data = scipy.io.loadmat(str(shared_data / "depth" / "vase.mat"))
     assert {"p", "q", "u", "mask"} <= set(data)
+
+
+MAPS = ["Fig4_reading", "Fig5_human", "Fig5_owl", "diligent_bear", "diligent_cat",
+        "diligent_cow", "diligent_pot2", "diligent_reading", "supp_vase"]
+
+
+def _flip_green_png(src, dst):
+    """The same map saved in the other convention: G = c_max - G, as a DirectX export is."""
+    import cv2
+
+    raw = cv2.imread(str(src), cv2.IMREAD_UNCHANGED)
+    raw[:, :, 1] = np.iinfo(raw.dtype).max - raw[:, :, 1]  # BGR(A): index 1 is green
+    cv2.imwrite(str(dst), raw)
+
+
+@pytest.mark.parametrize("name", MAPS)
+def test_the_green_convention_is_told_from_the_map(shared_data, tmp_path, name):
+    folder = shared_data / "normals" / name
+    flipped = tmp_path / "flipped.png"
+    _flip_green_png(folder / "normal_map.png", flipped)
+    ctx = Context(quiet=True)
+    gl = load_normals(str(folder / "normal_map.png"), str(folder / "mask.png"), "opengl", ctx)
+    assert ctx.warnings == []  # read as it was made: nothing to say
+    ctx = Context(quiet=True)
+    wrong = load_normals(str(flipped), str(folder / "mask.png"), "opengl", ctx)
+    assert len(ctx.warnings) == 1 and "directx" in ctx.warnings[0]
+    ctx = Context(quiet=True)
+    auto = load_normals(str(flipped), str(folder / "mask.png"), "auto", ctx)
+    named = load_normals(str(flipped), str(folder / "mask.png"), "directx", ctx)
+    assert ctx.warnings == []
+    assert auto["normals"].tobytes() == named["normals"].tobytes()  # auto is directx here
+    m = gl["mask"]
+    assert (auto["mask"] == m).all() and (wrong["mask"] == m).all()
+    np.testing.assert_allclose(auto["normals"], gl["normals"], atol=2e-3)  # the same map
+    assert np.abs(wrong["normals"][m, 1] + gl["normals"][m, 1]).max() < 2e-3
+    assert load_normals(str(folder / "normal_map.png"), str(folder / "mask.png"), "auto",
+                        ctx)["normals"].tobytes() == gl["normals"].tobytes()
+    assert ctx.warnings == []
+    load_normals(str(folder / "normal_map.png"), str(folder / "mask.png"), "directx", ctx)
+    assert len(ctx.warnings) == 1 and "the opengl convention" in ctx.warnings[0]
+
+
+def test_analytic_shapes_tell_their_convention_or_nothing():
+    from nodes.load import green_curls, guess_convention
+
+    n, m = sphere_normals(96, 96)
+    curls = green_curls(n, m)
+    assert curls[0] < 0.1 * curls[1]  # a height field's normals curl (almost) not at all
+    assert guess_convention(n, m) == "opengl"
+    flipped = n * np.array([1, -1, 1], np.float32)
+    assert guess_convention(flipped, m) == "directx"
+    # a ridge across the picture (z a function of y alone) reads the same both ways
+    y = np.linspace(-2, 2, 64)[:, None] * np.ones((1, 80))
+    ridge = np.dstack([np.zeros_like(y), 2 * y, np.ones_like(y)])  # n ~ (0, -dz/dy, 1)
+    ridge = (ridge / np.linalg.norm(ridge, axis=2, keepdims=True)).astype(np.float32)
+    assert guess_convention(ridge, np.ones(y.shape, bool)) is None
+    # too few usable cells tell nothing
+    small = np.zeros((96, 96), bool)
+    small[:10, :10] = m[43:53, 43:53]
+    assert guess_convention(n, small) is None
+
+
+def test_curls_are_summed_in_row_blocks_exactly(monkeypatch):
+    import nodes.load as load
+
+    n, m = sphere_normals(150, 90)
+    whole = load.green_curls(n, m)
+    monkeypatch.setattr(load, "CURL_ROWS", 7)  # blocks that overlap by one row
+    np.testing.assert_allclose(load.green_curls(n, m), whole, rtol=1e-5)
+    assert load.green_curls(n, m)[2] == whole[2]
