@@ -17,7 +17,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from bench.common import SHARED_DATA, table, timeit, write_section  # noqa: E402
 
-from nodes.render_mesh import load_mesh, render_mesh, view_rotation, weld  # noqa: E402
+from nodes.mesh_io import load_mesh  # noqa: E402
+from nodes.render_mesh import render_mesh, view_rotation, weld  # noqa: E402
 from nodes.samples import build_sample  # noqa: E402
 
 MESHES = ["teapot", "hand_closed", "armadillo", "lionstatue", "stanford-bunny"]

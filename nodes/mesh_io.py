@@ -1,7 +1,13 @@
-"""File writers for meshes: STL (binary), OBJ, PLY (binary), 3MF and GLB.
+"""Mesh files: reading the common formats, and writing the project's own.
 
-Small own writers, vectorised with numpy, so that the same mesh always gives the same bytes
-(no timestamps, no random identifiers, fixed number formatting and zip entry dates).
+Reading (:func:`load_mesh`): OBJ, STL, PLY, OFF and glTF/GLB through trimesh, as one triangle
+mesh (a scene's parts flattened with their placements). A file whose header promises more than
+its bytes can hold (a truncated binary STL, a GLB of another length, a short OFF) is refused
+before parsing; every problem is an :class:`graph.errors.InputFileError` naming the file.
+
+Writing: STL (binary), OBJ, PLY (binary), 3MF and GLB. Small own writers, vectorised with numpy,
+so that the same mesh always gives the same bytes (no timestamps, no random identifiers, fixed
+number formatting and zip entry dates).
 
 Units and axes: STL, OBJ, PLY and 3MF hold the mesh as it is, in millimetres, z up from the base
 plate (3MF declares ``unit="millimeter"``; the others have no unit field, millimetres being what
@@ -17,13 +23,201 @@ from __future__ import annotations
 
 import io
 import json
+import math
+import os
 import re
 import zipfile
 
 import numpy as np
 
+from graph.errors import InputFileError
 from graph.registry import writer
 from graph.types import Mesh
+
+# -- reading -----------------------------------------------------------------------------------
+
+READ_FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+
+
+def _check_mesh_header(path: str, ext: str, name: str):
+    """Refuse, before parsing, a binary file whose header promises what the file cannot hold
+    (a truncated binary STL, a GLB whose declared length is not the file's, an OFF declaring
+    more vertices and faces than its bytes can list)."""
+    import struct
+
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if ext == ".stl":
+        if size >= 84:
+            count = struct.unpack("<I", head[80:84])[0]
+            if 84 + 50 * count == size:
+                return
+        if head[:5].lower() == b"solid" and (b"facet" in head or size < 84):
+            return  # ASCII STL
+        if size < 84:
+            raise InputFileError(f"{name}: a binary STL needs at least 84 bytes, the file has "
+                                 f"{size}", field="path")
+        raise InputFileError(f"{name}: truncated binary STL: its header declares {count} "
+                             f"triangles ({84 + 50 * count} bytes), the file has {size} bytes",
+                             field="path")
+    if ext == ".glb":
+        if size < 12 or head[:4] != b"glTF":
+            raise InputFileError(f"{name}: not a GLB file (no glTF header)", field="path")
+        declared = struct.unpack("<I", head[8:12])[0]
+        if declared != size:
+            raise InputFileError(f"{name}: the GLB header declares {declared} bytes, the file "
+                                 f"has {size} (truncated or damaged)", field="path")
+    if ext == ".off":
+        counts = _off_counts(head)
+        if counts is not None and 4 * (counts[0] + counts[1]) > size:
+            raise InputFileError(f"{name}: truncated OFF: it declares {counts[0]} vertices and "
+                                 f"{counts[1]} faces, more than {size} bytes can list",
+                                 field="path")
+
+
+def _off_counts(head: bytes):
+    """(vertices, faces) declared by an OFF header, or None if it cannot be read."""
+    tokens = []
+    for line in head.decode("latin-1").splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            tokens.extend(line.split())
+        if len(tokens) >= 4:
+            break
+    if not tokens or not tokens[0].upper().endswith("OFF"):
+        return None
+    nums = tokens[1:3]
+    try:
+        return int(nums[0]), int(nums[1])
+    except (IndexError, ValueError):
+        return None
+
+
+def _recording_resolver(path: str, seen: list):
+    """trimesh's resolver for files beside ``path`` that notes every file it hands out (a
+    glTF's buffers and images, an OBJ's material library and textures)."""
+    from trimesh.resolvers import FilePathResolver
+
+    class Recording(FilePathResolver):
+        def get(self, name):
+            import stat
+
+            target = self.absolute(name)
+            if target.exists() and not stat.S_ISREG(target.stat().st_mode):
+                raise ValueError(f"{name} is not a regular file (a pipe or a device?)")
+            data = super().get(name)
+            try:
+                seen.append((str(self.absolute(name)), name))
+            except Exception:  # noqa: BLE001 - a name the resolver refused was not read
+                pass
+            return data
+
+        def namespaced(self, namespace):
+            return Recording(os.path.join(self.parent, namespace),
+                             allow_anywhere=self.allow_anywhere)
+
+    return Recording(path)
+
+
+def load_mesh(path, ctx=None) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh (OBJ, STL, PLY, OFF, GLB/glTF) with trimesh as one mesh.
+
+    A scene of several parts (GLB, multi-object OBJ) is flattened into one mesh with every
+    part's placement applied. Polygons are triangulated by the reader.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Every other file the reader opens (a glTF's buffers and images, an OBJ's ``mtllib``) is
+    reported through ``ctx.read_file``, so that it enters the node's cache key.
+
+    Raises
+    ------
+    graph.errors.InputFileError
+        The file is missing, of an unknown format, unreadable, or holds no triangles.
+    """
+    import trimesh
+
+    path = os.fspath(path)
+    name = os.path.basename(path)
+    if not os.path.isfile(path):
+        raise InputFileError(f"mesh file not found: {path}", field="path")
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in READ_FORMATS:
+        raise InputFileError(f"{name}: unsupported mesh format {ext or '(no extension)'!r}; "
+                             f"expected one of {', '.join(READ_FORMATS)}", field="path")
+    _check_mesh_header(path, ext, name)
+    seen: list = []
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False,
+                              resolver=_recording_resolver(path, seen))
+    except Exception as exc:  # trimesh raises many kinds of error on bad files
+        raise InputFileError(f"cannot read mesh {name}: {type(exc).__name__}: {exc}",
+                             field="path") from None
+    faces = getattr(loaded, "faces", None)
+    vertices = getattr(loaded, "vertices", None)
+    if faces is None or vertices is None or len(faces) == 0:
+        if ext == ".ply" and _ply_has_strips(path):
+            raise InputFileError(f"{name} stores its surface as triangle strips (element "
+                                 "tristrips), which are not supported: save it with faces "
+                                 "(e.g. MeshLab's or Blender's PLY export)", field="path")
+        raise InputFileError(f"{name} holds no triangles", field="path")
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputFileError(f"{name}: malformed face list", field="path")
+    if ext == ".off":
+        with open(path, "rb") as fh:
+            counts = _off_counts(fh.read(4096))
+        if counts is not None and (len(vertices) < counts[0] or len(faces) < counts[1]):
+            raise InputFileError(f"{name}: truncated OFF: it declares {counts[0]} vertices and "
+                                 f"{counts[1]} faces, and holds {len(vertices)} and "
+                                 f"{len(faces)}", field="path")
+    if ctx is not None:
+        for side, ref in seen:
+            if os.path.abspath(side) != os.path.abspath(path):
+                ctx.read_file(side, name=ref)
+    return _usable(vertices, name), faces
+
+
+def _usable(vertices: np.ndarray, name: str) -> np.ndarray:
+    """Vertices a renderer can work with: all finite, not all at one point, and (an
+    orthographic view being independent of scale) brought to a size near 1 by a power of two
+    when their extent is so small or large that products of coordinates would under- or
+    overflow (a model in coordinates of about 1e-300)."""
+    if not np.isfinite(vertices).all():
+        raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
+    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
+    if not extent > 0:
+        raise InputFileError(f"{name}: every vertex is at the same point", field="path")
+    if not math.isfinite(extent):
+        raise InputFileError(f"{name}: the model is too large to measure", field="path")
+    if not 1e-30 < extent < 1e30:
+        centre = (vertices.max(axis=0) + vertices.min(axis=0)) / 2
+        exponent = -math.frexp(extent)[1]
+        vertices = np.ldexp(vertices - centre, exponent)
+    return vertices
+
+
+def _ply_has_strips(path) -> bool:
+    """Whether a PLY file's header declares triangle strips (``element tristrips``), which
+    trimesh does not read."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    end = head.find(b"end_header")
+    return end >= 0 and any(line.split()[:2] == [b"element", b"tristrips"]
+                            for line in head[:end].splitlines())
+
+
+# -- writing -----------------------------------------------------------------------------------
 
 _APP = "reliefgraph"
 

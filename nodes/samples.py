@@ -28,7 +28,8 @@ import numpy as np
 from graph.node import Choice, Out, Path, declare
 from graph.types import Mesh, freeze
 
-from .render_mesh import VIEW_PARAMS, find_up, load_mesh, outputs_of, render_mesh
+from .mesh_io import load_mesh
+from .render_mesh import VIEW_PARAMS, find_up, outputs_of, render_mesh
 
 SAMPLES = ("golf", "torus", "star_dome", "scene")
 

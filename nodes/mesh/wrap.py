@@ -182,7 +182,7 @@ def load_target(path):
     closed solid (InputFileError naming ``target``)."""
     import trimesh
 
-    from nodes.render_mesh import load_mesh
+    from nodes.mesh_io import load_mesh
 
     try:
         v, f = load_mesh(path)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from graph.errors import InputFileError
-from nodes.render_mesh import load_mesh
+from nodes.mesh_io import load_mesh
 
 HEADER = ("ply\nformat {fmt} 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
           "property float z\nelement tristrips {n}\nproperty list int int vertex_indices\n"

@@ -10,8 +10,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from graph.errors import InputDataError, InputFileError
-from nodes.render_mesh import (UP_AXES, load_mesh, render_mesh, render_mesh_node,
-                               view_rotation)
+from nodes.mesh_io import load_mesh
+from nodes.render_mesh import UP_AXES, render_mesh, render_mesh_node, view_rotation
 
 # ---------------------------------------------------------------------------------------------
 # Independent references written here

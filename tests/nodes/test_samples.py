@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from nodes.render_mesh import load_mesh, render_mesh
+from nodes.mesh_io import load_mesh
+from nodes.render_mesh import render_mesh
 from nodes.samples import SAMPLES, build_manifold, build_sample, sample_node, write_samples
 
 VIEW = dict(up="y", yaw=0.0, pitch=0.0, roll=0.0, margin=0.05, smooth=True, crease=45.0)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from nodes.render_mesh import (UP_AXES, _R_UP, find_up, load_mesh, render_mesh,
-                               render_mesh_node)
+from nodes.mesh_io import load_mesh
+from nodes.render_mesh import UP_AXES, _R_UP, find_up, render_mesh, render_mesh_node
 from nodes.samples import SAMPLES, sample_node
 from tests.helpers import run_cli
 

@@ -106,7 +106,8 @@ def test_round_trip_rendered_scan(shared_data):
     """A rendered scan (the Stanford bunny): steep slopes at its silhouette and self-occlusion
     steps are spread over neighbouring pixels by the round trip, so only a rough match holds
     (measured about 18% RMSE of the range; README, Choices)."""
-    from nodes.render_mesh import load_mesh, render_mesh
+    from nodes.mesh_io import load_mesh
+    from nodes.render_mesh import render_mesh
 
     v, f = load_mesh(shared_data / "meshes" / "stanford-bunny.obj")
     r = render_mesh(v, f, size=160, up="z")
