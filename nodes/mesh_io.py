@@ -7,7 +7,9 @@ before parsing; every problem is an :class:`graph.errors.InputFileError` naming 
 
 Writing: STL (binary), OBJ, PLY (binary), 3MF and GLB. Small own writers, vectorised with numpy,
 so that the same mesh always gives the same bytes (no timestamps, no random identifiers, fixed
-number formatting and zip entry dates).
+number formatting and zip entry dates). Each format is one encoder ``(mesh, meta) -> bytes``
+registered with :func:`mesh_format`, which makes it the engine's writer of ``mesh`` outputs with
+that extension (:func:`graph.registry.writer`).
 
 Units and axes: STL, OBJ, PLY and 3MF hold the mesh as it is, in millimetres, z up from the base
 plate (3MF declares ``unit="millimeter"``; the others have no unit field, millimetres being what
@@ -220,6 +222,29 @@ def _ply_has_strips(path) -> bool:
 # -- writing -----------------------------------------------------------------------------------
 
 _APP = "reliefgraph"
+_ENCODERS: dict = {}  # extension -> encoder, filled by mesh_format
+
+
+def mesh_format(ext: str, doc: str):
+    """Decorator registering ``encode(mesh, meta=None) -> bytes`` as the mesh file format ``ext``.
+
+    The encoder becomes the engine's writer of ``mesh`` outputs named ``*.ext``
+    (:func:`graph.registry.writer`, described by ``doc``) and the one :func:`mesh_bytes` uses
+    for ``ext``; it is returned unchanged.
+    """
+
+    def register(encode):
+        def write(path, value, meta):
+            with open(path, "wb") as fh:
+                fh.write(encode(value, meta))
+
+        write.__name__ = f"write_{ext}"
+        write.__doc__ = f"Write a mesh as .{ext}."
+        _ENCODERS[ext] = encode
+        writer("mesh", ext, doc=doc)(write)
+        return encode
+
+    return register
 
 
 def _clean(text) -> str:
@@ -243,6 +268,7 @@ def _face_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
+@mesh_format("stl", doc="binary STL, mm")
 def stl_bytes(mesh: Mesh, meta=None) -> bytes:
     """Binary STL: 80-byte header, triangle count, then normal, 3 vertices, attribute per face."""
     v, f = _arrays(mesh)
@@ -304,6 +330,7 @@ def _format_rows(parts, n: int) -> bytes:
     return chars[keep].tobytes()
 
 
+@mesh_format("obj", doc="Wavefront OBJ, mm")
 def obj_bytes(mesh: Mesh, meta=None) -> bytes:
     """Wavefront OBJ: ``v x y z`` lines (mm, six decimals) and 1-based ``f a b c`` lines."""
     v, f = _arrays(mesh)
@@ -317,6 +344,7 @@ def obj_bytes(mesh: Mesh, meta=None) -> bytes:
     return head.encode() + verts + tris
 
 
+@mesh_format("ply", doc="binary PLY, mm")
 def ply_bytes(mesh: Mesh, meta=None) -> bytes:
     """Binary little-endian PLY with float32 x, y, z and uchar/int32 vertex index lists."""
     v, f = _arrays(mesh)
@@ -383,6 +411,7 @@ def threemf_model(mesh: Mesh, meta=None) -> bytes:
     return body.getvalue()
 
 
+@mesh_format("3mf", doc="3MF, unit millimetre")
 def threemf_bytes(mesh: Mesh, meta=None) -> bytes:
     """A 3MF package: a zip with fixed entry dates and order, deflate-compressed."""
     buf = io.BytesIO()
@@ -398,6 +427,7 @@ def threemf_bytes(mesh: Mesh, meta=None) -> bytes:
     return buf.getvalue()
 
 
+@mesh_format("glb", doc="binary glTF 2.0, metres, +y up")
 def glb_bytes(mesh: Mesh, meta=None) -> bytes:
     """Binary glTF 2.0: one mesh, float32 positions (metres, +y up), uint32 indices."""
     v, f = _arrays(mesh)
@@ -439,25 +469,7 @@ def glb_bytes(mesh: Mesh, meta=None) -> bytes:
     return b"".join(out)
 
 
-_FORMATS = {"stl": stl_bytes, "obj": obj_bytes, "ply": ply_bytes, "3mf": threemf_bytes,
-            "glb": glb_bytes}
-
-
 def mesh_bytes(mesh: Mesh, ext: str, meta=None) -> bytes:
-    """The file contents of ``mesh`` in the format named by ``ext`` (stl, obj, ply, 3mf, glb)."""
-    return _FORMATS[ext.lower().lstrip(".")](mesh, meta)
-
-
-def _writer(ext):
-    def write(path, value, meta):
-        with open(path, "wb") as fh:
-            fh.write(mesh_bytes(value, ext, meta))
-    write.__name__ = f"write_{ext}"
-    write.__doc__ = f"Write a mesh as .{ext}."
-    return write
-
-
-for _ext, _doc in (("stl", "binary STL, mm"), ("obj", "Wavefront OBJ, mm"),
-                   ("ply", "binary PLY, mm"), ("3mf", "3MF, unit millimetre"),
-                   ("glb", "binary glTF 2.0, metres, +y up")):
-    writer("mesh", _ext, doc=_doc)(_writer(_ext))
+    """The file contents of ``mesh`` in the format named by ``ext`` (one registered with
+    :func:`mesh_format`)."""
+    return _ENCODERS[ext.lower().lstrip(".")](mesh, meta)
