@@ -2,7 +2,9 @@
 
 All outputs of a run are first written to temporary files; only when every one of them is
 complete are they renamed into place, so a failing run leaves no output file behind (and
-never a half-written one).
+never a half-written one). Each output is written by the writer registered for its port's
+type and its file's extension (:func:`graph.registry.writer`, looked up when the run is
+planned); the engine itself knows no file format.
 
 An output whose content cannot have changed is not written again: ``.relief-outputs.json`` in
 the output folder records, per output, what made it (the writer and its code, the node's key,

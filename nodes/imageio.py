@@ -1,9 +1,21 @@
-"""Reading and writing raster files: PNG, JPEG, TIFF (OpenCV), EXR (OpenEXR), NPY/NPZ.
+"""Map and image files: reading and writing PNG, JPEG, TIFF (OpenCV), EXR (OpenEXR), NPY/NPZ.
 
 Readers check the pixel count from the file's header before decoding anything and report
 every problem (missing, truncated, corrupt, wrong shape) as
-:class:`graph.errors.InputFileError`. Writers embed text metadata where the format allows
-(PNG tEXt chunks, EXR header attributes) and write deterministic bytes.
+:class:`graph.errors.InputFileError`; the ``load_*`` nodes (:mod:`nodes.load`) decode what they
+read into the value types. Writers embed text metadata where the format allows (PNG tEXt
+chunks, EXR header attributes) and write deterministic bytes.
+
+The map types' writers, registered with :func:`graph.registry.writer` (the engine picks one by
+an output's type and extension; the encodings are those of docs/conventions.md):
+
+| type | extensions |
+|---|---|
+| normals | .png (16-bit RGB, background black), .exr (float R, G, B), .npy |
+| height | .exr (float, one channel Y), .npy, .png (16-bit grey: min -> 0, max -> 65535), .tif |
+| gradient | .exr (float channels X, Y), .npy |
+| mask, labels | .png (mask 0/255; labels as their value, 8 or 16 bit), .npy |
+| image | .png (8-bit), .jpg, .exr, .npy |
 """
 
 from __future__ import annotations
@@ -18,6 +30,7 @@ import zlib
 import numpy as np
 
 from graph.errors import InputFileError
+from graph.registry import writer
 
 os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")  # read when cv2 is first imported
 
@@ -332,3 +345,88 @@ def png_text(path) -> dict:
         pos += 12 + length
     return out
 
+
+# -- the map types' writers --------------------------------------------------------------------
+
+def to_codes(unit: np.ndarray, bits: int) -> np.ndarray:
+    """[0, 1] floats to unsigned codes with rounding (8 or 16 bit)."""
+    top = (1 << bits) - 1
+    codes = np.rint(np.clip(unit, 0.0, 1.0) * top)
+    return codes.astype(np.uint16 if bits == 16 else np.uint8)
+
+
+@writer("normals", "png", doc="16-bit RGB, c = (n + 1) / 2 * 65535, background black")
+def write_normals_png(path, normals, meta):
+    fg = np.any(normals != 0, axis=2)
+    codes = to_codes((normals + 1.0) * 0.5, 16)
+    codes[~fg] = 0
+    write_png(path, codes, meta)
+
+
+@writer("normals", "exr", doc="float channels R, G, B = nx, ny, nz")
+def write_normals_exr(path, normals, meta):
+    write_exr(path, {"R": normals[..., 0], "G": normals[..., 1], "B": normals[..., 2]}, meta)
+
+
+@writer("height", "exr", doc="one float channel Y, pixel units")
+def write_height_exr(path, height, meta):
+    write_exr(path, {"Y": height}, meta)
+
+
+@writer("height", "png", doc="16-bit grey, min -> 0 and max -> 65535")
+def write_height_png(path, height, meta):
+    lo, hi = float(height.min()), float(height.max())
+    unit = (height - lo) / (hi - lo) if hi > lo else np.zeros_like(height)
+    write_png(path, to_codes(unit, 16),
+              dict(meta, **{"relief:height_min": repr(lo), "relief:height_max": repr(hi)}))
+
+
+@writer("height", "tif", "tiff", doc="float32 TIFF, pixel units")
+def write_height_tif(path, height, meta):
+    write_tiff_float(path, height)
+
+
+@writer("gradient", "exr", doc="float channels X = dz/dx, Y = dz/dy")
+def write_gradient_exr(path, gradient, meta):
+    write_exr(path, {"X": gradient[..., 0], "Y": gradient[..., 1]}, meta)
+
+
+@writer("mask", "png", doc="8-bit grey, object 255, background 0")
+def write_mask_png(path, mask, meta):
+    write_png(path, mask.astype(np.uint8) * 255, meta)
+
+
+@writer("labels", "png", doc="grey, the label value (8-bit up to 255 labels, else 16-bit)")
+def write_labels_png(path, labels, meta):
+    top = int(labels.max(initial=0))
+    if labels.min(initial=0) < 0 or top > 65535:
+        raise ValueError("labels outside 0..65535 cannot be written as PNG; use .npy")
+    write_png(path, labels.astype(np.uint8 if top <= 255 else np.uint16), meta)
+
+
+@writer("image", "png", doc="8-bit grey or RGB")
+def write_image_png(path, image, meta):
+    write_png(path, to_codes(image, 8), meta)
+
+
+@writer("image", "jpg", "jpeg", doc="8-bit JPEG, quality 95")
+def write_image_jpg(path, image, meta):
+    write_jpg(path, to_codes(image, 8))
+
+
+@writer("image", "exr", doc="float R, G, B (or Y for grey)")
+def write_image_exr(path, image, meta):
+    if image.ndim == 2:
+        write_exr(path, {"Y": image}, meta)
+    else:
+        write_exr(path, {"R": image[..., 0], "G": image[..., 1], "B": image[..., 2]}, meta)
+
+
+@writer("normals", "npy", doc="the array as it is")
+@writer("height", "npy", doc="the array as it is")
+@writer("gradient", "npy", doc="the array as it is")
+@writer("mask", "npy", doc="the array as it is")
+@writer("labels", "npy", doc="the array as it is")
+@writer("image", "npy", doc="the array as it is")
+def write_map_npy(path, value, meta):
+    write_npy(path, value)

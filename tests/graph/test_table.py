@@ -1,18 +1,15 @@
 """The generic ``table`` value type: checked cells, cached without pickle, summarised in the
-run report, written as CSV and JSON."""
+run report (its CSV and JSON files: tests/nodes/test_table_io.py)."""
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 
 import numpy as np
 import pytest
 
 from graph.cache import DiskStore
 from graph.execute import NodeResult, _summaries
-from graph.registry import default_registry
 from graph.report import build_report
 from graph.types import MAX_TABLE_CELLS, TYPES, Table
 
@@ -54,13 +51,3 @@ def test_summary_goes_into_the_report():
     json.dumps(report, allow_nan=False)  # strict JSON
     big = Table(("a",), [(1,)] * 5000)
     assert _summaries({"t": "table"}, {"t": big}) == {}  # too big for a report: left out
-
-
-def test_csv_and_json_writers(tmp_path):
-    reg = default_registry()
-    reg.writer_for("table", "csv").func(str(tmp_path / "t.csv"), T, {})
-    rows = list(csv.reader(open(tmp_path / "t.csv", newline="")))
-    assert rows == [["method", "range", "n"], ["a", "1.5", "3"], ["b", "", ""]]
-    reg.writer_for("table", "json").func(str(tmp_path / "t.json"), T, {})
-    data = json.loads((tmp_path / "t.json").read_text())
-    assert Table.from_json(data) == T and not math.isnan(data["rows"][0][1])
