@@ -26,7 +26,8 @@ triangles with opposite directions) by construction. manifold3d triangulates the
 a cut solid from the outline loops alone (its triangulation keeps exactly the given edges, so it
 closes against the walls) and checks solids in the tests and the benchmark (:func:`check_solid`).
 
-Modules: :mod:`.solid` (the cut solid, in phases), :mod:`.rtin` (the simplifier),
+Modules: :mod:`.solid` (the plate and cut solids), :mod:`.grid` (their cut top surface),
+:mod:`.rtin` (the simplifier),
 :mod:`.topology` (boundaries, loops, flat polygons, walls and bottoms, checks), :mod:`.raster`
 (the top raster), :mod:`.forms` (sunken reliefs, shaped and fitted plates, rims), :mod:`.wrap`
 (reliefs on cylinders, sphere caps and objects), :mod:`.unite` (a relief's shell united

@@ -32,7 +32,7 @@ import numpy as np
 from graph.errors import InputDataError
 from graph.types import Mesh
 
-from .solid import _checked_heights, grid_solid, map_heights
+from .solid import checked_heights, grid_solid, map_heights
 
 STYLES = ("raised", "sunken")
 PLATES = ("rectangle", "rounded", "ellipse")
@@ -136,8 +136,8 @@ def form_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: 
             raise InputDataError("the mask is empty: there is nothing to cut out or fit",
                                  field="mask")
         has_mask = False
-    zmm, used, _ = _checked_heights(z, mask if has_mask else None, width_mm, depth_mm,
-                                    base_mm, "mask" if crop == "mask" and has_mask else "plate")
+    zmm, used, _ = checked_heights(z, mask if has_mask else None, width_mm, depth_mm,
+                                   base_mm, "mask" if crop == "mask" and has_mask else "plate")
     h, w = zmm.shape
     fg = np.asarray(mask, bool) if has_mask else np.ones((h, w), bool)
     zin = np.where(fg, z, 0.0)

@@ -43,9 +43,9 @@ import numpy as np
 from graph.errors import InputDataError, InputFileError
 from graph.types import Mesh
 
-from .solid import (_cell_cases, _cut_cells, _cut_grid, _grid_coords, _grid_top, _two_per_cell,
-                    _whole_cells, map_heights)
 from ..jit import njit
+from .grid import cell_cases, cut_cells, cut_grid, grid_coords, grid_top, two_per_cell, whole_cells
+from .solid import map_heights
 from .unite import ShellNotSolid, unite
 
 MIN_FACING = 0.3  # cos of the steepest surface a projected relief is placed on (~72 degrees)
@@ -124,14 +124,14 @@ def wrap_cylinder(z_mm: np.ndarray, radius_mm: float, angle_deg: float,
     if full:
         zp = np.pad(z_mm, ((1, 1), (0, 0)), mode="edge")
         xs = (np.arange(w) + 0.5) * s
-        _, ys = _grid_coords(h, w, s)
+        _, ys = grid_coords(h, w, s)
         faces, seg = _periodic_sheet(zp)
         X, Y = np.meshgrid(xs, ys)
         sheet = np.stack([X.ravel(), Y.ravel(), zp.ravel()], 1)
     else:
-        xs, ys = _grid_coords(h, w, s)
+        xs, ys = grid_coords(h, w, s)
         zp = np.pad(z_mm, 1, mode="edge")
-        g, faces, seg = _grid_top(zp, np.ones(zp.shape, bool), xs, ys)
+        g, faces, seg = grid_top(zp, np.ones(zp.shape, bool), xs, ys)
         sheet = g.top
 
     def place(p, r_off):
@@ -153,14 +153,14 @@ def wrap_sphere(z_mm: np.ndarray, radius_mm: float, angle_deg: float, wall_mm: f
     h, w = z_mm.shape
     alpha = 0.5 * math.radians(angle_deg)
     s = radius_mm * 2 * alpha / min(h, w)
-    xs, ys = _grid_coords(h, w, s)
+    xs, ys = grid_coords(h, w, s)
     xs, ys = xs - 0.5 * w * s, ys - 0.5 * h * s
     zp = np.pad(z_mm, 1, mode="edge")
     X, Y = np.meshgrid(xs, ys)
     rho = radius_mm * alpha
     sdf = np.hypot(X, Y) - rho
     inside = sdf <= 1e-7 * s
-    g, faces, seg = _grid_top(zp, inside, xs, ys, 0.0, sdf)
+    g, faces, seg = grid_top(zp, inside, xs, ys, 0.0, sdf)
     p = g.top
 
     def place(r_off):
@@ -280,8 +280,8 @@ def _along_normal_kernel(inside, surf, nrm, zz, k, out):
 def _inner_side(g, depth_in, full, partial, tol, cut_faces):
     """The inner side's triangles: RTIN's nested bound on the whole cells, then the cut
     cells'."""
-    return np.concatenate([_whole_cells(replace(g, zp=depth_in), full, partial, tol,
-                                        nested=True)] + cut_faces)
+    return np.concatenate([whole_cells(replace(g, zp=depth_in), full, partial, tol,
+                                       nested=True)] + cut_faces)
 
 
 def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width_mm,
@@ -337,9 +337,9 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
     depth[~hit] = 0.0
     surf = depth  # the surface's height along the projection (0 where none)
     # one cut grid for every side: the outline, the cut points and the cut cells are shared
-    g = _cut_grid(z_mm, inside, xs, ys)  # (its heights are read at inside samples only)
-    case, full, partial = _cell_cases(inside)
-    cut_faces, walls = _cut_cells(g, case, partial)
+    g = cut_grid(z_mm, inside, xs, ys)  # (its heights are read at inside samples only)
+    case, full, partial = cell_cases(inside)
+    cut_faces, walls = cut_cells(g, case, partial)
     seg = np.concatenate(walls)  # the outline (the picture's outer ring is never inside)
     # the inner side lies inside the object, hidden once united: triangulated adaptively
     # (RTIN's nested bound, within a quarter of the wall of its depth at every sample; the
@@ -360,12 +360,12 @@ def wrap_mesh(z_mm: np.ndarray, fg: np.ndarray, target, direction, center, width
         points_job = pool.submit(_sheet_points, *points) if simplify_mm > 0 else None
         if simplify_mm > 0:  # the outer side within simplify_mm along the projection
             outer_depth = _along_normal(inside, surf, nrm, outward=z_mm)
-            whole = _whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
+            whole = whole_cells(replace(g, zp=outer_depth), full, partial, simplify_mm)
             sheet_faces = np.concatenate([whole] + cut_faces)
         else:  # two triangles per whole cell, written straight into the sheet's array
             n_whole = 2 * int(np.count_nonzero(full))
             sheet_faces = np.empty((n_whole + sum(map(len, cut_faces)), 3), np.int64)
-            _two_per_cell(g.gid, full, sheet_faces)
+            two_per_cell(g.gid, full, sheet_faces)
             if cut_faces:
                 np.concatenate(cut_faces, out=sheet_faces[n_whole:])
         if points_job is None:

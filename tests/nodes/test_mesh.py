@@ -401,12 +401,12 @@ def test_importing_the_mesh_package_loads_no_heavy_library():
 def test_cell_cases_match_the_corner_flags():
     # each cell's marching-squares case: bit 0 its bottom-left corner (the row below), then
     # counter-clockwise; whole cells are case 15, cut cells any other but 0
-    from nodes.mesh.solid import _cell_cases
+    from nodes.mesh.grid import cell_cases
 
     rng = np.random.default_rng(4)
     for shape in [(2, 2), (3, 7), (40, 33)]:
         inside = rng.random(shape) < 0.6
-        case, full, partial = _cell_cases(inside)
+        case, full, partial = cell_cases(inside)
         want = (inside[1:, :-1] * 1 + inside[1:, 1:] * 2 + inside[:-1, 1:] * 4
                 + inside[:-1, :-1] * 8)
         assert np.array_equal(case, want)
