@@ -1,6 +1,6 @@
 """Loader nodes: normal maps, images, masks, label maps and height fields from files.
 
-Decoding follows the conventions of the contract (SPEC section 1): a normal-map PNG/TIFF
+Decoding follows the conventions of docs/conventions.md: a normal-map PNG/TIFF
 decodes as n = 2 c / c_max - 1 with R = x, G = y (OpenGL; ``convention: directx`` flips G),
 B = z; EXR and NPY hold raw components. A pixel is background where the alpha is 0, where the
 decoded vector's length is outside [0.5, 1.5], where it is not finite, or where a mask file

@@ -409,7 +409,7 @@ def _smooth_blend(v, filtered, y0, x0, w, out):
 # ------------------------------------------------------------------------------ heights
 
 def height_to_normals(height: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """Normals of a height field, n = normalize(-dz/dx, -dz/dy, 1) (SPEC section 1).
+    """Normals of a height field, n = normalize(-dz/dx, -dz/dy, 1) (docs/conventions.md).
 
     Central differences where both neighbours are foreground, one-sided differences at the
     silhouette and the image border, 0 where a pixel has no foreground neighbour along an axis.

@@ -3,40 +3,20 @@
 The paper works on normal images "sampled from an orthogonal view" of 3D scenes (its
 introduction; Fig. mixture2 (a) is one, sampled from a dragon model). This module produces
 them: the model is turned so that its ``up`` axis becomes the picture's up (+y), then rotated
-by yaw, pitch and roll, and looked at along -z.
-A z-buffer rasteriser (numba) samples the visible surface at pixel centres.
+by yaw, pitch and roll (:func:`view_rotation`), and looked at along -z; a z-buffer rasteriser
+(numba) samples the visible surface at pixel centres. ``up: auto`` picks the axis from the
+model's shape or its file's format (:func:`find_up`). Files are read by
+:func:`nodes.mesh_io.load_mesh`.
 
-Conventions (SPEC section 1): row 0 is the top of the picture, x to the right, y up, z toward
-the viewer. The picture is ``size`` pixels wide; the height follows from the aspect of the
-model's projected bounding box enlarged by ``margin``. Pixels are square.
-
-The up mapping is the smallest rotation taking the named model axis to +y:
-
-======  ==========================  ====================================================
-up      model (x, y, z) goes to     meaning
-======  ==========================  ====================================================
-y       (x, y, z)                   unchanged (Y-up models: most scans, glTF)
-z       (x, z, -y)                  Z-up models (CAD, 3D printing); the model's -y faces
-                                    the viewer, like a "front" view
-x       (-y, x, z)                  quarter turn about z
--x      (y, -x, z)                  quarter turn the other way
--y      (-x, -y, z)                 half turn about z (upside down, front stays front)
--z      (x, -z, y)                  the model's +y faces the viewer
-======  ==========================  ====================================================
-
-Then yaw (about the picture's vertical axis y), pitch (about x) and roll (about z) are applied in
-that order, each a right-handed rotation of the model by that many degrees: yaw 90 turns the
-side that faced the viewer to the right (+z goes to +x) and shows the model's left side (-x);
-yaw 180 shows the back; pitch 90 tilts the top toward the viewer (a view
-from above); roll 90 turns the picture a quarter counter-clockwise.
+The axes are those of docs/conventions.md: row 0 is the top of the picture, x to the right, y
+up, z toward the viewer. The picture is ``size`` pixels wide; its height follows from the
+aspect of the model's projected bounding box enlarged by ``margin``. Pixels are square.
 
 Height: the visible depth z of each foreground pixel, in PIXEL units (model units times the same
 scale as x and y), shifted so that the lowest visible point of the object is exactly 0; the
-background is 0 too (tell them apart with the mask). Hence ``height >= 0`` everywhere and
-height_to_normals of the height agrees with the normals away from silhouettes and creases. The
-height is the faceted surface itself: with flat normals the agreement is exact inside faces;
-smooth normals differ from it by the mesh's faceting (a degree or two when faces are about a
-pixel, more on coarse meshes seen large).
+background is 0 too (tell them apart with the mask). Hence ``height >= 0`` everywhere, and
+height_to_normals of the height agrees with the normals away from silhouettes and creases:
+exactly inside faces with flat normals, up to the mesh's faceting with smooth ones.
 
 Robustness for real scans: coincident vertices are welded, the winding of every connected patch
 is made consistent by a walk over shared edges (edges shared by more than two faces are cut), and
@@ -168,8 +148,27 @@ def view_rotation(up: str = "y", yaw: float = 0.0, pitch: float = 0.0,
                   roll: float = 0.0) -> np.ndarray:
     """The 3 x 3 rotation taking model coordinates to view coordinates.
 
-    ``R = Rz(roll) @ Rx(pitch) @ Ry(yaw) @ R_up``: first the up mapping (module docstring), then
-    yaw about the picture's vertical axis, pitch about x, roll about z (degrees, right-handed).
+    ``R = Rz(roll) @ Rx(pitch) @ Ry(yaw) @ R_up``: first the up mapping, then yaw about the
+    picture's vertical axis, pitch about x, roll about z (degrees, right-handed).
+
+    The up mapping is the smallest rotation taking the named model axis to +y:
+
+    ======  ==========================  ==================================================
+    up      model (x, y, z) goes to     meaning
+    ======  ==========================  ==================================================
+    y       (x, y, z)                   unchanged (Y-up models: most scans, glTF)
+    z       (x, z, -y)                  Z-up models (CAD, 3D printing); the model's -y
+                                        faces the viewer, like a "front" view
+    x       (-y, x, z)                  quarter turn about z
+    -x      (y, -x, z)                  quarter turn the other way
+    -y      (-x, -y, z)                 half turn about z (upside down, front stays front)
+    -z      (x, -z, y)                  the model's +y faces the viewer
+    ======  ==========================  ==================================================
+
+    Each of yaw, pitch and roll is a right-handed rotation of the model by that many degrees:
+    yaw 90 turns the side that faced the viewer to the right (+z goes to +x) and shows the
+    model's left side (-x); yaw 180 shows the back; pitch 90 tilts the top toward the viewer (a
+    view from above); roll 90 turns the picture a quarter counter-clockwise.
     """
     if up not in _R_UP:
         raise InputDataError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}", field="up")
@@ -470,7 +469,7 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
     size : int
         Width of the picture in pixels; the height follows from the aspect of the box.
     up : {'y', 'z', 'x', '-x', '-y', '-z', 'auto'}
-        The model axis shown as the picture's up (module docstring); ``auto``: the one
+        The model axis shown as the picture's up (:func:`view_rotation`); ``auto``: the one
         :func:`find_up` picks (without a file name: its format rule gives y).
     yaw, pitch, roll : float
         Degrees about the picture's y, x and z axes, applied in that order after ``up``.

@@ -1,13 +1,13 @@
 """A Lambert preview of a height field, for people to look at before printing or carving.
 
-Light direction in the SPEC's axes (x right, y up, z toward the viewer): the azimuth is measured
-in degrees CLOCKWISE FROM +y (from the top of the picture, "north", as in map hill-shading), the
-elevation in degrees above the picture plane::
+Light direction in the axes of docs/conventions.md (x right, y up, z toward the viewer): the
+azimuth is measured in degrees CLOCKWISE FROM +y (from the top of the picture, "north", as in
+map hill-shading), the elevation in degrees above the picture plane::
 
     L = (cos(el) sin(az), cos(el) cos(az), sin(el))
 
 so the default azimuth 315 with elevation 45 lights the relief from the top-left. The surface
-normal is n = normalize(-e dz/dx, -e dz/dy, 1) with e the exaggeration (SPEC section 1, the
+normal is n = normalize(-e dz/dx, -e dz/dy, 1) with e the exaggeration (docs/conventions.md, the
 relation of heights and normals, with the heights scaled by e), and the brightness is the Lambert
 term max(0, n . L).
 

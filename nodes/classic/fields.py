@@ -138,7 +138,7 @@ def inner_slopes(z, fg):
 
 
 def height_gradient(height, mask=None):
-    """Gradient g = (dz/dx, dz/dy) of a height field in the SPEC's axes (x right, y up).
+    """Gradient g = (dz/dx, dz/dy) of a height field, x right and y up (docs/conventions.md).
 
     Each sample is the mean of the pixel's two edge differences along its axis,
     ``gx = ((z[i, j+1] - z[i, j]) + (z[i, j] - z[i, j-1])) / 2`` and likewise ``gy`` with the

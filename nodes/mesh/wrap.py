@@ -21,15 +21,13 @@ grid mapped into space, then closed into one solid:
   joined along the outline (a tube or ring at 360 degrees, a curved tile, a hollow dome).
   ``wall_mm = 0``: filled to the axis (a rod, or a pie-shaped sector), or, for a cap, closed
   by a cone to the point on the axis in the plane of the cap's rim.
-- ``mesh``: the picture is projected on ``target`` along ``direction`` (the picture's centre on
-  the line through ``center``; its width ``width_mm``, up the world's +y, or +z when
-  ``direction`` is near the y axis). Each sample takes the first surface point along its
-  line, where the surface faces the projection (its normal within about 72 degrees of
-  ``-direction``), and that point's smooth normal (crease 45 degrees); the picture's outermost
-  samples are left out, so that the outline is always cut between samples. The shell reaches
-  from ``wall_mm`` inside the object out to the relief; manifold3d unites it with the object,
-  the part of the relief's surface that stands clear of everything left out of the boolean
-  and put back afterwards (:mod:`nodes.mesh.unite`).
+- ``mesh``: the picture is projected on ``target`` along ``direction`` (its centre on the line
+  through ``center``, its width ``width_mm``, up the world's +y, or +z when ``direction`` is
+  near the y axis). Each sample takes the first surface point along its line where the surface
+  faces the projection (normal within about 72 degrees of ``-direction``) and that point's
+  smooth normal (crease 45 degrees); the outermost samples are left out, so that the outline
+  is always cut between samples. The shell reaches from ``wall_mm`` inside the object out to
+  the relief; manifold3d unites it with the object (:mod:`nodes.mesh.unite`).
 """
 
 from __future__ import annotations
