@@ -3,40 +3,20 @@
 The paper works on normal images "sampled from an orthogonal view" of 3D scenes (its
 introduction; Fig. mixture2 (a) is one, sampled from a dragon model). This module produces
 them: the model is turned so that its ``up`` axis becomes the picture's up (+y), then rotated
-by yaw, pitch and roll, and looked at along -z.
-A z-buffer rasteriser (numba) samples the visible surface at pixel centres.
+by yaw, pitch and roll (:func:`view_rotation`), and looked at along -z; a z-buffer rasteriser
+(numba) samples the visible surface at pixel centres. ``up: auto`` picks the axis from the
+model's shape or its file's format (:func:`find_up`). Files are read by
+:func:`nodes.mesh_io.load_mesh`.
 
-Conventions (SPEC section 1): row 0 is the top of the picture, x to the right, y up, z toward
-the viewer. The picture is ``size`` pixels wide; the height follows from the aspect of the
-model's projected bounding box enlarged by ``margin``. Pixels are square.
-
-The up mapping is the smallest rotation taking the named model axis to +y:
-
-======  ==========================  ====================================================
-up      model (x, y, z) goes to     meaning
-======  ==========================  ====================================================
-y       (x, y, z)                   unchanged (Y-up models: most scans, glTF)
-z       (x, z, -y)                  Z-up models (CAD, 3D printing); the model's -y faces
-                                    the viewer, like a "front" view
-x       (-y, x, z)                  quarter turn about z
--x      (y, -x, z)                  quarter turn the other way
--y      (-x, -y, z)                 half turn about z (upside down, front stays front)
--z      (x, -z, y)                  the model's +y faces the viewer
-======  ==========================  ====================================================
-
-Then yaw (about the picture's vertical axis y), pitch (about x) and roll (about z) are applied in
-that order, each a right-handed rotation of the model by that many degrees: yaw 90 turns the
-side that faced the viewer to the right (+z goes to +x) and shows the model's left side (-x);
-yaw 180 shows the back; pitch 90 tilts the top toward the viewer (a view
-from above); roll 90 turns the picture a quarter counter-clockwise.
+The axes are those of docs/conventions.md: row 0 is the top of the picture, x to the right, y
+up, z toward the viewer. The picture is ``size`` pixels wide; its height follows from the
+aspect of the model's projected bounding box enlarged by ``margin``. Pixels are square.
 
 Height: the visible depth z of each foreground pixel, in PIXEL units (model units times the same
 scale as x and y), shifted so that the lowest visible point of the object is exactly 0; the
-background is 0 too (tell them apart with the mask). Hence ``height >= 0`` everywhere and
-height_to_normals of the height agrees with the normals away from silhouettes and creases. The
-height is the faceted surface itself: with flat normals the agreement is exact inside faces;
-smooth normals differ from it by the mesh's faceting (a degree or two when faces are about a
-pixel, more on coarse meshes seen large).
+background is 0 too (tell them apart with the mask). Hence ``height >= 0`` everywhere, and
+height_to_normals of the height agrees with the normals away from silhouettes and creases:
+exactly inside faces with flat normals, up to the mesh's faceting with smooth ones.
 
 Robustness for real scans: coincident vertices are welded, the winding of every connected patch
 is made consistent by a walk over shared edges (edges shared by more than two faces are cut), and
@@ -55,12 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graph.errors import InputDataError, InputFileError
+from graph.errors import InputDataError
 from graph.node import Bool, Choice, Float, Int, Out, Path, declare
 
 from .jit import njit
+from .mesh_io import load_mesh
 
-MESH_FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 UP_AXES = ("y", "z", "x", "-x", "-y", "-z")
 
 # Rows are the images of the model's x, y, z axes as columns: p_view = R_UP[up] @ p_model.
@@ -161,188 +141,6 @@ def axis_views(vertices, faces, size: int = 256, path=None) -> list[tuple]:
 
 
 # --------------------------------------------------------------------------------------------
-# Loading
-
-
-def _check_mesh_header(path: str, ext: str, name: str):
-    """Refuse, before parsing, a binary file whose header promises what the file cannot hold
-    (a truncated binary STL, a GLB whose declared length is not the file's, an OFF declaring
-    more vertices and faces than its bytes can list)."""
-    import struct
-
-    size = os.path.getsize(path)
-    with open(path, "rb") as fh:
-        head = fh.read(4096)
-    if ext == ".stl":
-        if size >= 84:
-            count = struct.unpack("<I", head[80:84])[0]
-            if 84 + 50 * count == size:
-                return
-        if head[:5].lower() == b"solid" and (b"facet" in head or size < 84):
-            return  # ASCII STL
-        if size < 84:
-            raise InputFileError(f"{name}: a binary STL needs at least 84 bytes, the file has "
-                                 f"{size}", field="path")
-        raise InputFileError(f"{name}: truncated binary STL: its header declares {count} "
-                             f"triangles ({84 + 50 * count} bytes), the file has {size} bytes",
-                             field="path")
-    if ext == ".glb":
-        if size < 12 or head[:4] != b"glTF":
-            raise InputFileError(f"{name}: not a GLB file (no glTF header)", field="path")
-        declared = struct.unpack("<I", head[8:12])[0]
-        if declared != size:
-            raise InputFileError(f"{name}: the GLB header declares {declared} bytes, the file "
-                                 f"has {size} (truncated or damaged)", field="path")
-    if ext == ".off":
-        counts = _off_counts(head)
-        if counts is not None and 4 * (counts[0] + counts[1]) > size:
-            raise InputFileError(f"{name}: truncated OFF: it declares {counts[0]} vertices and "
-                                 f"{counts[1]} faces, more than {size} bytes can list",
-                                 field="path")
-
-
-def _off_counts(head: bytes):
-    """(vertices, faces) declared by an OFF header, or None if it cannot be read."""
-    tokens = []
-    for line in head.decode("latin-1").splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            tokens.extend(line.split())
-        if len(tokens) >= 4:
-            break
-    if not tokens or not tokens[0].upper().endswith("OFF"):
-        return None
-    nums = tokens[1:3]
-    try:
-        return int(nums[0]), int(nums[1])
-    except (IndexError, ValueError):
-        return None
-
-
-def _recording_resolver(path: str, seen: list):
-    """trimesh's resolver for files beside ``path`` that notes every file it hands out (a
-    glTF's buffers and images, an OBJ's material library and textures)."""
-    from trimesh.resolvers import FilePathResolver
-
-    class Recording(FilePathResolver):
-        def get(self, name):
-            import stat
-
-            target = self.absolute(name)
-            if target.exists() and not stat.S_ISREG(target.stat().st_mode):
-                raise ValueError(f"{name} is not a regular file (a pipe or a device?)")
-            data = super().get(name)
-            try:
-                seen.append((str(self.absolute(name)), name))
-            except Exception:  # noqa: BLE001 - a name the resolver refused was not read
-                pass
-            return data
-
-        def namespaced(self, namespace):
-            return Recording(os.path.join(self.parent, namespace),
-                             allow_anywhere=self.allow_anywhere)
-
-    return Recording(path)
-
-
-def load_mesh(path, ctx=None) -> tuple[np.ndarray, np.ndarray]:
-    """Read a triangle mesh (OBJ, STL, PLY, OFF, GLB/glTF) with trimesh as one mesh.
-
-    A scene of several parts (GLB, multi-object OBJ) is flattened into one mesh with every
-    part's placement applied. Polygons are triangulated by the reader.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
-
-    Returns
-    -------
-    vertices : (V, 3) float64
-    faces : (F, 3) int64
-
-    Every other file the reader opens (a glTF's buffers and images, an OBJ's ``mtllib``) is
-    reported through ``ctx.read_file``, so that it enters the node's cache key.
-
-    Raises
-    ------
-    graph.errors.InputFileError
-        The file is missing, of an unknown format, unreadable, or holds no triangles.
-    """
-    import trimesh
-
-    path = os.fspath(path)
-    name = os.path.basename(path)
-    if not os.path.isfile(path):
-        raise InputFileError(f"mesh file not found: {path}", field="path")
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in MESH_FORMATS:
-        raise InputFileError(f"{name}: unsupported mesh format {ext or '(no extension)'!r}; "
-                             f"expected one of {', '.join(MESH_FORMATS)}", field="path")
-    _check_mesh_header(path, ext, name)
-    seen: list = []
-    try:
-        loaded = trimesh.load(path, force="mesh", process=False,
-                              resolver=_recording_resolver(path, seen))
-    except Exception as exc:  # trimesh raises many kinds of error on bad files
-        raise InputFileError(f"cannot read mesh {name}: {type(exc).__name__}: {exc}",
-                             field="path") from None
-    faces = getattr(loaded, "faces", None)
-    vertices = getattr(loaded, "vertices", None)
-    if faces is None or vertices is None or len(faces) == 0:
-        if ext == ".ply" and _ply_has_strips(path):
-            raise InputFileError(f"{name} stores its surface as triangle strips (element "
-                                 "tristrips), which are not supported: save it with faces "
-                                 "(e.g. MeshLab's or Blender's PLY export)", field="path")
-        raise InputFileError(f"{name} holds no triangles", field="path")
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
-        raise InputFileError(f"{name}: malformed face list", field="path")
-    if ext == ".off":
-        with open(path, "rb") as fh:
-            counts = _off_counts(fh.read(4096))
-        if counts is not None and (len(vertices) < counts[0] or len(faces) < counts[1]):
-            raise InputFileError(f"{name}: truncated OFF: it declares {counts[0]} vertices and "
-                                 f"{counts[1]} faces, and holds {len(vertices)} and "
-                                 f"{len(faces)}", field="path")
-    if ctx is not None:
-        for side, ref in seen:
-            if os.path.abspath(side) != os.path.abspath(path):
-                ctx.read_file(side, name=ref)
-    return _usable(vertices, name), faces
-
-
-def _usable(vertices: np.ndarray, name: str) -> np.ndarray:
-    """Vertices a renderer can work with: all finite, not all at one point, and (an
-    orthographic view being independent of scale) brought to a size near 1 by a power of two
-    when their extent is so small or large that products of coordinates would under- or
-    overflow (a model in coordinates of about 1e-300)."""
-    if not np.isfinite(vertices).all():
-        raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
-    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
-    if not extent > 0:
-        raise InputFileError(f"{name}: every vertex is at the same point", field="path")
-    if not math.isfinite(extent):
-        raise InputFileError(f"{name}: the model is too large to measure", field="path")
-    if not 1e-30 < extent < 1e30:
-        centre = (vertices.max(axis=0) + vertices.min(axis=0)) / 2
-        exponent = -math.frexp(extent)[1]
-        vertices = np.ldexp(vertices - centre, exponent)
-    return vertices
-
-
-def _ply_has_strips(path) -> bool:
-    """Whether a PLY file's header declares triangle strips (``element tristrips``), which
-    trimesh does not read."""
-    with open(path, "rb") as fh:
-        head = fh.read(1 << 16)
-    end = head.find(b"end_header")
-    return end >= 0 and any(line.split()[:2] == [b"element", b"tristrips"]
-                            for line in head[:end].splitlines())
-
-
-# --------------------------------------------------------------------------------------------
 # View
 
 
@@ -350,8 +148,27 @@ def view_rotation(up: str = "y", yaw: float = 0.0, pitch: float = 0.0,
                   roll: float = 0.0) -> np.ndarray:
     """The 3 x 3 rotation taking model coordinates to view coordinates.
 
-    ``R = Rz(roll) @ Rx(pitch) @ Ry(yaw) @ R_up``: first the up mapping (module docstring), then
-    yaw about the picture's vertical axis, pitch about x, roll about z (degrees, right-handed).
+    ``R = Rz(roll) @ Rx(pitch) @ Ry(yaw) @ R_up``: first the up mapping, then yaw about the
+    picture's vertical axis, pitch about x, roll about z (degrees, right-handed).
+
+    The up mapping is the smallest rotation taking the named model axis to +y:
+
+    ======  ==========================  ==================================================
+    up      model (x, y, z) goes to     meaning
+    ======  ==========================  ==================================================
+    y       (x, y, z)                   unchanged (Y-up models: most scans, glTF)
+    z       (x, z, -y)                  Z-up models (CAD, 3D printing); the model's -y
+                                        faces the viewer, like a "front" view
+    x       (-y, x, z)                  quarter turn about z
+    -x      (y, -x, z)                  quarter turn the other way
+    -y      (-x, -y, z)                 half turn about z (upside down, front stays front)
+    -z      (x, -z, y)                  the model's +y faces the viewer
+    ======  ==========================  ==================================================
+
+    Each of yaw, pitch and roll is a right-handed rotation of the model by that many degrees:
+    yaw 90 turns the side that faced the viewer to the right (+z goes to +x) and shows the
+    model's left side (-x); yaw 180 shows the back; pitch 90 tilts the top toward the viewer (a
+    view from above); roll 90 turns the picture a quarter counter-clockwise.
     """
     if up not in _R_UP:
         raise InputDataError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}", field="up")
@@ -652,7 +469,7 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
     size : int
         Width of the picture in pixels; the height follows from the aspect of the box.
     up : {'y', 'z', 'x', '-x', '-y', '-z', 'auto'}
-        The model axis shown as the picture's up (module docstring); ``auto``: the one
+        The model axis shown as the picture's up (:func:`view_rotation`); ``auto``: the one
         :func:`find_up` picks (without a file name: its format rule gives y).
     yaw, pitch, roll : float
         Degrees about the picture's y, x and z axes, applied in that order after ``up``.
