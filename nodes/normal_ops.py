@@ -29,7 +29,8 @@ import numpy as np
 from graph.errors import InputDataError, ParamError
 from graph.node import Bool, Choice, Float, In, List, Out, declare
 
-from .bilateral import bilateral_filter
+from .bilateral import TooCostly, bilateral_filter
+from .blur import radius
 from .jit import njit, prange
 from .normal_algebra import FG_EPS, azimuth, finish, ominus, oplus, unit64
 from .recent import Recent, digest
@@ -349,12 +350,16 @@ def edit_region(normals: np.ndarray, mask: np.ndarray | None = None, op: str = "
     # (identical there to filtering the whole image)
     reached = w > 0
     rows, cols = np.flatnonzero(reached.any(axis=1)), np.flatnonzero(reached.any(axis=0))
-    r = int(np.ceil(3.0 * sigma))
+    r = radius(sigma)
     y0, y1 = max(0, rows[0] - r), min(w.shape[0], rows[-1] + r + 1)
     x0, x1 = max(0, cols[0] - r), min(w.shape[1], cols[-1] + r + 1)
     crop = np.empty((y1 - y0, x1 - x0, 3), np.float32)
     _unit_crop(v, y0, x0, crop)
-    filtered = np.ascontiguousarray(bilateral_filter(crop, sigma, sigma_s))
+    try:
+        filtered = np.ascontiguousarray(bilateral_filter(crop, sigma, sigma_s))
+    except TooCostly as exc:
+        exc.field = "sigma"  # this edit's name for the spatial sigma
+        raise
     out = np.empty(v.shape, np.float32)
     _smooth_blend(v, filtered, y0, x0, np.ascontiguousarray(w, dtype=np.float64), out)
     return out

@@ -32,12 +32,12 @@ The constants named here are read-only copies: a test that changes one sets it o
 from .cost import (MAX_DEGREE, SERIES_TOL_SMALL_WINDOW, SMALL_WINDOW, degree_for,
                    short_series_pays)
 from .evaluate import CHECK_DEG
-from .exact import FEW_TERMS
+from .exact import FEW_TERMS, TooCostly
 from .filtering import bilateral_filter, bilateral_split
 from .node import bilateral_split_node
 from .series import SERIES_TOL, series_degree
 from .vectors import foreground
 
 __all__ = ["CHECK_DEG", "FEW_TERMS", "MAX_DEGREE", "SERIES_TOL", "SERIES_TOL_SMALL_WINDOW",
-           "SMALL_WINDOW", "bilateral_filter", "bilateral_split", "bilateral_split_node",
+           "SMALL_WINDOW", "TooCostly", "bilateral_filter", "bilateral_split", "bilateral_split_node",
            "degree_for", "foreground", "series_degree", "short_series_pays"]

@@ -17,7 +17,7 @@ from ..blur import radius
 from ..normal_algebra import ominus
 from .cost import MAX_DEGREE, SERIES_TOL_SMALL_WINDOW, degree_for, short_series_pays
 from .evaluate import series_filter
-from .exact import direct_sums
+from .exact import TooCostly, direct_sums
 from .schedule import by_rows
 from .series import series_degree
 from .vectors import lengths, normalise_result
@@ -107,6 +107,10 @@ def bilateral_split(normals: np.ndarray, sigma_c: float = 3.0, sigma_s: float = 
     """
     src = np.asarray(normals, dtype=np.float32)
     if pre_sigma_c > 0:
-        src = bilateral_filter(src, pre_sigma_c, pre_sigma_s, method, progress)
+        try:
+            src = bilateral_filter(src, pre_sigma_c, pre_sigma_s, method, progress)
+        except TooCostly as exc:
+            exc.field = "pre_sigma_c"
+            raise
     base = bilateral_filter(src, sigma_c, sigma_s, method, progress)
     return base, ominus(src, base)

@@ -696,3 +696,73 @@ def test_bands_give_the_floats_of_the_whole_picture_on_random_pictures(monkeypat
         assert np.all(whole[~fg] == 0)
         assert angle_deg(whole, brute_force(normals, sigma_c, 0.9))[fg].max() < 0.1
     assert len(pieces) == 24 and min(pieces) > 1
+
+
+def _split_recipe(tmp_path, size, params, edit=False):
+    from tests.helpers import write_recipe
+
+    smooth = ("  soft: {type: edit_region, in: {normals: src.normals},\n"
+              f"         params: {{op: smooth, sigma: {params['sigma_c']}, "
+              f"sigma_s: {params['sigma_s']}}}}}\n"
+              "outputs: {b.npy: soft}\n") if edit else "outputs: {b.npy: split.base}\n"
+    text = (f"version: 1\nnodes:\n  src: {{type: sample, params: {{name: torus, size: {size}}}}}\n"
+            f"  split: {{type: bilateral_split, in: {{normals: src.normals}}, params: {params}}}\n"
+            + smooth)
+    return write_recipe(tmp_path, text)
+
+
+@pytest.mark.parametrize("params,field", [
+    ({"sigma_c": 500, "sigma_s": 0.01}, "sigma_c"),
+    ({"sigma_c": 500, "sigma_s": 0.9, "method": "direct"}, "sigma_c"),
+    ({"sigma_c": 1, "sigma_s": 0.9, "pre_sigma_c": 500, "pre_sigma_s": 0.01}, "pre_sigma_c"),
+])
+def test_exact_sums_that_would_take_minutes_are_refused_first(tmp_path, capsys, monkeypatch,
+                                                              params, field):
+    import nodes.bilateral.exact as exact
+    from tests.helpers import run_cli
+
+    ran = []
+    monkeypatch.setattr(exact, "exact_kernel", lambda *a: ran.append(1))
+    path = _split_recipe(tmp_path, 512, params)
+    code, _, err = run_cli(["run", path, "--out", tmp_path / "o", "--no-cache"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "node 'split'" in err and f"{field}:" in err and "min" in err
+    assert ran == [] and not (tmp_path / "o").exists()
+
+
+def test_the_smooth_edit_names_its_own_sigma(tmp_path, capsys):
+    from tests.helpers import run_cli
+
+    path = _split_recipe(tmp_path, 512, {"sigma_c": 500, "sigma_s": 0.01}, edit=True)
+    code, _, err = run_cli(["run", path, "--out", tmp_path / "o", "--no-cache"], capsys)
+    assert code == 2 and "node 'soft'" in err and "sigma:" in err, err
+
+
+def test_check_cost_counts_the_clipped_windows():
+    from nodes.bilateral.exact import TERM_SECONDS, TooCostly, check_cost
+
+    limit = 30.0
+    # just under and just over the limit on a 512 x 512 region, windows clipped to it
+    count = int(limit / TERM_SECONDS / 512 ** 2)
+    check_cost((512, 512), count, 1500, 500.0, 0.01)
+    with pytest.raises(TooCostly):
+        check_cost((512, 512), count + 1, 1500, 500.0, 0.01)
+    # an unclipped window of radius 10 is 21^2 terms a pixel
+    count = int(limit / TERM_SECONDS / 21 ** 2)
+    check_cost((512, 512), count, 10, 3.3, 0.01)
+    with pytest.raises(TooCostly):
+        check_cost((512, 512), count + 1, 10, 3.3, 0.01)
+    # larger regions may take longer in proportion
+    check_cost((1024, 1024), 4 * int(limit / TERM_SECONDS / 21 ** 2), 10, 3.3, 0.01)
+
+
+def test_direct_on_usual_settings_is_accepted():
+    """The direct method at the shipped recipes' sigmas on a whole 1024 px foreground, and at
+    sigma_c 15 on 2048 px, stay within the limit."""
+    from nodes.blur import radius
+    from nodes.bilateral.exact import check_cost
+
+    for sigma_c in (3.0, 6.2, 12.0):
+        check_cost((1024, 1024), 1024 * 1024, radius(sigma_c), sigma_c, 0.01)
+    check_cost((2048, 2048), 2048 * 2048, radius(15.0), 15.0, 0.01)
