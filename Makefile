@@ -8,7 +8,7 @@ WARM   := $(VENV)/.warm
 # the files that hold numba kernels: when one changes, its kernels are compiled again
 KERNEL_SOURCES := $(shell grep -rl --include='*.py' -e njit -e jit_kernels nodes)
 
-.PHONY: demo test fuzz bench mutate gallery gallery-check readme clean
+.PHONY: demo test fuzz bench mutate gallery gallery-check readme docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,11 @@ gallery-check: $(STAMP)
 
 readme: $(STAMP)
 	$(PY) docs/update_readme.py
+
+# The documentation site (MkDocs, Material theme) into site/; the node reference is generated
+# from the node declarations while it builds (docs/build_hooks.py).
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
 
 clean:
 	rm -rf out .pytest_cache
