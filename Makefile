@@ -8,7 +8,7 @@ WARM   := $(VENV)/.warm
 # the files that hold numba kernels: when one changes, its kernels are compiled again
 KERNEL_SOURCES := $(shell grep -rl --include='*.py' -e njit -e jit_kernels nodes)
 
-.PHONY: demo test fuzz bench mutate gallery gallery-check readme docs clean
+.PHONY: demo test fuzz bench mutate gallery gallery-check docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -48,9 +48,6 @@ gallery: $(WARM)
 
 gallery-check: $(STAMP)
 	$(PY) docs/make_gallery.py --check
-
-readme: $(STAMP)
-	$(PY) docs/update_readme.py
 
 # The documentation site (MkDocs, Material theme) into site/; the node reference is generated
 # from the node declarations while it builds (docs/build_hooks.py).

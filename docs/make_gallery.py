@@ -1,4 +1,4 @@
-"""Make the README gallery: one small preview of each shipped recipe's result.
+"""Make the gallery of README.md and the site's home page: a small preview of each shipped recipe.
 
     .venv/bin/python docs/make_gallery.py [RECIPE ...]          (or: make gallery)
     .venv/bin/python docs/make_gallery.py --check [RECIPE ...]  (or: make gallery-check)

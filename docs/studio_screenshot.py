@@ -1,4 +1,4 @@
-"""The README's picture of the studio: the demo recipe open, the solve node selected.
+"""The studio's picture in docs/studio.md: the demo recipe open, the solve node selected.
 
     .venv/bin/python docs/studio_screenshot.py [docs/studio.png]
 
