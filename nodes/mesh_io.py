@@ -122,7 +122,7 @@ def _recording_resolver(path: str, seen: list):
     return Recording(path)
 
 
-def load_mesh(path, ctx=None) -> tuple[np.ndarray, np.ndarray]:
+def load_mesh(path, ctx=None, *, to_view: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Read a triangle mesh (OBJ, STL, PLY, OFF, GLB/glTF) with trimesh as one mesh.
 
     A scene of several parts (GLB, multi-object OBJ) is flattened into one mesh with every
@@ -132,6 +132,10 @@ def load_mesh(path, ctx=None) -> tuple[np.ndarray, np.ndarray]:
     ----------
     path : str or os.PathLike
         The file.
+    to_view : bool
+        For a renderer: a model so small or large (extent outside 1e-30 .. 1e30) that
+        products of its coordinates would under- or overflow is centred and scaled by a power
+        of two. ``False`` keeps the file's coordinates (a solid measured in mm).
 
     Returns
     -------
@@ -187,14 +191,14 @@ def load_mesh(path, ctx=None) -> tuple[np.ndarray, np.ndarray]:
         for side, ref in seen:
             if os.path.abspath(side) != os.path.abspath(path):
                 ctx.read_file(side, name=ref)
-    return _usable(vertices, name), faces
+    return _usable(vertices, name, to_view), faces
 
 
-def _usable(vertices: np.ndarray, name: str) -> np.ndarray:
-    """Vertices a renderer can work with: all finite, not all at one point, and (an
-    orthographic view being independent of scale) brought to a size near 1 by a power of two
-    when their extent is so small or large that products of coordinates would under- or
-    overflow (a model in coordinates of about 1e-300)."""
+def _usable(vertices: np.ndarray, name: str, to_view: bool = True) -> np.ndarray:
+    """Vertices a renderer can work with: all finite, not all at one point, and (with
+    ``to_view``: an orthographic view being independent of scale) brought to a size near 1 by
+    a power of two when their extent is so small or large that products of coordinates would
+    under- or overflow (a model in coordinates of about 1e-300)."""
     if not np.isfinite(vertices).all():
         raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
     extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
@@ -202,7 +206,7 @@ def _usable(vertices: np.ndarray, name: str) -> np.ndarray:
         raise InputFileError(f"{name}: every vertex is at the same point", field="path")
     if not math.isfinite(extent):
         raise InputFileError(f"{name}: the model is too large to measure", field="path")
-    if not 1e-30 < extent < 1e30:
+    if to_view and not 1e-30 < extent < 1e30:
         centre = (vertices.max(axis=0) + vertices.min(axis=0)) / 2
         exponent = -math.frexp(extent)[1]
         vertices = np.ldexp(vertices - centre, exponent)

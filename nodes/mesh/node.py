@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from graph.errors import ParamError
+from graph.errors import InputDataError, ParamError
 from graph.node import Choice, Float, In, List, Out, Path, declare
 from graph.types import Mesh
 
 from .forms import CROPS, PLATES, STYLES, form_solid
 from .solid import MAX_MM, MIN_BASE_MM, MIN_WIDTH_MM, build_solid
+from .topology import solid_problem
 
 SURFACES = ("cylinder", "sphere", "mesh")
 
@@ -112,6 +113,20 @@ def mesh_node(height, mask, width_mm, depth_mm, base_mm, crop, simplify_mm, styl
                             margin_mm=margin_mm, rim_mm=rim_mm, rim_height_mm=rim_height_mm,
                             warn=ctx.warn)
         bar.update(1)
+    checked(solid, width_mm=width_mm, depth_mm=depth_mm, base_mm=base_mm, crop=crop,
+            simplify_mm=simplify_mm, style=style, plate=plate, margin_mm=margin_mm,
+            rim_mm=rim_mm)
+    return solid
+
+
+def checked(solid, **params):
+    """``solid``, unless it is not a printable solid (:func:`topology.solid_problem`): then
+    the node fails with one line naming the params it was made with."""
+    why = solid_problem(solid)
+    if why:
+        used = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
+                         for k, v in params.items() if v is not None)
+        raise InputDataError(f"the solid made is not printable: {why} (made with {used})")
     return solid
 
 
@@ -125,6 +140,14 @@ def _check_wrap(params, inputs):
     if surface in ("cylinder", "sphere") and p("wall_mm", 0) >= p("radius_mm", 40.0):
         raise ParamError(f"wall_mm {p('wall_mm'):g} must be less than radius_mm "
                          f"{p('radius_mm'):g}", field="wall_mm")
+    if surface in ("cylinder", "sphere"):
+        import math
+
+        arc = p("radius_mm", 40.0) * math.radians(p("angle_deg", 360.0))
+        if arc < MIN_WIDTH_MM:
+            raise ParamError(f"angle_deg {p('angle_deg', 360.0):g} at radius_mm "
+                             f"{p('radius_mm', 40.0):g} is an arc of {arc:.3g} mm: at least "
+                             f"{MIN_WIDTH_MM:g} mm is needed for a solid", field="angle_deg")
     if surface != "mesh" and p("simplify_mm", 0) > 0:
         raise ParamError("simplify_mm is for surface: mesh", field="simplify_mm")
     if surface == "mesh":
@@ -192,4 +215,6 @@ def wrap_node(height, mask, surface, radius_mm, angle_deg, depth_mm, wall_mm, ta
             solid = wrap_mesh(z_mm, fg, load_target(target), direction, center, width_mm,
                               wall_mm, simplify_mm)
         bar.update(1)
-    return solid
+    return checked(solid, surface=surface, radius_mm=radius_mm, angle_deg=angle_deg,
+                   depth_mm=depth_mm, wall_mm=wall_mm, width_mm=width_mm,
+                   simplify_mm=simplify_mm)

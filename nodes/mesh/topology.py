@@ -132,6 +132,89 @@ def to_manifold(mesh: Mesh):
         np.require(mesh.faces, np.uint64, ["C", "W"])))
 
 
+@njit(cache=True, nogil=True)
+def _unpaired_edges(faces, n_vertices):
+    """How many vertices break a closed oriented surface: at a vertex ``a`` the edges leaving
+    it must lead to exactly the vertices whose edges enter it, each once (every edge (a, b)
+    held once, and its reverse (b, a) once). Counting sorts give each vertex's leaving and
+    entering edges; a stamp per vertex compares the two lists in linear time (numba kernel).
+    """
+    m = faces.shape[0] * 3
+    out_start = np.zeros(n_vertices + 1, np.int64)
+    in_start = np.zeros(n_vertices + 1, np.int64)
+    for f in range(faces.shape[0]):
+        for k in range(3):
+            out_start[faces[f, k] + 1] += 1
+            in_start[faces[f, (k + 1) % 3] + 1] += 1
+    for v in range(n_vertices):
+        out_start[v + 1] += out_start[v]
+        in_start[v + 1] += in_start[v]
+    out_fill = out_start[:-1].copy()
+    in_fill = in_start[:-1].copy()
+    out_to = np.empty(m, np.int64)
+    in_from = np.empty(m, np.int64)
+    for f in range(faces.shape[0]):
+        for k in range(3):
+            a, b = faces[f, k], faces[f, (k + 1) % 3]
+            out_to[out_fill[a]] = b
+            out_fill[a] += 1
+            in_from[in_fill[b]] = a
+            in_fill[b] += 1
+    stamp = np.full(n_vertices, -1, np.int64)  # a: leaves a; -2 - a: also enters a
+    bad = 0
+    for a in range(n_vertices):
+        ok = out_start[a + 1] - out_start[a] == in_start[a + 1] - in_start[a]
+        for i in range(out_start[a], out_start[a + 1]):
+            b = out_to[i]
+            if b == a or stamp[b] == a:  # a loop, or (a, b) twice
+                ok = False
+            stamp[b] = a
+        for i in range(in_start[a], in_start[a + 1]):
+            c = in_from[i]
+            if stamp[c] != a:  # (c, a) without (a, c), or (c, a) twice
+                ok = False
+            stamp[c] = -2 - a
+        if not ok:
+            bad += 1
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def _volume(v, faces):
+    """The signed volume enclosed by the triangles (divergence theorem: the sum of the
+    tetrahedra from the origin, a . (b x c) / 6), in one pass (numba kernel)."""
+    total = 0.0
+    for f in range(faces.shape[0]):
+        a, b, c = v[faces[f, 0]], v[faces[f, 1]], v[faces[f, 2]]
+        total += (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
+                  + a[2] * (b[0] * c[1] - b[1] * c[0]))
+    return total / 6.0
+
+
+def solid_problem(mesh: Mesh) -> str | None:
+    """Why ``mesh`` is not a printable solid, or ``None``: it must have triangles, finite
+    vertices, every edge shared by exactly two triangles in opposite directions (closed and
+    consistently oriented) and a positive enclosed volume, seen from outside (outward-facing
+    triangles). Linear in the triangles; run on every solid a node hands on."""
+    v = np.ascontiguousarray(mesh.vertices, np.float64)
+    f = np.ascontiguousarray(mesh.faces, np.int64)
+    if len(f) == 0:
+        return "it has no triangles"
+    if not np.isfinite(v).all():
+        return "it has vertices that are not finite"
+    if f.min() < 0 or f.max() >= len(v):
+        return "its triangles name vertices it does not have"
+    bad = _unpaired_edges(f, len(v))
+    if bad:
+        return f"it is not watertight (open or repeated edges at {bad} vertices)"
+    volume = _volume(v, f)
+    extent = float(np.ptp(v, axis=0).max())
+    if not volume > 1e-9 * extent ** 3:
+        return (f"its volume is {volume:.3g} mm^3, not positive" if volume <= 0 else
+                f"its volume ({volume:.3g} mm^3) is next to nothing for its size ({extent:.3g} mm)")
+    return None
+
+
 def check_solid(mesh: Mesh) -> None:
     """Raise ``ValueError`` unless manifold3d accepts ``mesh`` as a closed oriented 2-manifold."""
     import manifold3d

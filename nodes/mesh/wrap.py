@@ -43,7 +43,7 @@ from graph.types import Mesh
 
 from ..jit import njit
 from .grid import cell_cases, cut_cells, cut_grid, grid_coords, grid_top, two_per_cell, whole_cells
-from .solid import map_heights
+from .solid import MAX_MM, MIN_WIDTH_MM, map_heights
 from .unite import ShellNotSolid, unite
 
 MIN_FACING = 0.3  # cos of the steepest surface a projected relief is placed on (~72 degrees)
@@ -183,14 +183,19 @@ def load_target(path):
     from nodes.mesh_io import load_mesh
 
     try:
-        v, f = load_mesh(path)
+        v, f = load_mesh(path, to_view=False)  # the target's own millimetres
     except InputFileError as exc:
         raise InputFileError(str(exc).split(": ", 1)[-1], field="target") from None
+    name = getattr(path, 'name', str(path)).split('/')[-1]
+    extent = float(np.ptp(np.asarray(v, np.float64), axis=0).max()) if len(v) else 0.0
+    if not MIN_WIDTH_MM <= extent <= MAX_MM:
+        raise InputFileError(f"{name[:80]} is {extent:.3g} mm across: a target between "
+                             f"{MIN_WIDTH_MM:g} and {MAX_MM:g} mm is needed", field="target")
     tm = trimesh.Trimesh(v, f, process=True)  # merges the duplicate vertices of STL files
     if not (tm.is_watertight and tm.is_winding_consistent):
-        raise InputFileError(f"{getattr(path, 'name', str(path)).split('/')[-1]} is not a "
-                             "watertight solid (open edges or inconsistent winding): the "
-                             "relief cannot be united with it", field="target")
+        raise InputFileError(f"{name[:80]} is not a watertight solid (open edges or "
+                             "inconsistent winding): the relief cannot be united with it",
+                             field="target")
     if tm.volume < 0:
         tm.invert()
     return tm

@@ -185,6 +185,8 @@ NODE = "  z: {{type: h_function, params: {{width: 8, height_px: 8}}}}\n" \
     ("wall_mm: 50, radius_mm: 40", ["wall_mm", "radius_mm"]),
     ("surface: mesh", ["target"]),
     ("depth_mm: 1e9", ["depth_mm"]),
+    ("angle_deg: 1e-6", ["angle_deg", "arc"]),
+    ("surface: sphere, angle_deg: 0.0001, radius_mm: 40", ["angle_deg", "arc"]),
 ])
 def test_bad_combinations_are_refused_when_planning(tmp_path, params, fragments):
     assert_refused(tmp_path, NODE.format(p=params), "node 'w'", *fragments)
@@ -251,3 +253,35 @@ def test_a_picture_off_the_object_or_too_small_is_refused(box_stl):
     with pytest.raises(InputDataError, match="outermost samples") as exc:
         wrap_mesh(np.where(ring, 1.0, 0.0), ring, target, [0, 0, -1], None, 20.0, 1.0)
     assert exc.value.field == "mask"
+
+
+@pytest.mark.parametrize("size", [4e31, 1e12, 1e20, 4e-29, 0.05])
+def test_a_target_of_an_unprintable_size_is_refused_for_its_size(tmp_path, capsys, size):
+    """Coordinates are read as they are (no scaling for display), and a target outside
+    0.1 .. 100000 mm is refused as such, not as 'not watertight'."""
+    trimesh.creation.box(extents=[size] * 3).export(tmp_path / "box.stl")
+    recipe = write_recipe(tmp_path, "version: 1\nnodes:\n" + NODE.format(
+        p="surface: mesh, target: box.stl"))
+    code, _, err = run_cli(["validate", recipe], capsys)
+    assert code == 2 and "mm across" in err and "watertight" not in err, err
+    assert f"{size:.3g}" in err
+
+
+def test_a_broken_solid_fails_the_node_naming_its_params(tmp_path, capsys, monkeypatch):
+    import nodes.mesh.wrap as wrap
+    from graph.types import Mesh
+
+    real = wrap.wrap_cylinder
+
+    def open_tube(*args):
+        m = real(*args)
+        return Mesh(m.vertices, m.faces[:-2])  # two triangles short of closed
+
+    monkeypatch.setattr(wrap, "wrap_cylinder", open_tube)
+    recipe = write_recipe(tmp_path, "version: 1\nnodes:\n" + NODE.format(p="angle_deg: 90")
+                          + "outputs: {w.stl: w}\n")
+    code, _, err = run_cli(["run", recipe, "--out", tmp_path / "o", "--no-cache"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "node 'w'" in err, err
+    assert "watertight" in err and "angle_deg 90" in err and "radius_mm 40" in err
+    assert not (tmp_path / "o").exists()

@@ -1,0 +1,64 @@
+"""nodes.mesh.topology.solid_problem: the check every solid passes before a node hands it
+on, against analytic solids and manifold3d as the referee."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graph.types import Mesh
+from nodes.mesh import check_solid, relief_mesh
+from nodes.mesh.topology import solid_problem
+
+TETRA = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float64),
+             np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int64))
+
+
+def _volume(mesh):
+    """An independent volume: trimesh's mass properties."""
+    import trimesh
+
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).volume
+
+
+def test_a_tetrahedron_is_a_solid_of_one_sixth():
+    assert solid_problem(TETRA) is None
+    assert _volume(TETRA) == pytest.approx(1 / 6)
+
+
+@pytest.mark.parametrize("broken, words", [
+    (Mesh(TETRA.vertices, TETRA.faces[:, ::-1]), "not positive"),  # inside out
+    (Mesh(TETRA.vertices, TETRA.faces[:3]), "not watertight"),  # one face missing
+    (Mesh(TETRA.vertices, np.concatenate([TETRA.faces, TETRA.faces[:1]])), "not watertight"),
+    (Mesh(TETRA.vertices, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 3, 2]])),
+     "not watertight"),  # one face turned the wrong way
+    (Mesh(TETRA.vertices, np.zeros((0, 3), np.int64)), "no triangles"),
+    (Mesh(TETRA.vertices * np.array([1, 1, np.nan]), TETRA.faces), "not finite"),
+    (Mesh(TETRA.vertices, TETRA.faces + 1), "does not have"),
+    (Mesh(TETRA.vertices * np.array([1, 1, 1e-12]), TETRA.faces), "next to nothing"),
+])
+def test_broken_solids_are_named(broken, words):
+    assert words in solid_problem(broken)
+
+
+def test_two_solids_sharing_nothing_are_still_a_solid():
+    two = Mesh(np.concatenate([TETRA.vertices, TETRA.vertices + 5]),
+               np.concatenate([TETRA.faces, TETRA.faces + 4]))
+    assert solid_problem(two) is None
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_it_agrees_with_manifold3d_on_reliefs_and_their_damage(seed):
+    rng = np.random.default_rng(seed)
+    z = rng.normal(0, 1, (23, 31)).astype(np.float32)
+    mask = rng.random(z.shape) > 0.3
+    solid = relief_mesh(z, mask, crop="mask", simplify_mm=0.05 * seed)
+    check_solid(solid)  # the referee accepts it
+    assert solid_problem(solid) is None
+    assert _volume(solid) > 0
+    f = solid.faces.copy()
+    i = rng.integers(len(f))
+    for damaged in (np.delete(f, i, axis=0), np.concatenate([f[:i], f[i:i + 1, ::-1], f[i + 1:]])):
+        with pytest.raises(ValueError):
+            check_solid(Mesh(solid.vertices, damaged))
+        assert "not watertight" in solid_problem(Mesh(solid.vertices, damaged))
