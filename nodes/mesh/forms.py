@@ -67,6 +67,25 @@ def _axis(lo_mm, hi_mm, spacing, n):
                                 [idx[-1] if len(idx) else 0]])
 
 
+#: the plate's grid may hold this many times the picture's pixels (plus GRID_EXTRA samples)
+GRID_FACTOR = 4
+GRID_EXTRA = 1 << 20
+
+
+def check_grid(width_mm: float, height_mm: float, spacing: float, pixels: int) -> None:
+    """Refuse, before anything is allocated, a plate whose grid at the relief's ``spacing``
+    would hold more than ``GRID_FACTOR`` times the picture's ``pixels`` (plus
+    ``GRID_EXTRA``): a margin that leaves the relief a sliver of the plate (``crop: fit``),
+    or one many times the relief's size (``crop: mask``)."""
+    samples = (width_mm / spacing + 3) * (height_mm / spacing + 3)
+    limit = GRID_FACTOR * pixels + GRID_EXTRA
+    if not samples <= limit:
+        raise InputDataError(f"the plate ({width_mm:.4g} x {height_mm:.4g} mm) at the relief's "
+                             f"pixel spacing of {spacing:.3g} mm would be {samples:.3g} samples, "
+                             f"more than {limit}: a smaller margin_mm (or a larger relief "
+                             "within the plate) is needed", field="margin_mm")
+
+
 def _sample(a, rows, cols, fill):
     """a[rows, cols] on the grid of the given pixel indices, ``fill`` outside the picture."""
     h, w = a.shape
@@ -160,6 +179,7 @@ def form_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: 
         pad = margin_mm + 1.5 * spacing if crop == "mask" else 0.0
         box = (-pad, w * spacing + pad, -pad, h * spacing + pad)
     x0, x1, y0, y1 = box
+    check_grid(x1 - x0, y1 - y0, spacing, h * w)
     xs, cols = _axis(x0, x1, spacing, w)
     ys_up, rows_up = _axis(y0, y1, spacing, h)
     ys, rows = ys_up[::-1], (h - 1 - rows_up)[::-1]  # rows top to bottom

@@ -214,3 +214,40 @@ def test_forms_read_back_from_stl_are_solids_in_mm(form, tmp_path):
     assert ext[2] == pytest.approx(BASE + DEPTH, abs=1e-4)
     if form["crop"] != "mask":
         assert ext[0] == pytest.approx(WIDTH, abs=0.02)
+
+
+@pytest.mark.parametrize("params", [{"crop": "fit", "width_mm": 60, "margin_mm": 29.9},
+                                    {"crop": "fit", "plate": "ellipse", "width_mm": 60,
+                                     "margin_mm": 29.99},
+                                    {"crop": "mask", "width_mm": 10, "margin_mm": 5000}])
+def test_a_margin_that_dwarfs_the_relief_is_refused_before_the_grid(params, monkeypatch):
+    """The plate's grid at the relief's spacing would be billions of samples: refused with a
+    message naming margin_mm before any array of that size exists."""
+    import tracemalloc
+
+    from graph.errors import InputDataError
+
+    yy, xx = np.mgrid[0:64, 0:64]
+    mask = (xx - 32) ** 2 + (yy - 32) ** 2 < 20 ** 2
+    z = np.where(mask, 5.0, 0.0)
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputDataError, match="samples") as info:
+            relief_mesh(z, mask, **params)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert info.value.field == "margin_mm" and peak < 50e6
+
+
+def test_the_grid_bound_counts_what_the_plate_samples():
+    from nodes.mesh.forms import GRID_EXTRA, GRID_FACTOR, check_grid
+
+    from graph.errors import InputDataError
+
+    pixels = 100 * 100
+    limit = GRID_FACTOR * pixels + GRID_EXTRA
+    side = (limit ** 0.5 - 3) * 0.1  # mm of a square plate at 0.1 mm with just `limit` samples
+    check_grid(side * 0.999, side * 0.999, 0.1, pixels)
+    with pytest.raises(InputDataError):
+        check_grid(side * 1.01, side * 1.01, 0.1, pixels)
