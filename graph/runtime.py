@@ -2,15 +2,14 @@
 
 Why
 ---
-A node at 1024^2 allocates and frees many arrays of 4 to 24 MB (one float64 normal image is
-24 MB), and the studio keeps recent results in memory, so new arrays keep arriving while old
-ones are let go. By default glibc serves such sizes from fresh ``mmap`` regions or from a heap
-whose free top it hands back to the system, and numpy asks for transparent huge pages on every
-large array. On a virtual machine that returns freed guest memory to its host (free page
-reporting works on 2 MiB blocks: exactly what freed huge pages are), a page the process has not
-touched lately costs a fault into the host on its first touch: on the 2-core machine this
-project is measured on, 30 us a 4 KiB page instead of 3, and a solve of the lion scan after a
-lambda change spent 0.25 s of its 0.5 s in the kernel doing that.
+A node on a large picture allocates and frees many arrays of several megabytes, and the studio
+keeps recent results in memory, so new arrays keep arriving while old ones are let go. By
+default glibc serves such sizes from fresh ``mmap`` regions or from a heap whose free top it
+hands back to the system, and numpy asks for transparent huge pages on every large array. On
+a virtual machine that returns freed guest memory to its host (free page reporting works on
+2 MiB blocks: exactly what freed huge pages are), a page the process has not touched lately
+then costs a fault into the host on its first touch, and a node that reuses memory pays that
+again and again. Keeping freed memory in the process avoids it.
 
 What
 ----
@@ -23,10 +22,6 @@ What
   ``--memory-mb`` anyway);
 - turns off numpy's huge-page advice for its large arrays (``NUMPY_MADVISE_HUGEPAGE=0``), so
   that freed memory is not handed back in the 2 MiB blocks the host takes.
-
-Measured with the studio's session on the lion scan at 1024 px (4 changes each, the same
-machine, both settings against neither, twice): beta 0.50 / 0.50 s against 0.80 / 0.64 s,
-sigma_c 1.65 / 1.80 s against 2.60 / 2.03 s; either setting alone did not help reliably.
 
 ``RELIEF_KEEP_MEMORY=0`` in the environment leaves the defaults. With another C library than
 glibc (musl, macOS) only numpy's advice is changed.

@@ -9,22 +9,20 @@ read-only arrays, handed out as they are (no copy). The least recently used entr
 dropped once the held bytes pass ``max_bytes``; an entry larger than the budget is not held.
 
 With ``write_behind=True`` a ``put`` returns once the values are held in memory, and one
-background thread writes them to the wrapped store in order (a 1024 px normal map costs 0.1 to
-0.5 s to write on a busy disk, which a live preview should not wait for). At most
-``max_bytes / 2`` wait to be written; past that, ``put`` writes itself. ``flush()`` waits until
-everything is written; ``close()`` flushes and stops the thread.
+background thread writes them to the wrapped store in order (writing a large map to a busy
+disk takes longer than a live preview should wait). At most ``max_bytes / 2`` wait to be
+written; past that, ``put`` writes itself. ``flush()`` waits until everything is written;
+``close()`` flushes and stops the thread.
 
 A live session computes in bursts: a slider passes through many values, each giving new
-results, and writing them all costs the computing it races with (on the 2-core machine this
-project is measured on, a sigma_c change of the studio on the lion scan wrote about 120 MB
-while the next nodes ran and took 2.08 s instead of 1.63 s with nothing written, medians of 8
-alternating changes). So a writer may be told to wait: between ``pause_writes()`` and
-``resume_writes(delay)`` (and ``delay`` seconds after it) nothing is written, except by
-``flush()``. While writes wait and the queue is full, a new result pushes out the OLDEST
-unwritten ones (counted in ``dropped``): in a burst those are the values passed through,
-and the newest, those on screen, are written when the burst ends. A dropped result is only
-a cache entry not made; it stays in memory while memory has room, and is queued again when it
-is read from there (a slider brought back to an earlier value).
+results, and writing them all competes with the computing of the next ones. So a writer may
+be told to wait: between ``pause_writes()`` and ``resume_writes(delay)`` (and ``delay``
+seconds after it) nothing is written, except by ``flush()``. While writes wait and the queue
+is full, a new result pushes out the OLDEST unwritten ones (counted in ``dropped``): in a
+burst those are the values passed through, and the newest, those on screen, are written when
+the burst ends. A dropped result is only a cache entry not made; it stays in memory while
+memory has room, and is queued again when it is read from there (a slider brought back to an
+earlier value).
 """
 
 from __future__ import annotations
