@@ -17,8 +17,6 @@ ROOT = pathlib.Path(__file__).resolve().parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-PRESET_DIR = ROOT / "graphs" / "presets"
-
 
 class _Usage(Exception):
     pass
@@ -55,11 +53,13 @@ def _store(args, warn):
 
 
 def _prepare(args, check_files=True, max_pixels=None):
-    from graph.runner import prepare
+    """The plan of the command's recipe, presets and ``--set`` (graph/plan.py: ``prepare``;
+    relative paths are read from the working folder)."""
+    from graph.plan import prepare
 
     return prepare(args.recipe, _registry(), presets=getattr(args, "preset", None) or [],
-                   sets=getattr(args, "set", None) or [], preset_search=[PRESET_DIR],
-                   check_files=check_files, max_pixels=max_pixels)
+                   sets=getattr(args, "set", None) or [], check_files=check_files,
+                   max_pixels=max_pixels)
 
 
 def _out_dir(args, plan) -> pathlib.Path:
@@ -238,7 +238,7 @@ def nodes_markdown(desc: dict) -> str:
 
 
 def cmd_presets(args) -> int:
-    from graph.params import available_presets, load_preset
+    from graph.params import PRESET_DIR, available_presets, load_preset
 
     reg = _registry()
     found = available_presets([PRESET_DIR])
@@ -298,8 +298,7 @@ def cmd_studio(args) -> int:
     store = MemoryStore(_store(args, lambda m: _say(f"warning: {m}")),
                         max_bytes=args.memory_mb << 20, write_behind=True)
     session = Session(args.recipe, _registry(), store, presets=args.preset or [],
-                      sets=args.set or [], preset_search=[PRESET_DIR],
-                      max_pixels=args.max_pixels)
+                      sets=args.set or [], max_pixels=args.max_pixels)
     for note in session.plan.resolved.warnings:
         _say(f"warning: {note}")
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("out") / session.recipe.name
@@ -392,19 +391,21 @@ def cmd_batch(args) -> int:
     return _many(args, axes, "batch")
 
 
-def _validate_cases(args, cases, grid_names):
-    """Every case's recipe, presets and params checked before any work: the first mistake is
-    the user's error, naming the case."""
-    from graph import api
+def _validate_cases(args, cases, grid_names, cwd):
+    """Every case's recipe, presets and params checked before any work, as its worker will
+    plan it (``cwd``: the folder relative paths are read from): the first mistake is the
+    user's error, naming the case."""
     from graph.errors import UserError
+    from graph.plan import prepare
+    from graph.sweep import case_overrides
 
     plans = {}
     for case in cases:
         try:
-            plans[case.index] = api.prepare(
-                args.recipe, presets=args.preset or [],
-                sets=api.overrides(args.set or []) + api.overrides(case.params),
-                preset_search=[PRESET_DIR], max_pixels=args.max_pixels)
+            plans[case.index] = prepare(
+                args.recipe, _registry(), presets=args.preset or [],
+                sets=case_overrides(args.set or [], case.params), cwd=cwd,
+                max_pixels=args.max_pixels)
         except UserError as exc:
             field = exc.field or ""
             name = field[len("--set "):] if field.startswith("--set ") else None
@@ -454,7 +455,8 @@ def _many(args, axes, what) -> int:
 
     cases = sweep.expand(axes)
     grid_names = {a.name: ("--grid" if a.kind == "grid" else "--over") for a in axes}
-    plans = _validate_cases(args, cases, grid_names)
+    cwd = pathlib.Path.cwd()
+    plans = _validate_cases(args, cases, grid_names, cwd)
     first = plans[cases[0].index]
     out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / f"{first.recipe.name}-{what}"
     inputs = sorted({p for plan in plans.values() for p in input_files(plan)})
@@ -483,7 +485,7 @@ def _many(args, axes, what) -> int:
         cache_root = temp_cache
     jobs = [sweep.job_for(c, recipe=args.recipe, out=out, presets=args.preset or [],
                           sets=args.set or [], cache_dir=cache_root,
-                          max_pixels=args.max_pixels) for c in cases]
+                          max_pixels=args.max_pixels, cwd=cwd) for c in cases]
     by_index = {c.index: c for c in cases}
     summary = sweep.SweepSummary()
     records: dict = {}

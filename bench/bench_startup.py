@@ -92,7 +92,8 @@ def warm_process(tmp: pathlib.Path):
     from graph.cache import DiskStore, NullStore
     from graph.context import Context
     from graph.registry import default_registry
-    from graph.runner import prepare, run_plan
+    from graph.plan import prepare
+    from graph.runner import run_plan
 
     plan = prepare(DEMO, default_registry())
     times = []

@@ -162,7 +162,7 @@ def change_values(start, step):
 
 
 def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
-    from cli import PRESET_DIR
+    from graph.params import PRESET_DIR
     from graph.cache import DiskStore, MemoryStore
     from graph.live import Session
     from graph.registry import default_registry

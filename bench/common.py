@@ -77,7 +77,8 @@ def run_recipe(folder: pathlib.Path, store, sets=()):
     """Run ``folder/recipe.yaml`` in this process; returns (report, wall seconds)."""
     from graph.context import Context
     from graph.registry import default_registry
-    from graph.runner import prepare, run_plan
+    from graph.plan import prepare
+    from graph.runner import run_plan
 
     plan = prepare(folder / "recipe.yaml", default_registry(), sets=list(sets))
     t0 = time.perf_counter()

@@ -30,7 +30,7 @@ from graph.cache import DiskStore  # noqa: E402
 from graph.context import Context  # noqa: E402
 from graph.execute import execute  # noqa: E402
 from graph.registry import default_registry  # noqa: E402
-from graph.runner import prepare  # noqa: E402
+from graph.plan import prepare  # noqa: E402
 from nodes.imageio import write_png  # noqa: E402
 
 OUT = ROOT / "docs" / "gallery"

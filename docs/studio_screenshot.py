@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT))
 def main(out="docs/studio.png"):
     from playwright.sync_api import sync_playwright
 
-    from cli import PRESET_DIR
+    from graph.params import PRESET_DIR
     from graph.cache import DiskStore, MemoryStore, default_cache_dir
     from graph.live import Session
     from graph.registry import default_registry

@@ -7,71 +7,31 @@
 ``run`` does what ``relief run`` does (presets, overrides, the cache, the report) and hands back
 the values of the recipe's outputs (numpy arrays; meshes as :class:`Mesh`, ``vertices`` and
 ``faces``) with or without writing files. The engine knows nothing about what the nodes do:
-any registry of nodes can be given.
+any registry of nodes can be given. ``prepare`` plans a recipe without running it (the one
+path from a recipe to its plan, :func:`graph.plan.prepare`).
 """
 
 from __future__ import annotations
 
 import pathlib
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
+from typing import Iterable
 
 from .context import DEFAULT_MAX_PIXELS, Context
-from .errors import OverrideError, UserError
-from .params import Override, parse_set, resolve
-from .plan import Plan, build_plan
-from .recipe import ID_RE, load_recipe
+from .errors import UserError
+from .params import overrides
+from .plan import Plan, prepare
 from .targets import check_file_target, check_targets, input_files
 from .types import Mesh
 
-__all__ = ["run", "prepare", "overrides", "Result", "Mesh", "PRESET_DIRS"]
-
-#: where a preset named without a path is looked up (after ``presets/`` beside the recipe)
-PRESET_DIRS = [pathlib.Path(__file__).resolve().parents[1] / "graphs" / "presets"]
-
-
-def overrides(sets) -> list:
-    """``--set``-style overrides from a mapping ``{"id.param": value}`` (values as Python
-    objects), or from strings ``"id.param=YAML"``, or :class:`Override` objects."""
-    if sets is None:
-        return []
-    if isinstance(sets, Mapping):
-        out = []
-        for name, value in sets.items():
-            parts = str(name).split(".")
-            if len(parts) != 2 or not ID_RE.match(parts[0]) or not parts[1]:
-                raise OverrideError(f"{name!r}: expected 'ID.PARAM'", field="--set")
-            out.append(Override(parts[0], parts[1], value, f"{name}={value!r}"))
-        return out
-    if isinstance(sets, (str, Override)):
-        sets = [sets]
-    return [s if isinstance(s, Override) else parse_set(str(s)) for s in sets]
-
-
-def prepare(recipe, *, presets: Iterable[str] = (), sets=None, registry=None,
-            preset_search=None, cwd=None, check_files: bool = True,
-            max_pixels: int | None = None) -> Plan:
-    """Validate a recipe with its presets and overrides and plan it, computing nothing.
-
-    Raises a :class:`graph.errors.UserError` for any mistake (as ``relief validate`` reports).
-    ``cwd`` is the folder that ``--set`` paths are relative to (default: the working folder);
-    with ``max_pixels``, input images are held to it from their headers.
-    """
-    if registry is None:
-        from .registry import default_registry
-
-        registry = default_registry()
-    search = PRESET_DIRS if preset_search is None else [pathlib.Path(p) for p in preset_search]
-    rec = load_recipe(recipe)
-    resolved = resolve(rec, registry, cli_presets=list(presets), sets=overrides(sets),
-                       preset_search=search,
-                       cwd=pathlib.Path(cwd) if cwd is not None else None)
-    return build_plan(rec, resolved, registry, check_files=check_files, max_pixels=max_pixels)
+#: ``prepare`` (graph/plan.py) validates and plans a recipe without computing; ``overrides``
+#: (graph/params.py) turns a mapping or strings into ``--set`` overrides.
+__all__ = ["run", "prepare", "overrides", "Result", "Mesh"]
 
 
 @dataclass
 class Result:
-    """What one run gave.
+    """What one :func:`run` gave.
 
     - ``outputs``: the recipe's outputs by name (``"height.exr"`` -> array), whether or not
       files were written;
@@ -142,6 +102,8 @@ def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=N
     recipe : path of the recipe file.
     presets : preset names or paths, applied as ``--preset`` (above the recipe's params).
     sets : overrides as ``--set``: ``{"relief.lambda": 0.5}``, or ``["relief.lambda=0.5"]``.
+    registry, preset_search, cwd : as :func:`graph.plan.prepare` (the node vocabulary, the
+        folders of named presets, the folder relative ``--set`` paths are read from).
     out : folder to write the recipe's outputs into (default: write no file).
     cache_dir, no_cache : the cache folder (default ``$RELIEF_CACHE_DIR``, else
         ``~/.cache/relief``), or no cache at all. ``store`` gives a store object instead.

@@ -19,8 +19,9 @@ change it makes a new validated recipe and a new plan (a refused structure chang
 is numbered and can be undone; :attr:`Session.recipe` is the live recipe and
 :attr:`Session.file_recipe` the one the file holds.
 
-Export runs the recipe's outputs exactly as ``relief run`` does (same plan, same writers, same
-metadata), so the same params give the same bytes.
+Every plan is made by :func:`graph.plan.prepare`, and export runs the recipe's outputs exactly
+as ``relief run`` does (same plan, same writers, same metadata), so the same params give the
+same bytes.
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ import networkx as nx
 from .context import Cancelled, Context
 from .errors import OverrideError, UserError, did_you_mean
 from .execute import NodeFailed, execute
-from .params import Override, parse_set, resolve
-from .plan import Plan, build_plan
+from .params import Override, parse_set
+from .plan import Plan, prepare
 from .recipe import NodeEntry, load_recipe
 from .registry import Registry
 
@@ -87,14 +88,18 @@ WRITE_AFTER_IDLE = 0.5
 
 
 class Session:
-    """One recipe, live. Thread-safe: ``set``/``request``/``status`` may come from any thread."""
+    """One recipe, live. Thread-safe: ``set``/``request``/``status`` may come from any thread.
+
+    ``presets``, ``sets``, ``preset_search`` and ``cwd`` mean what they mean to
+    :func:`graph.plan.prepare` (``cwd`` is taken once, when the session starts)."""
 
     def __init__(self, recipe_path, registry: Registry, store, *, presets=(), sets=(),
-                 preset_search=(), max_pixels: int | None = None, cwd=None):
+                 preset_search=None, max_pixels: int | None = None, cwd=None):
         self.registry = registry
         self.store = store
         self.presets = list(presets)
-        self.preset_search = [pathlib.Path(p) for p in preset_search]
+        self.preset_search = (None if preset_search is None
+                              else [pathlib.Path(p) for p in preset_search])
         self.cwd = pathlib.Path(cwd) if cwd else pathlib.Path.cwd()
         self.max_pixels = max_pixels
         self.file_recipe = load_recipe(recipe_path)
@@ -126,22 +131,22 @@ class Session:
             out.append(Override(nid, pname, value, f"{nid}.{pname}={_yaml_text(value)}"))
         return out
 
-    def _plan(self, changes, recipe=None) -> Plan:
-        """The plan with every node a step (a preview may show any node), params resolved."""
+    def _plan(self, changes, recipe=None, *, outputs: bool = False) -> Plan:
+        """The plan of ``recipe`` (default: the live one) under ``changes``: every node a
+        step (a preview may show any node), or with ``outputs`` the recipe's outputs."""
         recipe = recipe or self.recipe
-        resolved = resolve(recipe, self.registry, cli_presets=self.presets,
-                           sets=self._overrides(changes), preset_search=self.preset_search,
-                           cwd=self.cwd)
-        every = dataclasses.replace(recipe, outputs={})
-        return build_plan(every, resolved, self.registry, check_files=True)
+        if not outputs:
+            recipe = dataclasses.replace(recipe, outputs={})
+        return prepare(recipe, self.registry, presets=self.presets,
+                       sets=self._overrides(changes), preset_search=self.preset_search,
+                       cwd=self.cwd)
 
     def export_plan(self) -> Plan:
+        """The plan of the live recipe's outputs under the changes so far: the plan
+        ``relief run`` makes with the same params."""
         with self._lock:
-            changes = OrderedDict(self.changes)
-        resolved = resolve(self.recipe, self.registry, cli_presets=self.presets,
-                           sets=self._overrides(changes), preset_search=self.preset_search,
-                           cwd=self.cwd)
-        return build_plan(self.recipe, resolved, self.registry, check_files=True)
+            changes, recipe = OrderedDict(self.changes), self.recipe
+        return self._plan(changes, recipe, outputs=True)
 
     def value(self, nid: str, pname: str):
         step = next(s for s in self.plan.steps if s.id == nid)

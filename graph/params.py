@@ -3,13 +3,18 @@
 Presets set params by node type; ``--set ID.PARAM=VALUE`` sets one node's param, VALUE read as
 YAML. Every value is checked against its declaration; unknown names get a did-you-mean.
 Relative ``path`` params resolve against the folder of the file that set them (the recipe's or
-the preset's); a ``--set`` path resolves against the working folder.
+the preset's); a ``--set`` path (and a ``--preset`` given as a path) against the caller's folder,
+``cwd`` (the working folder unless told otherwise).
+
+A preset named without a path is looked up in ``presets/`` beside the recipe, then in the
+search folders; the command line, the Python API and the studio search :data:`PRESET_DIR`.
 """
 
 from __future__ import annotations
 
 import os
 import pathlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from .errors import (OverrideError, ParamError, PresetError, RecipeSyntaxError,
@@ -17,6 +22,10 @@ from .errors import (OverrideError, ParamError, PresetError, RecipeSyntaxError,
 from .recipe import ID_RE, Recipe, load_yaml, read_text
 from .registry import Registry
 from .template import expand_references
+
+#: The project's shared presets folder (``graphs/presets``), searched after ``presets/`` beside
+#: the recipe for a preset named without a path.
+PRESET_DIR = pathlib.Path(__file__).resolve().parents[1] / "graphs" / "presets"
 
 
 @dataclass
@@ -126,6 +135,25 @@ def parse_set(text: str) -> Override:
         raise OverrideError(f"the value is not valid YAML ({exc.message})",
                             field=f"--set {quote(text)}") from None
     return Override(parts[0], parts[1], value, text)
+
+
+def overrides(sets) -> list[Override]:
+    """``--set``-style overrides from a mapping ``{"id.param": value}`` (values as Python
+    objects), from strings ``"id.param=YAML"`` (one or a list), or :class:`Override` objects;
+    None gives none."""
+    if sets is None:
+        return []
+    if isinstance(sets, Mapping):
+        out = []
+        for name, value in sets.items():
+            parts = str(name).split(".")
+            if len(parts) != 2 or not ID_RE.match(parts[0]) or not parts[1]:
+                raise OverrideError(f"{name!r}: expected 'ID.PARAM'", field="--set")
+            out.append(Override(parts[0], parts[1], value, f"{name}={value!r}"))
+        return out
+    if isinstance(sets, (str, Override)):
+        sets = [sets]
+    return [s if isinstance(s, Override) else parse_set(str(s)) for s in sets]
 
 
 @dataclass

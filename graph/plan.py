@@ -1,5 +1,10 @@
 """Planning: a recipe and its resolved params become an ordered list of steps (networkx).
 
+:func:`prepare` is the one path from a recipe to its plan (read the recipe, resolve its
+params, :func:`build_plan`): the command line, the Python API, the studio's session, sweeps
+and the install's warm-up all plan through it, so the same recipe, presets, overrides and
+``cwd`` give the same plan everywhere.
+
 Checks everything that can be checked without computing: node and port references, port
 types, missing required inputs, cycles, output names and extensions, input files present.
 Only the nodes some output needs become steps; the others are reported ``skipped``.
@@ -16,9 +21,9 @@ import networkx as nx
 from .errors import (CycleError, DanglingReferenceError, InputFileError, MissingInputError,
                      OutputError, ParamError, PortTypeError, UserError, did_you_mean)
 from .node import NodeSpec
-from .params import Resolved
-from .recipe import Recipe, parse_ref
-from .registry import Registry, Writer
+from .params import PRESET_DIR, Resolved, overrides, resolve
+from .recipe import Recipe, load_recipe, parse_ref
+from .registry import Registry, Writer, default_registry
 from .targets import NAME_BYTES
 from .types import ANY
 
@@ -215,6 +220,41 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
                                                                          entry.line))
     return Plan(recipe=recipe, resolved=resolved, steps=steps, skipped=skipped, outputs=outputs,
                 graph=graph, wiring=wiring)
+
+
+def prepare(recipe, registry: Registry | None = None, *, presets=(), sets=None,
+            preset_search=None, cwd=None, check_files: bool = True,
+            max_pixels: int | None = None) -> Plan:
+    """Read a recipe, resolve its params and plan it, computing nothing (``relief validate``).
+
+    - ``recipe``: a recipe file's path, or a :class:`~graph.recipe.Recipe` already read (the
+      live session's, which may differ from its file);
+    - ``registry``: the node vocabulary (default: the ``nodes`` package's);
+    - ``presets``: preset names or paths, applied as ``--preset`` (above the recipe's params);
+    - ``sets``: overrides as ``--set``, in any form :func:`graph.params.overrides` takes
+      (``{"relief.lambda": 0.5}``, ``["relief.lambda=0.5"]``, :class:`Override` objects);
+    - ``preset_search``: the folders a preset named without a path is looked up in, after
+      ``presets/`` beside the recipe (default: ``[PRESET_DIR]``, the project's presets);
+    - ``cwd``: the folder that paths given with the command are relative to: a relative
+      ``path`` value in ``sets`` and a ``presets`` entry given as a path (default: the working
+      folder at this call). Paths inside the recipe or a preset file are relative to that
+      file's folder, whatever ``cwd``;
+    - ``check_files``: input files must exist; with ``max_pixels``, input images are also held
+      to that many pixels from their headers.
+
+    Raises a :class:`~graph.errors.UserError` for any mistake, as ``relief validate`` reports
+    it.
+    """
+    if registry is None:
+        registry = default_registry()
+    if not isinstance(recipe, Recipe):
+        recipe = load_recipe(recipe)
+    search = [PRESET_DIR] if preset_search is None else [pathlib.Path(p) for p in preset_search]
+    resolved = resolve(recipe, registry, cli_presets=list(presets), sets=overrides(sets),
+                       preset_search=search,
+                       cwd=pathlib.Path(cwd) if cwd is not None else None)
+    return build_plan(recipe, resolved, registry, check_files=check_files,
+                      max_pixels=max_pixels)
 
 
 def to_mermaid(plan: Plan) -> str:

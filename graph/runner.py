@@ -1,6 +1,8 @@
-"""One run, start to end: recipe -> resolved params -> plan -> execution -> outputs -> report.
+"""One run, start to end: plan -> execution -> outputs -> report.
 
-Data flows one way; each stage only reads what the previous one produced.
+:func:`run_plan` executes a plan (made by :func:`graph.plan.prepare`) against a store and
+writes the outputs, the report and any extras in one all-or-nothing step; the report is built
+whatever happens. Data flows one way; each stage only reads what the previous one produced.
 """
 
 from __future__ import annotations
@@ -15,22 +17,8 @@ from .context import Context
 from .errors import SettingError, UserError
 from .execute import Execution, NodeFailed, NodeResult, execute
 from .outputs import write_outputs
-from .params import resolve
-from .plan import Plan, build_plan
-from .recipe import load_recipe
-from .registry import Registry
+from .plan import Plan
 from .report import build_report, write_report
-
-
-def prepare(recipe_path, registry: Registry, *, presets=(), sets=(), preset_search=(),
-            check_files: bool = True, max_pixels: int | None = None) -> Plan:
-    """Everything that can be checked without computing; raises :class:`UserError`. With
-    ``max_pixels``, input files are also held to that limit from their headers."""
-    recipe = load_recipe(recipe_path)
-    resolved = resolve(recipe, registry, cli_presets=list(presets), sets=list(sets),
-                       preset_search=[pathlib.Path(p) for p in preset_search])
-    return build_plan(recipe, resolved, registry, check_files=check_files,
-                      max_pixels=max_pixels)
 
 
 def _display_params(plan: Plan) -> dict:
@@ -55,6 +43,9 @@ def _display_params(plan: Plan) -> dict:
 
 @dataclass
 class RunOutcome:
+    """What :func:`run_plan` gives: the report, the execution (None if it never started), the
+    error of a failed run and the warnings."""
+
     report: dict
     execution: Execution | None = None
     error: BaseException | None = None

@@ -4,7 +4,8 @@
   on top-level commas only) and ``ID.PARAM=GLOB``; each is one axis of cases.
 - :func:`expand` makes the cases (the first axis outermost), each with its overrides and a
   folder name made of its params or its file.
-- :func:`run_case` runs one case through :func:`graph.api.run` and returns a plain record; it
+- :func:`run_case` runs one case through :func:`graph.api.run` (planned by
+  :func:`graph.plan.prepare`, as the command line validated it) and returns a plain record; it
   is what a worker executes, in this process, in a local process pool (:func:`run_local`) or
   on a Dask cluster (:func:`run_dask`).
 - :func:`write_index` writes ``index.json`` and ``index.csv``.
@@ -195,10 +196,13 @@ def job_for(case: Case, *, recipe, out, presets=(), sets=(), cache_dir=None,
             "max_pixels": max_pixels, "cwd": str(cwd or pathlib.Path.cwd())}
 
 
-def case_sets(job: dict) -> list:
-    from .api import overrides
+def case_overrides(sets, params: dict) -> list:
+    """The overrides of one case: the sweep's ``--set`` strings, then the case's own params
+    ``{"id.param": value}`` (above them). The command line validates a case with these and its
+    worker runs it with them."""
+    from .params import overrides
 
-    return overrides(list(job["sets"])) + overrides(job["params"])
+    return overrides(list(sets)) + overrides(params)
 
 
 def run_case(job: dict) -> dict:
@@ -216,7 +220,8 @@ def run_case(job: dict) -> dict:
     store = None
     try:
         store = InflightStore(DiskStore(job["cache_dir"], warn=lambda m: None))
-        res = api.run(job["recipe"], presets=job["presets"], sets=case_sets(job),
+        res = api.run(job["recipe"], presets=job["presets"],
+                      sets=case_overrides(job["sets"], job["params"]),
                       out=job["out"], store=store, check=False, quiet=True,
                       max_pixels=job.get("max_pixels") or DEFAULT_MAX_PIXELS, cwd=job["cwd"])
         rep = res.report

@@ -113,7 +113,7 @@ def warm(verbose: bool = True) -> int:
     from graph.context import Context  # the engine is imported only when warming
     from graph.execute import execute
     from graph.registry import default_registry
-    from graph.runner import prepare
+    from graph.plan import prepare
 
     registry = default_registry()
     failed = 0

@@ -14,8 +14,8 @@ from graph.errors import OverrideError, ParamError
 from graph.execute import execute
 from graph.live import Session
 from graph.node import Bool, Float, In, Out, declare
+from graph.plan import prepare
 from graph.registry import Registry, default_registry
-from graph.runner import prepare
 from tests.helpers import write_recipe
 
 CALLS: list = []

@@ -12,13 +12,13 @@ from scipy import ndimage
 from graph.cache import DiskStore
 from graph.context import Context
 from graph.execute import execute
-from graph.params import available_presets, load_preset
+from graph.params import PRESET_DIR, available_presets, load_preset
+from graph.plan import prepare
 from graph.registry import default_registry
-from graph.runner import prepare, run_plan
+from graph.runner import run_plan
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RECIPES = sorted((ROOT / "graphs").glob("*.yaml"))
-PRESET_DIR = ROOT / "graphs" / "presets"
 PRESETS = available_presets([PRESET_DIR])
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from graph.errors import UserError
 from graph.registry import default_registry
-from graph.runner import prepare
+from graph.plan import prepare
 
 
 def plan_error(tmp_path, nodes: str) -> str | None:

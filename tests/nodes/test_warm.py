@@ -4,7 +4,7 @@ them must stay valid, or their kernels would be compiled at a user's first run i
 from __future__ import annotations
 
 from graph.registry import default_registry
-from graph.runner import prepare
+from graph.plan import prepare
 from nodes import warm
 
 

@@ -69,7 +69,7 @@ def recipe(tmp_path) -> pathlib.Path:
 def open_studio(recipe: pathlib.Path, tmp_path: pathlib.Path):
     """A studio over ``recipe`` (cache and output folder in ``tmp_path``); close it with
     ``close_studio``."""
-    from cli import PRESET_DIR
+    from graph.params import PRESET_DIR
     from graph.cache import DiskStore, MemoryStore
     from graph.live import Session
     from graph.registry import default_registry

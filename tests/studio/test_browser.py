@@ -37,7 +37,7 @@ def _need_browser():
 @pytest.fixture()
 def served(tmp_path):
     _need_browser()
-    from cli import PRESET_DIR
+    from graph.params import PRESET_DIR
     from graph.cache import DiskStore, MemoryStore
     from graph.live import Session
     from graph.registry import default_registry
