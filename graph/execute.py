@@ -3,7 +3,8 @@ its key is there, otherwise computed and stored.
 
 A step's key depends on its node type, implementation version and code, resolved params,
 input files' bytes and the keys of its inputs (:func:`graph.cache.keys.node_key`), so a result
-computed by any recipe is found again by any other with the same upstream work.
+computed by any recipe is found again by any other with the same upstream work. The store is
+any :class:`~graph.cache.base.Store`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import Callable
 
 import numpy as np
 
-from .cache.keys import canonical_json, code_fingerprint, node_key
+from .cache.base import Store
+from .cache.keys import canonical_json, node_key
 from .context import Cancelled, Context
 from .errors import InputDataError, UserError
 from .plan import Plan, Step
@@ -155,11 +157,10 @@ def run_step(step: Step, inputs: dict, ctx: Context) -> dict:
     return _normalise_outputs(step, result)
 
 
-def _over_limit(store, key: str, ports: dict, max_pixels: int) -> bool:
+def _over_limit(store: Store, key: str, ports: dict, max_pixels: int) -> bool:
     """Whether the store holds, for ``key``, a map of more than ``max_pixels`` pixels (read
     from the entry's headers, without loading it)."""
-    sizes = getattr(store, "map_sizes", None)
-    return sizes is not None and any(h * w > max_pixels for h, w in sizes(key, ports))
+    return any(h * w > max_pixels for h, w in store.map_sizes(key, ports))
 
 
 def side_key(key0: str, files: list) -> str | None:
@@ -177,18 +178,7 @@ def side_key(key0: str, files: list) -> str | None:
     return hashlib.sha256(doc.encode()).hexdigest()
 
 
-def _side_record(store, key0: str) -> list | None:
-    get = getattr(store, "get_side_files", None)
-    return get(key0) if get else None
-
-
-def _put_side_record(store, key0: str, files: list):
-    put = getattr(store, "put_side_files", None)
-    if put:
-        put(key0, files)
-
-
-def execute(plan: Plan, store, ctx: Context, *,
+def execute(plan: Plan, store: Store, ctx: Context, *,
             on_start: Callable[[Step], None] | None = None,
             on_done: Callable[[Step, NodeResult, dict], None] | None = None) -> Execution:
     """Run ``plan``; values needed by the plan's outputs are kept in ``Execution.outputs``.
@@ -208,8 +198,6 @@ def execute(plan: Plan, store, ctx: Context, *,
             consumers[(src.node, src.port)] += 1
     live: dict[tuple[str, str], object] = {}
     file = plan.recipe.file
-    fingerprint = getattr(store, "code_fingerprint", code_fingerprint)
-    has = getattr(store, "has", None)  # a store that can tell a hit without reading it
     steps = {step.id: step for step in plan.steps}
 
     def compute(step: Step, inputs: dict):
@@ -256,7 +244,7 @@ def execute(plan: Plan, store, ctx: Context, *,
         """The entry's values (a :class:`_Values` when the store can tell a hit unread)."""
         if _over_limit(store, key, ports, ctx.max_pixels):
             return None
-        if has is not None and has(key, ports):
+        if store.has(key, ports):  # a hit told without reading it
             return deferred(step, key, ports)
         return store.get(key, ports)  # absent, or damaged: get() repairs it
 
@@ -269,7 +257,7 @@ def execute(plan: Plan, store, ctx: Context, *,
         t0 = time.perf_counter()
         try:
             key = node_key(step.spec, step.params, input_keys,
-                           code=fingerprint(step.spec.func))
+                           code=store.code_fingerprint(step.spec.func))
         except OSError as exc:
             raise UserError(f"cannot read an input file: {exc}", file=file, node=step.id) from None
         result.key = key
@@ -282,7 +270,7 @@ def execute(plan: Plan, store, ctx: Context, *,
         values = hit(key, ports)
         key0 = key
         if values is None:  # a loader that read side files keeps its entry under a side key
-            files = _side_record(store, key0)
+            files = store.get_side_files(key0)
             side = side_key(key0, files) if files else None
             if side is not None:
                 key = result.key = ex.keys[step.id] = side
@@ -304,7 +292,7 @@ def execute(plan: Plan, store, ctx: Context, *,
                 files = list(node_ctx.files_read)
                 ex.files_read[step.id] = files
                 key = result.key = ex.keys[step.id] = side_key(key0, files) or key0
-                _put_side_record(store, key0, files)
+                store.put_side_files(key0, files)
             else:
                 key = result.key = ex.keys[step.id] = key0
             store.put(key, ports, values)

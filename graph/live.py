@@ -35,6 +35,7 @@ from collections import OrderedDict
 
 import networkx as nx
 
+from .cache.base import Store
 from .context import Cancelled, Context
 from .errors import OverrideError, UserError, did_you_mean
 from .execute import NodeFailed, execute
@@ -93,7 +94,7 @@ class Session:
     ``presets``, ``sets``, ``preset_search`` and ``cwd`` mean what they mean to
     :func:`graph.plan.prepare` (``cwd`` is taken once, when the session starts)."""
 
-    def __init__(self, recipe_path, registry: Registry, store, *, presets=(), sets=(),
+    def __init__(self, recipe_path, registry: Registry, store: Store, *, presets=(), sets=(),
                  preset_search=None, max_pixels: int | None = None, cwd=None):
         self.registry = registry
         self.store = store
@@ -331,9 +332,7 @@ class Session:
             self._cancel_running()
             self._wake.notify_all()
         self._worker.join(timeout=10)
-        flush = getattr(self.store, "flush", None)
-        if flush is not None:
-            flush()
+        self.store.flush()
 
     def _cancel_running(self):
         if self._running is not None:
@@ -363,9 +362,7 @@ class Session:
                     job = (nid, waiters, plan, change, event)
             # the disk cache is written between bursts of work, not while the next results
             # are computed (graph/cache/memory.py: pause_writes)
-            paused = hasattr(self.store, "pause_writes")
-            if paused:
-                self.store.pause_writes()
+            self.store.pause_writes()
             try:
                 if job is None:
                     if fut.set_running_or_notify_cancel():
@@ -376,8 +373,7 @@ class Session:
                 else:
                     self._run(*job)
             finally:
-                if paused:
-                    self.store.resume_writes(WRITE_AFTER_IDLE)
+                self.store.resume_writes(WRITE_AFTER_IDLE)
 
     def _run(self, nid, waiters, plan: Plan, change: int, event: threading.Event):
         target = nx.ancestors(plan.graph, nid) | {nid}

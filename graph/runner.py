@@ -12,7 +12,7 @@ import pathlib
 import time
 from dataclasses import dataclass, field
 
-from .cache.keys import code_fingerprint
+from .cache.base import Store
 from .context import Context
 from .errors import SettingError, UserError
 from .execute import Execution, NodeFailed, NodeResult, execute
@@ -52,7 +52,7 @@ class RunOutcome:
     warnings: list = field(default_factory=list)
 
 
-def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done=None,
+def run_plan(plan: Plan, store: Store, ctx: Context, out_dir, *, on_start=None, on_done=None,
              report_path=None, extras=()) -> RunOutcome:
     """Execute and write outputs (no output file when ``out_dir`` is None); the report is
     built (and written) whatever happens.
@@ -96,7 +96,7 @@ def run_plan(plan: Plan, store, ctx: Context, out_dir, *, on_start=None, on_done
         outputs = write_outputs(plan.outputs if out_dir is not None else [], ex.outputs,
                                 out_dir if out_dir is not None else ".", meta, ex.keys,
                                 extras=files,
-                                fingerprint=getattr(store, "code_fingerprint", code_fingerprint))
+                                fingerprint=store.code_fingerprint)
         report_written = bool(report_path)
         timing["outputs"] = time.perf_counter() - t0
     except UserError as exc:

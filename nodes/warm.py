@@ -18,6 +18,8 @@ import sys
 import tempfile
 import time
 
+from graph.cache.base import Store
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIZE = 48
 
@@ -64,7 +66,7 @@ def _small(path: pathlib.Path, registry) -> list[str]:
             if node.type in registry.specs and registry.get(node.type).param("size")]
 
 
-class _Quiet:
+class _Quiet(Store):
     """A store that keeps nothing and finds nothing."""
 
     def get(self, key, ports):

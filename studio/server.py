@@ -392,9 +392,7 @@ class Studio:
             plan = s.export_plan()
             ctx = Context(quiet=True, max_pixels=s.max_pixels or Context().max_pixels)
             outcome = run_plan(plan, s.store, ctx, self.out_dir)
-            flush = getattr(s.store, "flush", None)
-            if flush is not None:
-                flush()  # after an export, relief run finds every result on disk
+            s.store.flush()  # after an export, relief run finds every result on disk
             if outcome.error is not None:
                 raise outcome.error
             return outcome.report

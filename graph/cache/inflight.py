@@ -23,6 +23,8 @@ import threading
 import time
 import uuid
 
+from .base import Store
+
 INFLIGHT = "inflight"
 
 
@@ -82,13 +84,12 @@ def _heartbeat(every: float) -> _Heartbeat:
         return _HEARTBEATS[every]
 
 
-class InflightStore:
+class InflightStore(Store):
     """A store that waits for entries another process is computing instead of computing them
-    again. ``waited`` counts the keys this store waited for; ``claims`` the keys it holds."""
+    again. ``waited`` counts the keys this store waited for; ``claims`` the keys it holds.
+    Everything but ``get`` and ``put`` is the wrapped store's."""
 
-    enabled = True
-
-    def __init__(self, inner, *, poll: float = 0.05, stale_after: float = 20.0,
+    def __init__(self, inner: Store, *, poll: float = 0.05, stale_after: float = 20.0,
                  heartbeat: float = 2.0):
         self.inner = inner
         self.root = inner.root
@@ -196,3 +197,27 @@ class InflightStore:
             self.inner.put(key, ports, values)
         finally:
             self.release(key)
+
+    def has(self, key: str, ports: dict[str, str]) -> bool:
+        return self.inner.has(key, ports)
+
+    def map_sizes(self, key: str, ports: dict[str, str]) -> list[tuple[int, int]]:
+        return self.inner.map_sizes(key, ports)
+
+    def get_side_files(self, key: str) -> list | None:
+        return self.inner.get_side_files(key)
+
+    def put_side_files(self, key: str, files: list) -> None:
+        self.inner.put_side_files(key, files)
+
+    def code_fingerprint(self, func) -> str:
+        return self.inner.code_fingerprint(func)
+
+    def flush(self, timeout: float | None = None) -> bool:
+        return self.inner.flush(timeout)
+
+    def pause_writes(self) -> None:
+        self.inner.pause_writes()
+
+    def resume_writes(self, delay: float = 0.0) -> None:
+        self.inner.resume_writes(delay)

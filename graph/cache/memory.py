@@ -32,6 +32,7 @@ import time
 from collections import OrderedDict
 
 from ..types import Mesh
+from .base import Store
 
 DEFAULT_MEMORY_BYTES = 1 << 30  # 1 GiB: about 80 layers of a 1024 x 1024 normal map
 
@@ -45,8 +46,10 @@ def value_bytes(values: dict) -> int:
     return total
 
 
-class MemoryStore:
-    def __init__(self, inner, max_bytes: int = DEFAULT_MEMORY_BYTES, *,
+class MemoryStore(Store):
+    """The store ``inner`` with its recent entries held in memory (module docstring)."""
+
+    def __init__(self, inner: Store, max_bytes: int = DEFAULT_MEMORY_BYTES, *,
                  write_behind: bool = False):
         if max_bytes < 0:
             raise ValueError("max_bytes must be >= 0")
@@ -72,17 +75,14 @@ class MemoryStore:
 
     @property
     def enabled(self):
-        return getattr(self.inner, "enabled", True)
+        return self.inner.enabled
 
     @property
     def root(self):
-        return getattr(self.inner, "root", None)
+        return self.inner.root
 
-    @property
-    def code_fingerprint(self):
-        from .keys import code_fingerprint
-
-        return getattr(self.inner, "code_fingerprint", code_fingerprint)
+    def code_fingerprint(self, func) -> str:
+        return self.inner.code_fingerprint(func)
 
     def __contains__(self, key: str) -> bool:
         with self._lock:
@@ -137,8 +137,7 @@ class MemoryStore:
         with self._lock:
             if self._resident(key, ports) is not None:
                 return True
-        has = getattr(self.inner, "has", None)
-        return bool(has and has(key, ports))
+        return bool(self.inner.has(key, ports))
 
     def put(self, key: str, ports: dict[str, str], values: dict):
         values = dict(values)

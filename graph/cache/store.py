@@ -23,7 +23,8 @@ import numpy as np
 import xxhash
 
 from ..types import TYPES, freeze
-from .keys import KEY_SCHEME, FingerprintMemo, code_fingerprint
+from .base import Store
+from .keys import KEY_SCHEME, FingerprintMemo
 
 _FMT = np.lib.format
 
@@ -131,32 +132,32 @@ def _touch(folder: pathlib.Path) -> None:
         pass
 
 
-class NullStore:
+class NullStore(Store):
     """No cache: every node computes (``--no-cache``)."""
 
     enabled = False
-    root = None
-    code_fingerprint = staticmethod(code_fingerprint)
 
     def get(self, key: str, ports: dict[str, str]):
         return None
-
-    def has(self, key: str, ports: dict[str, str]) -> bool:
-        return False
 
     def put(self, key: str, ports: dict[str, str], values: dict):
         pass
 
 
-class DiskStore:
-    enabled = True
+class DiskStore(Store):
+    """The cache folder ``root`` (module docstring); ``warn(message)`` hears of damaged
+    entries and failed writes. Code fingerprints are remembered in ``<root>/code``."""
 
     def __init__(self, root, warn=None):
         self.root = pathlib.Path(root).expanduser()
         self.entries = self.root / f"v{KEY_SCHEME}"
         self.tmp = self.root / "tmp"
         self.warn = warn or (lambda msg: None)
-        self.code_fingerprint = FingerprintMemo(self.root / "code")
+        self.fingerprints = FingerprintMemo(self.root / "code")
+
+    def code_fingerprint(self, func) -> str:
+        """The function's fingerprint, remembered across processes (``<root>/code``)."""
+        return self.fingerprints(func)
 
     def path_of(self, key: str) -> pathlib.Path:
         return self.entries / key[:2] / key

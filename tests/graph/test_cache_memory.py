@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graph.cache import DiskStore, MemoryStore
+from graph.cache import DiskStore, MemoryStore, Store
 from graph.cache.memory import value_bytes
 from graph.types import Mesh, freeze
 
@@ -62,7 +62,7 @@ def test_mesh_bytes_and_null_inner(tmp_path):
     assert mem.get("x" * 32, PORTS) is not None and not mem.enabled
 
 
-class _SlowStore:
+class _SlowStore(Store):
     """A wrapped store whose writes wait for a signal: the write happens behind the put."""
 
     enabled = True

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from graph.cache import DiskStore, MemoryStore, NullStore
+from graph.cache import DiskStore, MemoryStore, NullStore, Store
 from graph.context import Cancelled, Context
 from graph.errors import OverrideError, ParamError
 from graph.execute import execute
@@ -128,7 +128,7 @@ def test_change_cancels_running_work_and_reruns_with_newest_params(recipe, regis
         s.close()
 
 
-class _Recorder:
+class _Recorder(Store):
     """A wrapped store that only records what is written, and whether a node ran then."""
 
     enabled = True
