@@ -14,10 +14,12 @@ upstream nodes, on one worker thread:
 - results unchanged by a change are found in memory under their unchanged cache key.
 
 Besides params, the session's recipe itself may change: :meth:`Session.restructure` replaces,
-adds or removes node entries (a new node, an input wired to another output). Like a param
-change it makes a new validated recipe and a new plan (a refused structure changes nothing),
-is numbered and can be undone; :attr:`Session.recipe` is the live recipe and
-:attr:`Session.file_recipe` the one the file holds.
+adds or removes node entries (a new node, an input wired to another output;
+:meth:`Session.wire_reader` wires an input to a file reader). Like a param change it makes a
+new validated recipe and a new plan (a refused structure changes nothing), is numbered and can
+be undone; :attr:`Session.recipe` is the live recipe and :attr:`Session.file_recipe` the one
+the file holds. :meth:`Session.snapshot` reads the recipe, plan and change number together;
+:meth:`Session.save` writes the live recipe back to a file.
 
 Every plan is made by :func:`graph.plan.prepare`, and export runs the recipe's outputs exactly
 as ``relief run`` does (same plan, same writers, same metadata), so the same params give the
@@ -39,9 +41,10 @@ from .cache.base import Store
 from .context import Cancelled, Context
 from .errors import OverrideError, UserError, did_you_mean
 from .execute import NodeFailed, execute
+from .files import atomic_path
 from .params import Override, parse_set
 from .plan import Plan, prepare
-from .recipe import NodeEntry, load_recipe
+from .recipe import ID_RE, NodeEntry, Recipe, load_recipe
 from .registry import Registry
 
 
@@ -71,6 +74,28 @@ class Result:
     types: dict  # port -> type name
 
 
+@dataclasses.dataclass(frozen=True)
+class Snapshot:
+    """The live recipe, its plan (every node a step) and the number of the change they
+    reflect, read together (:meth:`Session.snapshot`)."""
+
+    change: int
+    recipe: Recipe
+    plan: Plan
+
+
+@dataclasses.dataclass(frozen=True)
+class Wired:
+    """What :meth:`Session.wire_reader` did: the reader node's id, whether it was added (else
+    an existing one was given the value), the reference the input had before (when added) and
+    the change's number."""
+
+    node: str
+    added: bool
+    change: int
+    replaced: str | None = None
+
+
 def error_info(exc: BaseException) -> dict:
     """A one-line error as the command line prints it, plus where it points."""
     if isinstance(exc, UserError):
@@ -89,7 +114,7 @@ WRITE_AFTER_IDLE = 0.5
 
 
 class Session:
-    """One recipe, live. Thread-safe: ``set``/``request``/``status`` may come from any thread.
+    """One recipe, live. Thread-safe: every public method may be called from any thread.
 
     ``presets``, ``sets``, ``preset_search`` and ``cwd`` mean what they mean to
     :func:`graph.plan.prepare` (``cwd`` is taken once, when the session starts)."""
@@ -149,6 +174,11 @@ class Session:
             changes, recipe = OrderedDict(self.changes), self.recipe
         return self._plan(changes, recipe, outputs=True)
 
+    def snapshot(self) -> Snapshot:
+        """The live recipe, its plan and the change number, consistent with each other."""
+        with self._lock:
+            return Snapshot(self.change, self.recipe, self.plan)
+
     def value(self, nid: str, pname: str):
         step = next(s for s in self.plan.steps if s.id == nid)
         return step.params[pname]
@@ -197,6 +227,41 @@ class Session:
             self._changed_now()
             return self.change
 
+    def changed_params(self) -> dict:
+        """Every param that the session's ``--set`` overrides or changes set, with its current
+        value as a recipe file holds it: ``{(node, param): value}``, a path inside the
+        recipe's folder relative to that folder."""
+        with self._lock:
+            folder = self.recipe.folder
+            changes = {}
+            for ov in self.base_sets:
+                changes[(ov.node, ov.param)] = self.value(ov.node, ov.param)
+            for key in self.changes:
+                changes[key] = self.value(*key)
+            for (nid, pname), v in list(changes.items()):
+                decl = self.check_name(nid, pname)
+                if decl.kind == "path" and v is not None:
+                    p = pathlib.Path(v)
+                    changes[(nid, pname)] = (p.relative_to(folder).as_posix()
+                                             if p.is_relative_to(folder) else str(p))
+            return changes
+
+    def save(self, dest, edit) -> pathlib.Path:
+        """Write the live recipe to the file ``dest`` (atomically) and read it back as the
+        session's recipe (:meth:`reload`), with no change in between.
+
+        ``edit(text, nodes, values)`` gives the new file's text from the recipe file's text,
+        the live recipe's node entries and :meth:`changed_params` (studio/recipe_edit.py keeps
+        every other byte of the file). Returns ``dest``."""
+        with self._lock:
+            values = self.changed_params()
+            text = self.recipe.path.read_text(encoding="utf-8")
+            new = edit(text, self.recipe.nodes, values)
+            with atomic_path(dest) as tmp:
+                pathlib.Path(tmp).write_text(new, encoding="utf-8")
+            self.reload(dest)
+        return dest
+
     def _changed_now(self):
         for state in self.nodes.values():
             if state.state in ("computed", "cached"):
@@ -243,6 +308,37 @@ class Session:
                 self.redo_stack.clear()
             self._changed_now()
             return self.change
+
+    def wire_reader(self, nid: str, port: str, reader: str, param: str, value, *,
+                    reuse=None) -> Wired:
+        """Make input ``port`` of node ``nid`` read through a node of type ``reader`` whose
+        param ``param`` is ``value``, in one change (undone in one step).
+
+        The ``reader`` node feeding the port already is given the value when the port is the
+        only place it is used and ``reuse(params)`` (its current params; default: always)
+        accepts it; otherwise a new ``reader`` node ``<nid>_<port>`` (``_2``, ``_3``, ... when
+        taken) is added with ``{param: value}`` and the port is wired to it. A refused value
+        or structure raises :class:`UserError` and changes nothing."""
+        with self._lock:
+            entry = self.entry(nid)
+            if entry is None:
+                raise OverrideError(f"no node '{str(nid)[:40]}' in the recipe"
+                                    + did_you_mean(str(nid), self.recipe.nodes),
+                                    file=self.recipe.file, field="node")
+            ref = entry.inputs.get(port)
+            up = ref.split(".", 1)[0] if ref else None
+            if up is not None and self.entry(up).type == reader \
+                    and self.references(up) == [f"{nid}.in.{port}"] \
+                    and (reuse is None or reuse(self._params_of(up))):
+                return Wired(up, False, self.set(up, param, value))
+            new_id = _fresh_id(f"{nid}_{port}", self.recipe.nodes, reader)
+            node = NodeEntry(id=new_id, type=reader, inputs={}, params={param: value})
+            wired = dataclasses.replace(entry, inputs={**entry.inputs, port: new_id})
+            change = self.restructure({new_id: node, nid: wired})
+            return Wired(new_id, True, change, replaced=ref)
+
+    def _params_of(self, nid: str) -> dict:
+        return dict(next(s for s in self.plan.steps if s.id == nid).params)
 
     def _sync_states(self):
         for nid in self.recipe.nodes:
@@ -504,6 +600,18 @@ def _place(nodes: dict, entries: dict) -> dict:
         at = [k for k, _ in items].index(readers[0])
         out = dict(items[:at] + [(nid, entry)] + items[at:])
     return out
+
+
+def _fresh_id(base: str, taken, fallback: str) -> str:
+    """``base`` (or ``base_2``, ``base_3``, ...) as a node id no node has; ``fallback`` stands
+    for a ``base`` that is no node id."""
+    base = base[:60] if ID_RE.match(base) else fallback
+    if base not in taken:
+        return base
+    n = 2
+    while f"{base}_{n}" in taken:
+        n += 1
+    return f"{base}_{n}"
 
 
 def _yaml_text(value) -> str:

@@ -5,7 +5,8 @@ a Host header naming this server (against DNS rebinding), and no Origin other th
 server's own (against requests from other sites). A refused or bad request gets a 4xx answer
 with a one-line JSON error ``{"error": "..."}``; a mistake in a value gets the message the
 command line prints for it. Files are written only inside the recipe's folder (save, save as,
-painted masks) and the output folder (export).
+painted masks) and the output folder (export). The server is routes and HTTP only: what a
+request does to the recipe is a public method of the live session (graph/live.py).
 
 API (documented in the README):
 
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import dataclasses
 import hmac
 import json
 import os
@@ -47,7 +47,6 @@ from graph.context import Context
 from graph.errors import OverrideError, SettingError, UserError, did_you_mean
 from graph.files import atomic_path
 from graph.live import Session, error_info
-from graph.recipe import ID_RE, NodeEntry
 
 from . import previews
 from .recipe_edit import edit_nodes, edit_values
@@ -364,24 +363,8 @@ class Studio:
                 raise _Bad("save as takes a file name ending in .yaml, saved in the recipe's "
                            "folder")
             dest = self.inside(folder / target, folder, "path")
-        with s._lock:
-            changes = {}
-            for ov in s.base_sets:
-                changes[(ov.node, ov.param)] = s.value(ov.node, ov.param)
-            for key in s.changes:
-                changes[key] = s.value(*key)
-            for (nid, pname), v in list(changes.items()):
-                decl = s.check_name(nid, pname)
-                if decl.kind == "path" and v is not None:
-                    p = pathlib.Path(v)
-                    changes[(nid, pname)] = (p.relative_to(folder).as_posix()
-                                             if p.is_relative_to(folder) else str(p))
-            text = src.read_text(encoding="utf-8")
-            new = edit_values(edit_nodes(text, s.recipe.nodes), changes)
-            with atomic_path(dest) as tmp:
-                pathlib.Path(tmp).write_text(new, encoding="utf-8")
-            s.reload(dest)
-        return dest
+        return s.save(dest, lambda text, nodes, values: edit_values(edit_nodes(text, nodes),
+                                                                     values))
 
     async def export(self, request: Request):
         s = self.session
@@ -473,36 +456,17 @@ class Studio:
         new ``load_mask`` node is added and the port connected to it. One change, undone in
         one step."""
         s = self.session
-        with s._lock:
-            if port is None:
-                change = s.set(nid, "path", name)
-                return {"node": nid, "added": False, "change": change}
-            entry = s.entry(nid)
-            ref = entry.inputs.get(port)
-            up = ref.split(".", 1)[0] if ref else None
-            if up is not None and s.entry(up).type == LOADER \
-                    and s.references(up) == [f"{nid}.in.{port}"] \
-                    and not s.value(up, "invert") and s.value(up, "threshold") < 1:
-                change = s.set(up, "path", name)
-                return {"node": up, "wired": f"{nid}.{port}", "added": False,
-                        "change": change}
-            new_id = _fresh_id(f"{nid}_{port}", s.recipe.nodes)
-            loader = NodeEntry(id=new_id, type=LOADER, inputs={}, params={"path": name})
-            wired = dataclasses.replace(entry, inputs={**entry.inputs, port: new_id})
-            change = s.restructure({new_id: loader, nid: wired})
-            return {"node": new_id, "wired": f"{nid}.{port}", "added": True,
-                    "replaced": ref, "change": change}
-
-
-def _fresh_id(base: str, taken) -> str:
-    """``base`` (or ``base_2``, ``base_3``, ...) as a node id no node has."""
-    base = base[:60] if ID_RE.match(base) else "painted"
-    if base not in taken:
-        return base
-    n = 2
-    while f"{base}_{n}" in taken:
-        n += 1
-    return f"{base}_{n}"
+        if port is None:
+            change = s.set(nid, "path", name)
+            return {"node": nid, "added": False, "change": change}
+        done = s.wire_reader(nid, port, LOADER, "path", name,
+                             reuse=lambda params: not params["invert"]
+                             and params["threshold"] < 1)
+        if not done.added:
+            return {"node": done.node, "wired": f"{nid}.{port}", "added": False,
+                    "change": done.change}
+        return {"node": done.node, "wired": f"{nid}.{port}", "added": True,
+                "replaced": done.replaced, "change": done.change}
 
 
 def _write_mask(dest: pathlib.Path, raw: bytes, max_pixels: int):
@@ -547,15 +511,15 @@ def _number(q, name, default, kind, lo, hi):
     return v
 
 
-def _layout(session: Session) -> dict:
+def _layout(recipe, plan) -> dict:
     """Column (longest path from a source) and row of every node, for drawing the graph."""
-    g = session.plan.graph
+    g = plan.graph
     depth: dict[str, int] = {}
     for nid in nx.topological_sort(g):
         depth[nid] = max((depth[p] + 1 for p in g.predecessors(nid)), default=0)
     rows: dict[int, int] = {}
     out = {}
-    for nid in session.recipe.nodes:
+    for nid in recipe.nodes:
         col = depth[nid]
         out[nid] = [col, rows.get(col, 0)]
         rows[col] = rows.get(col, 0) + 1
@@ -564,55 +528,55 @@ def _layout(session: Session) -> dict:
 
 def describe(session: Session) -> dict:
     """What the page draws: nodes, ports, wires, params with values and declarations."""
-    with session._lock:
-        plan = session.plan
-        steps = {s.id: s for s in plan.steps}
-        folder = session.recipe.folder
-        nodes = []
-        for nid, entry in session.recipe.nodes.items():
-            spec = session.registry.get(entry.type)
-            step = steps[nid]
-            params = []
-            for decl in spec.params:
-                value = step.params[decl.name]
-                if decl.kind == "path" and value is not None:
-                    p = pathlib.Path(value)
-                    value = p.relative_to(folder).as_posix() if p.is_relative_to(folder) \
-                        else str(p)
-                d = {"name": decl.name, "kind": decl.kind, "value": value,
-                     "default": decl.default, "doc": decl.doc,
-                     "source": plan.resolved.sources[nid][decl.name],
-                     "nullable": decl.nullable, "required": decl.required,
-                     "range": decl.range_text()}
-                for bound in ("ge", "gt", "le", "lt"):
-                    if getattr(decl, bound) is not None:
-                        d[bound] = getattr(decl, bound)
-                if decl.choices:
-                    d["choices"] = list(decl.choices)
-                if decl.kind == "list":
-                    d["item"] = decl.item
-                    d["length"] = decl.length
-                    d["frac"] = bool(getattr(decl, "frac", False))  # {frac: [...]} accepted
-                params.append(d)
-            nodes.append({
-                "id": nid, "type": entry.type, "doc": spec.doc, "line": entry.line,
-                "inputs": [{"name": p.name, "type": p.type, "optional": p.optional,
-                            "doc": p.doc,
-                            "source": ({"node": plan.wiring[nid][p.name].node,
-                                        "port": plan.wiring[nid][p.name].port}
-                                       if p.name in plan.wiring[nid] else None)}
-                           for p in spec.inputs],
-                "outputs": [{"name": p.name, "type": p.type, "doc": p.doc} for p in spec.outputs],
-                "params": params,
-            })
-        edges = [{"from": src.node, "port": src.port, "to": nid, "input": port}
-                 for nid in session.recipe.nodes for port, src in plan.wiring[nid].items()]
-        outputs = [{"name": name, "ref": o.ref} for name, o in session.recipe.outputs.items()]
-        return {"recipe": {"name": session.recipe.name, "file": session.recipe.file,
-                           "description": session.recipe.description,
-                           "folder": str(folder)},
-                "change": session.change, "nodes": nodes, "edges": edges,
-                "outputs": outputs, "layout": _layout(session)}
+    now = session.snapshot()
+    recipe, plan = now.recipe, now.plan
+    steps = {s.id: s for s in plan.steps}
+    folder = recipe.folder
+    nodes = []
+    for nid, entry in recipe.nodes.items():
+        spec = session.registry.get(entry.type)
+        step = steps[nid]
+        params = []
+        for decl in spec.params:
+            value = step.params[decl.name]
+            if decl.kind == "path" and value is not None:
+                p = pathlib.Path(value)
+                value = p.relative_to(folder).as_posix() if p.is_relative_to(folder) \
+                    else str(p)
+            d = {"name": decl.name, "kind": decl.kind, "value": value,
+                 "default": decl.default, "doc": decl.doc,
+                 "source": plan.resolved.sources[nid][decl.name],
+                 "nullable": decl.nullable, "required": decl.required,
+                 "range": decl.range_text()}
+            for bound in ("ge", "gt", "le", "lt"):
+                if getattr(decl, bound) is not None:
+                    d[bound] = getattr(decl, bound)
+            if decl.choices:
+                d["choices"] = list(decl.choices)
+            if decl.kind == "list":
+                d["item"] = decl.item
+                d["length"] = decl.length
+                d["frac"] = bool(getattr(decl, "frac", False))  # {frac: [...]} accepted
+            params.append(d)
+        nodes.append({
+            "id": nid, "type": entry.type, "doc": spec.doc, "line": entry.line,
+            "inputs": [{"name": p.name, "type": p.type, "optional": p.optional,
+                        "doc": p.doc,
+                        "source": ({"node": plan.wiring[nid][p.name].node,
+                                    "port": plan.wiring[nid][p.name].port}
+                                   if p.name in plan.wiring[nid] else None)}
+                       for p in spec.inputs],
+            "outputs": [{"name": p.name, "type": p.type, "doc": p.doc} for p in spec.outputs],
+            "params": params,
+        })
+    edges = [{"from": src.node, "port": src.port, "to": nid, "input": port}
+             for nid in recipe.nodes for port, src in plan.wiring[nid].items()]
+    outputs = [{"name": name, "ref": o.ref} for name, o in recipe.outputs.items()]
+    return {"recipe": {"name": recipe.name, "file": recipe.file,
+                       "description": recipe.description,
+                       "folder": str(folder)},
+            "change": now.change, "nodes": nodes, "edges": edges,
+            "outputs": outputs, "layout": _layout(recipe, plan)}
 
 
 def bind_socket(host: str, port: int):

@@ -10,7 +10,7 @@ import pytest
 
 from graph.cache import DiskStore, MemoryStore, NullStore, Store
 from graph.context import Cancelled, Context
-from graph.errors import OverrideError, ParamError
+from graph.errors import OverrideError, ParamError, UserError
 from graph.execute import execute
 from graph.live import Session
 from graph.node import Bool, Float, In, Out, declare
@@ -285,5 +285,64 @@ def test_restructure_adds_wires_and_undoes_a_node(recipe, registry, tmp_path):
         assert s.reload() == 7
         assert "flat2" not in s.recipe.nodes and "flat2" not in s.status()["nodes"]
         assert s.recipe is s.file_recipe
+    finally:
+        s.close()
+
+
+def test_wire_reader_adds_a_reader_then_reuses_it(recipe, registry, tmp_path):
+    np.save(tmp_path / "g.npy", np.full((8, 8), 2.0, np.float32))
+    np.save(tmp_path / "h2.npy", np.full((8, 8), 3.0, np.float32))
+    s = _session(recipe, registry, tmp_path)
+    try:
+        done = s.wire_reader("look", "height", "load_height", "path", "g.npy")
+        assert done.added and done.node == "look_height" and done.replaced == "held"
+        assert done.change == 1 == s.change
+        assert s.entry("look").inputs == {"height": "look_height"}
+        assert s.value("look_height", "path") == str(tmp_path / "g.npy")
+        # the reader feeds only this input: it is given the new value (one change)
+        again = s.wire_reader("look", "height", "load_height", "path", "h2.npy")
+        assert not again.added and again.node == "look_height" and again.change == 2
+        assert s.value("look_height", "path") == str(tmp_path / "h2.npy")
+        # refused by reuse(params): another reader, with a fresh id
+        other = s.wire_reader("look", "height", "load_height", "path", "g.npy",
+                              reuse=lambda params: params["path"].endswith("g.npy"))
+        assert other.added and other.node == "look_height_2" and other.replaced == "look_height"
+        # the flat reader feeds two nodes: it is never changed for one of them
+        shared = s.wire_reader("held", "height", "load_height", "path", "h2.npy")
+        assert shared.added and s.value("flat", "path") == str(tmp_path / "h.npy")
+        assert s.undo() == 5 and s.entry("held").inputs == {"height": "flat"}  # one step
+        with pytest.raises(OverrideError, match="no node 'nope'"):
+            s.wire_reader("nope", "height", "load_height", "path", "g.npy")
+        with pytest.raises(UserError, match="file not found"):
+            s.wire_reader("other", "height", "load_height", "path", "absent.npy")
+        assert s.change == 5 and s.entry("other").inputs == {"height": "flat"}
+    finally:
+        s.close()
+
+
+def test_snapshot_changed_params_and_save(recipe, registry, tmp_path):
+    np.save(tmp_path / "g.npy", np.full((8, 8), 2.0, np.float32))
+    s = _session(recipe, registry, tmp_path, sets=["held.k=2"])
+    try:
+        s.set("flat", "path", "g.npy")
+        now = s.snapshot()
+        assert now.change == 1 and now.recipe is s.recipe and now.plan is s.plan
+        assert [st.id for st in now.plan.steps] == ["flat", "held", "look", "other"]
+        assert s.changed_params() == {("held", "k"): 2.0, ("flat", "path"): "g.npy"}
+        seen = {}
+
+        def edit(text, nodes, values):
+            seen.update(nodes=list(nodes), values=values)
+            return text.replace("h.npy", "g.npy").replace(
+                "_hold, in: {height: flat}}", "_hold, in: {height: flat}, params: {k: 2.0}}")
+
+        dest = s.save(tmp_path / "saved.yaml", edit)
+        assert dest == tmp_path / "saved.yaml" and "g.npy" in dest.read_text()
+        assert seen == {"nodes": ["flat", "held", "look", "other"],
+                        "values": {("held", "k"): 2.0, ("flat", "path"): "g.npy"}}
+        # the saved file is now the session's recipe, holding the changes
+        assert s.recipe.path == dest and s.recipe is s.file_recipe and s.changes == {}
+        assert s.changed_params() == {}
+        assert s.value("flat", "path") == str(tmp_path / "g.npy") and s.value("held", "k") == 2
     finally:
         s.close()
