@@ -64,8 +64,9 @@ class NodeState:
 
 
 @dataclasses.dataclass
-class Result:
-    """One node's output values under the params of change ``change``."""
+class NodeValues:
+    """One node's output values under the params of change ``change`` (what
+    :meth:`Session.request` gives)."""
 
     node: str
     change: int
@@ -393,7 +394,8 @@ class Session:
 
     # -- work ----------------------------------------------------------------------------------
     def request(self, nid: str, after: int = 0) -> cf.Future:
-        """A future of the node's :class:`Result` under change ``after`` or a later one."""
+        """A future of the node's :class:`NodeValues` under change ``after`` or a later
+        one."""
         fut: cf.Future = cf.Future()
         with self._lock:
             if nid not in self.recipe.nodes:
@@ -410,7 +412,7 @@ class Session:
             self._wake.notify_all()
         return fut
 
-    def result(self, nid: str, after: int = 0, timeout: float | None = None) -> Result:
+    def result(self, nid: str, after: int = 0, timeout: float | None = None) -> NodeValues:
         return self.request(nid, after).result(timeout)
 
     def submit(self, fn) -> cf.Future:
@@ -498,8 +500,8 @@ class Session:
                     st.state, st.seconds, st.change = result.status, result.seconds, change
                     self._bump()
             if step.id == nid:
-                got["result"] = Result(nid, change, result.key, dict(values),
-                                       {p.name: p.type for p in step.spec.outputs})
+                got["result"] = NodeValues(nid, change, result.key, dict(values),
+                                           {p.name: p.type for p in step.spec.outputs})
 
         ctx = Context(quiet=True, cancel=event, on_progress=progress,
                       on_warning=self._warned)
