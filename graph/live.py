@@ -14,13 +14,16 @@ upstream nodes, on one worker thread:
 - results unchanged by a change are found in memory under their unchanged cache key.
 
 Besides params, the session's recipe itself may change: :meth:`Session.restructure` replaces,
-adds or removes node entries (a new node, an input wired to another output). Like a param
-change it makes a new validated recipe and a new plan (a refused structure changes nothing),
-is numbered and can be undone; :attr:`Session.recipe` is the live recipe and
-:attr:`Session.file_recipe` the one the file holds.
+adds or removes node entries (a new node, an input wired to another output;
+:meth:`Session.wire_reader` wires an input to a file reader). Like a param change it makes a
+new validated recipe and a new plan (a refused structure changes nothing), is numbered and can
+be undone; :attr:`Session.recipe` is the live recipe and :attr:`Session.file_recipe` the one
+the file holds. :meth:`Session.snapshot` reads the recipe, plan and change number together;
+:meth:`Session.save` writes the live recipe back to a file.
 
-Export runs the recipe's outputs exactly as ``relief run`` does (same plan, same writers, same
-metadata), so the same params give the same bytes.
+Every plan is made by :func:`graph.plan.prepare`, and export runs the recipe's outputs exactly
+as ``relief run`` does (same plan, same writers, same metadata), so the same params give the
+same bytes.
 """
 
 from __future__ import annotations
@@ -34,12 +37,14 @@ from collections import OrderedDict
 
 import networkx as nx
 
+from .cache.base import Store
 from .context import Cancelled, Context
 from .errors import OverrideError, UserError, did_you_mean
 from .execute import NodeFailed, execute
-from .params import Override, parse_set, resolve
-from .plan import Plan, build_plan
-from .recipe import NodeEntry, load_recipe
+from .files import atomic_path
+from .params import Override, parse_set
+from .plan import Plan, prepare
+from .recipe import ID_RE, NodeEntry, Recipe, load_recipe
 from .registry import Registry
 
 
@@ -59,14 +64,37 @@ class NodeState:
 
 
 @dataclasses.dataclass
-class Result:
-    """One node's output values under the params of change ``change``."""
+class NodeValues:
+    """One node's output values under the params of change ``change`` (what
+    :meth:`Session.request` gives)."""
 
     node: str
     change: int
     key: str
     values: dict  # port -> value (read-only)
     types: dict  # port -> type name
+
+
+@dataclasses.dataclass(frozen=True)
+class Snapshot:
+    """The live recipe, its plan (every node a step) and the number of the change they
+    reflect, read together (:meth:`Session.snapshot`)."""
+
+    change: int
+    recipe: Recipe
+    plan: Plan
+
+
+@dataclasses.dataclass(frozen=True)
+class Wired:
+    """What :meth:`Session.wire_reader` did: the reader node's id, whether it was added (else
+    an existing one was given the value), the reference the input had before (when added) and
+    the change's number."""
+
+    node: str
+    added: bool
+    change: int
+    replaced: str | None = None
 
 
 def error_info(exc: BaseException) -> dict:
@@ -87,14 +115,18 @@ WRITE_AFTER_IDLE = 0.5
 
 
 class Session:
-    """One recipe, live. Thread-safe: ``set``/``request``/``status`` may come from any thread."""
+    """One recipe, live. Thread-safe: every public method may be called from any thread.
 
-    def __init__(self, recipe_path, registry: Registry, store, *, presets=(), sets=(),
-                 preset_search=(), max_pixels: int | None = None, cwd=None):
+    ``presets``, ``sets``, ``preset_search`` and ``cwd`` mean what they mean to
+    :func:`graph.plan.prepare` (``cwd`` is taken once, when the session starts)."""
+
+    def __init__(self, recipe_path, registry: Registry, store: Store, *, presets=(), sets=(),
+                 preset_search=None, max_pixels: int | None = None, cwd=None):
         self.registry = registry
         self.store = store
         self.presets = list(presets)
-        self.preset_search = [pathlib.Path(p) for p in preset_search]
+        self.preset_search = (None if preset_search is None
+                              else [pathlib.Path(p) for p in preset_search])
         self.cwd = pathlib.Path(cwd) if cwd else pathlib.Path.cwd()
         self.max_pixels = max_pixels
         self.file_recipe = load_recipe(recipe_path)
@@ -126,22 +158,27 @@ class Session:
             out.append(Override(nid, pname, value, f"{nid}.{pname}={_yaml_text(value)}"))
         return out
 
-    def _plan(self, changes, recipe=None) -> Plan:
-        """The plan with every node a step (a preview may show any node), params resolved."""
+    def _plan(self, changes, recipe=None, *, outputs: bool = False) -> Plan:
+        """The plan of ``recipe`` (default: the live one) under ``changes``: every node a
+        step (a preview may show any node), or with ``outputs`` the recipe's outputs."""
         recipe = recipe or self.recipe
-        resolved = resolve(recipe, self.registry, cli_presets=self.presets,
-                           sets=self._overrides(changes), preset_search=self.preset_search,
-                           cwd=self.cwd)
-        every = dataclasses.replace(recipe, outputs={})
-        return build_plan(every, resolved, self.registry, check_files=True)
+        if not outputs:
+            recipe = dataclasses.replace(recipe, outputs={})
+        return prepare(recipe, self.registry, presets=self.presets,
+                       sets=self._overrides(changes), preset_search=self.preset_search,
+                       cwd=self.cwd)
 
     def export_plan(self) -> Plan:
+        """The plan of the live recipe's outputs under the changes so far: the plan
+        ``relief run`` makes with the same params."""
         with self._lock:
-            changes = OrderedDict(self.changes)
-        resolved = resolve(self.recipe, self.registry, cli_presets=self.presets,
-                           sets=self._overrides(changes), preset_search=self.preset_search,
-                           cwd=self.cwd)
-        return build_plan(self.recipe, resolved, self.registry, check_files=True)
+            changes, recipe = OrderedDict(self.changes), self.recipe
+        return self._plan(changes, recipe, outputs=True)
+
+    def snapshot(self) -> Snapshot:
+        """The live recipe, its plan and the change number, consistent with each other."""
+        with self._lock:
+            return Snapshot(self.change, self.recipe, self.plan)
 
     def value(self, nid: str, pname: str):
         step = next(s for s in self.plan.steps if s.id == nid)
@@ -191,6 +228,41 @@ class Session:
             self._changed_now()
             return self.change
 
+    def changed_params(self) -> dict:
+        """Every param that the session's ``--set`` overrides or changes set, with its current
+        value as a recipe file holds it: ``{(node, param): value}``, a path inside the
+        recipe's folder relative to that folder."""
+        with self._lock:
+            folder = self.recipe.folder
+            changes = {}
+            for ov in self.base_sets:
+                changes[(ov.node, ov.param)] = self.value(ov.node, ov.param)
+            for key in self.changes:
+                changes[key] = self.value(*key)
+            for (nid, pname), v in list(changes.items()):
+                decl = self.check_name(nid, pname)
+                if decl.kind == "path" and v is not None:
+                    p = pathlib.Path(v)
+                    changes[(nid, pname)] = (p.relative_to(folder).as_posix()
+                                             if p.is_relative_to(folder) else str(p))
+            return changes
+
+    def save(self, dest, edit) -> pathlib.Path:
+        """Write the live recipe to the file ``dest`` (atomically) and read it back as the
+        session's recipe (:meth:`reload`), with no change in between.
+
+        ``edit(text, nodes, values)`` gives the new file's text from the recipe file's text,
+        the live recipe's node entries and :meth:`changed_params` (studio/recipe_edit.py keeps
+        every other byte of the file). Returns ``dest``."""
+        with self._lock:
+            values = self.changed_params()
+            text = self.recipe.path.read_text(encoding="utf-8")
+            new = edit(text, self.recipe.nodes, values)
+            with atomic_path(dest) as tmp:
+                pathlib.Path(tmp).write_text(new, encoding="utf-8")
+            self.reload(dest)
+        return dest
+
     def _changed_now(self):
         for state in self.nodes.values():
             if state.state in ("computed", "cached"):
@@ -237,6 +309,37 @@ class Session:
                 self.redo_stack.clear()
             self._changed_now()
             return self.change
+
+    def wire_reader(self, nid: str, port: str, reader: str, param: str, value, *,
+                    reuse=None) -> Wired:
+        """Make input ``port`` of node ``nid`` read through a node of type ``reader`` whose
+        param ``param`` is ``value``, in one change (undone in one step).
+
+        The ``reader`` node feeding the port already is given the value when the port is the
+        only place it is used and ``reuse(params)`` (its current params; default: always)
+        accepts it; otherwise a new ``reader`` node ``<nid>_<port>`` (``_2``, ``_3``, ... when
+        taken) is added with ``{param: value}`` and the port is wired to it. A refused value
+        or structure raises :class:`UserError` and changes nothing."""
+        with self._lock:
+            entry = self.entry(nid)
+            if entry is None:
+                raise OverrideError(f"no node '{str(nid)[:40]}' in the recipe"
+                                    + did_you_mean(str(nid), self.recipe.nodes),
+                                    file=self.recipe.file, field="node")
+            ref = entry.inputs.get(port)
+            up = ref.split(".", 1)[0] if ref else None
+            if up is not None and self.entry(up).type == reader \
+                    and self.references(up) == [f"{nid}.in.{port}"] \
+                    and (reuse is None or reuse(self._params_of(up))):
+                return Wired(up, False, self.set(up, param, value))
+            new_id = _fresh_id(f"{nid}_{port}", self.recipe.nodes, reader)
+            node = NodeEntry(id=new_id, type=reader, inputs={}, params={param: value})
+            wired = dataclasses.replace(entry, inputs={**entry.inputs, port: new_id})
+            change = self.restructure({new_id: node, nid: wired})
+            return Wired(new_id, True, change, replaced=ref)
+
+    def _params_of(self, nid: str) -> dict:
+        return dict(next(s for s in self.plan.steps if s.id == nid).params)
 
     def _sync_states(self):
         for nid in self.recipe.nodes:
@@ -291,7 +394,8 @@ class Session:
 
     # -- work ----------------------------------------------------------------------------------
     def request(self, nid: str, after: int = 0) -> cf.Future:
-        """A future of the node's :class:`Result` under change ``after`` or a later one."""
+        """A future of the node's :class:`NodeValues` under change ``after`` or a later
+        one."""
         fut: cf.Future = cf.Future()
         with self._lock:
             if nid not in self.recipe.nodes:
@@ -308,7 +412,7 @@ class Session:
             self._wake.notify_all()
         return fut
 
-    def result(self, nid: str, after: int = 0, timeout: float | None = None) -> Result:
+    def result(self, nid: str, after: int = 0, timeout: float | None = None) -> NodeValues:
         return self.request(nid, after).result(timeout)
 
     def submit(self, fn) -> cf.Future:
@@ -326,9 +430,7 @@ class Session:
             self._cancel_running()
             self._wake.notify_all()
         self._worker.join(timeout=10)
-        flush = getattr(self.store, "flush", None)
-        if flush is not None:
-            flush()
+        self.store.flush()
 
     def _cancel_running(self):
         if self._running is not None:
@@ -358,9 +460,7 @@ class Session:
                     job = (nid, waiters, plan, change, event)
             # the disk cache is written between bursts of work, not while the next results
             # are computed (graph/cache/memory.py: pause_writes)
-            paused = hasattr(self.store, "pause_writes")
-            if paused:
-                self.store.pause_writes()
+            self.store.pause_writes()
             try:
                 if job is None:
                     if fut.set_running_or_notify_cancel():
@@ -371,8 +471,7 @@ class Session:
                 else:
                     self._run(*job)
             finally:
-                if paused:
-                    self.store.resume_writes(WRITE_AFTER_IDLE)
+                self.store.resume_writes(WRITE_AFTER_IDLE)
 
     def _run(self, nid, waiters, plan: Plan, change: int, event: threading.Event):
         target = nx.ancestors(plan.graph, nid) | {nid}
@@ -401,8 +500,8 @@ class Session:
                     st.state, st.seconds, st.change = result.status, result.seconds, change
                     self._bump()
             if step.id == nid:
-                got["result"] = Result(nid, change, result.key, dict(values),
-                                       {p.name: p.type for p in step.spec.outputs})
+                got["result"] = NodeValues(nid, change, result.key, dict(values),
+                                           {p.name: p.type for p in step.spec.outputs})
 
         ctx = Context(quiet=True, cancel=event, on_progress=progress,
                       on_warning=self._warned)
@@ -503,6 +602,18 @@ def _place(nodes: dict, entries: dict) -> dict:
         at = [k for k, _ in items].index(readers[0])
         out = dict(items[:at] + [(nid, entry)] + items[at:])
     return out
+
+
+def _fresh_id(base: str, taken, fallback: str) -> str:
+    """``base`` (or ``base_2``, ``base_3``, ...) as a node id no node has; ``fallback`` stands
+    for a ``base`` that is no node id."""
+    base = base[:60] if ID_RE.match(base) else fallback
+    if base not in taken:
+        return base
+    n = 2
+    while f"{base}_{n}" in taken:
+        n += 1
+    return f"{base}_{n}"
 
 
 def _yaml_text(value) -> str:
