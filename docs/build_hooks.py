@@ -138,12 +138,9 @@ def presets_table() -> str:
 
 def recipe_graph(path: str) -> str:
     """A shipped recipe's wiring as ``relief graph --format mermaid`` draws it."""
-    from graph.plan import to_mermaid
-    from graph.registry import default_registry
-    from graph.runner import prepare
+    from graph.plan import prepare, to_mermaid
 
-    plan = prepare(ROOT / path, default_registry(), preset_search=[ROOT / "graphs" / "presets"],
-                   check_files=False)
+    plan = prepare(ROOT / path, check_files=False)
     return "```mermaid\n" + to_mermaid(plan) + "```\n"
 
 
