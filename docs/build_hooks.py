@@ -123,12 +123,12 @@ def writers_table(registry=None) -> str:
 
 def presets_table() -> str:
     """The style presets: name, description and the params they set, by node type."""
-    from graph.params import available_presets, load_preset
+    from graph.params import PRESET_DIR, available_presets, load_preset
     from graph.registry import default_registry
 
     registry = default_registry()
     lines = ["| preset | what it does | sets |", "|---|---|---|"]
-    for name, path in available_presets([ROOT / "graphs" / "presets"]).items():
+    for name, path in available_presets([PRESET_DIR]).items():
         pr = load_preset(str(path), [], ROOT, registry)
         sets = "; ".join(f"`{t}`: " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in ps.items())
                          for t, ps in pr.params.items())
