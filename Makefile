@@ -38,8 +38,9 @@ FUZZ_EXAMPLES ?= 2000
 fuzz: $(STAMP)
 	RELIEF_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -p no:cacheprovider tests/graph/test_fuzz.py
 
-# The mutation sample (slow, so not part of `make bench`): kill rate per module of a fixed-seed
-# sample of mutants, in bench/results/mutation.md and bench/RESULTS.md.
+# The mutation sample (slow, so not part of `make bench`): kill rate per module of a sample of
+# mutants of every module, seeded by the date unless MUTATE_ARGS="--seed N", in
+# bench/results/mutation.md and bench/RESULTS.md.
 mutate: $(STAMP)
 	$(PY) bench/mutate.py $(MUTATE_ARGS)
 

@@ -1,11 +1,13 @@
 """Mutation sample: how many small bugs planted in the code the tests catch (``make mutate``).
 
-For each module picked (by default the ones in ``DEFAULT_MODULES``, found in the tree by pattern),
-a fixed-seed sample of its mutants (see :mod:`bench.mutants`) is run against the module's tests:
-the tests of the engine (``tests/graph/``) for a ``graph/`` module; the mirrored test file for a
-node module (``tests/nodes/test_mesh_io.py`` for ``nodes/mesh_io.py``, the package's for a module
-of a package, all of ``tests/nodes/`` where there is neither); and every test file that imports
-the module by name.
+For each module picked (by default every module of ``graph/``, ``nodes/`` and ``studio/``), a
+seeded sample of its mutants (see :mod:`bench.mutants`) is run against the module's tests: the
+tests of the engine (``tests/graph/``) for a ``graph/`` module; the mirrored test file for a
+node or studio module (``tests/nodes/test_mesh_io.py`` for ``nodes/mesh_io.py``, the package's
+for a module of a package, all of its folder's tests where there is neither); and every test
+file that imports the module by name. The seed is the day's date (``YYYYMMDD``) unless
+``--seed`` gives one, so the tests are not fitted to one sample; a run prints it, and the same
+seed draws the same sample again.
 
 A first run of those tests on the unchanged code records which lines of the sampled modules each
 test runs (its own process and the Python processes it starts) and how long it takes. A mutant
@@ -20,7 +22,7 @@ Mutants shown to be equivalent to the original are listed, with the reason, in
 ``bench/results/mutation.md`` (gathered into ``bench/RESULTS.md``); every mutant's outcome to
 ``out/mutation/results.json``.
 
-Usage: ``bench/mutate.py [--seed 13] [--per-module 24] [--jobs 2] [--module GLOB ...] [--all]``;
+Usage: ``bench/mutate.py [--seed N] [--per-module 12] [--jobs 2] [--module GLOB ...]``;
 ``--list`` prints the sample, ``--show KEY`` a mutant's diff, ``--survivors`` runs again only
 the mutants that survived last time (without rewriting the results section).
 """
@@ -57,22 +59,25 @@ RESULTS_JSON = ROOT / "out" / "mutation" / "results.json"
 EQUIVALENT = ROOT / "bench" / "mutation_equivalent.yaml"
 COLLECT = "<collect>"
 
-# Patterns over the modules found under graph/ and nodes/ (paths relative to the repository).
-DEFAULT_MODULES = (
-    "graph/params.py", "graph/plan.py", "graph/cache/store.py", "graph/recipe.py",
-    "graph/outputs.py", "graph/node.py",
-    "nodes/h_function.py", "nodes/gradient.py", "nodes/mesh_io.py",
-    "nodes/normal_ops.py", "nodes/normal_algebra.py",
-)
-DEFAULT_SEED = 13
-DEFAULT_PER_MODULE = 24
+TOPS = ("graph", "nodes", "studio")  # the folders whose modules are mutated
+DEFAULT_PER_MODULE = 12
+WORST = 5  # modules named as the weakest in the summary
+
+
+def date_seed(today=None) -> int:
+    """The default seed: the date as ``YYYYMMDD`` (UTC)."""
+    import datetime
+
+    today = today or datetime.datetime.now(datetime.timezone.utc).date()
+    return int(today.strftime("%Y%m%d"))
 
 
 # -- what to mutate and which tests judge it -------------------------------------------------
 def discover(root: pathlib.Path) -> list[str]:
-    """Every Python module under graph/ and nodes/, as repository-relative posix paths."""
+    """Every Python module under graph/, nodes/ and studio/, as repository-relative posix
+    paths."""
     found = []
-    for top in ("graph", "nodes"):
+    for top in TOPS:
         for p in sorted((root / top).rglob("*.py")):
             if "__pycache__" not in p.parts:
                 found.append(p.relative_to(root).as_posix())
@@ -202,21 +207,25 @@ def load_equivalent() -> dict[str, str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the sample's seed (default: today's date, YYYYMMDD)")
     ap.add_argument("--per-module", type=int, default=DEFAULT_PER_MODULE)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--module", action="append", help="glob over graph/ and nodes/ modules")
-    ap.add_argument("--all", action="store_true", help="every module under graph/ and nodes/")
+    ap.add_argument("--module", action="append",
+                    help="glob over graph/, nodes/ and studio/ modules (default: all of them)")
     ap.add_argument("--list", action="store_true", help="print the sample and stop")
     ap.add_argument("--show", metavar="KEY", help="print the diff of one mutant and stop")
     ap.add_argument("--survivors", action="store_true",
                     help="run only the mutants that survived the last run")
     ap.add_argument("--only", action="append", metavar="KEY", help="run only this mutant")
     args = ap.parse_args(argv)
+    if args.seed is None:
+        args.seed = date_seed()
+    print(f"mutation sample: seed {args.seed}", file=sys.stderr)
 
     modules = discover(ROOT)
-    if not args.all:
-        modules = pick(modules, args.module or DEFAULT_MODULES)
+    if args.module:
+        modules = pick(modules, args.module)
     sources = {m: (ROOT / m).read_bytes() for m in modules}
     every = {m: find_mutants(m, sources[m]) for m in modules}
     picked = {m: sample(every[m], args.per_module, args.seed) for m in modules}
@@ -421,6 +430,10 @@ def render(rows, results, args, total, every, picked, failing=()) -> str:
     rate = k / (k + s) if k + s else float("nan")
     lines.append(f"| **all** | {sum(len(every[m]) for m in picked)} | {n} | {k} | {s} | {e} | "
                  f"{err} | **{100 * rate:.1f}%** |")
+    scored = sorted((r for r in rows if r[3] + r[4]), key=lambda r: (r[7], r[0]))
+    if scored:
+        lines += ["", f"Weakest {min(WORST, len(scored))} modules: "
+                  + ", ".join(f"`{r[0]}` {100 * r[7]:.0f}%" for r in scored[:WORST]) + "."]
     surv = sorted((r for r in results if r["status"] in ("survived", "uncovered")
                    and not r.get("equivalent")), key=lambda r: (r["module"], r["line"]))
     if surv:
