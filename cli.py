@@ -366,9 +366,17 @@ def cmd_views(args) -> int:
 
 
 def cmd_samples(args) -> int:
-    from nodes.samples import write_samples
+    from graph.errors import SettingError, clip
+    from graph.targets import check_file_target, writable_folder
+    from nodes.samples import SAMPLES, write_samples
 
-    for path in write_samples(args.dir):
+    folder = pathlib.Path(args.dir)
+    if folder.exists() and not folder.is_dir():
+        raise SettingError(f"{clip(folder)} is a file, not a folder", field="DIR")
+    writable_folder(folder, "DIR", "the sample scenes")
+    for name in SAMPLES:  # a special file where a scene goes is never replaced
+        check_file_target(folder / f"{name}.obj", "DIR", "a sample scene")
+    for path in write_samples(folder):
         print(path)
     return 0
 
@@ -451,7 +459,7 @@ def _many(args, axes, what) -> int:
     from graph import sweep
     from graph.cache import default_cache_dir
     from graph.errors import SettingError
-    from graph.targets import check_file_target, check_targets, input_files
+    from graph.targets import input_files
 
     cases = sweep.expand(axes)
     grid_names = {a.name: ("--grid" if a.kind == "grid" else "--over") for a in axes}
@@ -460,10 +468,8 @@ def _many(args, axes, what) -> int:
     first = plans[cases[0].index]
     out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / f"{first.recipe.name}-{what}"
     inputs = sorted({p for plan in plans.values() for p in input_files(plan)})
-    for case in cases:  # every place a case writes, checked before any work
-        check_targets(plans[case.index], out / case.folder, inputs=inputs)
-    if args.sheet:
-        check_file_target(args.sheet, "--sheet", "the contact sheet", inputs)
+    # every place the cases, the index and the sheet write, checked before any work
+    sweep.check_sweep_targets(out, cases, plans, inputs, axes, sheet=args.sheet)
     show = _show_ref(first, args.show) if args.sheet else None
     if args.cache_dir:
         cache_root = pathlib.Path(args.cache_dir).expanduser()
@@ -471,13 +477,8 @@ def _many(args, axes, what) -> int:
             raise SettingError(f"the cache folder {cache_root} is a file", field="--cache-dir")
     else:
         cache_root = default_cache_dir()
-    scheduler = args.scheduler or "local"
-    if scheduler not in ("local", "dask") and not scheduler.startswith("tcp://"):
-        raise SettingError(f"--scheduler {scheduler[:60]!r}: use local, dask or tcp://HOST:PORT",
-                           field="--scheduler")
-    jobs_n = args.jobs or os.cpu_count() or 1
-    if jobs_n < 1:
-        raise SettingError("--jobs must be at least 1", field="--jobs")
+    scheduler = sweep.parse_scheduler(args.scheduler)
+    jobs_n = sweep.worker_count(args.jobs, len(cases), warn=lambda m: _say(f"warning: {m}"))
     out.mkdir(parents=True, exist_ok=True)
     temp_cache = None
     if args.no_cache:  # nothing kept, but the cases still share their upstream work
@@ -708,7 +709,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--no-cache", action="store_true", help="keep nothing after the run "
                         "(the cases still share upstream work in a temporary cache)")
         sp.add_argument("--jobs", type=int, metavar="N",
-                        help="worker processes (default: the number of cores)")
+                        help="worker processes, at least 1 (default: the number of cores); "
+                        "never more than the cases, 64, or what free memory holds")
         sp.add_argument("--scheduler", metavar="local|dask|tcp://HOST:PORT",
                         help="local process pool (default), a Dask LocalCluster of --jobs "
                         "workers on loopback, or an existing Dask scheduler")

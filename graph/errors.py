@@ -14,6 +14,7 @@ import reprlib
 
 QUOTE_CHARS = 200  # an error message quotes at most this much of any value
 MESSAGE_CHARS = 1000  # and an error line's message is never longer than this
+NAME_CHARS = 100  # the node and the field named before it
 
 _REPR = reprlib.Repr()
 _REPR.maxlevel = 3
@@ -64,12 +65,12 @@ class UserError(Exception):
     def __str__(self) -> str:
         parts = []
         if self.file:
-            parts.append(f"{self.file}:{self.line}" if self.line else str(self.file))
+            file = clip(self.file)
+            parts.append(f"{file}:{self.line}" if self.line else file)
         if self.node:
-            parts.append(f"node '{self.node}'")
+            parts.append(f"node '{clip(self.node, NAME_CHARS)}'")
         if self.field:
-            parts.append(str(self.field))
-        parts = [clip(p, QUOTE_CHARS * 2) for p in parts]
+            parts.append(clip(self.field, NAME_CHARS))
         parts.append(clip(" ".join(self.message.split()), MESSAGE_CHARS))
         return ": ".join(parts)
 

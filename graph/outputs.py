@@ -20,7 +20,7 @@ import os
 import pathlib
 
 from .cache.keys import canonical_json, code_fingerprint
-from .errors import OutputError, SettingError
+from .errors import OutputError, SettingError, clip
 from .files import atomic_path, sha256_file, tmp_name
 from .plan import OutputPlan
 
@@ -98,7 +98,7 @@ def _writing(final: pathlib.Path, exc: BaseException) -> OutputError:
     why = getattr(exc, "strerror", None) or str(exc)
     if getattr(exc, "errno", None) == errno.ENOSPC or _disk_full(final.parent):
         why = "no space left on the device"
-    return OutputError(f"cannot write {final}: {why}", field="--out")
+    return OutputError(f"cannot write {clip(final)}: {why}", field="--out")
 
 
 def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
@@ -116,11 +116,12 @@ def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
     if not outputs:
         return _commit_extras([], extras, {})
     if out_dir.exists() and not out_dir.is_dir():
-        raise SettingError(f"the output folder {out_dir} is a file", field="--out")
+        raise SettingError(f"the output folder {clip(out_dir)} is a file", field="--out")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise SettingError(f"cannot create the output folder {out_dir} ({exc.strerror})",
+        raise SettingError(f"cannot create the output folder {clip(out_dir)} "
+                           f"({exc.strerror})",
                            field="--out") from None
     root = out_dir.resolve()
     staged: list[tuple[OutputPlan, pathlib.Path, pathlib.Path]] = []
@@ -131,10 +132,11 @@ def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
         for o in outputs:
             final = out_dir / o.name
             if root not in (final.parent.resolve(), *final.parent.resolve().parents):
-                raise OutputError(f"output '{o.name}' would leave the output folder",
-                                  field=f"outputs.{o.name}")
+                raise OutputError(f"output '{clip(o.name, 80)}' would leave the output folder",
+                                  field=f"outputs.{clip(o.name, 80)}")
             if final.is_dir():
-                raise OutputError(f"output path {final} is a folder", field=f"outputs.{o.name}")
+                raise OutputError(f"output path {clip(final)} is a folder",
+                                  field=f"outputs.{clip(o.name, 80)}")
             ometa = dict(meta, **{"relief:output": o.name, "relief:ref": o.ref,
                                   "relief:key": keys[o.source.node]})
             identity = hashlib.sha256(canonical_json({
@@ -214,7 +216,7 @@ def _commit_extras(renames: list, extras, report: dict) -> dict:
             except OSError as exc:
                 raise _writing(final, exc) from None
             if not tmp.is_file():
-                raise RuntimeError(f"nothing was written for {final}")
+                raise RuntimeError(f"nothing was written for {clip(final)}")
         for tmp, final in list(renames) + staged:
             try:
                 os.replace(tmp, final)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import networkx as nx
 
 from .errors import (CycleError, DanglingReferenceError, InputFileError, MissingInputError,
-                     OutputError, ParamError, PortTypeError, UserError, did_you_mean)
+                     OutputError, ParamError, PortTypeError, UserError, clip, did_you_mean)
 from .node import NodeSpec
 from .params import PRESET_DIR, Resolved, overrides, resolve
 from .recipe import Recipe, load_recipe, parse_ref
@@ -153,19 +153,19 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
             raise OutputError("an output name contains a NUL byte", **where)
         norm = safe_output_name(oname)
         if norm is None:
-            raise OutputError(f"output name '{oname}' must be a relative path inside the output "
-                              "folder", **where)
+            raise OutputError(f"output name '{clip(oname, 80)}' must be a relative path inside "
+                              "the output folder", **where)
         if any(len(part.encode("utf-8", "surrogateescape")) > NAME_BYTES
                for part in norm.split("/")):
-            raise OutputError(f"a name in output '{oname}' is longer than {NAME_BYTES} bytes",
-                              **where)
+            raise OutputError(f"a name in output '{clip(oname, 80)}' is longer than {NAME_BYTES} "
+                              "bytes", **where)
         if norm in seen:
-            raise OutputError(f"output '{oname}' is named twice", **where)
+            raise OutputError(f"output '{clip(oname, 80)}' is named twice", **where)
         clash = next((o for o in seen if norm.startswith(o + "/") or o.startswith(norm + "/")),
                      None)
         if clash:
-            raise OutputError(f"output '{oname}' and output '{clash}' need the same path as a "
-                              "file and as a folder", **where)
+            raise OutputError(f"output '{clip(oname, 80)}' and output '{clip(clash, 80)}' need the "
+                              "same path as a file and as a folder", **where)
         seen.add(norm)
         src = source_of(entry.ref, node=None, field=f"outputs.{oname}", line=entry.line)
         otype = specs[src.node].output(src.port).type

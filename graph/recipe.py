@@ -120,7 +120,8 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = Fal
             raise RecipeSyntaxError("a mapping key must be a plain value",
                                     line=key_node.start_mark.line + 1) from None
         if key in result:
-            raise RecipeSyntaxError(f"duplicate key '{clip(key, 80)}'", line=key_node.start_mark.line + 1)
+            raise RecipeSyntaxError(f"duplicate key '{clip(key, 80)}'",
+                                    line=key_node.start_mark.line + 1)
         result[key] = loader.construct_object(value_node, deep=True)
         result.lines[key] = key_node.start_mark.line + 1
     return result

@@ -33,6 +33,10 @@ from .files import GlobTooLarge, bounded_glob
 from .recipe import ID_RE, load_yaml
 
 MAX_CASES = 10_000
+MAX_WORKERS = 64  # worker processes one sweep starts at the most
+#: memory one worker is given room for: a fresh one is about 45 MB, one running a case of a
+#: shipped recipe at 512 px a few hundred
+WORKER_BYTES = 512 << 20
 MAX_RETRIES = 2  # a case whose worker died is run again at most this many times
 
 
@@ -266,6 +270,68 @@ def _lost(job: dict, why: str) -> dict:
             "computed": 0, "cached": 0, "seconds": 0.0, "warnings": []}
 
 
+def parse_scheduler(text: str | None) -> str:
+    """``local`` (the default), ``dask`` or a checked ``tcp://HOST:PORT``; anything else is a
+    :class:`SettingError` naming ``--scheduler``."""
+    from urllib.parse import urlsplit
+
+    from .errors import SettingError, clip
+
+    text = text or "local"
+    if text in ("local", "dask"):
+        return text
+    why = "use local, dask or tcp://HOST:PORT"
+    if text.startswith("tcp://"):
+        try:
+            parts = urlsplit(text)
+            port = parts.port
+            host = parts.hostname
+        except ValueError as exc:
+            why = f"{exc}; {why}"
+        else:
+            if host and port and not parts.path.strip("/") and not parts.query:
+                return text
+            why = f"a host and a port are needed; {why}"
+    raise SettingError(f"--scheduler {clip(repr(text), 80)}: {why}", field="--scheduler")
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system can still give (``MemAvailable``), or ``None`` if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def worker_count(requested: int | None, cases: int, *, warn=None) -> int:
+    """How many worker processes a sweep of ``cases`` starts for ``--jobs requested``
+    (``None``: one per core): never more than the cases, :data:`MAX_WORKERS`, or what the
+    available memory holds at :data:`WORKER_BYTES` each (at least one); ``warn(message)``
+    says so when fewer than asked are started. ``--jobs`` below 1 is refused."""
+    from .errors import SettingError
+
+    if requested is not None and requested < 1:
+        raise SettingError(f"--jobs {requested}: give at least 1 (leave it out for one worker "
+                           "per core)", field="--jobs")
+    asked = requested or os.cpu_count() or 1
+    limits = [(max(cases, 1), f"{cases} cases"), (MAX_WORKERS, "the most one sweep starts")]
+    memory = available_memory()
+    if memory is not None:
+        limits.append((max(1, memory // WORKER_BYTES),
+                       f"{memory / 2 ** 30:.1f} GiB of memory free, "
+                       f"{WORKER_BYTES >> 20} MiB a worker"))
+    n, why = min(limits)
+    if n >= asked:
+        return asked
+    if warn is not None and requested is not None:
+        warn(f"--jobs {requested}: {n} workers started ({why})")
+    return n
+
+
 def run_inline(jobs: list[dict], on_result):
     for job in jobs:
         on_result(job, run_case(job))
@@ -454,6 +520,58 @@ def _atomic_write(path: pathlib.Path, text: str):
 
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+INDEX_FILES = ("index.json", "index.csv")
+
+
+def check_sweep_targets(out: pathlib.Path, cases: list, plans: dict, inputs, axes, *,
+                        sheet=None) -> None:
+    """Everything a sweep or batch writes, checked before any work (raises
+    :class:`SettingError` or :class:`OutputError`): every case's folder and outputs
+    (:func:`graph.targets.check_targets`), the index files (never an input of the run, never
+    a special file), the contact sheet (none of those places, and no case's folder), and an
+    index already in ``out`` from a sweep over other axes, which this one would overwrite."""
+    from .errors import SettingError, clip
+    from .targets import check_file_target, check_targets
+
+    out = pathlib.Path(out)
+    written: dict[str, str] = {}
+    for case in cases:
+        folder = out / case.folder
+        check_targets(plans[case.index], folder, inputs=inputs)
+        written[os.path.realpath(folder)] = f"the folder of case {case.index}"
+        for o in plans[case.index].outputs:
+            written[os.path.realpath(folder / o.name)] = f"output {clip(o.name, 60)} of case " \
+                                                          f"{case.index}"
+    for name in INDEX_FILES:
+        check_file_target(out / name, "--out", f"the sweep's {name}", inputs)
+        written[os.path.realpath(out / name)] = f"the sweep's {name}"
+    if sheet:
+        check_file_target(sheet, "--sheet", "the contact sheet", inputs)
+        other = written.get(os.path.realpath(sheet))
+        if other:
+            raise SettingError(f"the contact sheet {clip(sheet, 80)} is also {other}",
+                               field="--sheet")
+    previous = _index_axes(out / "index.json")
+    here = [{"name": a.name, "kind": a.kind, "values": a.values} for a in axes]
+    if previous is not None and previous != json.loads(json.dumps(here, default=str)):
+        raise SettingError(f"{clip(out, 80)} holds the index of another sweep (over "
+                           f"{', '.join(clip(a.get('name', '?'), 40) for a in previous)[:120]}): "
+                           "its results would be mixed with these; give another --out, or "
+                           "remove that folder", field="--out")
+
+
+def _index_axes(path: pathlib.Path):
+    """The axes an earlier sweep's index records, or ``None`` (no index, or not ours)."""
+    try:
+        if not path.is_file() or path.stat().st_size > (64 << 20):
+            return None
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    axes = doc.get("axes") if isinstance(doc, dict) else None
+    return axes if isinstance(axes, list) and all(isinstance(a, dict) for a in axes) else None
 
 
 def write_index(out: pathlib.Path, entries: list[dict], meta: dict):

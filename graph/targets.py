@@ -70,16 +70,18 @@ def writable_folder(folder: pathlib.Path, field: str, what: str):
     probe = folder
     while not probe.exists() and probe != probe.parent:
         if probe.is_symlink():  # a dangling link
-            raise SettingError(f"cannot write {what} {folder}: {probe} is a broken link",
+            raise SettingError(f"cannot write {what} {clip(folder)}: {clip(probe)} is a broken "
+                               "link",
                                field=field)
         probe = probe.parent
     if not probe.is_dir():
-        raise SettingError(f"cannot write {what} {folder}: {probe} is a file", field=field)
+        raise SettingError(f"cannot write {what} {clip(folder)}: {clip(probe)} is a file",
+                           field=field)
     try:
         with tempfile.TemporaryFile(dir=probe, prefix=".relief-probe-"):
             pass
     except OSError as exc:
-        raise SettingError(f"cannot write {what} in {probe} ({exc.strerror or exc})",
+        raise SettingError(f"cannot write {what} in {clip(probe)} ({exc.strerror or exc})",
                            field=field) from None
 
 
@@ -101,8 +103,8 @@ def check_file_target(path, field: str, what: str, inputs=()):
         raise SettingError(f"{what} {clip(path)} is a {kind}; it is never replaced", field=field)
     for inp in inputs:
         if _same(p, inp):
-            raise SettingError(f"{what} {path} is an input of this run ({inp}); it would be "
-                               "overwritten", field=field)
+            raise SettingError(f"{what} {clip(path)} is an input of this run ({clip(inp)}); it "
+                               "would be overwritten", field=field)
     writable_folder(p.parent, field, what)
 
 
@@ -115,11 +117,11 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
     if plan.outputs:
         _encodable(out_dir, "--out")
         if out_dir.exists() and not out_dir.is_dir():
-            raise SettingError(f"the output folder {out_dir} is a file", field="--out")
+            raise SettingError(f"the output folder {clip(out_dir)} is a file", field="--out")
         writable_folder(out_dir, "--out", "the output folder")
         for o in plan.outputs:
             final = out_dir / o.name
-            field = f"outputs.{o.name}"
+            field = f"outputs.{clip(o.name, 80)}"
             if final.is_dir():
                 raise OutputError(f"output path {clip(final)} is a folder", field=field,
                                   file=plan.recipe.file)
@@ -131,14 +133,17 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
                 if parent == out_dir:
                     break
                 if parent.exists() and not parent.is_dir():
-                    raise OutputError(f"cannot write {final}: {parent} is a file", field=field,
-                                      file=plan.recipe.file)
+                    raise OutputError(f"cannot write {clip(final)}: {clip(parent)} is a file",
+                                      field=field, file=plan.recipe.file)
             for inp in inputs:
                 if _same(final, inp):
-                    raise OutputError(f"output {final} is an input of this run ({inp}); it "
-                                      "would be overwritten", field=field,
+                    raise OutputError(f"output {clip(final)} is an input of this run "
+                                      f"({clip(inp)}); it would be overwritten", field=field,
                                       file=plan.recipe.file)
             written[os.path.realpath(final)] = field
+        from .outputs import INDEX  # the folder's record of what it wrote
+
+        written[os.path.realpath(out_dir / INDEX)] = "the output folder's index"
     for path, field, what in ((report, "--report", "the report"),
                               (sheet, "--sheet", "the contact sheet")):
         if not path:
@@ -146,7 +151,7 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
         check_file_target(path, field, what, inputs)
         other = written.get(os.path.realpath(path))
         if other:
-            raise SettingError(f"{what} {path} is also written as {other}", field=field)
+            raise SettingError(f"{what} {clip(path)} is also written as {other}", field=field)
         written[os.path.realpath(path)] = field
 
 

@@ -222,3 +222,37 @@ def test_real_process_exit_code_and_no_traceback(folder, repo_root):
     assert proc.returncode == 2
     assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_samples_into_a_file_is_one_error_line(tmp_path, capsys):
+    target = tmp_path / "mine.yaml"
+    target.write_text("keep me")
+    code, _, err = run_cli(["samples", target], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "is a file" in err, err
+    assert target.read_text() == "keep me"
+    fifo_home = tmp_path / "models"
+    fifo_home.mkdir()
+    import os
+
+    os.mkfifo(fifo_home / "torus.obj")
+    code, _, err = run_cli(["samples", fifo_home], capsys)
+    assert code == 2 and "never replaced" in err and not (fifo_home / "golf.obj").exists()
+
+
+def test_a_long_output_name_is_quoted_short(tmp_path, capsys):
+    """An output name of 300 bytes (past the 200 a name may have) is refused in a line that
+    quotes it clipped, not in full twice."""
+    name = "x" * 296 + ".png"
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          src: {{type: sample, params: {{name: torus, size: 16}}}}
+          look: {{type: shade, in: {{height: src.height}}}}
+        outputs:
+          {name}: look
+        """)
+    code, _, err = run_cli(["run", recipe, "--out", tmp_path / "o"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert err.count("x" * 60) <= 2 and len(err) < 500, err

@@ -257,3 +257,146 @@ def test_an_over_pattern_past_its_bounds_is_one_line(tmp_path, capsys, monkeypat
     with pytest.raises(OverrideError, match="more than 4 files") as info:
         parse_over(f"src.path={models}/**/*.obj")
     assert "src.path" in str(info.value) and "narrower" in str(info.value)
+
+
+# -- what a sweep writes, checked before any work ----------------------------------------------
+
+TINY = """
+version: 1
+name: tiny
+nodes:
+  src: {type: sample, params: {name: golf, size: 24}}
+  look: {type: shade, in: {height: src.height}}
+outputs:
+  preview.png: look
+"""
+
+
+def _refused(code, err, *words):
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), err
+    for w in words:
+        assert w in err, err
+
+
+@pytest.mark.parametrize("index", ["index.json", "index.csv"])
+def test_an_index_that_is_the_recipe_or_a_preset_is_refused(tmp_path, capsys, index):
+    out = tmp_path / "d"
+    out.mkdir()
+    recipe = write_recipe(out, TINY, name=index)
+    before = recipe.read_bytes()
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out", out],
+                           capsys)
+    _refused(code, err, "input")
+    assert recipe.read_bytes() == before and sorted(p.name for p in out.iterdir()) == [index]
+    recipe2 = write_recipe(tmp_path, TINY)
+    preset = out / index
+    preset.write_text("description: x\nparams: {shade: {elevation: 30}}\n")
+    before = preset.read_bytes()
+    code, _, err = run_cli(["sweep", recipe2, "--grid", "look.azimuth=0,90", "--out", out,
+                            "--preset", preset], capsys)
+    _refused(code, err, "input")
+    assert preset.read_bytes() == before
+
+
+@pytest.mark.parametrize("sheet", ["index.json", "index.csv", "azimuth=0/preview.png",
+                                   "azimuth=0"])
+def test_a_sheet_at_the_index_a_case_output_or_a_case_folder_is_refused(tmp_path, capsys,
+                                                                        sheet):
+    recipe = write_recipe(tmp_path, TINY)
+    out = tmp_path / "o"
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out", out,
+                            "--sheet", out / sheet], capsys)
+    _refused(code, err, "--sheet")
+    assert not out.exists() or files_in(out) == []
+
+
+def test_a_run_report_at_the_output_folders_index_is_refused(tmp_path, capsys):
+    recipe = write_recipe(tmp_path, TINY)
+    out = tmp_path / "o"
+    code, _, err = run_cli(["run", recipe, "--out", out, "--report",
+                            out / ".relief-outputs.json"], capsys)
+    _refused(code, err, "--report", "index")
+
+
+def test_a_second_sweep_over_other_axes_into_one_folder_is_refused(tmp_path, capsys):
+    recipe = write_recipe(tmp_path, TINY)
+    out = tmp_path / "o"
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out", out, "-q"],
+                           capsys)
+    assert code == 0, err
+    before = (out / "index.json").read_bytes()
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.elevation=10,20", "--out", out],
+                           capsys)
+    _refused(code, err, "another sweep", "look.azimuth")
+    assert (out / "index.json").read_bytes() == before
+    # the same sweep again is a rerun into its own folder
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out", out, "-q"],
+                           capsys)
+    assert code == 0, err
+
+
+# -- workers and schedulers ------------------------------------------------------------------
+
+def test_worker_count_is_capped_by_cases_memory_and_a_ceiling(monkeypatch):
+    import graph.sweep as sweep
+    from graph.errors import SettingError
+
+    said = []
+    monkeypatch.setattr(sweep, "available_memory", lambda: 64 << 30)
+    assert sweep.worker_count(1000, 2, warn=said.append) == 2 and "2 cases" in said[-1]
+    assert sweep.worker_count(1000, 5000, warn=said.append) == sweep.MAX_WORKERS
+    monkeypatch.setattr(sweep, "available_memory", lambda: 3 * sweep.WORKER_BYTES + 1)
+    assert sweep.worker_count(1000, 5000, warn=said.append) == 3 and "memory" in said[-1]
+    monkeypatch.setattr(sweep, "available_memory", lambda: 1)
+    assert sweep.worker_count(8, 50, warn=said.append) == 1
+    assert sweep.worker_count(2, 3, warn=said.append) == 1
+    said.clear()
+    monkeypatch.setattr(sweep, "available_memory", lambda: None)
+    assert sweep.worker_count(3, 10, warn=said.append) == 3 and said == []
+    for bad in (0, -4):
+        with pytest.raises(SettingError, match="at least 1"):
+            sweep.worker_count(bad, 3)
+
+
+@pytest.mark.parametrize("scheduler", ["local", "dask"])
+def test_a_thousand_jobs_for_two_cases_start_two_workers(tmp_path, capsys, monkeypatch,
+                                                          scheduler):
+    import graph.sweep as sweep
+
+    started = {}
+
+    def fake_local(jobs, workers, on_result, on_retry=None):
+        started["workers"] = workers
+        sweep.run_inline(jobs, on_result)
+
+    def fake_dask(jobs, on_result, *, address=None, workers=2, on_retry=None):
+        started["workers"] = workers
+        sweep.run_inline(jobs, on_result)
+
+    monkeypatch.setattr(sweep, "run_local", fake_local)
+    monkeypatch.setattr(sweep, "run_dask", fake_dask)
+    recipe = write_recipe(tmp_path, TINY)
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out",
+                            tmp_path / "o", "--jobs", "1000", "--scheduler", scheduler, "-q"],
+                           capsys)
+    assert code == 0, err
+    assert started["workers"] == 2 and "--jobs 1000: 2 workers" in err
+
+
+@pytest.mark.parametrize("text", ["tcp://[::zz]:abc", "tcp://host", "tcp://:8786",
+                                  "tcp://h:99999", "udp://h:1", "tcp://h:1/x"])
+def test_a_malformed_scheduler_address_is_one_line(tmp_path, capsys, text):
+    recipe = write_recipe(tmp_path, TINY)
+    code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out",
+                            tmp_path / "o", "--scheduler", text], capsys)
+    _refused(code, err, "--scheduler")
+    assert not (tmp_path / "o").exists()
+
+
+def test_scheduler_addresses_that_parse():
+    from graph.sweep import parse_scheduler
+
+    assert parse_scheduler(None) == "local"
+    for ok in ("local", "dask", "tcp://127.0.0.1:8786", "tcp://[::1]:8786", "tcp://host:1"):
+        assert parse_scheduler(ok) == ok
