@@ -40,16 +40,10 @@ def _registry():
 
 
 def _store(args, warn):
-    from graph.cache import DiskStore, NullStore, default_cache_dir
+    """The command's store: ``--no-cache`` or ``--cache-dir`` (graph.cache.open_store)."""
+    from graph.cache import open_store
 
-    from graph.errors import SettingError
-
-    if getattr(args, "no_cache", False):
-        return NullStore()
-    root = pathlib.Path(args.cache_dir).expanduser() if args.cache_dir else default_cache_dir()
-    if root.exists() and not root.is_dir():
-        raise SettingError(f"the cache folder {root} is a file", field="--cache-dir")
-    return DiskStore(root, warn=warn)
+    return open_store(args.cache_dir, no_cache=getattr(args, "no_cache", False), warn=warn)
 
 
 def _prepare(args, check_files=True, max_pixels=None):

@@ -78,17 +78,6 @@ class Result:
                        f"{', '.join(self.outputs) or 'none'} (keep=[...] keeps others)")
 
 
-def _store(cache_dir, no_cache, warn):
-    from .cache import DiskStore, NullStore, default_cache_dir
-    from .errors import SettingError
-
-    if no_cache:
-        return NullStore()
-    root = pathlib.Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
-    if root.exists() and not root.is_dir():
-        raise SettingError(f"the cache folder {root} is a file", field="--cache-dir")
-    return DiskStore(root, warn=warn)
-
 
 def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=None,
         no_cache: bool = False, store=None, max_pixels: int = DEFAULT_MAX_PIXELS,
@@ -122,7 +111,9 @@ def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=N
     """
     ctx = Context(quiet=quiet, max_pixels=max_pixels, on_warning=on_warning)
     if store is None:
-        store = _store(cache_dir, no_cache, ctx.warn)
+        from .cache import open_store
+
+        store = open_store(cache_dir, no_cache=no_cache, warn=ctx.warn)
     plan = prepare(recipe, presets=presets, sets=sets, registry=registry,
                    preset_search=preset_search, cwd=cwd, max_pixels=max_pixels)
     if out is not None:  # every place the run writes, checked before any work

@@ -18,6 +18,8 @@ import stat
 import time
 import uuid
 
+NAME_BYTES = 200  # longest file or folder name in a path written (temporary names add ~25)
+PATH_BYTES = 4000  # longest whole path written
 GLOB_MATCHES = 10_000  # files one pattern may match
 GLOB_ENTRIES = 200_000  # folder entries one pattern may look at
 GLOB_SECONDS = 10.0  # and the time it may take
@@ -27,6 +29,29 @@ def tmp_name(final: pathlib.Path) -> pathlib.Path:
     """A fresh hidden name beside ``final``, keeping its extension last (some writers pick the
     format from it)."""
     return final.with_name(f".{final.stem}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{final.suffix}")
+
+
+def check_path_text(path, field: str) -> None:
+    """Refuse (:class:`graph.errors.SettingError` naming ``field``) a path the engine cannot
+    write to everywhere: not valid UTF-8 (some formats store it), a NUL byte, longer than
+    :data:`PATH_BYTES`, or a name in it longer than :data:`NAME_BYTES`."""
+    from .errors import SettingError
+
+    text = os.fspath(path)
+    try:
+        raw = os.fsencode(text)
+        raw.decode("utf-8")
+    except (UnicodeError, ValueError):
+        raise SettingError(f"the path {text[:80]!a} is not valid UTF-8 (some file formats "
+                           "cannot be written to it)", field=field) from None
+    if b"\0" in raw:
+        raise SettingError("the path contains a NUL byte", field=field)
+    if len(os.fsencode(os.path.abspath(text))) > PATH_BYTES:
+        raise SettingError(f"the path is longer than {PATH_BYTES} bytes", field=field)
+    for part in pathlib.Path(text).parts:
+        if len(os.fsencode(part)) > NAME_BYTES:
+            raise SettingError(f"a name in the path is longer than {NAME_BYTES} bytes",
+                               field=field)
 
 
 def kind_of(path) -> str | None:

@@ -18,8 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from .errors import (OverrideError, ParamError, PresetError, RecipeSyntaxError,
-                     UnknownNodeTypeError, did_you_mean, quote)
-from .recipe import ID_RE, Recipe, load_yaml, read_text
+                     UnknownNodeTypeError, clip, did_you_mean, quote)
+from .recipe import ID_RE, MAX_DEPTH, Recipe, load_yaml, read_text
 from .registry import Registry
 from .template import expand_references
 
@@ -137,6 +137,22 @@ def parse_set(text: str) -> Override:
     return Override(parts[0], parts[1], value, text)
 
 
+def nesting(value, limit: int = MAX_DEPTH) -> int:
+    """How deeply lists, tuples and mappings nest in ``value`` (a plain value: 0), counted
+    without recursion and only up to ``limit + 1``: a Python value handed to the API may be
+    nested far beyond what a recipe's YAML can be."""
+    deepest, todo = 0, [(value, 0)]
+    while todo:
+        v, d = todo.pop()
+        if isinstance(v, (list, tuple, Mapping)):
+            d += 1
+            deepest = max(deepest, d)
+            if deepest > limit:
+                return deepest
+            todo.extend((x, d) for x in (v.values() if isinstance(v, Mapping) else v))
+    return deepest
+
+
 def overrides(sets) -> list[Override]:
     """``--set``-style overrides from a mapping ``{"id.param": value}`` (values as Python
     objects), from strings ``"id.param=YAML"`` (one or a list), or :class:`Override` objects;
@@ -148,8 +164,11 @@ def overrides(sets) -> list[Override]:
         for name, value in sets.items():
             parts = str(name).split(".")
             if len(parts) != 2 or not ID_RE.match(parts[0]) or not parts[1]:
-                raise OverrideError(f"{name!r}: expected 'ID.PARAM'", field="--set")
-            out.append(Override(parts[0], parts[1], value, f"{name}={value!r}"))
+                raise OverrideError(f"{quote(name, 80)}: expected 'ID.PARAM'", field="--set")
+            if nesting(value) > MAX_DEPTH:
+                raise OverrideError(f"the value of {clip(name, 80)} is nested more than "
+                                    f"{MAX_DEPTH} levels deep", field="--set")
+            out.append(Override(parts[0], parts[1], value, f"{name}={quote(value)}"))
         return out
     if isinstance(sets, (str, Override)):
         sets = [sets]

@@ -24,7 +24,7 @@ from .node import NodeSpec
 from .params import PRESET_DIR, Resolved, overrides, resolve
 from .recipe import Recipe, load_recipe, parse_ref
 from .registry import Registry, Writer, default_registry
-from .targets import NAME_BYTES
+from .files import NAME_BYTES
 from .types import ANY
 
 

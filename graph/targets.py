@@ -15,10 +15,8 @@ import pathlib
 import tempfile
 
 from .errors import OutputError, SettingError, clip
-from .files import kind_of
+from .files import check_path_text, kind_of
 
-NAME_BYTES = 200  # longest file or folder name in an output path (temporary names add ~25)
-PATH_BYTES = 4000  # longest whole path written
 
 
 def input_files(plan) -> list[pathlib.Path]:
@@ -42,23 +40,6 @@ def _same(a: pathlib.Path, b: pathlib.Path) -> bool:
     except (OSError, ValueError):
         return False
 
-
-def _encodable(path, field: str):
-    text = os.fspath(path)
-    try:
-        raw = os.fsencode(text)
-        raw.decode("utf-8")
-    except (UnicodeError, ValueError):
-        raise SettingError(f"the path {text!a} is not valid UTF-8 (some file formats cannot be "
-                           "written to it)", field=field) from None
-    if b"\0" in raw:
-        raise SettingError("the path contains a NUL byte", field=field)
-    if len(os.fsencode(os.path.abspath(text))) > PATH_BYTES:
-        raise SettingError(f"the path is longer than {PATH_BYTES} bytes", field=field)
-    for part in pathlib.Path(text).parts:
-        if len(os.fsencode(part)) > NAME_BYTES:
-            raise SettingError(f"a name in the path is longer than {NAME_BYTES} bytes",
-                               field=field)
 
 
 def writable_folder(folder: pathlib.Path, field: str, what: str):
@@ -95,7 +76,7 @@ def special_kind(path) -> str | None:
 def check_file_target(path, field: str, what: str, inputs=()):
     """A single file the run will write (``--report``, ``--sheet``)."""
     p = pathlib.Path(path)
-    _encodable(p, field)
+    check_path_text(p, field)
     if p.is_dir():
         raise SettingError(f"{clip(path)} is a folder", field=field)
     kind = special_kind(p)
@@ -115,7 +96,7 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
     out_dir = pathlib.Path(out_dir)
     written: dict[str, str] = {}
     if plan.outputs:
-        _encodable(out_dir, "--out")
+        check_path_text(out_dir, "--out")
         if out_dir.exists() and not out_dir.is_dir():
             raise SettingError(f"the output folder {clip(out_dir)} is a file", field="--out")
         writable_folder(out_dir, "--out", "the output folder")

@@ -15,7 +15,7 @@
 from .base import Store
 from .keys import KEY_SCHEME, file_digest, node_key
 from .memory import MemoryStore
-from .store import DiskStore, NullStore, default_cache_dir
+from .store import DiskStore, NullStore, default_cache_dir, open_store
 
 __all__ = ["KEY_SCHEME", "node_key", "file_digest", "Store", "DiskStore", "NullStore",
-           "default_cache_dir", "MemoryStore"]
+           "default_cache_dir", "open_store", "MemoryStore"]

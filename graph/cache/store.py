@@ -350,3 +350,23 @@ class DiskStore(Store):
                     continue
                 out.append((folder.name, used, size))
         return out
+
+
+def open_store(cache_dir=None, *, no_cache: bool = False, warn=None) -> Store:
+    """The store a run uses: none kept with ``no_cache``, else the cache folder ``cache_dir``
+    (default :func:`default_cache_dir`). A folder path that is a file, holds a NUL byte or
+    is otherwise unwritable as a path is refused (:class:`graph.errors.SettingError` naming
+    ``--cache-dir``)."""
+    from ..errors import SettingError, clip
+    from ..files import check_path_text
+
+    if no_cache:
+        return NullStore()
+    if cache_dir is not None and not isinstance(cache_dir, (str, os.PathLike)):
+        raise SettingError(f"the cache folder must be a path, not {type(cache_dir).__name__}",
+                           field="--cache-dir")
+    root = pathlib.Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
+    check_path_text(root, "--cache-dir")
+    if root.exists() and not root.is_dir():
+        raise SettingError(f"the cache folder {clip(root)} is a file", field="--cache-dir")
+    return DiskStore(root, warn=warn)

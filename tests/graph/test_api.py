@@ -97,3 +97,39 @@ def test_errors_are_raised_or_returned(recipe, tmp_path):
     res = api.run(recipe, no_cache=True, check=False)
     assert not res.ok and res.report["ok"] is False and res.outputs == {}
     assert res.report["error"]["node"] == "src"
+
+
+def _deep(levels):
+    top = cur = []
+    for _ in range(levels):
+        cur.append([])
+        cur = cur[0]
+    return top
+
+
+@pytest.mark.parametrize("kw, cls, words", [
+    ({"sets": {"relief.lambda": _deep(100_000)}}, "OverrideError", "nested more than 64"),
+    ({"sets": {"scene.name": ({"a": _deep(70)},)}}, "OverrideError", "nested more than 64"),
+    ({"cache_dir": "/tmp/a\0b"}, "SettingError", "NUL"),
+    ({"cache_dir": 3}, "SettingError", "a path"),
+])
+def test_api_mistakes_are_the_documented_errors(kw, cls, words):
+    """A value nested deeper than any recipe can hold, or a cache path that cannot be a
+    folder, raises the engine's error class (not RecursionError or ValueError)."""
+    from graph import api
+    from graph.errors import UserError
+
+    import pathlib
+
+    demo = pathlib.Path(__file__).resolve().parents[2] / "graphs" / "demo.yaml"
+    with pytest.raises(UserError) as info:
+        api.run(demo, **kw)
+    assert type(info.value).__name__ == cls and words in str(info.value)
+    assert len(str(info.value)) < 300
+
+
+def test_nesting_is_counted_without_recursion():
+    from graph.params import nesting
+
+    assert nesting(1) == 0 and nesting([]) == 1 and nesting([1, [2, {"a": (3,)}]]) == 4
+    assert nesting(_deep(10 ** 6), limit=64) == 65  # stops counting past the limit
