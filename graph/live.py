@@ -42,9 +42,9 @@ from .context import Cancelled, Context
 from .errors import OverrideError, UserError, did_you_mean
 from .execute import NodeFailed, execute
 from .files import atomic_path
-from .params import Override, parse_set
+from .params import Override, nesting, parse_set
 from .plan import Plan, prepare
-from .recipe import ID_RE, NodeEntry, Recipe, load_recipe
+from .recipe import ID_RE, MAX_DEPTH, NodeEntry, Recipe, load_recipe
 from .registry import Registry
 
 
@@ -191,6 +191,10 @@ class Session:
         """The declaration of ``nid.pname``; unknown names are refused as ``--set`` refuses
         them."""
         file = self.recipe.file
+        if nesting(value) > MAX_DEPTH:  # before anything walks it (a repr, a YAML dump)
+            raise OverrideError(f"the value is nested more than {MAX_DEPTH} levels deep",
+                                file=file, node=str(nid)[:40],
+                                field=f"--set {str(nid)[:40]}.{str(pname)[:40]}")
         text = f"{str(nid)[:40]}.{str(pname)[:40]}={_yaml_text(value)[:40]}"
         if not isinstance(nid, str) or nid not in self.recipe.nodes:
             raise OverrideError(f"no node '{str(nid)[:40]}' in the recipe"
@@ -566,16 +570,6 @@ class Session:
                                "misses": getattr(self.store, "misses", 0)},
                     "time": time.time()}
 
-    def wait_version(self, seen: int, timeout: float) -> int:
-        """Block until the status version passes ``seen`` (or ``timeout``); returns it."""
-        end = time.monotonic() + timeout
-        with self._lock:
-            while self.version <= seen:
-                left = end - time.monotonic()
-                if left <= 0:
-                    break
-                self._changed.wait(min(left, 0.1))
-            return self.version
 
 
 def _gone(nid: str, waiters, file: str):

@@ -121,7 +121,8 @@ class Param:
             ("<", self.lt, lambda v, b: v < b),
         ):
             if bound is not None and not ok(value, bound):
-                raise ParamError(f"{quote(value)} is out of range: must be {op} {bound:g}")
+                shown = quote(value) if abs(value) < 1e15 else f"{float(value):.6g}"
+                raise ParamError(f"{shown} is out of range: must be {op} {bound:g}")
         return value
 
     def check(self, value):

@@ -56,7 +56,11 @@ MAX_BODY = 32 << 20  # a painted mask of a large picture, base64, fits
 PREVIEW_TIMEOUT = 600.0
 EVENTS_SECONDS = 300.0
 EVENTS_GAP = 0.1  # one event stream lasts this long; the page's EventSource reconnects
-MASK_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,95}\.png$")  # beside the recipe
+EVENTS_POLL = 0.05  # how often a stream looks at the session's status version
+MAX_STREAMS = 16  # event streams open at once (each page keeps one)
+# file names the studio writes beside the recipe, matched whole (fullmatch: no final newline)
+MASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}\.png")
+RECIPE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._-]{0,95}\.ya?ml")
 MASK_TYPE = "mask"  # the port type a painted picture feeds
 LOADER = "load_mask"  # the node type that reads a painted picture
 
@@ -80,8 +84,15 @@ def user_error(exc: BaseException, status: int = 400) -> JSONResponse:
     return JSONResponse(info, status_code=status)
 
 
+class _BodyTooLarge(Exception):
+    pass
+
+
 class Guard:
-    """ASGI middleware: token, Host and Origin checks on every request; bounded bodies."""
+    """ASGI middleware: token, Host and Origin checks on every request; bounded bodies.
+
+    A body is counted as it arrives, whatever its headers say (a chunked upload declares no
+    length): past ``MAX_BODY`` bytes the request is answered 413 and nothing more is read."""
 
     def __init__(self, app, studio: "Studio"):
         self.app = app
@@ -95,7 +106,30 @@ class Guard:
         if problem is not None:
             status, message = problem
             return await error(status, message)(scope, receive, send)
-        return await self.app(scope, receive, send)
+        seen = 0
+        started = False
+
+        async def counted():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > MAX_BODY:
+                    raise _BodyTooLarge
+            return message
+
+        async def sending(message):
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            return await self.app(scope, counted, sending)
+        except _BodyTooLarge:
+            if started:
+                raise
+            return await error(413, f"refused: the request body is larger than {MAX_BODY} "
+                                    "bytes")(scope, receive, send)
 
 
 class Studio:
@@ -112,6 +146,7 @@ class Studio:
         self.port = port
         self.any_ip = any_ip  # listening on 0.0.0.0 or ::
         self.closing = False  # set when the server stops: event streams end
+        self.streams = 0  # event streams open now (counted on the event loop)
         self._png: OrderedDict = OrderedDict()  # (result key, port, options) -> PNG bytes
         self._png_lock = threading.Lock()
         self.app = self._build()
@@ -202,7 +237,9 @@ class Studio:
             return error(405, f"{request.method} is not accepted on {request.url.path[:80]}")
 
         async def crashed(request, exc):
-            return error(500, f"internal error: {type(exc).__name__}: {exc}")
+            if isinstance(exc, _BodyTooLarge):
+                raise exc  # answered 413 by the guard
+            return error(500, f"internal error: {type(exc).__name__}: {_one_line(exc, 120)}")
 
         app = Starlette(routes=routes, exception_handlers={404: not_found, 405: not_allowed,
                                                             Exception: crashed})
@@ -214,6 +251,8 @@ class Studio:
             body = await request.json()
         except (ValueError, UnicodeDecodeError):
             raise _Bad("the request body is not valid JSON") from None
+        except RecursionError:
+            raise _Bad("the request body is nested too deeply") from None
         if not isinstance(body, dict):
             raise _Bad("the request body must be a JSON object")
         return body
@@ -321,21 +360,32 @@ class Studio:
         return JSONResponse(self.session.status())
 
     async def events(self, request: Request):
+        """Server-sent status events. A stream holds no thread: it looks at the session's
+        status version on the event loop every ``EVENTS_POLL`` s, and at most
+        ``MAX_STREAMS`` are open at once (more are answered 429)."""
         session = self.session
         loop = asyncio.get_running_loop()
+        if self.streams >= MAX_STREAMS:
+            return error(429, f"refused: {MAX_STREAMS} event streams are open already "
+                              "(close a studio tab)")
+        self.streams += 1
 
         async def stream():
-            seen = -1
-            end = loop.time() + EVENTS_SECONDS
-            yield "retry: 1000\n\n"
-            while loop.time() < end and not self.closing:
-                if await request.is_disconnected():
-                    return
-                version = await run_in_threadpool(session.wait_version, seen, 0.25)
-                if version != seen:
-                    seen = version
+            try:
+                seen = -1
+                end = loop.time() + EVENTS_SECONDS
+                yield "retry: 1000\n\n"
+                while loop.time() < end and not self.closing:
+                    if await request.is_disconnected():
+                        return
+                    if session.version == seen:
+                        await asyncio.sleep(EVENTS_POLL)
+                        continue
+                    seen = session.version
                     yield f"data: {json.dumps(session.status())}\n\n"
                     await asyncio.sleep(EVENTS_GAP)  # at most ~10 a second: progress is chatty
+            finally:
+                self.streams -= 1
 
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store"})
@@ -358,10 +408,9 @@ class Studio:
         if target is None:
             dest = src.resolve()
         else:
-            if not isinstance(target, str) or not target.endswith((".yaml", ".yml")) \
-                    or "/" in target or "\\" in target or target.startswith("."):
-                raise _Bad("save as takes a file name ending in .yaml, saved in the recipe's "
-                           "folder")
+            if not isinstance(target, str) or not RECIPE_NAME.fullmatch(target):
+                raise _Bad("save as takes a file name of at most 100 letters, digits, spaces, "
+                           "'.', '_' or '-' ending in .yaml (saved in the recipe's folder)")
             dest = self.inside(folder / target, folder, "path")
         return s.save(dest, lambda text, nodes, values: edit_values(edit_nodes(text, nodes),
                                                                      values))
@@ -395,7 +444,7 @@ class Studio:
         try:
             body = await self._json(request)
             name = body.get("name")
-            if not isinstance(name, str) or not MASK_NAME.match(name):
+            if not isinstance(name, str) or not MASK_NAME.fullmatch(name):
                 raise _Bad("a mask's name is a file name of at most 100 letters, digits, '.', "
                            "'_' or '-' ending in .png (saved in the recipe's folder)")
             target = self._mask_target(body.get("node"), body.get("port"))
@@ -469,27 +518,53 @@ class Studio:
                 "replaced": done.replaced, "change": done.change}
 
 
+MASK_ROWS = 256  # rows of a painted picture converted at a time
+
+
+def png_size(raw: bytes) -> tuple[int, int]:
+    """Width and height from a PNG's header (its IHDR chunk), read before anything is
+    decoded; :class:`SettingError` when there is no such header."""
+    if len(raw) < 24 or raw[:8] != b"\x89PNG\r\n\x1a\n" or raw[12:16] != b"IHDR":
+        raise SettingError("'png' is not a readable PNG picture (no PNG header)", field="png")
+    return int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")
+
+
 def _write_mask(dest: pathlib.Path, raw: bytes, max_pixels: int):
     """Store the painted picture as a 1-bit-looking grey PNG: white where painted. Its size
-    is checked from the header, before it is decoded (the limit loaders have)."""
+    is checked from the header, before it is decoded (the limit loaders have); it is then
+    converted a band of rows at a time, so a large picture costs its decoded size and little
+    more. Pillow's own messages (which quote objects) are not passed on."""
     import io
+    import warnings
 
     import numpy as np
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
 
+    width, height = png_size(raw)
+    if width * height > max_pixels:
+        raise SettingError(f"the painted picture has {width}x{height} pixels, over the limit "
+                           f"of {max_pixels} (--max-pixels)", field="png")
+    if width < 1 or height < 1:
+        raise SettingError("the painted picture has no pixels", field="png")
     try:
-        img = Image.open(io.BytesIO(raw))
-        if img.width * img.height > max_pixels:
-            raise SettingError(f"the painted picture has {img.width}x{img.height} pixels, over "
-                               f"the limit of {max_pixels} (--max-pixels)", field="png")
-        img.load()
-    except (OSError, UnidentifiedImageError, SyntaxError, ValueError,
-            Image.DecompressionBombError) as exc:
-        raise SettingError(f"'png' is not a readable PNG picture ({_one_line(exc, 80)})",
+        Image.MAX_IMAGE_PIXELS = None  # held to max_pixels above, as the loaders hold theirs
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(io.BytesIO(raw))
+            img.load()
+    except Exception:  # noqa: BLE001 - Pillow raises many kinds on damaged data
+        raise SettingError("'png' is not a readable PNG picture (damaged or truncated data)",
                            field="png") from None
-    arr = np.asarray(img.convert("RGBA"))
-    painted = (arr[:, :, 3] > 127) & (arr[:, :, :3].max(axis=2) > 127)
-    out = Image.fromarray((painted * 255).astype(np.uint8), mode="L")
+    if img.size != (width, height):
+        raise SettingError("'png' is not a readable PNG picture (its size is inconsistent)",
+                           field="png")
+    painted = np.empty((height, width), np.uint8)
+    for r0 in range(0, height, MASK_ROWS):
+        r1 = min(height, r0 + MASK_ROWS)
+        band = np.asarray(img.crop((0, r0, width, r1)).convert("RGBA"))
+        painted[r0:r1] = ((band[:, :, 3] > 127) & (band[:, :, :3].max(axis=2) > 127)) * 255
+    del img
+    out = Image.fromarray(painted, mode="L")
     with atomic_path(dest) as tmp:
         out.save(tmp, format="PNG")
 

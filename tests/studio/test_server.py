@@ -595,3 +595,104 @@ def test_painted_pictures_too_large_or_broken_are_refused_before_decoding(client
     got = _one_line_error(client.post("/api/mask", json={"name": "bad.png", "png": broken}), 400)
     assert "not a readable PNG" in got["error"]
     assert not (recipe.parent / "big.png").exists() and not (recipe.parent / "bad.png").exists()
+
+
+# -- edge cases: every one a 4xx with one line, nothing written --------------------------------
+
+def test_a_chunked_body_is_counted_as_it_arrives(client, monkeypatch):
+    import studio.server as server
+
+    monkeypatch.setattr(server, "MAX_BODY", 1 << 20)
+
+    def chunks():  # no Content-Length: sent chunked
+        for _ in range(40):
+            yield b"x" * (64 << 10)
+
+    body = _one_line_error(client.post("/api/mask", content=chunks()), 413)
+    assert "larger than" in body["error"]
+    ok = client.post("/api/set", json={"node": "relief", "param": "lambda", "value": 0.1})
+    assert ok.status_code == 200  # a small body still passes
+
+
+@pytest.mark.parametrize("name", ["x\u0000.yaml", "y" * 300 + ".yaml", "nul\n.yaml",
+                                  "ok.yaml\n", "../up.yaml", ".hidden.yaml", "a/b.yaml", 7])
+def test_save_as_odd_names_is_a_400(client, recipe, name):
+    before = sorted(p.name for p in recipe.parent.iterdir())
+    body = _one_line_error(client.post("/api/save", json={"path": name}), 400)
+    assert "file name" in body["error"] and len(body["error"]) < 300
+    assert sorted(p.name for p in recipe.parent.iterdir()) == before
+
+
+@pytest.mark.parametrize("name", ["x.png\n", "nul\n.png", "a" * 120 + ".png"])
+def test_mask_names_are_matched_whole(client, recipe, name):
+    png = base64.b64encode(_png_bytes(np.ones((4, 4), bool))).decode()
+    before = sorted(p.name for p in recipe.parent.iterdir())
+    _one_line_error(client.post("/api/mask", json={"name": name, "png": png}), 400)
+    assert sorted(p.name for p in recipe.parent.iterdir()) == before
+
+
+@pytest.mark.parametrize("depth, words", [(200, "nested more than"), (1000, "nested"),
+                                          (100_000, "nested too deeply")])
+def test_a_value_nested_deep_is_a_400(client, studio, depth, words):
+    text = ('{"node": "body", "param": "region", "value": ' + "[" * depth + "]" * depth + "}")
+    body = _one_line_error(client.post("/api/set", content=text.encode(),
+                                       headers={"Content-Type": "application/json"}), 400)
+    assert words in body["error"] and studio.session.change == 0
+
+
+def _png_bytes(mask):
+    buf = io.BytesIO()
+    Image.fromarray((np.asarray(mask) * 255).astype(np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def test_a_huge_png_header_and_junk_bytes_get_our_own_messages(client, recipe):
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    huge = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 100000, 100000, 8, 0,
+                                                              0, 0, 0)) + chunk(b"IEND", b"")
+    junk = b"\x89PNG\r\n\x1a\n" + b"\x00" * 10 + b"IHDR" + b"\x00\x00\x00\x10" * 2 + b"junk" * 50
+    for raw, words in ((huge, "over the limit"), (junk, "not a readable PNG")):
+        body = _one_line_error(client.post("/api/mask", json={
+            "name": "m.png", "png": base64.b64encode(raw).decode()}), 400)
+        assert words in body["error"], body
+        for leak in ("BytesIO", " at 0x", "decompression", "PIL", "Pillow"):
+            assert leak not in body["error"], body
+    assert not (recipe.parent / "m.png").exists()
+
+
+def test_event_streams_hold_no_thread_and_are_capped(client, studio, monkeypatch):
+    import threading
+
+    import studio.server as server
+
+    monkeypatch.setattr(server, "EVENTS_SECONDS", 0.3)
+    before = threading.active_count()
+    for _ in range(5):
+        resp = client.get("/api/events")
+        assert resp.status_code == 200 and "data:" in resp.text
+    assert studio.streams == 0 and threading.active_count() <= before + 1
+    studio.streams = server.MAX_STREAMS
+    _one_line_error(client.get("/api/events"), 429)
+    studio.streams = 0
+
+
+def test_a_painted_picture_is_converted_in_bands(client, recipe, monkeypatch):
+    import studio.server as server
+
+    monkeypatch.setattr(server, "MASK_ROWS", 7)  # several bands, one partial
+    rng = np.random.default_rng(3)
+    rgba = rng.integers(0, 256, (45, 31, 4), dtype=np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(rgba, mode="RGBA").save(buf, format="PNG")
+    resp = client.post("/api/mask", json={"name": "band.png",
+                                          "png": base64.b64encode(buf.getvalue()).decode()})
+    assert resp.status_code == 200, resp.text
+    got = np.asarray(Image.open(recipe.parent / "band.png"))
+    expected = ((rgba[:, :, 3] > 127) & (rgba[:, :, :3].max(axis=2) > 127)) * 255
+    assert (got == expected).all()
