@@ -473,6 +473,11 @@ def _many(args, axes, what) -> int:
         cache_root = default_cache_dir()
     scheduler = sweep.parse_scheduler(args.scheduler)
     jobs_n = sweep.worker_count(args.jobs, len(cases), warn=lambda m: _say(f"warning: {m}"))
+    if getattr(args, "dry_run", False):
+        for case in cases:
+            print(out / case.folder)
+        _say(f"{len(cases)} cases checked; nothing computed (--dry-run)")
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     temp_cache = None
     if args.no_cache:  # nothing kept, but the cases still share their upstream work
@@ -715,6 +720,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
                         help=f"largest input image decoded (default {DEFAULT_MAX_PIXELS})")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+        sp.add_argument("--dry-run", action="store_true", help="check every case and every "
+                        "place it writes, list the cases, and compute nothing")
 
     sw = command("sweep", help="run a recipe over a grid of params")
     many(sw, "sweep")
