@@ -335,7 +335,8 @@ def cmd_views(args) -> int:
     from graph.files import atomic_path
     from graph.targets import check_file_target
     from nodes.imageio import write_png
-    from nodes.render_mesh import axis_views, load_mesh
+    from nodes.mesh_io import load_mesh
+    from nodes.render_mesh import axis_views
     from nodes.sheet import contact_sheet
 
     if not 16 <= args.size <= 2048:
@@ -451,8 +452,7 @@ def _many(args, axes, what) -> int:
     import tempfile
 
     from graph import sweep
-    from graph.cache import default_cache_dir
-    from graph.errors import SettingError
+    from graph.cache import open_store
     from graph.targets import input_files
 
     cases = sweep.expand(axes)
@@ -460,19 +460,16 @@ def _many(args, axes, what) -> int:
     cwd = pathlib.Path.cwd()
     plans = _validate_cases(args, cases, grid_names, cwd)
     first = plans[cases[0].index]
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / f"{first.recipe.name}-{what}"
+    out = pathlib.Path(args.out) if args.out else \
+        pathlib.Path("out") / f"{first.recipe.name}-{what}"
     inputs = sorted({p for plan in plans.values() for p in input_files(plan)})
     # every place the cases, the index and the sheet write, checked before any work
     sweep.check_sweep_targets(out, cases, plans, inputs, axes, sheet=args.sheet)
     show = _show_ref(first, args.show) if args.sheet else None
-    if args.cache_dir:
-        cache_root = pathlib.Path(args.cache_dir).expanduser()
-        if cache_root.exists() and not cache_root.is_dir():
-            raise SettingError(f"the cache folder {cache_root} is a file", field="--cache-dir")
-    else:
-        cache_root = default_cache_dir()
+    cache_root = open_store(args.cache_dir).root  # the folder the cases share, checked
     scheduler = sweep.parse_scheduler(args.scheduler)
-    jobs_n = sweep.worker_count(args.jobs, len(cases), warn=lambda m: _say(f"warning: {m}"))
+    jobs_n = sweep.worker_count(args.jobs, len(cases), warn=lambda m: _say(f"warning: {m}"),
+                                local=not scheduler.startswith("tcp://"))
     if getattr(args, "dry_run", False):
         for case in cases:
             print(out / case.folder)
@@ -621,7 +618,7 @@ def _parser() -> argparse.ArgumentParser:
 
     def cache_dir(sp):
         sp.add_argument("--cache-dir", help="cache folder (default $RELIEF_CACHE_DIR, else "
-                        "~/.cache/relief)")
+                        "$XDG_CACHE_HOME/relief, else ~/.cache/relief)")
 
     def run_flags(sp):
         """The flags of ``run``; ``validate`` takes them all, so that the exact command can

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Iterable
 
 from .context import DEFAULT_MAX_PIXELS, Context
-from .errors import UserError
+from .errors import UserError, quote
 from .params import overrides
 from .plan import Plan, prepare
 from .targets import check_file_target, check_targets, input_files
@@ -95,7 +95,7 @@ def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=N
         folders of named presets, the folder relative ``--set`` paths are read from).
     out : folder to write the recipe's outputs into (default: write no file).
     cache_dir, no_cache : the cache folder (default ``$RELIEF_CACHE_DIR``, else
-        ``~/.cache/relief``), or no cache at all. ``store`` gives a store object instead.
+        ``$XDG_CACHE_HOME/relief``, else ``~/.cache/relief``), or no cache at all. ``store`` gives a store object instead.
     max_pixels : the largest image a loader decodes.
     keep : ``"outputs"`` (the recipe's outputs), ``"all"`` (every port of every node run) or
         a list of ``"node.port"`` / node ids to keep besides the outputs.
@@ -132,7 +132,7 @@ def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=N
             node, _, port = str(ref).partition(".")
             step = next((s for s in plan.steps if s.id == node), None)
             if step is None:
-                raise UserError(f"keep: {ref!r} names no node that this run computes",
+                raise UserError(f"keep: {quote(ref, 80)} names no node that this run computes",
                                 file=plan.recipe.file, field="keep")
             port = port or step.spec.outputs[0].name
             if step.spec.output(port) is None:

@@ -18,6 +18,7 @@ import stat
 import time
 import uuid
 
+OUTPUT_INDEX = ".relief-outputs.json"  # an output folder's record of what a run wrote there
 NAME_BYTES = 200  # longest file or folder name in a path written (temporary names add ~25)
 PATH_BYTES = 4000  # longest whole path written
 GLOB_MATCHES = 10_000  # files one pattern may match
@@ -62,7 +63,7 @@ def kind_of(path) -> str | None:
     except FileNotFoundError:
         return None
     except (OSError, ValueError):
-        return "unreadable path"
+        return "path that cannot be read"
     if stat.S_ISREG(mode):
         return "file"
     if stat.S_ISDIR(mode):
@@ -74,10 +75,17 @@ def kind_of(path) -> str | None:
     return "FIFO" if stat.S_ISFIFO(mode) else "socket"
 
 
+def special_kind(path) -> str | None:
+    """What stands at ``path`` if it is neither absent nor a regular file (see
+    :func:`kind_of`), else ``None``: the things that are never replaced."""
+    kind = kind_of(path)
+    return None if kind in (None, "file") else kind
+
+
 def check_replaceable(final) -> None:
     """Raise :class:`FileExistsError` unless ``final`` is absent or a regular file."""
-    kind = kind_of(final)
-    if kind not in (None, "file"):
+    kind = special_kind(final)
+    if kind:
         raise FileExistsError(errno.EEXIST, f"a {kind} is there, and it is never replaced",
                               str(final))
 
@@ -130,7 +138,7 @@ def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | Non
     entries = GLOB_ENTRIES if entries is None else entries
     seconds = GLOB_SECONDS if seconds is None else seconds
     parts = pathlib.PurePath(pattern).parts
-    if not parts:
+    if not parts or pattern.endswith(os.sep):  # a pattern of folders matches no file
         return []
     start = time.monotonic()
     found: set[str] = set()
@@ -147,7 +155,7 @@ def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | Non
                     if looked % 1024 == 0 and time.monotonic() - start > seconds:
                         raise GlobTooLarge(f"it takes more than {seconds:g} s")
                     yield entry
-        except (FileNotFoundError, NotADirectoryError, PermissionError):
+        except OSError:  # gone, not a folder, unreadable, a name too long: nothing there
             return
 
     def add(path: str):
@@ -155,6 +163,9 @@ def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | Non
             found.add(path)
             if len(found) > matches:
                 raise GlobTooLarge(f"it matches more than {matches} files")
+
+    def inside(folder: str, entry) -> str:  # as glob names it: no "./" for the working folder
+        return os.path.join(folder, entry.name) if folder else entry.name
 
     def walk(folder: str, rest: tuple):
         head, rest = rest[0], rest[1:]
@@ -165,9 +176,9 @@ def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | Non
                 if entry.name.startswith("."):
                     continue
                 if not rest:
-                    add(entry.path)
+                    add(inside(folder, entry))
                 if entry.is_dir(follow_symlinks=False):
-                    walk(entry.path, (head,) + rest)
+                    walk(inside(folder, entry), (head,) + rest)
         elif glob.has_magic(head):
             hidden = head.startswith(".")
             for entry in listing(folder):
@@ -175,9 +186,9 @@ def bounded_glob(pattern: str, *, matches: int | None = None, entries: int | Non
                         not fnmatch.fnmatchcase(entry.name, head):
                     continue
                 if not rest:
-                    add(entry.path)
+                    add(inside(folder, entry))
                 elif entry.is_dir():
-                    walk(entry.path, rest)
+                    walk(inside(folder, entry), rest)
         else:
             path = os.path.join(folder, head)
             if not rest:

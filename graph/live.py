@@ -141,7 +141,6 @@ class Session:
         self.nodes: dict[str, NodeState] = {nid: NodeState() for nid in self.recipe.nodes}
         self.version = 0  # grows with every status update (for the event stream)
         self._lock = threading.RLock()
-        self._changed = threading.Condition(self._lock)
         self.plan = self._plan(self.changes)
         self._pending: OrderedDict[str, list[tuple[int, cf.Future]]] = OrderedDict()
         self._jobs: list = []  # other work (export), run in order between previews
@@ -273,7 +272,6 @@ class Session:
                 state.state = "stale"
         self._cancel_running()
         self._bump()
-        self._changed.notify_all()
 
     def entry(self, nid: str) -> NodeEntry | None:
         """The live recipe's entry of node ``nid`` (None if there is no such node)."""
@@ -393,7 +391,6 @@ class Session:
             self.change += 1
             self._cancel_running()
             self._bump()
-            self._changed.notify_all()
             return self.change
 
     # -- work ----------------------------------------------------------------------------------

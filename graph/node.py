@@ -111,7 +111,11 @@ class Param:
                 raise ParamError(f"expected a whole number, got {quote(value)}")
             value = int(value)
         else:
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an integer too large for a float
+                raise ParamError(f"an integer of {len(str(abs(value)))} digits is too large "
+                                 "for a number") from None
             if not math.isfinite(value):
                 raise ParamError(f"expected a finite number, got {quote(value)}")
         for op, bound, ok in (
@@ -121,7 +125,9 @@ class Param:
             ("<", self.lt, lambda v, b: v < b),
         ):
             if bound is not None and not ok(value, bound):
-                shown = quote(value) if abs(value) < 1e15 else f"{float(value):.6g}"
+                shown = quote(value) if abs(value) < 10 ** 15 else (
+                    f"{value:.6g}" if isinstance(value, float)
+                    else f"an integer of {len(str(abs(value)))} digits")
                 raise ParamError(f"{shown} is out of range: must be {op} {bound:g}")
         return value
 

@@ -21,10 +21,10 @@ import pathlib
 
 from .cache.keys import canonical_json, code_fingerprint
 from .errors import OutputError, SettingError, clip
-from .files import atomic_path, sha256_file, tmp_name
+from .files import OUTPUT_INDEX, atomic_path, check_replaceable, sha256_file, tmp_name
 from .plan import OutputPlan
 
-INDEX = ".relief-outputs.json"
+INDEX = OUTPUT_INDEX
 
 
 def _write_index(out_dir: pathlib.Path, index: dict):
@@ -217,8 +217,15 @@ def _commit_extras(renames: list, extras, report: dict) -> dict:
                 raise _writing(final, exc) from None
             if not tmp.is_file():
                 raise RuntimeError(f"nothing was written for {clip(final)}")
-        for tmp, final in list(renames) + staged:
+        moves = list(renames) + staged
+        for _, final in moves:  # before the first rename: all or nothing
             try:
+                check_replaceable(final)
+            except OSError as exc:
+                raise _writing(final, exc) from None
+        for tmp, final in moves:
+            try:
+                check_replaceable(final)  # and again just before it: nothing slipped in
                 os.replace(tmp, final)
             except OSError as exc:
                 raise _writing(final, exc) from None

@@ -140,11 +140,16 @@ def parse_set(text: str) -> Override:
 def nesting(value, limit: int = MAX_DEPTH) -> int:
     """How deeply lists, tuples and mappings nest in ``value`` (a plain value: 0), counted
     without recursion and only up to ``limit + 1``: a Python value handed to the API may be
-    nested far beyond what a recipe's YAML can be."""
-    deepest, todo = 0, [(value, 0)]
+    nested far beyond what a recipe's YAML can be. A container shared by several parents is
+    walked again only when it is reached deeper than before, so shared sub-lists cost no
+    more than their depth times their count."""
+    deepest, todo, seen = 0, [(value, 0)], {}
     while todo:
         v, d = todo.pop()
         if isinstance(v, (list, tuple, Mapping)):
+            if seen.get(id(v), -1) >= d:
+                continue
+            seen[id(v)] = d
             d += 1
             deepest = max(deepest, d)
             if deepest > limit:

@@ -24,7 +24,7 @@ from .node import NodeSpec
 from .params import PRESET_DIR, Resolved, overrides, resolve
 from .recipe import Recipe, load_recipe, parse_ref
 from .registry import Registry, Writer, default_registry
-from .files import NAME_BYTES
+from .files import NAME_BYTES, OUTPUT_INDEX
 from .types import ANY
 
 
@@ -161,6 +161,9 @@ def build_plan(recipe: Recipe, resolved: Resolved, registry: Registry,
                               "bytes", **where)
         if norm in seen:
             raise OutputError(f"output '{clip(oname, 80)}' is named twice", **where)
+        if norm == OUTPUT_INDEX:
+            raise OutputError(f"{OUTPUT_INDEX} is the output folder's record of what it holds; "
+                              "name the output otherwise", **where)
         clash = next((o for o in seen if norm.startswith(o + "/") or o.startswith(norm + "/")),
                      None)
         if clash:

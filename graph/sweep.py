@@ -33,6 +33,7 @@ from .files import GlobTooLarge, bounded_glob
 from .recipe import ID_RE, load_yaml
 
 MAX_CASES = 10_000
+INDEX_FILES = ("index.json", "index.csv")  # what a sweep writes in --out besides the cases
 MAX_WORKERS = 64  # worker processes one sweep starts at the most
 #: memory one worker is given room for: a fresh one is about 45 MB, one running a case of a
 #: shipped recipe at 512 px a few hundred
@@ -181,7 +182,7 @@ def expand(axes: list[Axis]) -> list[Case]:
     for n, coords in enumerate(itertools.product(*[range(len(a.values)) for a in axes]), 1):
         folder = "_".join(parts_of[k][i] for k, i in enumerate(coords))
         base, k = folder, 2
-        while folder.lower() in used or folder.lower() in ("index.json", "index.csv"):
+        while folder.lower() in used or folder.lower() in INDEX_FILES:
             folder = f"{base}-{k}"
             k += 1
         used.add(folder.lower())
@@ -289,9 +290,10 @@ def parse_scheduler(text: str | None) -> str:
         except ValueError as exc:
             why = f"{exc}; {why}"
         else:
-            if host and port and not parts.path.strip("/") and not parts.query:
+            if host and port and not parts.path.strip("/") and not parts.query \
+                    and not parts.fragment and "@" not in parts.netloc:
                 return text
-            why = f"a host and a port are needed; {why}"
+            why = f"a host and a port from 1 to 65535, and nothing else, are needed; {why}"
     raise SettingError(f"--scheduler {clip(repr(text), 80)}: {why}", field="--scheduler")
 
 
@@ -307,11 +309,12 @@ def available_memory() -> int | None:
     return None
 
 
-def worker_count(requested: int | None, cases: int, *, warn=None) -> int:
+def worker_count(requested: int | None, cases: int, *, warn=None, local: bool = True) -> int:
     """How many worker processes a sweep of ``cases`` starts for ``--jobs requested``
-    (``None``: one per core): never more than the cases, :data:`MAX_WORKERS`, or what the
-    available memory holds at :data:`WORKER_BYTES` each (at least one); ``warn(message)``
-    says so when fewer than asked are started. ``--jobs`` below 1 is refused."""
+    (``None``: one per core): never more than the cases, :data:`MAX_WORKERS`, or (``local``:
+    on this machine) what the available memory holds at :data:`WORKER_BYTES` each (at least
+    one); ``warn(message)`` says so when fewer than asked are started. ``--jobs`` below 1 is
+    refused."""
     from .errors import SettingError
 
     if requested is not None and requested < 1:
@@ -319,7 +322,7 @@ def worker_count(requested: int | None, cases: int, *, warn=None) -> int:
                            "per core)", field="--jobs")
     asked = requested or os.cpu_count() or 1
     limits = [(max(cases, 1), f"{cases} cases"), (MAX_WORKERS, "the most one sweep starts")]
-    memory = available_memory()
+    memory = available_memory() if local else None
     if memory is not None:
         limits.append((max(1, memory // WORKER_BYTES),
                        f"{memory / 2 ** 30:.1f} GiB of memory free, "
@@ -520,9 +523,6 @@ def _atomic_write(path: pathlib.Path, text: str):
 
     with atomic_path(path) as tmp:
         tmp.write_text(text)
-
-
-INDEX_FILES = ("index.json", "index.csv")
 
 
 def check_sweep_targets(out: pathlib.Path, cases: list, plans: dict, inputs, axes, *,

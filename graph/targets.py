@@ -15,7 +15,7 @@ import pathlib
 import tempfile
 
 from .errors import OutputError, SettingError, clip
-from .files import check_path_text, kind_of
+from .files import OUTPUT_INDEX, check_path_text, special_kind
 
 
 
@@ -64,13 +64,6 @@ def writable_folder(folder: pathlib.Path, field: str, what: str):
     except OSError as exc:
         raise SettingError(f"cannot write {what} in {clip(probe)} ({exc.strerror or exc})",
                            field=field) from None
-
-
-def special_kind(path) -> str | None:
-    """What stands at a target path if it is neither absent nor a regular file (see
-    :func:`graph.files.kind_of`), else ``None``."""
-    kind = kind_of(path)
-    return None if kind in (None, "file") else kind
 
 
 def check_file_target(path, field: str, what: str, inputs=()):
@@ -122,9 +115,7 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
                                       f"({clip(inp)}); it would be overwritten", field=field,
                                       file=plan.recipe.file)
             written[os.path.realpath(final)] = field
-        from .outputs import INDEX  # the folder's record of what it wrote
-
-        written[os.path.realpath(out_dir / INDEX)] = "the output folder's index"
+        written[os.path.realpath(out_dir / OUTPUT_INDEX)] = "the output folder's index"
     for path, field, what in ((report, "--report", "the report"),
                               (sheet, "--sheet", "the contact sheet")):
         if not path:

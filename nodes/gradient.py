@@ -3,8 +3,7 @@
 The formula runs as one compiled per-pixel kernel in float32 (numba through :mod:`nodes.jit`,
 compiled or loaded only when the node runs), in the order the numpy expression evaluates it:
 identical results for alpha 0, 1 and -1, within float32 rounding of the power otherwise
-(numpy's vectorised powf and the C library's differ in the last bit). 0.06 s -> 0.012 s on
-the lion scan at 1024 px wide (1655 x 1024).
+(numpy's vectorised powf and the C library's differ in the last bit).
 """
 
 from __future__ import annotations

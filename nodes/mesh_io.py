@@ -32,7 +32,7 @@ import zipfile
 
 import numpy as np
 
-from graph.errors import InputFileError
+from graph.errors import InputFileError, clip
 from graph.registry import writer
 from graph.types import Mesh
 
@@ -155,7 +155,7 @@ def load_mesh(path, ctx=None, *, to_view: bool = True) -> tuple[np.ndarray, np.n
     path = os.fspath(path)
     name = os.path.basename(path)
     if not os.path.isfile(path):
-        raise InputFileError(f"mesh file not found: {path}", field="path")
+        raise InputFileError(f"mesh file not found: {clip(path)}", field="path")
     ext = os.path.splitext(path)[1].lower()
     if ext not in READ_FORMATS:
         raise InputFileError(f"{name}: unsupported mesh format {ext or '(no extension)'!r}; "
@@ -166,7 +166,8 @@ def load_mesh(path, ctx=None, *, to_view: bool = True) -> tuple[np.ndarray, np.n
         loaded = trimesh.load(path, force="mesh", process=False,
                               resolver=_recording_resolver(path, seen))
     except Exception as exc:  # trimesh raises many kinds of error on bad files
-        raise InputFileError(f"cannot read mesh {name}: {type(exc).__name__}: {exc}",
+        raise InputFileError(f"cannot read mesh {clip(name, 80)}: {type(exc).__name__}: "
+                             f"{clip(' '.join(str(exc).split()), 120)}",
                              field="path") from None
     faces = getattr(loaded, "faces", None)
     vertices = getattr(loaded, "vertices", None)
@@ -244,6 +245,10 @@ def mesh_format(ext: str, doc: str):
 
         write.__name__ = f"write_{ext}"
         write.__doc__ = f"Write a mesh as .{ext}."
+        # fingerprinted as its encoder (the cache and the outputs' index key writers by their
+        # code): this wrapper only writes the bytes, and a nested function would count as
+        # this whole module, readers included
+        write.__qualname__ = encode.__qualname__
         _ENCODERS[ext] = encode
         writer("mesh", ext, doc=doc)(write)
         return encode

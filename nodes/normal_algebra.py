@@ -12,19 +12,12 @@ where ``1 + bz`` is computed as ``(bx^2 + by^2) / (1 - bz)`` for bz < 0 to avoid
 For b = -z0 exactly (the axis is undefined) the rotation by pi about x is used, which is its own
 inverse, so (a (-) b) (+) b = a holds everywhere. A zero (background) operand gives zero.
 
-The rotation is plain numpy in float32 (OpenCV splits the pixels into coordinate planes and
-merges them back), by blocks of ``ROTATION_BLOCK`` pixels shared between two threads (a block
-is computed whole by one thread), one implementation in every process: results never depend
-on which modules a process has loaded or on how many threads ran. It replaced a parallel numba
-kernel (float64), then a float64 numpy port of it (bit-identical to the kernel); the float32
-results are within 8e-6 degree of the float64 ones (the lion's detail and base at 1024 px),
-with the same background (rows too long for a float32 square length are scaled down first).
-Measured on the lion's detail
-and base (1655 x 1024, 41% foreground; shared 2-core machine, load about 2, where a second
-thread gained nothing): (+) in a warm process 0.045-0.05 s, against 0.067-0.09 s for the
-float64 numpy and 0.018-0.023 s for the numba kernel; in a new process the first (+) took
-0.16-0.18 s with importing OpenCV, where numba needed 0.13 s to import and about 0.3 s to load
-its kernel. On a 1024 x 1024 picture in a new process numba took 0.42-0.44 s.
+The rotation is plain numpy in float32, by blocks of ``ROTATION_BLOCK`` pixels shared between
+two threads (a block is computed whole by one thread), one implementation in every process:
+results never depend on which modules a process has loaded or on how many threads ran. The
+float32 results are within 8e-6 degree of float64 ones (the lion's detail and base at
+1024 px), with the same background (rows too long for a float32 square length are scaled down
+first).
 """
 
 from __future__ import annotations

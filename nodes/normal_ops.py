@@ -2,22 +2,17 @@
 editing, selection, and normals from heights, built on the operators of
 :mod:`nodes.normal_algebra`.
 
-Speed: detail tuning and the smooth regional edit run as compiled per-pixel kernels (numba,
-through :mod:`nodes.jit`: nothing is compiled or imported until a node calls them; parallel
-over rows), one pass over the pixels in float64 with no temporaries, instead of numpy
-expressions that made a dozen H x W x 3 float64 temporaries each (24 MB apiece at 1024^2).
-The kernels evaluate the same formulas in the same order as the numpy code they replace
-(tests/nodes/test_normal_ops_kernels.py keeps that code as the reference), so the results are
-equal to float32 rounding, and bit for bit on the demo scene and the lion scan at 1024 px.
-What the studio asks again after each upstream change is kept in process
-(:mod:`nodes.recent`, by content): theta_m of the last detail images (a new beta or gamma does
-not look for the maximum again) and the soft weight of the last masks (a new sigma_c upstream
-does not blur the same mask again); the search for theta_m computes the exact angle only of
-pixels not already below the running maximum (a sign test, no arc tangent). Measured on the
-lion scan at 1024 px wide (1655 x 1024, 41% foreground) on the shared 2-core machine (load 2
-to 4), CPU time: tune_detail 0.41 s -> 0.10 s for a new detail image, 0.29 s -> 0.07 s for a
-new beta; edit_region's own work around the bilateral filter 0.54 s -> 0.044 s (the filter,
-at sigma 12, is the rest of that node: 1-2 s).
+Detail tuning and the smooth regional edit run as compiled per-pixel kernels (numba, through
+:mod:`nodes.jit`: nothing is compiled or imported until a node calls them; parallel over
+rows), one pass over the pixels in float64 with no temporaries. The kernels evaluate the same
+formulas in the same order as the numpy expressions they stand for
+(tests/nodes/test_normal_ops_kernels.py keeps those as the reference), so the results are
+equal to float32 rounding. What the studio asks again after each upstream change is kept in
+process (:mod:`nodes.recent`, by content): theta_m of the last detail images (a new beta or
+gamma does not look for the maximum again) and the soft weight of the last masks (a new
+sigma_c upstream does not blur the same mask again); the search for theta_m computes the
+exact angle only of pixels not already below the running maximum (a sign test, no arc
+tangent).
 """
 
 from __future__ import annotations

@@ -6,13 +6,10 @@ The bilateral filter needs about 150 MB of work buffers at 1024 px (the powers o
 the rounds of blurred channels, the pieces' own normals). glibc serves a block over 32 MiB
 from a fresh ``mmap`` every time (graph/runtime.py: that is its largest threshold), and a block
 made by a thread other than the main one from a heap of that thread's own, which glibc hands
-back to the system when it empties. Either way every call touches new pages. The studio runs
-its nodes in a worker thread, so each sigma_c change made the two filters of the demo recipe
-fault about 100,000 pages on the lion scan (1655 x 1024), which a command run in the main
-thread of a new process pays once. On the 2-core machine, where a page first touched costs a
-fault into the host, lending the buffers took the split and the smooth edit of a sigma_c
-change in a warm session (three runs of 6 changes each, alternating with the code before)
-from 0.43-0.62 s and 0.55-0.73 s to 0.35-0.38 s and 0.48-0.56 s.
+back to the system when it empties. Either way every call touches new pages, and the studio
+runs its nodes in a worker thread, so each change upstream of a filter would fault its buffers
+in again; where a page first touched costs a fault into the host (a virtual machine), that is
+a large part of the filter's time.
 
 What
 ----

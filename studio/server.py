@@ -368,9 +368,9 @@ class Studio:
         if self.streams >= MAX_STREAMS:
             return error(429, f"refused: {MAX_STREAMS} event streams are open already "
                               "(close a studio tab)")
-        self.streams += 1
 
         async def stream():
+            self.streams += 1  # counted only once the stream runs, so every count is undone
             try:
                 seen = -1
                 end = loop.time() + EVENTS_SECONDS
@@ -420,8 +420,10 @@ class Studio:
 
         def work():
             from graph.runner import run_plan
+            from graph.targets import check_targets
 
             plan = s.export_plan()
+            check_targets(plan, self.out_dir)  # as relief run checks them, before any work
             ctx = Context(quiet=True, max_pixels=s.max_pixels or Context().max_pixels)
             outcome = run_plan(plan, s.store, ctx, self.out_dir)
             s.store.flush()  # after an export, relief run finds every result on disk
@@ -535,7 +537,6 @@ def _write_mask(dest: pathlib.Path, raw: bytes, max_pixels: int):
     converted a band of rows at a time, so a large picture costs its decoded size and little
     more. Pillow's own messages (which quote objects) are not passed on."""
     import io
-    import warnings
 
     import numpy as np
     from PIL import Image
@@ -548,10 +549,8 @@ def _write_mask(dest: pathlib.Path, raw: bytes, max_pixels: int):
         raise SettingError("the painted picture has no pixels", field="png")
     try:
         Image.MAX_IMAGE_PIXELS = None  # held to max_pixels above, as the loaders hold theirs
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            img = Image.open(io.BytesIO(raw))
-            img.load()
+        img = Image.open(io.BytesIO(raw))
+        img.load()
     except Exception:  # noqa: BLE001 - Pillow raises many kinds on damaged data
         raise SettingError("'png' is not a readable PNG picture (damaged or truncated data)",
                            field="png") from None

@@ -31,7 +31,7 @@ import threading
 import time
 from collections import OrderedDict
 
-from ..types import Mesh
+from ..types import TYPES, Mesh
 from .base import Store
 
 DEFAULT_MEMORY_BYTES = 1 << 30  # 1 GiB: about 80 layers of a 1024 x 1024 normal map
@@ -131,6 +131,23 @@ class MemoryStore(Store):
         if values is not None:
             self._hold(key, values)
         return values
+
+    def map_sizes(self, key: str, ports: dict[str, str]) -> list[tuple[int, int]]:
+        """The sizes of the maps held for ``key`` (from the arrays themselves), else the inner
+        store's, so that a held map larger than a run's ``--max-pixels`` is not handed out
+        either."""
+        with self._lock:
+            values = self._resident(key, ports)
+        if values is None:
+            return self.inner.map_sizes(key, ports)
+        return [tuple(int(n) for n in values[p].shape[:2]) for p, ptype in ports.items()
+                if TYPES[ptype].is_map]
+
+    def get_side_files(self, key: str) -> list | None:
+        return self.inner.get_side_files(key)
+
+    def put_side_files(self, key: str, files: list) -> None:
+        self.inner.put_side_files(key, files)
 
     def has(self, key: str, ports: dict[str, str]) -> bool:
         """Whether :meth:`get` would find ``key`` (the inner store's check, unread)."""

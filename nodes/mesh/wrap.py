@@ -33,6 +33,7 @@ grid mapped into space, then closed into one solid:
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
@@ -186,7 +187,7 @@ def load_target(path):
         v, f = load_mesh(path, to_view=False)  # the target's own millimetres
     except InputFileError as exc:
         raise InputFileError(str(exc).split(": ", 1)[-1], field="target") from None
-    name = getattr(path, 'name', str(path)).split('/')[-1]
+    name = os.path.basename(os.fspath(path))
     extent = float(np.ptp(np.asarray(v, np.float64), axis=0).max()) if len(v) else 0.0
     if not MIN_WIDTH_MM <= extent <= MAX_MM:
         raise InputFileError(f"{name[:80]} is {extent:.3g} mm across: a target between "

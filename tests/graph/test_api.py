@@ -133,3 +133,27 @@ def test_nesting_is_counted_without_recursion():
 
     assert nesting(1) == 0 and nesting([]) == 1 and nesting([1, [2, {"a": (3,)}]]) == 4
     assert nesting(_deep(10 ** 6), limit=64) == 65  # stops counting past the limit
+
+
+def test_nesting_of_shared_sublists_is_counted_quickly():
+    """a = [a, a] forty times over has 2^40 paths, but only 41 lists."""
+    from graph.params import nesting
+
+    a = []
+    for _ in range(40):
+        a = [a, a]
+    assert nesting(a, limit=64) == 41
+    for _ in range(30):
+        a = [a, a]
+    assert nesting(a, limit=64) == 65
+
+
+def test_huge_integers_for_numeric_params_are_user_errors(capsys):
+    import pathlib
+
+    from tests.helpers import run_cli
+
+    demo = pathlib.Path(__file__).resolve().parents[2] / "graphs" / "demo.yaml"
+    for sets in (["--set", "relief.lambda=1" + "0" * 400], ["--set", "scene.size=1" + "0" * 400]):
+        code, _, err = run_cli(["validate", demo, *sets], capsys)
+        assert code == 2 and "401 digits" in err and len(err) < 300, err

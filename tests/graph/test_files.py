@@ -125,6 +125,16 @@ def test_bounded_glob_finds_what_glob_finds(tmp_path, pattern):
     assert bounded_glob(full) == expected
 
 
+@pytest.mark.parametrize("pattern", ["*.npy", "**/*.npy", "a/*.npy", "a/**", "**/", "a/"])
+def test_bounded_glob_names_relative_matches_as_glob_does(tmp_path, monkeypatch, pattern):
+    from graph.files import bounded_glob
+
+    _tree(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    expected = sorted(p for p in glob.glob(pattern, recursive=True) if os.path.isfile(p))
+    assert bounded_glob(pattern) == expected
+
+
 def test_bounded_glob_ends_on_links_to_folders_above(tmp_path):
     """Two links to the folder itself: glob's ** walks them without end (a path grows by
     one link a level); the bounded walk does not enter them and ends at once."""

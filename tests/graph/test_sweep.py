@@ -351,6 +351,7 @@ def test_worker_count_is_capped_by_cases_memory_and_a_ceiling(monkeypatch):
     monkeypatch.setattr(sweep, "available_memory", lambda: 1)
     assert sweep.worker_count(8, 50, warn=said.append) == 1
     assert sweep.worker_count(2, 3, warn=said.append) == 1
+    assert sweep.worker_count(8, 50, warn=said.append, local=False) == 8  # another machine's
     said.clear()
     monkeypatch.setattr(sweep, "available_memory", lambda: None)
     assert sweep.worker_count(3, 10, warn=said.append) == 3 and said == []
@@ -385,7 +386,8 @@ def test_a_thousand_jobs_for_two_cases_start_two_workers(tmp_path, capsys, monke
 
 
 @pytest.mark.parametrize("text", ["tcp://[::zz]:abc", "tcp://host", "tcp://:8786",
-                                  "tcp://h:99999", "udp://h:1", "tcp://h:1/x"])
+                                  "tcp://h:99999", "udp://h:1", "tcp://h:1/x", "tcp://h:0",
+                                  "tcp://u@h:1", "tcp://h:1#x"])
 def test_a_malformed_scheduler_address_is_one_line(tmp_path, capsys, text):
     recipe = write_recipe(tmp_path, TINY)
     code, _, err = run_cli(["sweep", recipe, "--grid", "look.azimuth=0,90", "--out",

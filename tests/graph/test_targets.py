@@ -82,3 +82,10 @@ def test_a_regular_earlier_output_is_still_replaced(tmp_path, capsys):
     assert code == 0, err
     assert (out / "preview.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "r.json").is_file()
+
+
+def test_an_output_named_as_the_folders_record_is_refused(tmp_path, capsys):
+    recipe = write_recipe(tmp_path, RECIPE.replace("preview.png: look",
+                                                   ".relief-outputs.json: look"))
+    code, _, err = run_cli(["validate", recipe, "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "record" in err and "outputs..relief-outputs.json" in err, err

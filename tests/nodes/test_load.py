@@ -238,3 +238,25 @@ def test_curls_are_summed_in_row_blocks_exactly(monkeypatch):
     monkeypatch.setattr(load, "CURL_ROWS", 7)  # blocks that overlap by one row
     np.testing.assert_allclose(load.green_curls(n, m), whole, rtol=1e-5)
     assert load.green_curls(n, m)[2] == whole[2]
+
+
+def test_a_sphere_saved_with_green_down_is_told_and_read_back(tmp_path):
+    """Without any shared data: a hemisphere written as a 16-bit PNG the DirectX way (G
+    flipped) is warned about as opengl, and read back exactly as the right map by auto."""
+    n, m = sphere_normals(80, 96)
+    write_normal_png(tmp_path / "gl.png", n, bits=16)
+    write_normal_png(tmp_path / "dx.png", n * np.array([1, -1, 1], np.float32), bits=16)
+    ctx = Context(quiet=True)
+    right = load_normals(str(tmp_path / "gl.png"), None, "opengl", ctx)
+    assert ctx.warnings == []
+    wrong = load_normals(str(tmp_path / "dx.png"), None, "opengl", ctx)
+    assert len(ctx.warnings) == 1 and "directx convention (green down)" in ctx.warnings[0]
+    ctx = Context(quiet=True)
+    auto = load_normals(str(tmp_path / "dx.png"), None, "auto", ctx)
+    named = load_normals(str(tmp_path / "dx.png"), None, "directx", ctx)
+    assert ctx.warnings == []
+    assert auto["normals"].tobytes() == named["normals"].tobytes()
+    np.testing.assert_allclose(auto["normals"], right["normals"], atol=1e-4)
+    assert (auto["normals"][~auto["mask"]] == 0).all()
+    assert np.signbit(auto["normals"][~auto["mask"]]).sum() == 0  # background +0, as decoded
+    assert np.abs(wrong["normals"][m, 1] + right["normals"][m, 1]).max() < 1e-4

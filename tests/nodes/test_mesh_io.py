@@ -185,3 +185,17 @@ def test_glb_chunks_are_aligned_and_views_typed(solids):
         idx = np.frombuffer(blob[12 * nv:12 * nv + 12 * nf], "<u4").reshape(-1, 3)
         assert np.array_equal(idx, mesh.faces)
         assert doc["asset"]["extras"]["k"] == "v" * 5
+
+
+def test_a_mesh_writer_is_fingerprinted_as_its_encoder_not_the_whole_module():
+    """Editing the mesh reader must not count as a change of every mesh writer (which would
+    rewrite every mesh output on the next run)."""
+    from graph.cache.keys import code_units
+    from graph.registry import default_registry
+
+    for ext in ("stl", "obj", "ply", "3mf", "glb"):
+        func = default_registry().writer_for("mesh", ext).func
+        units = code_units(func.__module__, func.__qualname__)
+        assert ("nodes.mesh_io", "load_mesh") not in units, ext
+        assert ("nodes.mesh_io", f"{ext}_bytes") in units or any(
+            name.endswith("_bytes") for _, name in units), ext

@@ -696,3 +696,31 @@ def test_a_painted_picture_is_converted_in_bands(client, recipe, monkeypatch):
     got = np.asarray(Image.open(recipe.parent / "band.png"))
     expected = ((rgba[:, :, 3] > 127) & (rgba[:, :, :3].max(axis=2) > 127)) * 255
     assert (got == expected).all()
+
+
+def test_an_event_stream_is_counted_only_while_it_runs(studio):
+    """A client gone before the first chunk never starts the stream: nothing to undo."""
+    import asyncio
+
+    from starlette.requests import Request
+
+    async def gone():
+        return {"type": "http.disconnect"}
+
+    async def main():
+        scope = {"type": "http", "method": "GET", "path": "/api/events", "headers": [],
+                 "query_string": b""}
+        unstarted = await studio.events(Request(scope, gone))
+        assert studio.streams == 0
+        del unstarted
+        response = await studio.events(Request(scope, gone))
+        body = response.body_iterator
+        first = await body.__anext__()
+        assert first.startswith("retry") and studio.streams == 1
+        try:
+            await body.__anext__()  # sees the disconnect and ends
+        except StopAsyncIteration:
+            pass
+        assert studio.streams == 0
+
+    asyncio.run(main())

@@ -127,6 +127,17 @@ def test_without_side_file_records_a_loader_that_read_one_computes_again(plan, t
     assert ex.files_read["src"][0]["name"] == "side.npy"
 
 
+def test_a_memory_layer_keeps_the_side_files_and_the_map_sizes(plan, tmp_path):
+    """Over a disk store, the memory layer finds a loader's side files (its entry is found,
+    not recomputed) and refuses a held map larger than --max-pixels, as the disk store does."""
+    mem = MemoryStore(DiskStore(tmp_path / "cache"))
+    _statuses(plan, mem)
+    again, _ = _statuses(plan, mem)
+    assert again == {"src": "cached", "twice": "cached"}
+    again, _ = _statuses(plan, mem, max_pixels=4)
+    assert again["twice"] == "computed"
+
+
 def test_without_map_sizes_a_cached_map_is_handed_out_whatever_its_size(plan, tmp_path):
     s = DictStore()
     _statuses(plan, s)
@@ -157,6 +168,13 @@ def test_layers_pass_the_optional_methods_to_the_store_they_wrap(tmp_path):
     mem = MemoryStore(disk)
     assert mem.root == disk.root and mem.enabled is True
     assert mem.has("cd" * 32, PORTS)  # the wrapped store's check
+    assert mem.map_sizes("cd" * 32, PORTS) == [(3, 2)]  # the wrapped store's, unread
+    assert mem.get_side_files("cd" * 32) == [{"path": "/a", "name": "a"}]
+    mem.put_side_files("gh" * 32, [{"path": "/c", "name": "c"}])
+    assert disk.get_side_files("gh" * 32) == [{"path": "/c", "name": "c"}]
+    held = MemoryStore(DictStore())
+    held.put("ab" * 32, PORTS, {"height": np.ones((5, 7), np.float32)})
+    assert held.map_sizes("ab" * 32, PORTS) == [(5, 7)]  # from the held arrays
     assert mem.code_fingerprint(func) == disk.code_fingerprint(func)
     plain = MemoryStore(DictStore())
     assert plain.root is None and not plain.has("cd" * 32, PORTS)
