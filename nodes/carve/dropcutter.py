@@ -393,8 +393,11 @@ def _clearance(xs, vs, z, spacing, a, b, kind, rad, slope, excess, where):
         i0 = _index(min(av, bv) - rad, spacing, ni - 1)
         i1 = min(_index(max(av, bv) + rad, spacing, ni - 1) + 1, ni - 1)
         worst, at = -np.inf, 0.0
+        floor = min(az, bz)  # the tool's surface is nowhere lower than its lower end's tip
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
+                if z[i, j] - floor <= worst:
+                    continue
                 low, t = _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope, xs[j], vs[i])
                 if z[i, j] - low > worst:
                     worst, at = z[i, j] - low, t
@@ -414,9 +417,12 @@ def _sweep_one(a, b, spacing, kind, rad, slope, r0, r1, out):
     c1 = min(int(math.ceil((max(ax, bx) + rad) / spacing - 0.5)), w - 1)
     ra = max(int(math.floor((min(av, bv) - rad) / spacing - 0.5)), r0)
     rb = min(int(math.ceil((max(av, bv) + rad) / spacing - 0.5)), r1 - 1)
+    floor = min(az, bz)  # the tool's surface is nowhere lower than its lower end's tip
     for r in range(ra, rb + 1):
         qv = (r + 0.5) * spacing
         for c in range(c0, c1 + 1):
+            if out[r, c] <= floor:
+                continue
             low, _ = _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope,
                                   (c + 0.5) * spacing, qv)
             if low < out[r, c]:

@@ -224,14 +224,19 @@ def _zigzag(surface, tool, lines, sample_mm, merge_mm, lift=0.0, floor=None, cei
 def _clear(surface, tool, pts, height, keep):
     """The points with moves split where they pass more than :data:`CLEAR_MM` below a vertex
     of heights ``keep`` (a new point at the lowest place, at its own ``height``)."""
+    look = np.arange(len(pts) - 1)  # the moves to look at: all, then the new halves
     for _ in range(CLEAR_ROUNDS):
-        excess, where = clearance(surface, tool, pts[:-1], pts[1:], keep)
-        bad = np.nonzero(excess > CLEAR_MM)[0]
-        if not bad.size:
+        excess, where = clearance(surface, tool, pts[look], pts[look + 1], keep)
+        hit = excess > CLEAR_MM
+        if not hit.any():
             break
-        t = np.clip(where[bad], 0.01, 0.99)[:, None]
+        bad = look[hit]
+        t = np.clip(where[hit], 0.01, 0.99)[:, None]
         xy = pts[bad, :2] + t * (pts[bad + 1, :2] - pts[bad, :2])
         pts = np.insert(pts, bad + 1, np.column_stack([xy, height(xy)]), axis=0)
+        first = bad + np.arange(len(bad))  # where each split move's first half now starts
+        look = np.concatenate([first, first + 1])
+        look.sort()
     return pts
 
 
