@@ -198,6 +198,38 @@ def _raise(src, dst, g):
 
 
 @njit(cache=True, boundscheck=False)
+def _raise4(src, dst, g0, g1, g2, g3):
+    """dst[i] = max(dst[i], src[i + k] - g_k for k = 0..3): four offsets a trip, one store."""
+    for i in range(dst.shape[0]):
+        o = dst[i]
+        v = src[i] - g0
+        o = v if v > o else o
+        v = src[i + 1] - g1
+        o = v if v > o else o
+        v = src[i + 2] - g2
+        o = v if v > o else o
+        v = src[i + 3] - g3
+        o = v if v > o else o
+        dst[i] = o
+
+
+@njit(cache=True, boundscheck=False)
+def _lower4(src, dst, g0, g1, g2, g3):
+    """dst[i] = min(dst[i], src[i + k] + g_k for k = 0..3)."""
+    for i in range(dst.shape[0]):
+        o = dst[i]
+        v = src[i] + g0
+        o = v if v < o else o
+        v = src[i + 1] + g1
+        o = v if v < o else o
+        v = src[i + 2] + g2
+        o = v if v < o else o
+        v = src[i + 3] + g3
+        o = v if v < o else o
+        dst[i] = o
+
+
+@njit(cache=True, boundscheck=False)
 def _lower(src, dst, g):
     """dst[i] = min(dst[i], src[i] + g), as a select."""
     for i in range(dst.shape[0]):
@@ -245,10 +277,17 @@ def _dilate(src, order, half, prof, p, seg, active, dst):
                     m = max(m, row[i])
                 if m - gmin <= worst[b]:
                     continue
-                for dx in range(-hw, hw + 1):
-                    a = max(x0, -dx)
-                    e = min(x1, w - dx)
-                    _raise(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                dx = -hw
+                while dx <= hw:
+                    if dx + 3 <= hw and x0 + dx >= 0 and x1 + dx + 3 <= w:
+                        _raise4(row[x0 + dx:x1 + dx + 3], out[x0:x1], pr[dx + p],
+                                pr[dx + p + 1], pr[dx + p + 2], pr[dx + p + 3])
+                        dx += 4
+                    else:
+                        a = max(x0, -dx)
+                        e = min(x1, w - dx)
+                        _raise(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                        dx += 1
                 m = out[x0]
                 for x in range(x0 + 1, x1):
                     m = min(m, out[x])
@@ -295,10 +334,17 @@ def _erode(src, floor, order, half, prof, p, seg, dst):
                     m = min(m, row[i])
                 if m + gmin >= worst[b]:
                     continue
-                for dx in range(-hw, hw + 1):
-                    a = max(x0, -dx)
-                    e = min(x1, w - dx)
-                    _lower(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                dx = -hw
+                while dx <= hw:
+                    if dx + 3 <= hw and x0 + dx >= 0 and x1 + dx + 3 <= w:
+                        _lower4(row[x0 + dx:x1 + dx + 3], out[x0:x1], pr[dx + p],
+                                pr[dx + p + 1], pr[dx + p + 2], pr[dx + p + 3])
+                        dx += 4
+                    else:
+                        a = max(x0, -dx)
+                        e = min(x1, w - dx)
+                        _lower(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                        dx += 1
                 m = -np.inf
                 for x in range(x0, x1):
                     if out[x] > fl[x]:
