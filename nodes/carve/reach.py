@@ -66,7 +66,10 @@ def target_mm(height: np.ndarray, mask: np.ndarray | None, width_mm: float, dept
         r, c = np.argwhere(bad)[0]
         raise InputDataError(f"height holds {int(bad.sum())} non-finite value(s) (first at "
                              f"row {r}, column {c})", field="height")
-    return map_heights(z, base_mm, depth_mm), fg, float(width_mm) / z.shape[1]
+    target = map_heights(z, base_mm, depth_mm)
+    if not np.isfinite(target).all():
+        raise InputDataError("the heights' range is too large to place in mm", field="height")
+    return target, fg, float(width_mm) / z.shape[1]
 
 
 def check_tool(tool: Tool, shape, spacing: float):

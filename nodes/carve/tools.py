@@ -23,6 +23,7 @@ import numpy as np
 
 KINDS = ("ball", "flat", "vbit")
 KIND_CODES = {"ball": 0, "flat": 1, "vbit": 2}  # the kernels' tool codes
+MAX_SLOPE = 1e12  # a V-bit finer than this rise per mm reaches only under its tip anyway
 
 
 @dataclass(frozen=True)
@@ -56,10 +57,12 @@ class Tool:
 
     @property
     def slope(self) -> float:
-        """A V-bit's rise per mm of radius, ``1 / tan(angle / 2)`` (0 for the other kinds)."""
+        """A V-bit's rise per mm of radius, ``1 / tan(angle / 2)`` (0 for the other kinds),
+        at most :data:`MAX_SLOPE`."""
         if self.kind != "vbit":
             return 0.0
-        return 1.0 / math.tan(math.radians(0.5 * self.angle_deg))
+        t = math.tan(math.radians(0.5 * self.angle_deg))
+        return MAX_SLOPE if t * MAX_SLOPE <= 1.0 else 1.0 / t
 
     def profile(self, r) -> np.ndarray:
         """Height of the tool's surface above its tip at distance ``r`` (mm, ``r <= radius``).
