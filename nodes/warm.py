@@ -22,8 +22,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIZE = 48
 
 # the paths of the solver (free boundary with and without lambda, the whole image), of the
-# filter (the exact sum) and of the mesh (cut along the mask, simplified) that the shipped
-# recipes may not take
+# filter (the exact sum), of the mesh (cut along the mask, simplified) and of the carve node
+# that the shipped recipes may not take
 EXTRA = """
 version: 1
 name: warm
@@ -41,6 +41,7 @@ nodes:
   cut: {type: mesh, in: {height: zero1, mask: scene.mask},
         params: {crop: mask, simplify_mm: 0.05, width_mm: 20}}
   plate: {type: mesh, in: {height: whole0}, params: {width_mm: 20}}
+  carved: {type: carve, in: {height: zero1, mask: scene.mask}, params: {width_mm: 20}}
   bumps: {type: height_to_normals, in: {height: free1, mask: scene.mask}}
   strokes: {type: sketch, in: {image: sample_look}}
   sample_look: {type: shade, in: {height: free0}}
