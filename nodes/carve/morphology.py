@@ -1,38 +1,27 @@
 """What a tool can reach on a sampled surface: greyscale morphology by the tool's shape.
 
-A 3-axis machine holds its tool upright. Dropped at a point ``p`` onto a surface ``T`` (heights
-in mm at the pixel centres), the tool's tip stops at the lowest height where it touches
-(drop-cutter)::
-
-    D(p) = max over |q - p| <= R of  T(q) - f(|q - p|)
-
-a greyscale dilation of ``T`` by the negated profile ``-f`` on the tool's disc
-(:mod:`nodes.carve.tools`). Moved over every point, the tool's surfaces leave their lower
-envelope, an erosion of the tip heights::
-
-    C(q) = min over |p - q| <= R of  D(p) + f(|q - p|)
-
-``C`` is the greyscale closing of ``T`` by the tool: at least ``T`` everywhere, equal to it where
-the tool fits, and a closing twice is the closing once. The tool's centre stays over the
-picture (as the toolpath's does, :mod:`nodes.carve.toolpath`): beyond the picture there is
-neither surface nor tool. So ``D`` is ``scipy.ndimage.grey_dilation`` with ``mode="constant",
-cval=-inf`` and ``C`` is ``grey_erosion`` of ``D`` with ``cval=+inf``, both with the footprint
-and structure of :func:`nodes.carve.tools.structure`; away from the border that is
-``grey_closing`` itself.
+Dropped at ``p`` onto a surface ``T`` (mm at the pixel centres), an upright tool's tip stops
+at ``D(p) = max over |q - p| <= R of T(q) - f(|q - p|)`` (drop-cutter), a greyscale dilation
+by the negated profile ``-f`` on the tool's disc (:mod:`nodes.carve.tools`). Moved over every
+point, the tools' surfaces leave their lower envelope ``C(q) = min over |p - q| <= R of D(p) +
+f(|q - p|)``, an erosion: ``C`` is the greyscale closing of ``T`` by the tool, at least ``T``,
+equal to it where the tool fits, and a closing twice is the closing once. The tool's centre
+stays over the picture (as the toolpath's does, :mod:`nodes.carve.toolpath`): beyond it there
+is neither surface nor tool. So ``D`` is ``scipy.ndimage.grey_dilation`` with
+``mode="constant", cval=-inf`` and ``C`` is ``grey_erosion`` of ``D`` with ``cval=+inf``, both
+with :func:`nodes.carve.tools.structure`; away from the border, ``grey_closing`` itself.
 
 The kernels take the disc row by row (a maximum over a disc is the maximum over its rows of
-maxima along them), each output row in segments of columns, and skip the work that cannot
-change a segment: a row of the disc whose best possible value (the largest sample under the
-segment's window less the row's smallest profile) does not beat the segment's current worst,
-and, in the erosion, the points already down on the target (the result is clipped to the target
-there, so nothing lower matters). Offsets whose profile exceeds the surface's whole range can
-never win and are left out. Rows are taken from the disc's middle outwards, where the tool is
-lowest, so that the early rows settle most points.
+maxima along them), four offsets of a row a trip, each output row in segments of columns, and
+skip what cannot change a segment: a row of the disc whose best value (the largest sample under
+the segment's window less the row's smallest profile) does not beat the segment's worst, and,
+in the erosion, the points already down on the target (the result is clipped to it there).
+Offsets whose profile exceeds the surface's range never win and are left out. Rows are taken
+from the disc's middle outwards, where the tool is lowest, so that early rows settle most.
 
-The kernels work in float32 (twice the lanes of float64 in a vector register; a relief of a
-few mm in float32 is exact to about 1e-6 mm): on a float32 surface the results are scipy's to
-within float32 rounding (scipy adds in float64 and rounds each pass's result to float32; here
-the profile is rounded to float32 once, and every difference is a sum in float32).
+The kernels work in float32 (twice the lanes of float64; a relief of a few mm is exact to about
+1e-6 mm): on a float32 surface the results are scipy's to within float32 rounding (scipy adds
+in float64 and rounds each pass to float32; here the profile is rounded to float32 once).
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ import pytest
 from scipy import ndimage
 
 from graph.errors import InputDataError
+from graph.node import Out, declare
 from graph.types import Table
 from nodes.carve.dropcutter import drop_cutter, relief_surface, sweep_segments
 from nodes.carve.gcode import gcode
@@ -182,6 +183,37 @@ def test_target_refuses_non_finite_heights_on_the_foreground():
     with pytest.raises(InputDataError) as e:
         run_node("carve", {"height": np.full((8, 8), np.nan, np.float32)}, width_mm=8.0)
     assert e.value.field == "height" and "\n" not in str(e.value)
+
+
+@declare("_holes", version="1", outputs=[Out("height", "height")])
+def _holes_node(ctx):
+    """A height field with a hole (NaN) and an infinite spike in it."""
+    h = np.zeros((24, 32), np.float32)
+    h[5, 7], h[9, 9] = np.nan, np.inf
+    return h
+
+
+def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path):
+    from graph import api
+    from graph.errors import UserError
+    from graph.registry import Registry, default_registry
+
+    base = default_registry()
+    registry = Registry(list(base.specs.values()) + [_holes_node.spec],
+                        list(base.writers.values()))
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          h: {type: _holes}
+          c: {type: carve, in: {height: h}, params: {width_mm: 16}}
+        outputs:
+          t.csv: c.table
+        """)
+    with pytest.raises(UserError) as e:
+        api.run(recipe, registry=registry, no_cache=True)
+    text = str(e.value)
+    assert "\n" not in text and "node 'c'" in text and "in.height" in text
+    assert "non-finite" in text and "row 5, column 7" in text
 
 
 def test_a_tool_taller_than_the_plate_is_refused_when_run():
