@@ -419,14 +419,15 @@ def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: floa
             merge_mm: float = 0.002, rough_tool_mm: float = 0.0, stepdown_mm: float = 1.0,
             allowance_mm: float = 0.3, rough_stepover_mm: float | None = None,
             safe_mm: float = 5.0, feed_mm_min: float = 1000.0, plunge_mm_min: float = 300.0,
-            spindle_rpm: float = 12000.0, rapid_mm_min: float = 5000.0) -> Program:
+            spindle_rpm: float = 12000.0, rapid_mm_min: float = 5000.0,
+            top_mm: float | None = None) -> Program:
     """Roughing (``rough_tool_mm > 0``) and finishing toolpaths over a relief in mm.
 
     Parameters
     ----------
     target : (H, W) array
         Heights in mm above the bed at the pixel centres (e.g.
-        :func:`nodes.carve.reach.target_mm`); the highest is the stock's top, Z0.
+        :func:`nodes.carve.reach.target_mm`).
     spacing : float
         One pixel in mm.
     tool : Tool
@@ -439,6 +440,9 @@ def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: floa
         Roughing with a flat end mill of that diameter (0 = none; :func:`roughing`).
     safe_mm, feed_mm_min, plunge_mm_min, spindle_rpm, rapid_mm_min
         Rapid height above Z0, feeds and spindle speed; the rapid rate for the estimate.
+    top_mm : float, optional
+        The stock's top above the bed, the machine's Z0 (``base_mm + depth_mm``); the
+        highest target height by default. Never below it.
 
     Returns
     -------
@@ -450,7 +454,7 @@ def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: floa
 
     t = np.asarray(target, np.float64)
     surface = relief_surface(t, spacing)
-    top = float(t.max())
+    top = float(t.max()) if top_mm is None else max(float(top_mm), float(t.max()))
     common = dict(sample_mm=sample_mm, merge_mm=merge_mm, top_mm=top, safe_mm=safe_mm,
                   feed_mm_min=feed_mm_min, plunge_mm_min=plunge_mm_min,
                   spindle_rpm=spindle_rpm)

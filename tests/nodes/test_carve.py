@@ -519,3 +519,16 @@ def test_summary_counts_lengths_and_time_at_the_feeds():
     assert got["minutes"] == pytest.approx(expect)
     assert got["passes"] == path.passes == math.ceil(24 * s / 1.0) + 1
     assert got["path_mm"] == pytest.approx(seg[mv != RAPID].sum())
+
+
+def test_a_flat_relief_is_cut_down_from_the_stock_top():
+    """The stock is base_mm + depth_mm thick whatever the relief: on a flat one (all at the
+    base) the finishing pass cuts the whole depth and leaves the plate flat."""
+    target = np.full((20, 30), 2.0)
+    prog = program(target, 0.5, Tool("flat", 3.0), stepover_mm=1.0, top_mm=7.0)
+    path = prog.paths[0]
+    assert path.top_mm == 7.0
+    below = path.points[:, 2] < 7.0  # all but the rapids' and the last retract's points
+    assert np.all(path.moves[below] != RAPID) and np.allclose(path.points[below, 2], 2.0)
+    np.testing.assert_allclose(prog.cut, 2.0, atol=1e-12)
+    assert "Z-5" in gcode(path)
