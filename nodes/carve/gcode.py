@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .toolpath import FEED, PLUNGE, RAPID, Toolpath
+from .toolpath import PLUNGE, RAPID, Toolpath
 
 
 def number(v: float) -> str:
@@ -45,8 +45,7 @@ def gcode(path: Toolpath) -> str:
     pts = np.asarray(path.points, np.float64)
     if len(pts):
         pts = pts - np.array([0.0, 0.0, path.top_mm])
-    cur = [None, None, float(path.safe_mm)]
-    cur_text = [None, None, safe]
+    cur_text = [None, None, safe]  # where the machine is, as written
     feed = None
     for (x, y, z), move in zip(pts, path.moves):
         words = []
@@ -64,7 +63,7 @@ def gcode(path: Toolpath) -> str:
                 words.append("F" + number(rate))
                 feed = rate
             lines.append("G1 " + " ".join(words))
-        cur, cur_text = [x, y, z], texts
+        cur_text = texts
     if cur_text[2] != safe:
         lines.append(f"G1 Z{safe}" + ("" if feed == path.feed_mm_min
                                       else f" F{number(path.feed_mm_min)}"))

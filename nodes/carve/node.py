@@ -62,7 +62,8 @@ def carve_node(height, mask, width_mm, depth_mm, base_mm, tool, tool_mm, angle_d
     pixel units), so that the height writers and previews take them. The table's row: the
     largest and mean material left on the foreground, the share of the foreground (percent)
     where more than ``tolerance_mm`` is left, and the largest ball diameter that leaves
-    nothing above ``tolerance_mm`` (:func:`nodes.carve.reach.smallest_ball`).
+    nothing above ``tolerance_mm`` (:func:`nodes.carve.reach.smallest_ball`; searched up to
+    the plate's shorter side and a ball 128 pixels across).
     """
     target, fg, spacing = target_mm(height, mask, width_mm, depth_mm, base_mm)
     bit = Tool(tool, tool_mm, angle_deg)
