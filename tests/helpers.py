@@ -25,8 +25,8 @@ def write_recipe(folder: pathlib.Path, text: str, name: str = "recipe.yaml") -> 
 
 
 def sphere_normals(h: int = 48, w: int = 64, radius: float | None = None):
-    """Unit normals of a hemisphere in the SPEC axes (x right, y up, z to the viewer) and its
-    mask."""
+    """Unit normals of a hemisphere in the project's axes (docs/conventions.md: x right, y up,
+    z to the viewer) and its mask."""
     radius = radius or 0.45 * min(h, w)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
     x = xx - (w - 1) / 2
@@ -40,7 +40,8 @@ def sphere_normals(h: int = 48, w: int = 64, radius: float | None = None):
 
 
 def write_normal_png(path, normals, bits=8):
-    """Encode normals as a PNG with the SPEC decoding (c = (n + 1) / 2 * c_max)."""
+    """Encode normals as a PNG with the project's decoding (docs/conventions.md:
+    c = (n + 1) / 2 * c_max)."""
     top = 255 if bits == 8 else 65535
     fg = np.any(normals != 0, axis=2)
     codes = np.rint((normals + 1) / 2 * top)

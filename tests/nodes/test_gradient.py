@@ -1,4 +1,4 @@
-"""gradient: g = -(nx, ny) * nz^alpha, equation (lap), with the SPEC's signs."""
+"""gradient: g = -(nx, ny) * nz^alpha, equation (lap), with the signs of docs/conventions.md."""
 
 from __future__ import annotations
 

@@ -119,7 +119,7 @@ def test_size_above_the_pixel_limit_is_refused():
 
 
 def test_like_takes_the_size_of_any_map():
-    """SPEC: "size from the connected input": like is of type any."""
+    """docs/nodes.md: "size from the connected input": like is of type any."""
     from graph.registry import default_registry
     from graph.types import ANY, Mesh
 

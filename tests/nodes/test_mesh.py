@@ -41,7 +41,7 @@ def _field(h=30, w=40):
 
 
 def _expected_top(z, base, depth):
-    """Independent statement of the SPEC's mapping."""
+    """Independent statement of the mapping docs/nodes.md gives for mesh."""
     z = z.astype(np.float64)
     lo, hi = min(0.0, z.min()), z.max()
     return base + depth * (z - lo) / (hi - lo)

@@ -1,7 +1,8 @@
 """Tests of nodes/photo.py: photograph -> detail normals, sketch, base normals from strokes.
 
 The relief chain is checked with small helpers written here (rotation operators by Rodrigues'
-formula, the SPEC gradient, a sparse least-squares integration with z = 0 outside the image),
+formula, the gradient of docs/conventions.md, a sparse least-squares integration with z = 0
+outside the image),
 independent of the project's own compose/gradient/solve.
 """
 
@@ -25,7 +26,7 @@ from nodes.photo import (SAMPLE_IMAGES, gvf, gvf_step_size, image_derivatives, i
 
 
 def spec_gradient(n, alpha=1.0):
-    """SPEC: g = -(nx, ny) * nz^alpha."""
+    """docs/nodes.md: g = -(nx, ny) * nz^alpha."""
     nz = np.clip(n[..., 2], 1e-6, None)
     return -n[..., :2] * (nz ** alpha)[..., None]
 
@@ -130,7 +131,7 @@ def sobel_3x3(grey):
 
 @pytest.mark.parametrize("a1, a2", [(1.0, 1.6), (0.7, 2.2), (1.5, 1.0)])
 def test_image_to_normals_defaults_are_the_literal_formula(a1, a2):
-    """SPEC section 3 as written: dx, dy = Sobel of the grey image (unnormalised, ksize 3),
+    """docs/nodes.md as written: dx, dy = Sobel of the grey image (unnormalised, ksize 3),
     dy toward row 0; dz = alpha1 * alpha2^|(dx, dy)|; n = normalize(-dx, -dy, dz)."""
     rng = np.random.default_rng(3)
     rgb = cv2.GaussianBlur(rng.random((40, 52, 3)).astype(np.float32), (0, 0), 1.5)
@@ -511,7 +512,7 @@ def test_full_chain_on_photographs(shared_data):
 
 
 def _run_node(type_name, **kwargs):
-    """Call a declared node's function by its SPEC type name, params at their defaults unless
+    """Call a declared node's function by its declared type name, params at their defaults unless
     given (the way the engine calls it)."""
     from graph.registry import default_registry
 

@@ -9,7 +9,7 @@ from nodes.shade import lambert_shade, light_direction, shade_node
 
 
 def _plane(p, q, h=20, w=24):
-    """z = p x + q y with x = column, y = -row (SPEC axes: y up)."""
+    """z = p x + q y with x = column, y = -row (docs/conventions.md: y up)."""
     rows, cols = np.mgrid[0:h, 0:w]
     return (p * cols + q * (-rows)).astype(np.float32)
 

@@ -168,7 +168,7 @@ def test_vase_free_boundary(shared_data):
 
     d = scipy.io.loadmat(shared_data / "depth" / "vase.mat")
     u, p, q, mask = d["u"], d["p"], d["q"], d["mask"].astype(bool)
-    # p = du/drow, q = du/dcol; the SPEC's y is up: dz/dx = q, dz/dy = -p
+    # p = du/drow, q = du/dcol; the y of docs/conventions.md is up: dz/dx = q, dz/dy = -p
     nrm = normals_of(q, -p, mask)
     g = normals_to_gradient(nrm, alpha=-1)
     info = {}
