@@ -8,7 +8,7 @@ WARM   := $(VENV)/.warm
 # the files that hold numba kernels: when one changes, its kernels are compiled again
 KERNEL_SOURCES := $(shell grep -rl --include='*.py' -e njit -e jit_kernels nodes)
 
-.PHONY: demo test fuzz bench mutate gallery gallery-check docs clean
+.PHONY: demo test fuzz bench mutate gallery gallery-check docs clean blender-extension test-blender
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -54,6 +54,50 @@ gallery-check: $(STAMP)
 # from the node declarations while it builds (docs/build_hooks.py).
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
+
+# The Blender extension (docs/blender.md): the installable zip of blender/, as Blender's
+# `blender --command extension build` makes it (the folder's files at the archive's root, less
+# __pycache__/, hidden files and zips), written with Python's zipfile: no Blender needed.
+BLENDER_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender/blender_manifest.toml)
+BLENDER_ZIP := dist/reliefgraph-$(BLENDER_VERSION).zip
+BLENDER_VENV := .venv-blender
+BLENDER_STAMP := $(BLENDER_VENV)/.installed
+# Blender as a Python module (PyPI's bpy, built for one Python minor version: 4.5 is for 3.11)
+BPY ?= bpy==4.5.*
+
+define BLENDER_ZIP_PY
+import os, pathlib, sys, zipfile
+src, dest = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+def kept(p):
+    rel = p.relative_to(src).parts
+    return p.is_file() and "__pycache__" not in rel and not any(part.startswith(".") for part in rel) \
+        and not (len(rel) == 1 and p.suffix == ".zip")
+dest.parent.mkdir(parents=True, exist_ok=True)
+tmp = dest.with_name("." + dest.name)
+with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    for p in sorted(filter(kept, src.rglob("*"))):
+        z.write(p, p.relative_to(src).as_posix())
+os.replace(tmp, dest)
+print(f"built {dest}")
+endef
+export BLENDER_ZIP_PY
+
+$(BLENDER_ZIP): $(shell find blender -type f -not -path '*/__pycache__/*')
+	$(PYTHON) -c "$$BLENDER_ZIP_PY" blender $@
+
+blender-extension: $(BLENDER_ZIP)
+
+$(BLENDER_STAMP):
+	test -x $(BLENDER_VENV)/bin/python || $(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(BLENDER_VENV)/bin/python -m pip install --quiet '$(BPY)' 'pytest>=7.4'
+	touch $(BLENDER_STAMP)
+
+# The extension's tests: its pure parts against the engine in .venv, then Blender itself
+# (bpy, headless, in .venv-blender) installing the built zip and driving .venv/bin/relief.
+test-blender: $(WARM) $(BLENDER_STAMP) $(BLENDER_ZIP)
+	RELIEF_BLENDER_TESTS=1 $(PY) -m pytest -q -p no:cacheprovider tests/blender
+	RELIEF_BLENDER_TESTS=1 RELIEF_BLENDER_ZIP=$(BLENDER_ZIP) $(BLENDER_VENV)/bin/python -m pytest -q -p no:cacheprovider tests/blender
 
 clean:
 	rm -rf out .pytest_cache
