@@ -69,21 +69,25 @@ def read_stl(path: str):
     bits = corners.view(np.uint32).astype(np.uint64)
     k1 = (bits[:, 0] << np.uint64(32)) | bits[:, 1]
     k2 = bits[:, 2]
-    # one sort of a 64-bit mix of the 96 bits; if two different corners share a mix (never
-    # seen, but possible), the exact two-key sort
-    mix = k1 ^ (k2 * np.uint64(0x9E3779B97F4A7C15))
-    order = np.argsort(mix)
-    s1, s2, mixed = k1[order], k2[order], mix[order]
-    same = (s1[1:] == s1[:-1]) & (s2[1:] == s2[:-1])
-    if np.any((mixed[1:] == mixed[:-1]) & ~same):
-        order = np.lexsort((k2, k1))
-        s1, s2 = k1[order], k2[order]
-        same = (s1[1:] == s1[:-1]) & (s2[1:] == s2[:-1])
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = ~same
+    # one sort of a 64-bit mix of each corner's 96 bits, checked: if two different corners
+    # share a mix (possible, never seen), the exact sort on both keys
+    vertices, index = _group(corners, k1 ^ (k2 * np.uint64(0x9E3779B97F4A7C15)))
+    if not np.array_equal(vertices[index], corners):
+        vertices, index = _group(corners, k1, k2)
+    return vertices, index.reshape(-1, 3)
+
+
+def _group(corners: np.ndarray, *keys):
+    """The distinct rows of ``corners`` by equal ``keys``, and each corner's row."""
+    order = np.argsort(keys[0]) if len(keys) == 1 else np.lexsort(keys[::-1])
+    first = np.zeros(len(order), dtype=bool)
+    first[:1] = True
+    for key in keys:
+        k = key[order]
+        first[1:] |= k[1:] != k[:-1]
     index = np.empty(len(order), dtype=np.int64)
     index[order] = np.cumsum(first) - 1
-    return corners[order[first]], index.reshape(-1, 3)
+    return corners[order[first]], index
 
 
 def mm_per_unit(scene) -> float:

@@ -88,8 +88,8 @@ class Job:
             if report is not None:
                 try:
                     self._import(report)
-                except UserFacing:
-                    pass  # tried again, and reported, once the run has ended
+                except Exception:  # noqa: BLE001 - tried again, and reported, at the end
+                    pass
         return ended
 
     def wait(self) -> None:
@@ -122,6 +122,9 @@ class Job:
                     + self.result_note)
         except UserFacing as exc:
             self.error = str(exc)
+            return self.error
+        except Exception as exc:  # noqa: BLE001 - one line for the user, never a traceback
+            self.error = f"cannot bring the relief in: {type(exc).__name__}: {exc}".splitlines()[0]
             return self.error
         finally:
             self.cleanup()
@@ -156,10 +159,11 @@ class Job:
         mesh, extent = meshes.solid_mesh(name, solid, scene)
         try:
             image = meshes.height_image(f"{name}_height", height) if height else None
+            obj, _ = meshes.place(scene, source, name, mesh, extent)
         except BaseException:
-            bpy.data.meshes.remove(mesh)
+            if mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
             raise
-        obj, _ = meshes.place(scene, source, name, mesh, extent)
         self.timings["import"] = time.perf_counter() - t0
         meshes.record(obj, report, self.params,
                       "(built-in)" if self.builtin else self.recipe_path,

@@ -141,6 +141,36 @@ def test_blenders_own_validator_accepts_the_zip(addon):
     assert "error" not in (proc.stdout + proc.stderr).lower()
 
 
+def test_an_stl_is_welded_into_a_closed_mesh(addon, tmp_path):
+    import numpy as np
+
+    meshes = addon["meshes"]
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float32)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    rec = np.zeros(len(f), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    rec["v"] = v[f]
+    path = tmp_path / "tet.stl"
+    path.write_bytes(b" " * 80 + np.uint32(len(f)).tobytes() + rec.tobytes())
+    vertices, faces = meshes.read_stl(str(path))
+    assert len(vertices) == 4 and np.array_equal(vertices[faces], v[f])
+    mesh = meshes.new_mesh("tet", vertices, faces)
+    try:
+        assert _manifold(mesh) and len(mesh.polygons) == 4
+    finally:
+        bpy.data.meshes.remove(mesh)
+    # the exact two-key grouping (the fallback) agrees with the mixed key's
+    corners = v[f].reshape(-1, 3)
+    bits = corners.view(np.uint32).astype(np.uint64)
+    exact, index = meshes._group(corners, (bits[:, 0] << np.uint64(32)) | bits[:, 1],
+                                 bits[:, 2])
+    assert len(exact) == 4 and np.array_equal(exact[index], corners)
+    wrong, index = meshes._group(corners, np.zeros(len(corners), dtype=np.uint64))
+    assert not np.array_equal(wrong[index], corners)  # what the check in read_stl catches
+    (tmp_path / "short.stl").write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(ValueError):
+        meshes.read_stl(str(tmp_path / "short.stl"))
+
+
 def test_make_relief_brings_a_closed_solid_and_its_height_map(scene, addon):
     before = _leftovers()
     t0 = time.perf_counter()
