@@ -51,6 +51,7 @@ nav:
       - Sweeps and batches: sweeps.md
       - Python API: api.md
       - Classic methods: classic.md
+      - Blender: blender.md
   - Reference:
       - Conventions: conventions.md
       - Nodes: nodes.md
