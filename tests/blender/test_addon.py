@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 import urllib.request
 
 import pytest
@@ -130,6 +131,31 @@ def test_the_zip_installs_as_a_user_installs_it(addon):
             assert math.isclose(p.hard_min, c.low, rel_tol=1e-6)
             assert math.isclose(p.hard_max, c.le, rel_tol=1e-6)
     assert "relief_path" in bpy.context.preferences.addons[PKG].preferences.bl_rna.properties
+
+
+def test_the_panel_draws_the_settings_and_the_buttons(scene, addon):
+    drawn = []
+
+    class Layout:  # records what the panel's draw asks for
+        def __getattr__(self, name):
+            def call(*args, **kw):
+                if name in ("prop", "operator"):
+                    drawn.append(args[1] if name == "prop" else args[0])
+                return self
+            return call
+
+    bpy.types.VIEW3D_PT_relief.draw(types.SimpleNamespace(layout=Layout()), bpy.context)
+    names = {c.name for c in addon["controls"].CONTROLS}
+    assert set(drawn) == names | {"recipe", "preset", "relief.make", "relief.studio"}
+
+
+def test_a_preset_sets_the_controls_it_names(scene):
+    settings = scene.relief
+    settings.preset = "flattened"
+    assert (settings.alpha, round(settings.lambda_, 6)) == (2.0, 0.3)
+    assert settings.beta == 1.0  # not named by the preset: unchanged
+    settings.preset = "soften-details"
+    assert (settings.beta, settings.gamma, settings.alpha) == (0.5, 2.0, 2.0)
 
 
 def test_blenders_own_validator_accepts_the_zip(addon):
