@@ -2,7 +2,7 @@
 
 Each control is one param of one node of the add-on's recipe (:mod:`.recipe`), passed to
 ``relief run`` as ``--set ID.PARAM=VALUE``. Kinds, bounds, choices and docs are copied from the
-node declarations (``relief nodes --json``; ``tests/blender/test_view_and_controls.py`` checks
+node declarations (``relief nodes --json``; ``tests/blender/test_parts.py`` checks
 that they still match), because the engine runs outside Blender's Python and its declarations
 cannot be imported here. The default is the recipe's own value.
 
