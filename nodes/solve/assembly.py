@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, readonly
 
 
 @njit(cache=True)
@@ -106,8 +106,9 @@ def assemble_padded(gradient, fg, h, lam, boundary):
     harr = np.asarray(h) if use_h else np.zeros((1, 1), g.dtype)
     if harr.dtype != g.dtype:
         harr = harr.astype(g.dtype)
-    bad = _assemble(g[..., 0], g[..., 1], np.ascontiguousarray(fg), harr, use_h, lam2,
-                    boundary == "zero", act, diag, b)
+    g = readonly(g)  # read-only inputs whatever their source: one compiled version a dtype
+    bad = _assemble(g[..., 0], g[..., 1], readonly(np.ascontiguousarray(fg)), readonly(harr),
+                    use_h, lam2, boundary == "zero", act, diag, b)
     return act, diag, b, bad
 
 

@@ -127,8 +127,10 @@ def _gs0_forward(segs, part, sep, idiag, diag, x, b, r, from_zero, residual):
     for p in prange(part.shape[0]):
         _gs0_forward_run(segs, part[p, 0], part[p, 1], part[p, 2], part[p, 3], idiag, diag, x,
                          b, r, from_zero, residual)
+    no = np.bool_(False)  # a typed constant: a literal argument would compile another version
     for q in range(sep.shape[0]):
-        _gs0_forward_run(segs, sep[q, 0], sep[q, 1], 0, 0, idiag, diag, x, b, r, False, False)
+        _gs0_forward_run(segs, sep[q, 0], sep[q, 1], sep[q, 0], sep[q, 0], idiag, diag, x, b, r,
+                         no, no)
         if residual:
             for c in range(sep[q, 2], sep[q, 3]):
                 _residual_seg(segs, c, diag, x, b, r)
@@ -140,11 +142,13 @@ def _gs0_backward(segs, part, sep, idiag, x, b, xc, cy, cx, prolong):
     separator rows first, then the bands side by side, each from its end), so that the V-cycle
     stays symmetric. With ``prolong`` the coarse correction is added to each row before the
     sweep first reads it: the rows around the separators first, the rest inside the bands."""
+    no = np.bool_(False)  # a typed constant, as in _gs0_forward
     for q in range(sep.shape[0]):
         if prolong:
             for c in range(sep[q, 2], sep[q, 3]):
                 _prolong_seg(segs, c, xc, x, cy, cx)
-        _gs0_backward_run(segs, sep[q, 0], sep[q, 1], 0, 0, idiag, x, b, xc, cy, cx, False)
+        _gs0_backward_run(segs, sep[q, 0], sep[q, 1], sep[q, 0], sep[q, 0], idiag, x, b, xc, cy,
+                          cx, no)
     for p in prange(part.shape[0]):
         _gs0_backward_run(segs, part[p, 0], part[p, 1], part[p, 2], part[p, 3], idiag, x, b,
                           xc, cy, cx, prolong)
@@ -204,14 +208,14 @@ def _gs9_bands(act, idiag, S, x, b, forward, lo, hi, seps):
     """One Gauss-Seidel sweep of a 9-point level in the order of its row bands (see
     :func:`_row_parts`): forward, the bands lo[p] <= i < hi[p] side by side, then the separator
     rows; backward, the exact reverse."""
-    if not forward:
-        for q in range(seps.shape[0]):
-            _gs9_run(act, idiag, S, x, b, False, seps[q], seps[q] + 1)
+    if not forward:  # (the direction passed as ``forward``: a literal would compile another
+        for q in range(seps.shape[0]):  # version of _gs9_run)
+            _gs9_run(act, idiag, S, x, b, forward, seps[q], seps[q] + 1)
     for p in prange(lo.shape[0]):
         _gs9_run(act, idiag, S, x, b, forward, lo[p], hi[p])
     if forward:
         for q in range(seps.shape[0]):
-            _gs9_run(act, idiag, S, x, b, True, seps[q], seps[q] + 1)
+            _gs9_run(act, idiag, S, x, b, forward, seps[q], seps[q] + 1)
 
 
 @njit(cache=True)
@@ -330,14 +334,14 @@ def _galerkin_point(act, S, diag, five, acc, fi0, fj0, cy, cx):
 
 
 @njit(cache=True)
-def _galerkin(act, S, diag, five, uni, ref_in, actc, Sc, unic, ref_out, cy, cx):
-    """Sc = P^T A P for the fine operator A (5-point from ``diag`` when ``five``, else S).
+def _galerkin(act, S, diag, five, uni, ref_in, actc, Sc, unic, ref_out, cy, cx, nc, mc):
+    """Sc = P^T A P for the fine operator A (5-point from ``diag`` when ``five``, else S), on
+    the first nc x mc interior points of the coarse arrays (ghost-framed, maybe padded).
 
     ``uni`` flags fine points whose row is the interior stencil ``ref_in`` (9 values); a coarse
     point whose 5 x 5 fine neighbourhood is all flagged gets the coarse interior stencil
     ``ref_out`` (computed here once) and is flagged in ``unic``. Sc is made exactly symmetric.
     """
-    nc, mc = actc.shape[0] - 2, actc.shape[1] - 2
     acc = np.zeros(9)
     shortcut = cy and cx
     if shortcut:
@@ -350,7 +354,8 @@ def _galerkin(act, S, diag, five, uni, ref_in, actc, Sc, unic, ref_out, cy, cx):
                 for k in range(9):
                     pS[a_, b_, k] = ref_in[k]
                 pd[a_, b_] = ref_in[4]
-        _galerkin_point(pact, pS, pd, five, acc, 3, 3, True, True)
+        # (shortcut is True here: a literal True would compile another _coarse_of)
+        _galerkin_point(pact, pS, pd, five, acc, 3, 3, shortcut, shortcut)
         for k in range(9):
             ref_out[k] = acc[k]
     for I in range(1, nc + 1):
@@ -550,7 +555,7 @@ class Multigrid:
         self.levels = []
         lev = _Level()
         lev.act, lev.diag, lev.S = act, diag, None
-        lev.uni = (act > 0) & (diag == d0)
+        lev.uni = ((act > 0) & (diag == d0)).view(np.uint8)  # as the coarse levels' flags
         lev.ref = np.array([0, -1, 0, -1, d0, -1, 0, -1, 0], np.float64)
         self.levels.append(lev)
         n, m = act.shape[0] - 2, act.shape[1] - 2
@@ -567,13 +572,13 @@ class Multigrid:
             new.ref = np.zeros(9)
             new.diag = None
             prev = self.levels[-1]
-            sub = (slice(0, nc + 2), slice(0, mc + 2))
+            # the whole (C-contiguous) coarse arrays and the size to fill: one compiled version
             if prev.S is None:
                 _galerkin(prev.act, np.zeros((1, 1, 9), dtype), prev.diag, True, prev.uni,
-                          prev.ref, new.act[sub], new.S[sub], new.uni[sub], new.ref, cy, cx)
+                          prev.ref, new.act, new.S, new.uni, new.ref, cy, cx, nc, mc)
             else:
                 _galerkin(prev.act, prev.S, np.zeros((1, 1)), False, prev.uni, prev.ref,
-                          new.act[sub], new.S[sub], new.uni[sub], new.ref, cy, cx)
+                          new.act, new.S, new.uni, new.ref, cy, cx, nc, mc)
             prev.cy, prev.cx = cy, cx
             self.levels.append(new)
             n, m = nca, mca
