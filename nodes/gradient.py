@@ -51,7 +51,7 @@ def normals_to_gradient(normals, alpha=1.0, nz_min=NZ_MIN):
     return g
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)  # one thread: a short pass; parallel=True compiles 2-3x longer
 def _gradient(n, power, alpha, nz_min, g):
     """g = -(nx, ny) max(nz, nz_min)^alpha per pixel, in float32 as the formula reads in numpy
     (``power``: 0, 1 or -1 for those exponents, 2 for np.power); (0, 0) where the normal is

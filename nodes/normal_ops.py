@@ -62,7 +62,7 @@ def _finish(x, y, z, fg, out, i, j):
         out[i, j, 2] = 0.0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)  # one thread: a short pass; parallel=True compiles 2-3x longer
 def _theta_max(d):
     """The largest angle from z0 over the foreground (0 without foreground)."""
     row = np.zeros(d.shape[0])
@@ -360,7 +360,7 @@ def edit_region(normals: np.ndarray, mask: np.ndarray | None = None, op: str = "
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)  # one thread: a short pass; parallel=True compiles 2-3x longer
 def _unit_crop(v, y0, x0, crop):
     """crop = the unit normals (float32, background 0) of v[y0:, x0:] (crop's size)."""
     for i in prange(crop.shape[0]):

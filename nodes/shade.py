@@ -83,7 +83,7 @@ def _slope(z, i, j, di, dj, n):
     return (_finite(z[i + di, j + dj]) - _finite(z[i - di, j - dj])) / 2.0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)  # one thread: a short pass; parallel=True compiles 2-3x longer
 def _lambert(z, e, lx, ly, lz, out):
     """out = clip((-gx lx - gy ly + lz) / sqrt(gx^2 + gy^2 + 1), 0, 1) with (gx, gy) = e times
     the central-difference slopes (``numpy.gradient``: one-sided at the borders, y up so
