@@ -20,6 +20,7 @@ from .cache.keys import canonical_json, code_fingerprint, node_key
 from .context import Cancelled, Context
 from .errors import InputDataError, UserError
 from .plan import Plan, Step
+from .registry import before_compute_hooks
 from .types import ANY, TYPES, freeze
 
 
@@ -260,6 +261,7 @@ def execute(plan: Plan, store, ctx: Context, *,
             return deferred(step, key, ports)
         return store.get(key, ports)  # absent, or damaged: get() repairs it
 
+    first_compute = True  # the before_compute hooks run before it (graph/registry.py)
     for step in plan.steps:
         ctx.check_cancelled()  # between nodes: a cancelled run stops before the next one
         input_keys = {port: f"{ex.keys[src.node]}/{src.port}" for port, src in
@@ -298,6 +300,10 @@ def execute(plan: Plan, store, ctx: Context, *,
             for port, src in step.inputs.items():
                 value = live[(src.node, src.port)]
                 inputs[port] = value[src.port] if isinstance(value, _Values) else value
+            if first_compute:
+                first_compute = False
+                for prepare_compute in before_compute_hooks():
+                    prepare_compute(plan, plan.steps[plan.steps.index(step):])
             values, node_ctx = compute(step, inputs)
             result.failed = False
             if node_ctx.files_read:

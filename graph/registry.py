@@ -44,6 +44,22 @@ def writer(type: str, *exts: str, doc: str = ""):
     return wrap
 
 
+_BEFORE_COMPUTE: list[Callable] = []
+
+
+def before_compute(func):
+    """Register ``func(plan, steps)``, called by :func:`graph.execute.execute` once a run,
+    before its first step that computes (``steps``: that step and the ones after it), so that
+    a node package can prepare what they need (the nodes' compiled kernels, say)."""
+    _BEFORE_COMPUTE.append(func)
+    return func
+
+
+def before_compute_hooks() -> list[Callable]:
+    """The functions registered with :func:`before_compute`."""
+    return list(_BEFORE_COMPUTE)
+
+
 class Registry:
     def __init__(self, specs: list[NodeSpec], writers: list[Writer]):
         self.specs: dict[str, NodeSpec] = {}

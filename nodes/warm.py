@@ -1,18 +1,26 @@
-"""Compile every numba kernel once, so that the first real run loads compiled kernels from
-numba's on-disk cache instead of compiling them (``python -m nodes.warm``; ``make`` runs it at
-install).
+"""Compile numba kernels ahead of their first call, several at a time in worker processes, so
+that runs load them from numba's on-disk cache (``python -m nodes.warm [RECIPE ...]``).
 
-Kernels are compiled for the argument types they are called with (dtype, dimensions, layout,
-read-only or not), so they are warmed the way runs call them: every shipped recipe in
-``graphs/`` runs through the engine at a small size (``size`` params set to 48), with no cache
-and no output, followed by a small recipe of the solver, filter and mesh paths the shipped ones
-do not take, and by the two kernels' paths that only larger pictures take (the filter's exact
-sums in compiled form, the solve's row bands). Nothing is written except numba's cache.
+What to compile comes from :mod:`nodes.kernel_list`: every kernel signature that the shipped
+recipes call (at their own size and at 48 px), by recipe name and by node type, with what each
+took to compile. ``python -m nodes.warm --record`` writes that list by running them (kernels
+are compiled for the argument types they meet: dtype, dimensions, layout, read-only or not).
+Signatures of one kernel go to one worker (numba's index of a kernel is one file); the longest
+compilations are handed out first, each to the next worker that is free.
+
+A run (``graph.registry.before_compute``) asks :func:`prepare_kernels` for what its computing
+steps need: missing signatures are compiled in parallel before the first step computes (a
+first run after a plain ``pip install``), cached ones are loaded on a thread while the run goes
+on. After such a run, one process detached from the terminal compiles the rest of the list at
+the lowest priority (at most one at a time, writing nothing but numba's cache); set
+``RELIEF_BACKGROUND_COMPILE=0`` to keep it from starting (it never starts under CI or pytest).
+``RELIEF_PRECOMPILE=0`` turns both off: kernels then compile at their first call.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import pathlib
 import sys
 import tempfile
@@ -46,6 +54,10 @@ nodes:
   sample_look: {type: shade, in: {height: free0}}
   base: {type: sketch_to_base, in: {sketch: strokes}, params: {iterations: 20, work_size: 0}}
 """
+
+#: the environment switches (module docstring)
+PRECOMPILE_ENV = "RELIEF_PRECOMPILE"
+BACKGROUND_ENV = "RELIEF_BACKGROUND_COMPILE"
 
 
 def _recipes(folder: pathlib.Path):
@@ -109,12 +121,14 @@ def _banded_solve():
 
 
 def warm(verbose: bool = True) -> int:
-    """Run the recipes; returns how many failed (each is reported on stderr)."""
+    """Run the recipes at 48 px in this process, compiling what the list does not hold;
+    returns how many failed (each is reported on stderr)."""
     from graph.context import Context  # the engine is imported only when warming
     from graph.execute import execute
     from graph.registry import default_registry
     from graph.runner import prepare
 
+    os.environ[PRECOMPILE_ENV] = "0"  # this process compiles what it meets itself
     registry = default_registry()
     failed = 0
     t_all = time.perf_counter()
@@ -141,10 +155,527 @@ def warm(verbose: bool = True) -> int:
             if verbose:
                 print(f"warm: {what}: failed ({type(exc).__name__}: {exc})", file=sys.stderr)
     if verbose:
-        print(f"warm: numba kernels compiled in {time.perf_counter() - t_all:.1f} s",
+        print(f"warm: recipes at {SIZE} px in {time.perf_counter() - t_all:.1f} s",
               file=sys.stderr)
     return failed
 
 
+# -- the list ---------------------------------------------------------------------------------
+
+def entries(recipe: str | None = None, types=()) -> dict[str, dict[str, float]]:
+    """``{kernel: {signature: seconds}}`` from the list: a listed recipe's (by name), else the
+    union of the node types' (what they compiled first in any shipped recipe); everything when
+    neither is given."""
+    from . import kernel_list
+
+    if recipe is None and not types:
+        picks = range(len(kernel_list.ENTRIES))
+    elif recipe in kernel_list.RECIPES:
+        picks = kernel_list.RECIPES[recipe]
+    else:
+        picks = sorted({i for t in types for i in kernel_list.TYPES.get(t, ())})
+    out: dict[str, dict[str, float]] = {}
+    for i in picks:
+        name, sig, seconds = kernel_list.ENTRIES[i]
+        out.setdefault(name, {})[sig] = seconds
+    return out
+
+
+def missing(wanted: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    """The part of ``wanted`` that numba's cache does not hold (imports numba)."""
+    from . import jit
+
+    out: dict[str, dict[str, float]] = {}
+    for name, sigs in wanted.items():
+        k = jit.kernel(name)
+        if k is None:
+            continue
+        for text, seconds in sigs.items():
+            try:
+                sig = jit.parse_signature(text)
+            except ValueError:
+                continue
+            if not jit.is_cached(k, sig):
+                out.setdefault(name, {})[text] = seconds
+    return out
+
+
+def _worker() -> int:
+    """``--worker``: compile the jobs read from stdin, one line each (a kernel and its
+    signatures, tab-separated), answering one line per job on stdout."""
+    from . import jit
+
+    for line in sys.stdin:
+        name, *sigs = line.rstrip("\n").split("\t")
+        t0 = time.process_time()
+        status = "ok"
+        try:
+            k = jit.kernel(name)
+            if k is None:
+                raise LookupError(f"no kernel {name}")
+            for text in sigs:
+                jit.compile_signature(k, jit.parse_signature(text))
+        except Exception as exc:  # noqa: BLE001 - reported to the parent, which goes on
+            status = f"failed ({type(exc).__name__}: {exc})".replace("\n", " ")
+        print(f"{time.process_time() - t0:.3f}\t{name}\t{status}", flush=True)
+    return 0
+
+
+def compile_ahead(wanted: dict[str, dict[str, float]], jobs: int | None = None,
+                  nice: int = 0, say=None) -> int:
+    """Compile ``wanted`` in ``jobs`` worker processes (default: one per core), the longest
+    first; returns how many kernels failed. Blocks until all are done."""
+    import selectors
+    import subprocess
+
+    todo = sorted(wanted.items(), key=lambda kv: -sum(kv[1].values()))
+    if not todo:
+        return 0
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+    env = dict(os.environ, **{PRECOMPILE_ENV: "0", BACKGROUND_ENV: "0"})
+    root = str(ROOT)
+    env["PYTHONPATH"] = root + os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else root
+    sel = selectors.DefaultSelector()
+    procs = []
+    failed = 0
+    try:
+        for _ in range(jobs):
+            p = subprocess.Popen(
+                [sys.executable, "-m", "nodes.warm", "--worker"], cwd=root, env=env,
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+                preexec_fn=(lambda: os.nice(nice)) if nice else None)
+            procs.append(p)
+            sel.register(p.stdout, selectors.EVENT_READ, p)
+
+        def give(p) -> bool:
+            if not todo:
+                p.stdin.close()
+                return False
+            name, sigs = todo.pop(0)
+            p.stdin.write("\t".join([name, *sigs]) + "\n")
+            p.stdin.flush()
+            return True
+
+        busy = sum(give(p) for p in procs)
+        while busy:
+            for key, _ in sel.select():
+                p = key.data
+                line = p.stdout.readline()
+                if not line:  # the worker died: its job is lost (compiled at first call)
+                    sel.unregister(p.stdout)
+                    busy -= 1
+                    failed += 1
+                    continue
+                seconds, name, status = line.rstrip("\n").split("\t", 2)
+                if status != "ok":
+                    failed += 1
+                if say:
+                    say(f"warm: {name}: {status}, {float(seconds):.1f} s")
+                if not give(p):
+                    busy -= 1
+    finally:
+        for p in procs:
+            if p.stdin and not p.stdin.closed:
+                p.stdin.close()
+        for p in procs:
+            p.wait()
+    return failed
+
+
+def warm_list(recipes=(), jobs: int | None = None, say=None) -> int:
+    """Compile what the listed recipes (by file or name; all of the list when none) need and
+    numba's cache lacks; a second pass compiles what two workers wrote to one kernel's index
+    at the same time (numba keeps the last). Returns the number of failures."""
+    wanted: dict[str, dict[str, float]] = {}
+    for r in recipes or [None]:
+        name = None if r is None else _recipe_name(r)
+        for k, sigs in entries(name).items():
+            wanted.setdefault(k, {}).update(sigs)
+    failed = 0
+    for _ in range(2):
+        todo = missing(wanted)
+        if not todo:
+            break
+        failed = compile_ahead(todo, jobs, say=say)
+    if not recipes and not missing(wanted):
+        _mark_complete()
+    return failed
+
+
+def _recipe_name(r: str) -> str:
+    path = pathlib.Path(r)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        from graph.recipe import load_recipe
+
+        return load_recipe(path).name
+    return r
+
+
+# -- at run time --------------------------------------------------------------------------
+
+_STARTED = {"background": False}
+
+
+def _enabled(var: str) -> bool:
+    return os.environ.get(var, "1") != "0"
+
+
+def _marker() -> pathlib.Path | None:
+    """The file saying that numba's cache holds the whole list, beside numba's cache of this
+    module's kernels (so that it goes when that cache is removed)."""
+    from . import jit
+
+    k = jit.kernel("nodes.blur.pass_rows")
+    try:
+        return pathlib.Path(k.compiled._cache.cache_path) / "relief-kernels-complete.txt"
+    except Exception:  # noqa: BLE001 - another numba
+        return None
+
+
+def _stamp() -> str:
+    """numba's version and every kernel source file's size and modification time: what the
+    cache's validity depends on."""
+    import numba
+
+    from . import kernel_list
+
+    parts = [numba.__version__, sys.version.split()[0], kernel_list.DIGEST]
+    for path in sorted((ROOT / "nodes").rglob("*.py")):
+        st = path.stat()
+        parts.append(f"{path.relative_to(ROOT)}:{st.st_size}:{st.st_mtime_ns}")
+    return "\n".join(parts)
+
+
+def _complete() -> bool:
+    marker = _marker()
+    try:
+        return marker is not None and marker.read_text() == _stamp()
+    except OSError:
+        return False
+
+
+def _mark_complete():
+    marker = _marker()
+    if marker is None:
+        return
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        tmp = marker.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(_stamp())
+        os.replace(tmp, marker)
+    except OSError:
+        pass
+
+
+def prepare_kernels(plan, steps) -> None:
+    """Before the first step of a run computes: compile in parallel the kernels that
+    ``steps`` need and numba's cache lacks, and load the cached ones on a thread; schedule
+    the background compilation of the rest (module docstring)."""
+    if not _enabled(PRECOMPILE_ENV):
+        return
+    from . import kernel_list
+
+    types = {s.spec.type for s in steps}
+    if not any(t in kernel_list.TYPES for t in types):
+        return
+    known = plan.recipe.name in kernel_list.RECIPES
+    wanted = entries(plan.recipe.name if known else None, types)
+    if not _complete():
+        todo = missing(wanted)
+        if todo:
+            compile_ahead(todo)
+        _background_later()
+    if known:  # the recipe's kernels that these steps' types compile
+        by_type = entries(None, types)
+        wanted = {k: v for k, v in wanted.items() if k in by_type}
+    _load_on_thread(wanted)
+
+
+def _load_on_thread(wanted: dict):
+    """Load the kernels of ``wanted`` from numba's cache on a daemon thread: the run's steps
+    find them ready instead of loading each when first called."""
+    import threading
+
+    from . import jit
+
+    def load():
+        for name, sigs in wanted.items():
+            k = jit.kernel(name)
+            if k is None:
+                continue
+            for text in sigs:
+                try:
+                    sig = jit.parse_signature(text)
+                    if jit.is_cached(k, sig):
+                        jit.compile_signature(k, sig)
+                except Exception:  # noqa: BLE001 - the call compiles or loads it anyway
+                    pass
+
+    threading.Thread(target=load, name="relief-kernel-loader", daemon=True).start()
+
+
+def _background_later():
+    """At the end of this process, start the background compilation (once)."""
+    if _STARTED["background"] or not _enabled(BACKGROUND_ENV) or os.environ.get("CI") \
+            or "PYTEST_CURRENT_TEST" in os.environ:
+        return
+    import atexit
+
+    _STARTED["background"] = True
+    atexit.register(_spawn_background)
+
+
+def _spawn_background():
+    import subprocess
+
+    env = dict(os.environ, **{PRECOMPILE_ENV: "0", BACKGROUND_ENV: "0"})
+    root = str(ROOT)
+    env["PYTHONPATH"] = root + os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else root
+    try:
+        subprocess.Popen([sys.executable, "-m", "nodes.warm", "--background"], cwd=root, env=env,
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, start_new_session=True, close_fds=True)
+    except OSError:
+        pass
+
+
+def _lock_path() -> pathlib.Path | None:
+    marker = _marker()
+    return None if marker is None else marker.with_name("relief-kernels.lock")
+
+
+def _background() -> int:
+    """``--background``: at the lowest priority, compile what the list holds and the cache
+    lacks, one kernel at a time in this process; another such process running: nothing."""
+    import fcntl
+
+    os.nice(19)
+    path = _lock_path()
+    if path is None:
+        return 0
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path, "a+")
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return 0
+    lock.seek(0)
+    lock.truncate()
+    lock.write(str(os.getpid()))
+    lock.flush()
+    from . import jit
+
+    todo = missing(entries())
+    for name, sigs in sorted(todo.items(), key=lambda kv: -sum(kv[1].values())):
+        k = jit.kernel(name)
+        for text in sigs:
+            try:
+                jit.compile_signature(k, jit.parse_signature(text))
+            except Exception:  # noqa: BLE001 - compiled at its first call instead
+                pass
+    if not missing(entries()):
+        _mark_complete()
+    return 0
+
+
+def _stop_background():
+    """End a background compilation still running (this warm-up does its work faster)."""
+    import fcntl
+    import signal
+
+    path = _lock_path()
+    if path is None or not path.exists():
+        return
+    try:
+        with open(path, "a+") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return  # nobody holds it
+            except OSError:
+                pass
+            f.seek(0)
+            pid = int(f.read().strip() or 0)
+            if pid > 0:  # the holder of the lock is alive and is a background compilation
+                os.kill(pid, signal.SIGTERM)
+    except (OSError, ValueError):
+        pass
+
+
+# -- recording the list -------------------------------------------------------------------
+
+def _record_one(job: str) -> int:
+    """``--record-one JOB``: run one recording job in this process and print, per step, the
+    kernel signatures it added (with their compile seconds) as JSON."""
+    import json
+
+    from numba.core import event
+
+    from graph.context import Context
+    from graph.execute import execute
+    from graph.registry import default_registry
+    from graph.runner import prepare
+
+    from . import jit
+
+    os.environ[PRECOMPILE_ENV] = "0"
+    costs: dict = {}
+    depth = [0]
+
+    class Listener(event.Listener):
+        def on_start(self, ev):
+            depth[0] += 1
+            ev.data["t0"] = time.process_time()
+
+        def on_end(self, ev):
+            depth[0] -= 1
+            if depth[0] == 0:
+                d = ev.data["dispatcher"]
+                name = f"{d.py_func.__module__}.{d.py_func.__qualname__}"
+                key = (name, jit.signature_text(ev.data["args"]))
+                costs[key] = costs.get(key, 0.0) + time.process_time() - ev.data["t0"]
+
+    event.register("numba:compile", Listener())
+
+    def snapshot():
+        return {(k.name, jit.signature_text(s)) for k in jit.KERNELS for s in jit.signatures(k)}
+
+    steps = []
+    kind, arg, size = job.split(":", 2)
+    if kind == "recipe":
+        registry = default_registry()
+        path = pathlib.Path(arg)
+        if path.name == "warm.yaml":
+            path.write_text(EXTRA)
+        sets = _small(path, registry) if size == "small" else []
+        plan = prepare(path, registry, sets=sets, preset_search=[ROOT / "graphs" / "presets"])
+        before = [snapshot()]
+
+        def on_start(step):
+            before[0] = snapshot()
+
+        def on_done(step, result, values):
+            if result.status == "computed":
+                steps.append((step.spec.type, sorted(snapshot() - before[0])))
+
+        execute(plan, _Quiet(), Context(quiet=True), on_start=on_start, on_done=on_done)
+        name = plan.recipe.name
+    else:
+        before = snapshot()
+        {"exact": _exact_sums, "banded": _banded_solve}[arg]()
+        steps.append((size, sorted(snapshot() - before)))
+        name = None
+    out = {"recipe": name, "steps": [
+        [t, [[k, s, round(costs.get((k, s), 0.0), 3)] for k, s in new
+             if _parses(s)]] for t, new in steps]}
+    print("RECORD" + json.dumps(out))
+    return 0
+
+
+def _parses(text: str) -> bool:
+    from . import jit
+
+    try:
+        return jit.signature_text(jit.parse_signature(text)) == text
+    except ValueError:
+        return False
+
+
+def _record() -> int:
+    """``--record``: write nodes/kernel_list.py from every shipped recipe (at 48 px and at its
+    own size) and the warm-up's own paths, each run in a fresh process on one empty cache."""
+    import hashlib
+    import json
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as tmp:
+        extra = pathlib.Path(tmp) / "warm.yaml"
+        jobs = []
+        for path in sorted((ROOT / "graphs").glob("*.yaml")):
+            jobs += [f"recipe:{path}:small", f"recipe:{path}:full"]
+        jobs += [f"recipe:{extra}:small", "call:exact:bilateral_split", "call:banded:solve"]
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(pathlib.Path(tmp) / "numba"),
+                   **{PRECOMPILE_ENV: "0", BACKGROUND_ENV: "0"})
+        index: dict = {}
+        recipes: dict = {}
+        types: dict = {}
+        for job in jobs:
+            t0 = time.perf_counter()
+            out = subprocess.run([sys.executable, "-m", "nodes.warm", "--record-one", job],
+                                 cwd=ROOT, env=env, capture_output=True, text=True)
+            lines = [ln for ln in out.stdout.splitlines() if ln.startswith("RECORD")]
+            if out.returncode or not lines:
+                print(f"record: {job}: failed\n{out.stderr[-2000:]}", file=sys.stderr)
+                return 1
+            data = json.loads(lines[-1][len("RECORD"):])
+            for t, new in data["steps"]:
+                for k, s, seconds in new:
+                    i = index.setdefault((k, s), [len(index), 0.0])
+                    i[1] = max(i[1], seconds)
+                    types.setdefault(t, set()).add(i[0])
+                    if data["recipe"]:
+                        recipes.setdefault(data["recipe"], set()).add(i[0])
+            print(f"record: {job}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    ordered = sorted(index.items(), key=lambda kv: kv[1][0])
+    entries_ = [(k, s, round(v[1], 2)) for (k, s), v in ordered]
+    body = json.dumps([entries_, {r: sorted(v) for r, v in sorted(recipes.items())},
+                       {t: sorted(v) for t, v in sorted(types.items())}], sort_keys=True)
+    lines = ['"""The numba kernel signatures that the shipped recipes call, for the warm-up',
+             "(nodes/warm.py): written by ``python -m nodes.warm --record``, not by hand.",
+             "",
+             "ENTRIES: (kernel, signature, compile seconds when recorded); RECIPES: recipe name",
+             "-> indices into ENTRIES (at 48 px and at the recipe's own size); TYPES: node type",
+             '-> the indices that its steps compiled first."""',
+             "",
+             f"DIGEST = {hashlib.sha256(body.encode()).hexdigest()[:16]!r}",
+             "",
+             "ENTRIES = ["]
+    lines += [f"    ({k!r}, {s!r}, {v})," for k, s, v in entries_]
+    lines += ["]", "", "RECIPES = {"]
+    lines += [f"    {r!r}: {sorted(v)}," for r, v in sorted(recipes.items())]
+    lines += ["}", "", "TYPES = {"]
+    lines += [f"    {t!r}: {sorted(v)}," for t, v in sorted(types.items())]
+    lines += ["}", ""]
+    (ROOT / "nodes" / "kernel_list.py").write_text("\n".join(lines))
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--worker"]:
+        return _worker()
+    if argv[:1] == ["--background"]:
+        return _background()
+    if argv[:1] == ["--record"]:
+        return _record()
+    if argv[:1] == ["--record-one"]:
+        return _record_one(argv[1])
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m nodes.warm", description=__doc__.split(
+        "\n\n")[0])
+    parser.add_argument("recipes", nargs="*", help="recipe files or names (default: all)")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (one a core)")
+    parser.add_argument("--recipes-at-48", action="store_true",
+                        help="then run every shipped recipe at 48 px in this process, which "
+                             "compiles whatever the list missed")
+    args = parser.parse_args(argv)
+    _stop_background()
+    t0 = time.perf_counter()
+    failed = warm_list(args.recipes, args.jobs,
+                       say=lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"warm: kernels compiled in {time.perf_counter() - t0:.1f} s"
+          + (f", {failed} failed" if failed else ""), file=sys.stderr)
+    if args.recipes_at_48:
+        warm()
+    return 0  # best effort: whatever failed compiles at its first call
+
+
+def _register():
+    from graph.registry import before_compute
+
+    before_compute(prepare_kernels)
+
+
+_register()
+
 if __name__ == "__main__":
-    warm()  # best effort: a recipe that fails here is reported, and compiles at its first run
+    raise SystemExit(main(sys.argv[1:]))

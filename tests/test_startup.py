@@ -96,3 +96,85 @@ def test_cached_run_imports_no_heavy_library(cached_demo):
         pytest.skip("the mesh node module still imports a heavy library when it loads")
     _, second = cached_demo
     assert second == {}
+
+
+# -- the warm-up's list of kernels and the compilation before a run (nodes/warm.py) ----------
+
+def test_every_listed_signature_reads_back_and_names_a_kernel():
+    from nodes import jit, kernel_list
+
+    assert kernel_list.ENTRIES and "demo" in kernel_list.RECIPES
+    for name, text, seconds in kernel_list.ENTRIES:
+        k = jit.kernel(name)
+        assert k is not None, name
+        assert jit.signature_text(jit.parse_signature(text)) == text
+        assert seconds >= 0
+    n = len(kernel_list.ENTRIES)
+    for picks in [*kernel_list.RECIPES.values(), *kernel_list.TYPES.values()]:
+        assert all(0 <= i < n for i in picks)
+
+
+def test_a_run_prepares_kernels_once_before_its_first_computing_step(tmp_path, monkeypatch):
+    from graph.cache import NullStore
+    from graph.context import Context
+    from graph.execute import execute
+    from graph.registry import before_compute_hooks, default_registry
+    from graph.runner import prepare
+    from nodes import warm
+
+    assert warm.prepare_kernels in before_compute_hooks()
+    calls = []
+    plan = prepare(ROOT / "graphs" / "demo.yaml", default_registry(), sets=["scene.size=24"])
+    monkeypatch.setattr("graph.registry._BEFORE_COMPUTE",
+                        [lambda plan, steps: calls.append([s.id for s in steps])])
+    execute(plan, NullStore(), Context(quiet=True))
+    assert calls == [[s.id for s in plan.steps]]
+
+
+def test_no_background_compilation_starts_under_pytest_or_ci(monkeypatch):
+    from nodes import warm
+
+    monkeypatch.setitem(warm._STARTED, "background", False)
+    registered = []
+    monkeypatch.setattr("atexit.register", registered.append)
+    warm._background_later()  # PYTEST_CURRENT_TEST is set while a test runs
+    monkeypatch.delenv("PYTEST_CURRENT_TEST")
+    monkeypatch.setenv("CI", "true")
+    warm._background_later()
+    monkeypatch.delenv("CI")
+    monkeypatch.setenv(warm.BACKGROUND_ENV, "0")
+    warm._background_later()
+    assert registered == []
+
+
+# Runs the demo without the cache and prints every kernel signature its process called or
+# compiled: each must be in the demo's list, so that compiling the list before the first step
+# (what a first run does) leaves the run itself nothing to compile.
+_SIGNATURES = r"""
+import json, sys
+sys.argv = ["relief"] + sys.argv[1:]
+import cli
+code = cli.main()
+from nodes import jit
+sigs = sorted({(k.name, jit.signature_text(s)) for k in jit.KERNELS for s in jit.signatures(k)})
+print("SIGNATURES" + json.dumps([code, sigs]))
+"""
+
+
+def test_the_demo_s_list_holds_every_kernel_signature_the_demo_calls(tmp_path):
+    import os
+
+    from nodes import warm
+
+    env = dict(os.environ, RELIEF_PRECOMPILE="0")  # the run compiles or loads on its own
+    out = subprocess.run(
+        [sys.executable, "-c", _SIGNATURES, "run", "graphs/demo.yaml", "--no-cache", "-q",
+         "--out", str(tmp_path / "out")],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("SIGNATURES")]
+    assert line, out.stdout + out.stderr
+    code, sigs = json.loads(line[-1][len("SIGNATURES"):])
+    assert code == 0, out.stderr
+    listed = warm.entries("demo")
+    assert sigs and [(k, s) for k, s in sigs
+                     if "Literal" not in s and s not in listed.get(k, {})] == []
