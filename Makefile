@@ -11,15 +11,16 @@ KERNEL_SOURCES := $(shell grep -rl --include='*.py' -e njit -e jit_kernels nodes
 
 .PHONY: demo test fuzz bench mutate gallery gallery-check readme kernels clean
 
-# the project and what it needs to run
+# the project and what it needs to run (--no-compile: the bytecode of the modules a run imports
+# is written when they are first imported, instead of every installed module's now: half the time)
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -e .
+	$(PY) -m pip install --quiet --no-compile -e .
 	touch $(STAMP)
 
 # and what the tests and benchmarks need
 $(DEV): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) -m pip install --quiet --no-compile -e '.[test,bench]'
 	touch $(DEV)
 
 # Every numba kernel the shipped recipes call, compiled once in parallel worker processes
