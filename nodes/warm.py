@@ -23,7 +23,6 @@ import math
 import os
 import pathlib
 import sys
-import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -127,6 +126,8 @@ def warm(verbose: bool = True) -> int:
     from graph.execute import execute
     from graph.registry import default_registry
     from graph.runner import prepare
+
+    import tempfile
 
     os.environ[PRECOMPILE_ENV] = "0"  # this process compiles what it meets itself
     registry = default_registry()
@@ -586,6 +587,7 @@ def _record() -> int:
     import hashlib
     import json
     import subprocess
+    import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         extra = pathlib.Path(tmp) / "warm.yaml"
