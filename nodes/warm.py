@@ -10,11 +10,11 @@ compilations are handed out first, each to the next worker that is free.
 
 A run (``graph.registry.before_compute``) asks :func:`prepare_kernels` for what its computing
 steps need: missing signatures are compiled in parallel before the first step computes (a
-first run after a plain ``pip install``), cached ones are loaded on a thread while the run goes
-on. After such a run, one process detached from the terminal compiles the rest of the list at
-the lowest priority (at most one at a time, writing nothing but numba's cache); set
-``RELIEF_BACKGROUND_COMPILE=0`` to keep it from starting (it never starts under CI or pytest).
-``RELIEF_PRECOMPILE=0`` turns both off: kernels then compile at their first call.
+first run after a plain ``pip install``). After such a run, one process detached from the
+terminal compiles the rest of the list at the lowest priority (at most one at a time, writing
+nothing but numba's cache); ``RELIEF_BACKGROUND_COMPILE=0`` keeps it from starting (it never
+starts under CI or pytest). ``RELIEF_PRECOMPILE=0`` turns both off: kernels then compile at
+their first call, as numba does by itself.
 """
 
 from __future__ import annotations
@@ -370,8 +370,9 @@ def _mark_complete():
 
 def prepare_kernels(plan, steps) -> None:
     """Before the first step of a run computes: compile in parallel the kernels that
-    ``steps`` need and numba's cache lacks, and load the cached ones on a thread; schedule
-    the background compilation of the rest (module docstring)."""
+    ``steps`` need and numba's cache lacks; schedule the background compilation of the rest
+    (module docstring). Cached kernels are left to load at their first call (loading them on
+    a thread ahead competed with the steps for the interpreter and cost more than it saved)."""
     if not _enabled(PRECOMPILE_ENV):
         return
     from . import kernel_list
@@ -386,33 +387,6 @@ def prepare_kernels(plan, steps) -> None:
         if todo:
             compile_ahead(todo)
         _background_later()
-    if known:  # the recipe's kernels that these steps' types compile
-        by_type = entries(None, types)
-        wanted = {k: v for k, v in wanted.items() if k in by_type}
-    _load_on_thread(wanted)
-
-
-def _load_on_thread(wanted: dict):
-    """Load the kernels of ``wanted`` from numba's cache on a daemon thread: the run's steps
-    find them ready instead of loading each when first called."""
-    import threading
-
-    from . import jit
-
-    def load():
-        for name, sigs in wanted.items():
-            k = jit.kernel(name)
-            if k is None:
-                continue
-            for text in sigs:
-                try:
-                    sig = jit.parse_signature(text)
-                    if jit.is_cached(k, sig):
-                        jit.compile_signature(k, sig)
-                except Exception:  # noqa: BLE001 - the call compiles or loads it anyway
-                    pass
-
-    threading.Thread(target=load, name="relief-kernel-loader", daemon=True).start()
 
 
 def _background_later():
