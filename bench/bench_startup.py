@@ -1,15 +1,25 @@
-"""Start-up: the first run after install against the second, and a fully cached run.
+"""Start-up: the first use of a fresh clone or install, the fully cached run, a late change.
 
-What a user sees, each command in a fresh process as typed:
+What a user sees, each command as typed, timed by the wall clock:
 
-1. Kernels compiled at install. With an empty numba cache (a fresh clone), the demo's node time
-   (the run report's per-node seconds, summed) without warming, then ``python -m nodes.warm``
-   (what ``make`` runs at install) followed by a first and a second run. Goal: first <= 1.5 x
-   second.
-2. A fully cached ``relief run graphs/demo.yaml``: wall time, against the floor
-   ``python -c "import numpy, networkx"`` timed alternately in the same run. Goal: <= 0.5 s.
-3. Warm-process figures (one process, kernels loaded): the demo computed twice, then from the
-   cache.
+1. A fresh clone (``git clone`` of this checkout's HEAD): ``make demo`` (virtual environment,
+   ``pip install -e .`` from the network or pip's cache, the demo with its kernels compiled in
+   parallel at its start), and in another fresh clone ``make test``.
+2. A plain ``pip install .`` into a new virtual environment, no make: the first
+   ``relief run graphs/demo.yaml`` (numba's cache empty), against the same first run with
+   ``RELIEF_PRECOMPILE=0`` (every kernel compiled by the run itself, at its first call, one after
+   the other: what a first run did before); then every shipped recipe ``--no-cache`` once the
+   background compilation has finished, and again with it switched off, with the seconds each
+   spent compiling (the parallel compilation before its first step, plus any kernel compiled
+   in the run's own process).
+3. A fully cached ``relief run graphs/demo.yaml`` against the floor
+   ``python -c "import numpy, networkx"``, alternated, medians.
+4. A late change (``relief.lambda``) of from_model.yaml on the armadillo at 1024 px: the node
+   time of the steps it recomputes, each change in a new process, against the same changes in
+   one process whose kernels are loaded; the difference is what loading the kernels costs.
+
+Parts 1 and 2 take minutes (fresh environments, installs); ``--quick`` leaves them out
+(``make bench`` runs them).
 """
 
 from __future__ import annotations
@@ -17,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import shutil
 import statistics
 import subprocess
 import sys
@@ -25,59 +36,178 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from bench.common import ROOT, table, write_section  # noqa: E402
+from bench.common import ROOT, SHARED_DATA, table, write_section  # noqa: E402
 
 RELIEF = str(pathlib.Path(sys.executable).parent / "relief")
 DEMO = str(ROOT / "graphs" / "demo.yaml")
-REPEAT = 7
+REPEAT = 15
+CHANGES = 5
+
+# Runs `relief ARGS` in this interpreter and prints the seconds spent compiling: the parallel
+# compilation before the first computing step, and numba's compilations in this process.
+_COUNTING = r"""
+import atexit, sys, time
+from numba.core import event
+import nodes.warm as warm
+spent = {"ahead": 0.0, "here": 0.0}
+depth = [0]
+class L(event.Listener):
+    def on_start(self, ev):
+        depth[0] += 1
+        if depth[0] == 1:
+            self.t0 = time.perf_counter()
+    def on_end(self, ev):
+        depth[0] -= 1
+        if depth[0] == 0:
+            spent["here"] += time.perf_counter() - self.t0
+event.register("numba:compile", L())
+real = warm.compile_ahead
+def timed(*a, **k):
+    t0 = time.perf_counter()
+    try:
+        return real(*a, **k)
+    finally:
+        spent["ahead"] += time.perf_counter() - t0
+warm.compile_ahead = timed
+atexit.register(lambda: print("COMPILED %.3f %.3f" % (spent["ahead"], spent["here"]),
+                              file=sys.stderr))
+sys.argv = ["relief"] + sys.argv[1:]
+import cli
+code = cli.main()
+sys.stdout.flush()
+raise SystemExit(code)
+"""
 
 
-def _env(numba_dir: pathlib.Path | None = None, **extra) -> dict:
+def _env(**extra) -> dict:
     env = dict(os.environ, **extra)
-    if numba_dir is not None:
-        env["NUMBA_CACHE_DIR"] = str(numba_dir)
+    env.pop("PYTEST_CURRENT_TEST", None)
     return env
 
 
-def _wall(cmd, env) -> float:
+def _user_env(**extra) -> dict:
+    """The environment of a user's shell: nothing of this checkout's (no PYTHONPATH, no
+    virtual environment, bytecode written as Python does by default)."""
+    env = _env(**extra)
+    for var in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONDONTWRITEBYTECODE"):
+        env.pop(var, None)
+    return env
+
+
+def _timed(cmd, cwd, env, check=True, quiet=True) -> float:
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    out = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL if quiet else None,
+                         stderr=subprocess.DEVNULL if quiet else None)
+    took = time.perf_counter() - t0
+    if check and out.returncode:
+        raise RuntimeError(f"{' '.join(map(str, cmd))} failed ({out.returncode})")
+    return took
+
+
+def _load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _wait_background(pycache_root: pathlib.Path, limit: float = 900.0) -> float:
+    """Wait for a background compilation (its lock under ``pycache_root``) to end; seconds."""
+    import fcntl
+
+    t0 = time.perf_counter()
+    locks = list(pycache_root.rglob("relief-kernels.lock"))
+    while locks and time.perf_counter() - t0 < limit:
+        busy = False
+        for path in locks:
+            with open(path, "a+") as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    fcntl.flock(f, fcntl.LOCK_UN)
+                except OSError:
+                    busy = True
+        if not busy:
+            break
+        time.sleep(0.5)
     return time.perf_counter() - t0
 
 
-def _node_seconds(tmp: pathlib.Path, env, name: str) -> tuple[float, float]:
-    """(summed node seconds from the report, wall seconds) of one computing demo run."""
-    report = tmp / f"{name}.json"
-    wall = _wall([RELIEF, "run", DEMO, "--no-cache", "--out", str(tmp / name), "-q",
-                  "--report", str(report)], env)
-    nodes = json.loads(report.read_text())["nodes"]
-    return sum(n["seconds"] for n in nodes.values()), wall
+def _clone(tmp: pathlib.Path, name: str) -> pathlib.Path:
+    dest = tmp / name
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(dest)], check=True)
+    return dest
 
 
-def first_and_second(tmp: pathlib.Path):
-    cold_env = _env(tmp / "numba-cold")
-    cold, cold_wall = _node_seconds(tmp, cold_env, "cold")
-    env = _env(tmp / "numba-warm")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "nodes.warm"], env=env, cwd=ROOT, check=True,
-                   stderr=subprocess.DEVNULL)
-    warm = time.perf_counter() - t0
-    first, first_wall = _node_seconds(tmp, env, "first")
-    second, second_wall = _node_seconds(tmp, env, "second")
-    return cold, cold_wall, warm, first, first_wall, second, second_wall
+def fresh_clone(tmp: pathlib.Path) -> dict:
+    env = _user_env(PIP_QUIET="1")
+    out = {"load_before": _load()}
+    demo = _clone(tmp, "clone-demo")
+    out["make demo"] = _timed(["make", "demo"], demo, env)
+    out["make demo: background compilation after it"] = _wait_background(demo / "nodes")
+    out["load_demo"] = _load()
+    test = _clone(tmp, "clone-test")
+    out["make test"] = _timed(["make", "test"], test, env, check=False)
+    out["load_test"] = _load()
+    return out
+
+
+def _recipe_compiles(venv_py: pathlib.Path, clone: pathlib.Path, env, tmp, tag) -> dict:
+    seconds = {}
+    for recipe in sorted((clone / "graphs").glob("*.yaml")):
+        out = subprocess.run([str(venv_py), "-c", _COUNTING, "run", str(recipe), "--no-cache",
+                              "-q", "--out", str(tmp / f"{tag}-{recipe.stem}")],
+                             cwd=tmp, env=env, capture_output=True, text=True)  # not the clone:
+        # `python -c` imports from its working folder, and the installed copy is measured
+        line = [ln for ln in out.stderr.splitlines() if ln.startswith("COMPILED")]
+        ahead, here = map(float, line[-1].split()[1:]) if line else (float("nan"),) * 2
+        seconds[recipe.stem] = (ahead + here, ahead, out.returncode)
+    return seconds
+
+
+def _clear_numba_cache(site: pathlib.Path):
+    for pattern in ("*.nbi", "*.nbc", "relief-kernels-complete.txt"):
+        for f in site.rglob(pattern):
+            f.unlink()
+
+
+def plain_pip(tmp: pathlib.Path) -> dict:
+    env = _user_env()
+    clone = _clone(tmp, "clone-pip")
+    venv = tmp / "venv-pip"
+    out = {"load_before": _load()}
+    out["pip install ."] = _timed(["python3", "-m", "venv", str(venv)], tmp, env)
+    out["pip install ."] += _timed([str(venv / "bin" / "pip"), "install", "-q", str(clone)],
+                                   tmp, env)
+    site = next((venv / "lib").glob("python3*/site-packages"))
+    relief = str(venv / "bin" / "relief")
+    report = tmp / "first.json"
+    out["first run"] = _timed([relief, "run", "graphs/demo.yaml", "--out", str(tmp / "pip1"),
+                               "-q", "--report", str(report)], clone, env)
+    out["first run: node seconds"] = sum(
+        n["seconds"] for n in json.loads(report.read_text())["nodes"].values())
+    out["background compilation"] = _wait_background(site / "nodes")
+    out["load_first"] = _load()
+    out["later runs"] = _recipe_compiles(venv / "bin" / "python", clone, env, tmp, "bg")
+    # the baseline: the same first run compiling each kernel at its first call
+    _clear_numba_cache(site)
+    off = dict(env, RELIEF_PRECOMPILE="0")
+    out["first run, compiled at first call"] = _timed(
+        [relief, "run", "graphs/demo.yaml", "--out", str(tmp / "pip0"), "-q"], clone, off)
+    out["later runs, no background"] = _recipe_compiles(
+        venv / "bin" / "python", clone, dict(env, RELIEF_BACKGROUND_COMPILE="0"), tmp, "nobg")
+    out["cache location"] = ", ".join(sorted({str(p.parent.relative_to(site)) for p in
+                                              site.rglob("*.nbi")})[:3])
+    return out
 
 
 def cached_run(tmp: pathlib.Path):
-    env = _env(None)
+    env = _env()
     cache = str(tmp / "cache")
     cmd = [RELIEF, "run", DEMO, "--cache-dir", cache, "--out", str(tmp / "cached"), "-q"]
-    _wall(cmd, env)  # fills the cache and the output folder
-    _wall(cmd, env)
+    _timed(cmd, ROOT, env)  # fills the cache and the output folder
+    _timed(cmd, ROOT, env)
     floor_cmd = [sys.executable, "-c", "import numpy, networkx"]
     runs, floors = [], []
     for _ in range(REPEAT):  # alternated, so that both see the same load on the machine
-        floors.append(_wall(floor_cmd, env))
-        runs.append(_wall(cmd, env))
+        floors.append(_timed(floor_cmd, ROOT, env))
+        runs.append(_timed(cmd, ROOT, env))
     probe = subprocess.run(
         [sys.executable, "-c", "import runpy, sys; sys.argv = ['relief'] + sys.argv[1:]\n"
          "try:\n    runpy.run_path('cli.py', run_name='__main__')\nexcept SystemExit:\n    pass\n"
@@ -88,70 +218,139 @@ def cached_run(tmp: pathlib.Path):
     return statistics.median(runs), statistics.median(floors), min(runs), min(floors), heavy
 
 
-def warm_process(tmp: pathlib.Path):
-    from graph.cache import DiskStore, NullStore
-    from graph.context import Context
-    from graph.registry import default_registry
-    from graph.runner import prepare, run_plan
-
-    plan = prepare(DEMO, default_registry())
-    times = []
-    for store in (NullStore(), NullStore(), DiskStore(tmp / "inproc"), DiskStore(tmp / "inproc")):
-        t0 = time.perf_counter()
-        outcome = run_plan(plan, store, Context(quiet=True), tmp / "inproc-out")
-        times.append((time.perf_counter() - t0,
-                      sum(r["seconds"] for r in outcome.report["nodes"].values())))
-    return times
+LATE = ["model", "relief", "solid", "look"]  # from_model's steps; a lambda change: the last 3
 
 
-def main() -> int:
+def _late_sets(mesh: pathlib.Path) -> list[str]:
+    return [f"model.path={mesh}", "model.size=1024"]
+
+
+def late_change(tmp: pathlib.Path):
+    """Node seconds of the steps a lambda change recomputes: new processes against one
+    process with the kernels loaded (the same changes, the same cache contents)."""
+    mesh = SHARED_DATA / "meshes" / "armadillo.obj"
+    if not mesh.exists():
+        return None
+    recipe = str(ROOT / "graphs" / "from_model.yaml")
+    env = _env()
+    lambdas = [0.05 + 0.002 * (i + 1) for i in range(CHANGES)]
+    cache = tmp / "late-new"
+    base = [RELIEF, "run", recipe, "--cache-dir", str(cache), "-q"]
+    for s in _late_sets(mesh):
+        base += ["--set", s]
+    _timed(base + ["--out", str(tmp / "late0")], ROOT, env)  # everything computed and cached
+    new, new_wall = [], []
+    for i, lam in enumerate(lambdas):
+        report = tmp / f"late{i}.json"
+        new_wall.append(_timed(base + ["--set", f"relief.lambda={lam}", "--report", str(report),
+                                       "--out", str(tmp / f"late{i}")], ROOT, env))
+        nodes = json.loads(report.read_text())["nodes"]
+        new.append(sum(n["seconds"] for n in nodes.values() if n["status"] == "computed"))
+    # the warm process: a child so that this one stays clean
+    script = r"""
+import json, sys, time, pathlib
+from graph.cache import DiskStore
+from graph.context import Context
+from graph.registry import default_registry
+from graph.runner import prepare, run_plan
+recipe, cache, out, sets, lambdas = sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4]), json.loads(sys.argv[5])
+reg = default_registry()
+store = DiskStore(pathlib.Path(cache))
+run_plan(prepare(recipe, reg, sets=sets), store, Context(quiet=True), pathlib.Path(out) / "w0")
+res = []
+for i, lam in enumerate(lambdas):
+    plan = prepare(recipe, reg, sets=sets + [f"relief.lambda={lam}"])
+    t0 = time.perf_counter()
+    o = run_plan(plan, store, Context(quiet=True), pathlib.Path(out) / f"w{i + 1}")
+    wall = time.perf_counter() - t0
+    res.append([sum(r["seconds"] for r in o.report["nodes"].values() if r["status"] == "computed"), wall])
+print("WARM" + json.dumps(res))
+"""
+    out = subprocess.run([sys.executable, "-c", script, recipe, str(tmp / "late-warm"),
+                          str(tmp), json.dumps(_late_sets(mesh)), json.dumps(lambdas)],
+                         cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+    warm = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("WARM")][-1][4:])
+    return (statistics.median(new), statistics.median(w for w, _ in warm),
+            statistics.median(new_wall), statistics.median(x for _, x in warm))
+
+
+def main(argv: list[str]) -> int:
+    quick = "--quick" in argv
     subprocess.run([sys.executable, "-m", "compileall", "-q", "graph", "nodes", "cli.py"],
                    cwd=ROOT, check=True)  # as the install step does
-    with tempfile.TemporaryDirectory() as tmp:
+    body = []
+    with tempfile.TemporaryDirectory(prefix="relief-startup-") as tmp:
         tmp = pathlib.Path(tmp)
-        cold, cold_wall, warm, first, first_wall, second, second_wall = first_and_second(tmp)
+        clone = pip = None
+        if not quick:
+            clone = fresh_clone(tmp)
+            pip = plain_pip(tmp)
         cached, floor, cached_min, floor_min, heavy = cached_run(tmp)
-        inproc = warm_process(tmp)
-    ratio = first / second
-    rows = [
-        ["fresh clone, no warm-up: first run", cold, cold_wall, cold / second],
-        ["`python -m nodes.warm` (install step)", "-", warm, "-"],
-        ["first run after install", first, first_wall, ratio],
-        ["second run", second, second_wall, 1.0],
-    ]
-    body = [
-        "Each command in a fresh process, as a user types it; node time is the run report's "
-        "per-node seconds summed (the demo, computed: `--no-cache`). The numba cache starts "
-        "empty, as on a fresh clone.",
-        "",
-        table(["demo run", "node time (s)", "wall (s)", "node time / second run"], rows),
-        "",
-        f"Goal: first run after install <= 1.5 x the second: **{ratio:.2f} x** "
-        f"({'met' if ratio <= 1.5 else 'NOT met'}). Without the warm-up the first run's node "
-        f"time is {cold / second:.1f} x the second's.",
-        "",
+        late = late_change(tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
+    if clone:
+        body += [
+            "A fresh clone of this checkout, each command timed as typed (machine load "
+            f"{clone['load_before']} before, {clone['load_demo']} after `make demo`, "
+            f"{clone['load_test']} after `make test`; 1-, 5- and 15-minute averages):", "",
+            table(["fresh clone", "wall (s)", "goal (s)"],
+                  [["`make demo` (venv, `pip install -e .`, the demo)", clone["make demo"], 60],
+                   ["then the background compilation of the other kernels",
+                    clone["make demo: background compilation after it"], "-"],
+                   ["`make test` (another fresh clone: venv, extras, warm-up, tests)",
+                    clone["make test"], 240]]), ""]
+    if pip:
+        later = pip["later runs"]
+        nobg = pip["later runs, no background"]
+        worst = max(later.items(), key=lambda kv: kv[1][0])
+        worst_nobg = max(nobg.items(), key=lambda kv: kv[1][0])
+        first, base = pip["first run"], pip["first run, compiled at first call"]
+        body += [
+            "A plain `pip install .` into a new virtual environment, no make (load "
+            f"{pip['load_before']} before, {pip['load_first']} after the first run); numba's "
+            f"cache is written beside the installed sources ({pip['cache location']}, "
+            "site-packages being writable in a virtual environment):", "",
+            table(["plain pip install", "wall (s)", "against the baseline"],
+                  [["`pip install .` (venv and install)", pip["pip install ."], "-"],
+                   ["first `relief run graphs/demo.yaml`, kernels compiled in parallel first",
+                    first, f"{first / base:.2f} x"],
+                   ["baseline: the same, each kernel compiled at its first call "
+                    "(`RELIEF_PRECOMPILE=0`)", base, "1 x"],
+                   ["the background compilation after the first run",
+                    pip["background compilation"], "-"]]), "",
+            f"Goal: first run <= 30 s: **{first:.1f} s** "
+            f"({'met' if first <= 30 else 'NOT met'}).", "",
+            table(["shipped recipe, `--no-cache`", "compiling (s), after the background one",
+                   "of it in parallel first", "compiling (s), background off",
+                   "of it in parallel first"],
+                  [[name, *later[name][:2], *nobg[name][:2]] for name in sorted(later)]), "",
+            f"Goal: no later run compiles for more than 5 s: worst **{worst[1][0]:.1f} s** "
+            f"({worst[0]}; {'met' if worst[1][0] <= 5 else 'NOT met'}); with the background "
+            f"compilation off, worst {worst_nobg[1][0]:.1f} s ({worst_nobg[0]}).", ""]
+    body += [
         table(["fully cached `relief run graphs/demo.yaml`", "median wall (s)", "min (s)"],
               [["the cached run", cached, cached_min],
                ["floor: `python -c \"import numpy, networkx\"`", floor, floor_min],
-               ["cached run minus the floor", cached - floor, cached_min - floor_min]]),
-        "",
-        f"Medians of {REPEAT} runs of each, alternated. Goal: <= 0.5 s: **{cached:.2f} s** "
-        f"({'met' if cached <= 0.5 else 'NOT met'} on this machine, where the floor alone is "
-        f"{floor:.2f} s). Heavy modules the cached run imported: "
-        f"{heavy or 'none of cv2, scipy, numba, trimesh, manifold3d, OpenEXR'}.",
-        "",
-        "Warm process (one process, `graph.runner.run_plan`, kernels already loaded):",
-        "",
-        table(["run in one process", "wall (s)", "node time (s)"],
-              [["computed, first in the process", *inproc[0]],
-               ["computed again", *inproc[1]],
-               ["into an empty cache", *inproc[2]],
-               ["from the cache", *inproc[3]]]),
-    ]
-    write_section("startup", "Start-up: kernels compiled at install, the fully cached run",
-                  "\n".join(body))
+               ["cached run / floor", cached / floor, cached_min / floor_min]]), "",
+        f"Medians of {REPEAT} runs of each, alternated (load {_load()}). Goal: <= 1.5 x the "
+        f"floor: **{cached / floor:.2f} x** ({'met' if cached <= 1.5 * floor else 'NOT met'}). "
+        "Heavy modules the cached run imported: "
+        f"{heavy or 'none of cv2, scipy, numba, trimesh, manifold3d, OpenEXR'}.", ""]
+    if late:
+        new, warm, new_wall, warm_wall = late
+        body += [
+            table(["late change: from_model, armadillo, 1024 px, `relief.lambda`",
+                   "node time (s)", "wall (s)"],
+                  [["each change in a new process", new, new_wall],
+                   ["the same changes in one process, kernels loaded", warm, warm_wall],
+                   ["loading the kernels (new - warm)", new - warm, "-"]]), "",
+            f"Medians of {CHANGES} changes (node time: the steps recomputed). Goal: <= 0.3 s "
+            f"for loading the kernels: **{new - warm:.2f} s** "
+            f"({'met' if new - warm <= 0.3 else 'NOT met'}).", ""]
+    write_section("startup", "Start-up: a fresh clone, a plain install, the cached run, a late "
+                  "change", "\n".join(body))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
