@@ -289,8 +289,8 @@ def warm_list(recipes=(), jobs: int | None = None, say=None) -> int:
     at the same time (numba keeps the last). Returns the number of failures."""
     wanted: dict[str, dict[str, float]] = {}
     for r in recipes or [None]:
-        name = None if r is None else _recipe_name(r)
-        for k, sigs in entries(name).items():
+        name, types = (None, ()) if r is None else _recipe_name(r)
+        for k, sigs in entries(name, types).items():
             wanted.setdefault(k, {}).update(sigs)
     failed = 0
     for _ in range(2):
@@ -303,13 +303,15 @@ def warm_list(recipes=(), jobs: int | None = None, say=None) -> int:
     return failed
 
 
-def _recipe_name(r: str) -> str:
+def _recipe_name(r: str) -> tuple[str, set]:
+    """A recipe file's name and node types (a listed name alone when ``r`` is no file)."""
     path = pathlib.Path(r)
     if path.suffix in (".yaml", ".yml") and path.exists():
         from graph.recipe import load_recipe
 
-        return load_recipe(path).name
-    return r
+        recipe = load_recipe(path)
+        return recipe.name, {node.type for node in recipe.nodes.values()}
+    return r, set()
 
 
 # -- at run time --------------------------------------------------------------------------
@@ -424,7 +426,6 @@ def _background() -> int:
     lacks, one kernel at a time in this process; another such process running: nothing."""
     import fcntl
 
-    os.nice(19)
     path = _lock_path()
     if path is None:
         return 0
@@ -438,6 +439,7 @@ def _background() -> int:
     lock.truncate()
     lock.write(str(os.getpid()))
     lock.flush()
+    os.nice(19)
     from . import jit
 
     todo = missing(entries())

@@ -178,3 +178,17 @@ def test_the_demo_s_list_holds_every_kernel_signature_the_demo_calls(tmp_path):
     listed = warm.entries("demo")
     assert sigs and [(k, s) for k, s in sigs
                      if "Literal" not in s and s not in listed.get(k, {})] == []
+
+
+def test_a_background_compilation_does_not_start_while_another_holds_the_lock(monkeypatch):
+    import fcntl
+
+    from nodes import warm
+
+    path = warm._lock_path()
+    assert path is not None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    monkeypatch.setattr(warm, "missing", lambda wanted: pytest.fail("it went on"))
+    with open(path, "a+") as held:  # another open file: flock conflicts within one process too
+        fcntl.flock(held, fcntl.LOCK_EX)
+        assert warm._background() == 0
