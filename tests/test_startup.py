@@ -124,7 +124,7 @@ def test_a_run_prepares_kernels_once_before_its_first_computing_step(tmp_path, m
 
     assert warm.prepare_kernels in before_compute_hooks()
     calls = []
-    plan = prepare(ROOT / "graphs" / "demo.yaml", default_registry(), sets=["scene.size=24"])
+    plan = prepare(ROOT / "graphs" / "demo.yaml", default_registry(), sets=["scene.size=48"])
     monkeypatch.setattr("graph.registry._BEFORE_COMPUTE",
                         [lambda plan, steps: calls.append([s.id for s in steps])])
     execute(plan, NullStore(), Context(quiet=True))
