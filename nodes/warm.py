@@ -387,8 +387,9 @@ def prepare_kernels(plan, steps) -> None:
     if not _complete():
         todo = missing(wanted)
         if todo:
+            _stop_background()  # its one process at nice 19 would compete with the workers
             compile_ahead(todo)
-        _background_later()
+        _background_later()  # (again) for the rest
 
 
 def _background_later():
