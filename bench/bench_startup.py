@@ -36,7 +36,7 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from bench.common import ROOT, SHARED_DATA, table, write_section  # noqa: E402
+from bench.common import RESULTS_DIR, ROOT, SHARED_DATA, table, write_section  # noqa: E402
 
 RELIEF = str(pathlib.Path(sys.executable).parent / "relief")
 DEMO = str(ROOT / "graphs" / "demo.yaml")
@@ -225,6 +225,41 @@ def _late_sets(mesh: pathlib.Path) -> list[str]:
     return [f"model.path={mesh}", "model.size=1024"]
 
 
+# Runs `relief ARGS` and prints what loading kernels cost in this process: importing numba and
+# numba's loads of cached kernels (Dispatcher.compile found in the cache), wall seconds.
+_LOADING = r"""
+import sys, time
+spent = {"import": 0.0, "loads": 0.0, "n": 0}
+import builtins
+real_import = builtins.__import__
+def timed_import(name, *a, **k):
+    if name == "numba" and "numba" not in sys.modules:
+        t0 = time.perf_counter()
+        try:
+            return real_import(name, *a, **k)
+        finally:
+            spent["import"] += time.perf_counter() - t0
+            builtins.__import__ = real_import
+            from numba.core import dispatcher
+            compile_ = dispatcher.Dispatcher.compile
+            def timed(self, sig):
+                t0 = time.perf_counter()
+                try:
+                    return compile_(self, sig)
+                finally:
+                    spent["loads"] += time.perf_counter() - t0
+                    spent["n"] += 1
+            dispatcher.Dispatcher.compile = timed
+    return real_import(name, *a, **k)
+builtins.__import__ = timed_import
+sys.argv = ["relief"] + sys.argv[1:]
+import cli
+code = cli.main()
+print("LOADING %.4f %.4f %d" % (spent["import"], spent["loads"], spent["n"]), file=sys.stderr)
+raise SystemExit(code)
+"""
+
+
 def late_change(tmp: pathlib.Path):
     """Node seconds of the steps a lambda change recomputes: new processes against one
     process with the kernels loaded (the same changes, the same cache contents)."""
@@ -239,13 +274,21 @@ def late_change(tmp: pathlib.Path):
     for s in _late_sets(mesh):
         base += ["--set", s]
     _timed(base + ["--out", str(tmp / "late0")], ROOT, env)  # everything computed and cached
-    new, new_wall = [], []
+    new, new_wall, loading = [], [], []
     for i, lam in enumerate(lambdas):
         report = tmp / f"late{i}.json"
         new_wall.append(_timed(base + ["--set", f"relief.lambda={lam}", "--report", str(report),
                                        "--out", str(tmp / f"late{i}")], ROOT, env))
         nodes = json.loads(report.read_text())["nodes"]
         new.append(sum(n["seconds"] for n in nodes.values() if n["status"] == "computed"))
+    for i, lam in enumerate(lambdas):  # the same changes again, measuring the loading inside
+        out = subprocess.run([sys.executable, "-c", _LOADING, *base[1:], "--set",
+                              f"relief.lambda={lam + 0.0005}", "--out", str(tmp / f"latel{i}")],
+                             cwd=ROOT, env=env, capture_output=True, text=True)
+        line = [ln for ln in out.stderr.splitlines() if ln.startswith("LOADING")]
+        if line:
+            imp, loads, n = line[-1].split()[1:]
+            loading.append((float(imp), float(loads), int(n)))
     # the warm process: a child so that this one stays clean
     script = r"""
 import json, sys, time, pathlib
@@ -271,7 +314,10 @@ print("WARM" + json.dumps(res))
                          cwd=ROOT, env=env, capture_output=True, text=True, check=True)
     warm = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("WARM")][-1][4:])
     return (statistics.median(new), statistics.median(w for w, _ in warm),
-            statistics.median(new_wall), statistics.median(x for _, x in warm))
+            statistics.median(new_wall), statistics.median(x for _, x in warm),
+            statistics.median(a for a, _, _ in loading) if loading else float("nan"),
+            statistics.median(b for _, b, _ in loading) if loading else float("nan"),
+            max((c for _, _, c in loading), default=0))
 
 
 def main(argv: list[str]) -> int:
@@ -282,9 +328,18 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="relief-startup-") as tmp:
         tmp = pathlib.Path(tmp)
         clone = pip = None
+        heavy_file = RESULTS_DIR / "startup-heavy.json"
+        RESULTS_DIR.mkdir(parents=True, exist_ok=True)
         if not quick:
             clone = fresh_clone(tmp)
             pip = plain_pip(tmp)
+            heavy_file.write_text(json.dumps({"clone": clone, "pip": pip, "when": time.strftime(
+                "%Y-%m-%d %H:%M UTC", time.gmtime())}))
+        elif heavy_file.exists():  # the last full run's, said so below
+            kept = json.loads(heavy_file.read_text())
+            clone, pip = kept["clone"], kept["pip"]
+            body.append(f"(The fresh-clone and plain-install tables are kept from the full run "
+                        f"of {kept['when']}; `--quick` left them out.)\n")
         cached, floor, cached_min, floor_min, heavy = cached_run(tmp)
         late = late_change(tmp)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -337,16 +392,21 @@ def main(argv: list[str]) -> int:
         "Heavy modules the cached run imported: "
         f"{heavy or 'none of cv2, scipy, numba, trimesh, manifold3d, OpenEXR'}.", ""]
     if late:
-        new, warm, new_wall, warm_wall = late
+        new, warm, new_wall, warm_wall, imp, loads, n = late
         body += [
             table(["late change: from_model, armadillo, 1024 px, `relief.lambda`",
                    "node time (s)", "wall (s)"],
                   [["each change in a new process", new, new_wall],
                    ["the same changes in one process, kernels loaded", warm, warm_wall],
-                   ["loading the kernels (new - warm)", new - warm, "-"]]), "",
-            f"Medians of {CHANGES} changes (node time: the steps recomputed). Goal: <= 0.3 s "
-            f"for loading the kernels: **{new - warm:.2f} s** "
-            f"({'met' if new - warm <= 0.3 else 'NOT met'}).", ""]
+                   ["new process - warm process", new - warm, new_wall - warm_wall],
+                   ["of it, measured in the new process: importing numba", imp, "-"],
+                   [f"of it, measured in the new process: loading {n} cached kernels", loads,
+                    "-"]]), "",
+            f"Medians of {CHANGES} changes (node time: the steps recomputed; the rest of the "
+            "difference is the other libraries the steps import, SciPy's ndimage, the mesh "
+            f"writers'). Goal: <= 0.3 s for loading the kernels: **{imp + loads:.2f} s** "
+            f"(numba's import and its loads; {'met' if imp + loads <= 0.3 else 'NOT met'}).",
+            ""]
     write_section("startup", "Start-up: a fresh clone, a plain install, the cached run, a late "
                   "change", "\n".join(body))
     return 0
