@@ -85,10 +85,11 @@ def _env(**extra) -> dict:
     return env
 
 
-def _user_env(**extra) -> dict:
-    """The environment of a user's shell: nothing of this checkout's (no PYTHONPATH, no
-    virtual environment, bytecode written as Python does by default)."""
-    env = _env(**extra)
+def _user_env(results: pathlib.Path, **extra) -> dict:
+    """The environment of a new user's shell: nothing of this checkout's (no PYTHONPATH, no
+    virtual environment, bytecode written as Python does by default) and an empty result
+    cache at ``results`` (the default one may hold this code's results already)."""
+    env = _env(RELIEF_CACHE_DIR=str(results), **extra)
     for var in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONDONTWRITEBYTECODE"):
         env.pop(var, None)
     return env
@@ -129,6 +130,12 @@ def _wait_background(pycache_root: pathlib.Path, limit: float = 900.0) -> float:
     return time.perf_counter() - t0
 
 
+def _computed(results: pathlib.Path) -> int:
+    """How many node results a run stored in the result cache ``results`` (0: nothing was
+    computed, so nothing was compiled either)."""
+    return sum(1 for _ in results.rglob("manifest.json")) if results.exists() else 0
+
+
 def _clone(tmp: pathlib.Path, name: str) -> pathlib.Path:
     dest = tmp / name
     subprocess.run(["git", "clone", "-q", str(ROOT), str(dest)], check=True)
@@ -136,10 +143,11 @@ def _clone(tmp: pathlib.Path, name: str) -> pathlib.Path:
 
 
 def fresh_clone(tmp: pathlib.Path) -> dict:
-    env = _user_env(PIP_QUIET="1")
+    env = _user_env(tmp / "results-clone", PIP_QUIET="1")
     out = {"load_before": _load()}
     demo = _clone(tmp, "clone-demo")
     out["make demo"] = _timed(["make", "demo"], demo, env)
+    out["make demo: computed"] = _computed(tmp / "results-clone")
     out["make demo: background compilation after it"] = _wait_background(demo / "nodes")
     out["load_demo"] = _load()
     test = _clone(tmp, "clone-test")
@@ -168,7 +176,7 @@ def _clear_numba_cache(site: pathlib.Path):
 
 
 def plain_pip(tmp: pathlib.Path) -> dict:
-    env = _user_env()
+    env = _user_env(tmp / "results-pip")
     clone = _clone(tmp, "clone-pip")
     venv = tmp / "venv-pip"
     out = {"load_before": _load()}
@@ -180,14 +188,15 @@ def plain_pip(tmp: pathlib.Path) -> dict:
     report = tmp / "first.json"
     out["first run"] = _timed([relief, "run", "graphs/demo.yaml", "--out", str(tmp / "pip1"),
                                "-q", "--report", str(report)], clone, env)
-    out["first run: node seconds"] = sum(
-        n["seconds"] for n in json.loads(report.read_text())["nodes"].values())
+    nodes = json.loads(report.read_text())["nodes"].values()
+    out["first run: node seconds"] = sum(n["seconds"] for n in nodes)
+    out["first run: computed"] = sum(n["status"] == "computed" for n in nodes)
     out["background compilation"] = _wait_background(site / "nodes")
     out["load_first"] = _load()
     out["later runs"] = _recipe_compiles(venv / "bin" / "python", clone, env, tmp, "bg")
     # the baseline: the same first run compiling each kernel at its first call
     _clear_numba_cache(site)
-    off = dict(env, RELIEF_PRECOMPILE="0")
+    off = dict(env, RELIEF_PRECOMPILE="0", RELIEF_CACHE_DIR=str(tmp / "results-pip0"))
     out["first run, compiled at first call"] = _timed(
         [relief, "run", "graphs/demo.yaml", "--out", str(tmp / "pip0"), "-q"], clone, off)
     out["later runs, no background"] = _recipe_compiles(
@@ -349,7 +358,9 @@ def main(argv: list[str]) -> int:
             f"{clone['load_before']} before, {clone['load_demo']} after `make demo`, "
             f"{clone['load_test']} after `make test`; 1-, 5- and 15-minute averages):", "",
             table(["fresh clone", "wall (s)", "goal (s)"],
-                  [["`make demo` (venv, `pip install -e .`, the demo)", clone["make demo"], 60],
+                  [[f"`make demo` (venv, `pip install -e .`, the demo: "
+                    f"{clone.get('make demo: computed', '?')} results computed)",
+                    clone["make demo"], 60],
                    ["then the background compilation of the other kernels",
                     clone["make demo: background compilation after it"], "-"],
                    ["`make test` (another fresh clone: venv, extras, warm-up, tests)",
@@ -367,7 +378,8 @@ def main(argv: list[str]) -> int:
             "site-packages being writable in a virtual environment):", "",
             table(["plain pip install", "wall (s)", "against the baseline"],
                   [["`pip install .` (venv and install)", pip["pip install ."], "-"],
-                   ["first `relief run graphs/demo.yaml`, kernels compiled in parallel first",
+                   [f"first `relief run graphs/demo.yaml` ({pip.get('first run: computed', '?')} "
+                    "nodes computed), kernels compiled in parallel first",
                     first, f"{first / base:.2f} x"],
                    ["baseline: the same, each kernel compiled at its first call "
                     "(`RELIEF_PRECOMPILE=0`)", base, "1 x"],
