@@ -195,9 +195,9 @@ def is_cached(k: LazyKernel, sig) -> bool:
     if tuple(sig) in dispatcher.overloads:
         return True
     try:
-        cache = dispatcher._cache
-        key = cache._index_key(tuple(sig), dispatcher.targetctx.codegen())
-        return key in cache._cache_file._load_index()
+        cache = dispatcher._cache  # third-party internals: numba's cache index
+        key = cache._index_key(tuple(sig), dispatcher.targetctx.codegen())  # third-party internals
+        return key in cache._cache_file._load_index()  # third-party internals
     except Exception:  # noqa: BLE001 - another numba, a cache that cannot be read
         return False
 

@@ -1,7 +1,10 @@
 """The layout rules a new engineer can rely on: what two modules share is public, so no module
 of the project imports a ``_`` name from another one (tests excepted), directly or as an
 attribute of an imported module or of an object (``session._lock``): only ``self`` and ``cls``
-reach private names. Third-party modules' own names (``os._exit``) are theirs to document."""
+reach private names, and a module may reach the private attributes it defines itself (a
+function beside its class). Third-party modules' own names (``os._exit``) are theirs to
+document; a line that must reach a library's internals says so with the comment
+``# third-party internals``."""
 
 from __future__ import annotations
 
@@ -65,10 +68,18 @@ def private_imports(path: pathlib.Path) -> list[str]:
             for alias in node.names:
                 if alias.name.split(".")[0] not in TOP:
                     external.add(alias.asname or alias.name.split(".")[0])
+    lines = path.read_text().splitlines()
+    own_attrs = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
+                 and isinstance(n.ctx, ast.Store) and _private(n.attr)}
+    own_attrs |= {t.id for n in ast.walk(tree) if isinstance(n, ast.ClassDef)
+                  for t in ast.walk(n) if isinstance(t, ast.Name) and isinstance(t.ctx, ast.Store)
+                  and _private(t.id)}
     for node in ast.walk(tree):
         if (isinstance(node, ast.Attribute) and _private(node.attr)
                 and isinstance(node.value, ast.Name)
-                and node.value.id not in external | {"self", "cls"}):
+                and node.value.id not in external | {"self", "cls"}
+                and node.attr not in own_attrs
+                and "# third-party internals" not in lines[node.lineno - 1]):
             found.append(f"{path.relative_to(ROOT)}:{node.lineno}: "
                          f"{node.value.id}.{node.attr}")
     return found
@@ -88,6 +99,9 @@ def test_no_module_imports_a_private_name_of_another():
     ("def _own():\n    pass\n_own()\nfrom .wrap import __all__\n", []),
     ("def f(session):\n    with session._lock:\n        pass\n", ["session._lock"]),
     ("class A:\n    def f(self):\n        return self._x, type(self)._y\n", []),
+    ("class K:\n    def __init__(self):\n        self._c = 1\ndef f(k):\n    return k._c\n", []),
+    ("def f(d):\n    return d._cache, d._x  # third-party internals\n", []),
+    ("def f(d):\n    return d._cache\n", ["d._cache"]),
 ])
 def test_the_check_finds_what_it_should(tmp_path, monkeypatch, text, expected):
     folder = ROOT / "nodes" / "mesh"
