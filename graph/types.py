@@ -4,6 +4,10 @@ Each port of a node declaration names one of these types. A type knows how to ch
 (shape and dtype), how to tell its picture size (so that the engine can refuse maps of different
 sizes meeting in one node) and how to turn a value into plain arrays and back (so that the
 cache can store it as ``.npy`` files without pickle).
+
+Besides maps, meshes and tables, a ``toolpath`` is a program for a machine as plain ASCII text,
+one instruction a line (G-code, for one): the engine stores and writes it as it is and reads
+nothing in it.
 """
 
 from __future__ import annotations
@@ -109,6 +113,8 @@ class PortType:
         if isinstance(value, Table):  # stored as its canonical JSON text, never pickled
             text = json.dumps(value.to_json(), sort_keys=True, separators=(",", ":"))
             return {"json": np.frombuffer(text.encode(), dtype=np.uint8)}
+        if isinstance(value, str):  # a program's text, its bytes as they are
+            return {"text": np.frombuffer(value.encode("ascii"), dtype=np.uint8)}
         return {"": np.asarray(value)}
 
     def from_arrays(self, arrays: dict[str, np.ndarray]):
@@ -118,6 +124,8 @@ class PortType:
             return Mesh(arrays["vertices"], arrays["faces"])
         if self.name == "table":
             return Table.from_json(json.loads(np.asarray(arrays["json"], np.uint8).tobytes()))
+        if self.name == "toolpath":
+            return self.coerce(np.asarray(arrays["text"], np.uint8).tobytes().decode("ascii"))
         arr = arrays[""]
         value = self.coerce(arr)
         if value.dtype != arr.dtype:  # what was stored came out of coerce: it is canonical
@@ -175,6 +183,14 @@ def _table_report(value: Table):
     return value.to_json()
 
 
+def _program(value):
+    if not isinstance(value, str):
+        raise TypeError(f"expected a program's text (str), got {type(value).__name__}")
+    if not value.isascii():
+        raise TypeError("a program's text must be ASCII")
+    return value
+
+
 def _mesh(value):
     if not isinstance(value, Mesh):
         raise TypeError(f"expected a Mesh, got {type(value).__name__}")
@@ -194,6 +210,8 @@ TYPES: dict[str, PortType] = {
         PortType("mesh", "triangle mesh in millimetres", _mesh, is_map=False),
         PortType("table", "a small table of named columns (numbers, text)", _table,
                  is_map=False, report=_table_report),
+        PortType("toolpath", "a program for a machine: ASCII text, one instruction a line",
+                 _program, is_map=False),
     ]
 }
 

@@ -38,9 +38,12 @@ DEFAULT_MEMORY_BYTES = 1 << 30  # 1 GiB: about 80 layers of a 1024 x 1024 normal
 
 
 def value_bytes(values: dict) -> int:
-    """The bytes of the arrays that hold ``{port: value}``."""
+    """The bytes of the arrays (and texts) that hold ``{port: value}``."""
     total = 0
     for value in values.values():
+        if isinstance(value, str):  # a program's text (ASCII: a byte a character)
+            total += len(value)
+            continue
         arrays = (value.vertices, value.faces) if isinstance(value, Mesh) else (value,)
         total += sum(int(getattr(a, "nbytes", 0)) for a in arrays)
     return total
