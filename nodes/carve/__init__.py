@@ -14,22 +14,24 @@ from the plate's left edge, y up from its lower edge, z up from the bed, the hig
   facet contacts) and the surface a tool moving along straight lines leaves;
 - :mod:`.toolpath`: raster finishing and roughing paths, the surface they leave, their figures;
 - :mod:`.gcode`: a path as G-code in the subset GRBL, LinuxCNC and Mach3 all read;
-- :mod:`.node`: the ``carve`` node.
+- :mod:`.picture`: a path drawn over the shaded relief;
+- :mod:`.node`: the ``carve`` and ``toolpath`` nodes.
 
 numba kernels are compiled on first use (:mod:`nodes.jit`); importing the package imports
 neither numba nor scipy.
 """
 
 from .dropcutter import Surface, clearance, drop_cutter, relief_surface, sweep_segments
-from .gcode import gcode
+from .gcode import gcode, idle
 from .morphology import closing, closing_at, swept, tip_heights
-from .node import carve_node
+from .node import carve_node, toolpath_node
+from .picture import path_picture
 from .reach import Carved, ball_bracket, carve, largest_ball, smallest_ball, target_mm
 from .toolpath import Program, Toolpath, finishing, merge, program, raster, replay, roughing
 from .tools import KINDS, Tool, disc, structure
 
 __all__ = ["KINDS", "Carved", "Program", "Surface", "Tool", "Toolpath", "ball_bracket", "carve",
            "carve_node", "clearance", "closing", "closing_at", "disc", "drop_cutter",
-           "finishing", "gcode", "largest_ball", "merge", "program", "raster", "relief_surface",
-           "replay", "roughing", "smallest_ball", "structure", "swept", "sweep_segments",
-           "target_mm", "tip_heights"]
+           "finishing", "gcode", "idle", "largest_ball", "merge", "path_picture", "program",
+           "raster", "relief_surface", "replay", "roughing", "smallest_ball", "structure",
+           "swept", "sweep_segments", "target_mm", "tip_heights", "toolpath_node"]

@@ -10,7 +10,8 @@ The machine's zero: X0 Y0 at the stock's lower-left corner (the mesh node's orig
 its top, ``base_mm + depth_mm`` above the bed (the relief's highest point), so every Z that
 cuts is at or below 0. Rapids (``G0``) run only at ``safe_mm`` above Z0 or higher: the program
 rises there at the feed (``G1``) before a rapid; going down is at the plunge feed. A roughing
-and a finishing path take two tools, so they are two programs.
+and a finishing path take two tools, so they are two programs; where there is nothing to cut,
+:func:`idle` is the program that moves nothing.
 """
 
 from __future__ import annotations
@@ -24,6 +25,15 @@ def number(v: float) -> str:
     """A coordinate to 0.1 micrometre, without trailing zeros (``-0`` written ``0``)."""
     text = f"{v:.4f}".rstrip("0").rstrip(".")
     return "0" if text in ("-0", "") else text
+
+
+IDLE = "G21\nG90\nG17\nM5\nM30\n"  # a program that moves nothing
+
+
+def idle() -> str:
+    """The program that sets the modes and ends, the spindle off: what a machine is given
+    when there is nothing to cut (no roughing, say)."""
+    return IDLE
 
 
 def gcode(path: Toolpath) -> str:

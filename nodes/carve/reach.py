@@ -72,13 +72,14 @@ def target_mm(height: np.ndarray, mask: np.ndarray | None, width_mm: float, dept
     return target, fg, float(width_mm) / z.shape[1]
 
 
-def check_tool(tool: Tool, shape, spacing: float):
-    """A user error unless the tool fits on the plate (``shape`` pixels of ``spacing`` mm)."""
+def check_tool(tool: Tool, shape, spacing: float, field: str = "tool_mm"):
+    """A user error (naming ``field``) unless the tool fits on the plate (``shape`` pixels of
+    ``spacing`` mm)."""
     h, w = shape
     for side, n in (("width", w), ("height", h)):
         if tool.diameter_mm > n * spacing:
             raise InputDataError(f"a {tool.diameter_mm:g} mm tool is wider than the plate's "
-                                 f"{side} ({n * spacing:g} mm)", field="tool_mm")
+                                 f"{side} ({n * spacing:g} mm)", field=field)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,306 @@
+"""The toolpath node (nodes/carve/node.py), its value type and its files (nodes/toolpath_io.py):
+heights against OpenCAMLib on the mesh node's own STL, the written G-code read back by a parser
+we did not write, replayed to the cut, the bad inputs, the same bytes twice, the shipped
+recipe from the command line."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from graph.errors import InputDataError
+from graph.node import Out, declare
+from graph.types import TYPES, Table
+from nodes.carve.gcode import IDLE
+from nodes.carve.morphology import closing
+from nodes.carve.reach import target_mm
+from nodes.carve.toolpath import CLEAR_MM
+from nodes.carve.tools import Tool
+from nodes.toolpath_io import EXTENSIONS
+from tests.helpers import run_cli, write_recipe
+from tests.nodes._run import run_node
+from tests.nodes.test_carve import moves_of, parse, replay_by_sampling
+
+PLACE = dict(width_mm=14.0, depth_mm=4.0, base_mm=2.0)
+
+
+def relief(seed=0, shape=(40, 56)):
+    """A rough relief (pixel units) with a narrow groove no 2 mm tool enters, and a mask that
+    leaves a border of background."""
+    rng = np.random.default_rng(seed)
+    z = ndimage.gaussian_filter(rng.normal(size=shape), 2.5) * 40
+    z[:, 20:23] -= 3.0
+    mask = np.zeros(shape, bool)
+    mask[4:-4, 5:-5] = True
+    z[~mask] = np.nan  # the background may hold anything, as in the mesh node
+    return z.astype(np.float32), mask
+
+
+def finish(tool="ball", tool_mm=2.0, seed=0, **params):
+    h, mask = relief(seed)
+    out = run_node("toolpath", {"height": h, "mask": mask}, tool=tool, tool_mm=tool_mm,
+                   **{**PLACE, **params})
+    return h, mask, out
+
+
+def program_points(text, safe):
+    """The points the G1 moves reach below the safe height, in machine coordinates (X, Y, Z)."""
+    moves = moves_of(parse(text), safe)
+    return np.array([[b["X"], b["Y"], b["Z"]] for _, b, _, _ in moves
+                     if b["Z"] < safe - 1e-9 and b["X"] is not None]), moves
+
+
+# -- against OpenCAMLib ---------------------------------------------------------------------
+
+def ocl_heights(stl, cutter, xy):
+    ocl = pytest.importorskip("opencamlib")
+    surface = ocl.STLSurf()
+    ocl.STLReader(str(stl), surface)
+    batch = ocl.BatchDropCutter()
+    batch.setSTL(surface)
+    batch.setCutter(cutter)  # the batch keeps a raw pointer: ``cutter`` stays referenced here
+    for x, y in xy:
+        batch.appendPoint(ocl.CLPoint(float(x), float(y), -100.0))
+    batch.run()
+    got = batch.getCLPoints()
+    assert np.allclose([[p.x, p.y] for p in got], xy)
+    return np.array([p.z for p in got])
+
+
+@pytest.mark.parametrize("kind", ["ball", "flat"])
+def test_every_finishing_point_agrees_with_opencamlib_on_the_mesh_node_s_stl(tmp_path, kind):
+    ocl = pytest.importorskip("opencamlib")
+    from graph.registry import default_registry
+
+    h, mask, out = finish(kind, 3.175, stepover_mm=0.7, direction="xy")
+    solid = run_node("mesh", {"height": h, "mask": mask}, **PLACE)["mesh"]
+    stl = tmp_path / "relief.stl"
+    default_registry().writer_for("mesh", "stl").func(str(stl), solid, {})
+    pts, _ = program_points(out["gcode"], 5.0)
+    assert len(pts) > 300
+    top = PLACE["base_mm"] + PLACE["depth_mm"]
+    cutter = ocl.BallCutter(3.175, 20.0) if kind == "ball" else ocl.CylCutter(3.175, 20.0)
+    ref = ocl_heights(stl, cutter, pts[:, :2])
+    np.testing.assert_allclose(pts[:, 2] + top, ref, rtol=0, atol=0.01)
+
+
+# -- the G-code, read by gcodeparser ----------------------------------------------------------
+
+@pytest.mark.parametrize("tool,direction,rough", [("ball", "x", 0.0), ("flat", "y", 0.0),
+                                                  ("vbit", "xy", 4.0)])
+def test_the_program_follows_the_rules_and_replays_to_the_cut(tool, direction, rough):
+    pytest.importorskip("gcodeparser")
+    h, mask = relief(1, shape=(32, 44))
+    out = run_node("toolpath", {"height": h, "mask": mask}, tool=tool, tool_mm=2.5,
+                   angle_deg=90.0, stepover_mm=0.6, direction=direction, rough_tool_mm=rough,
+                   stepdown_mm=1.5, safe_mm=3.0, feed_mm_min=1200.0, plunge_mm_min=250.0,
+                   rpm=16000.0, **PLACE)
+    top = PLACE["base_mm"] + PLACE["depth_mm"]
+    target, _, spacing = target_mm(h, mask, **PLACE)
+    replayed = np.full(target.shape, top)
+    programs = [("rough", Tool("flat", rough))] if rough else []
+    programs.append(("gcode", Tool(tool, 2.5, 90.0)))
+    if not rough:
+        assert out["rough"] == IDLE
+    for port, bit in programs:
+        text = out[port]
+        assert "(" not in text and ";" not in text and text.endswith("M5\nM30\n")
+        commands = parse(text)
+        assert ("M3", {"S": 16000}) in commands
+        moves = moves_of(commands, 3.0)  # G21 G90 G17 first; rapids only at the safe height
+        assert moves[0][2] == 250.0  # the first move is a plunge, at the plunge feed
+        for a, b, feed, moved_xy in moves:
+            if moved_xy:
+                assert feed == 1200.0 and b["Z"] <= 1e-9
+            elif b["Z"] < a["Z"]:
+                assert feed == 250.0
+        replayed = np.minimum(replayed, replay_by_sampling(moves, target.shape, spacing, bit,
+                                                           top))
+    cut = out["cut"]
+    assert cut.dtype == np.float32 and cut.shape == h.shape
+    np.testing.assert_allclose(replayed, cut, rtol=0, atol=0.005)
+    # never below the relief, beyond the G-code's last digit (and float32's rounding of cut)
+    assert np.all(cut >= target - CLEAR_MM - 1e-6)
+
+
+def test_the_table_and_the_preview():
+    h, mask, out = finish("ball", 2.0, stepover_mm=0.5)
+    table = out["table"]
+    assert isinstance(table, Table)
+    assert table.columns == ("path_mm", "rapid_mm", "minutes", "passes", "levels",
+                             "max_scallop_mm", "max_left_mm")
+    (path_mm, rapid_mm, minutes, passes, levels, scallop, left), = table.rows
+    target, fg, spacing = target_mm(h, mask, **PLACE)
+    plate_h = h.shape[0] * spacing
+    assert passes == math.ceil(plate_h / 0.5 - 1e-9) + 1 and levels == 0
+    assert path_mm >= passes * PLACE["width_mm"]
+    assert minutes == pytest.approx(path_mm / 1000.0, rel=0.05)  # nearly all at the feed
+    closed = closing(target, spacing, Tool("ball", 2.0)).astype(np.float64)
+    assert scallop == pytest.approx(float((out["cut"] - closed)[fg].max()), abs=1e-6)
+    assert left == pytest.approx(float((out["cut"] - target)[fg].max()), abs=1e-6)
+    assert 0 < scallop <= left
+    pic = out["preview"]
+    assert pic.dtype == np.float32 and pic.shape == h.shape + (3,)
+    assert 0 <= pic.min() and pic.max() <= 1
+    orange = (pic[..., 0] > pic[..., 2] + 0.2).mean()
+    assert orange > 0.3  # the finishing lines cover the picture
+
+
+def test_the_stepover_defaults_to_a_tenth_of_the_tool():
+    _, _, out = finish("ball", 3.0)
+    _, _, spelled = finish("ball", 3.0, stepover_mm=0.3)
+    assert out["gcode"] == spelled["gcode"]
+
+
+def test_roughing_is_a_second_program_for_the_flat_mill():
+    pytest.importorskip("gcodeparser")
+    _, _, out = finish("ball", 2.0, stepover_mm=0.8, rough_tool_mm=4.0, stepdown_mm=1.0,
+                       allowance_mm=0.4)
+    (*_, passes, levels, _, _), = out["table"].rows
+    assert levels >= 2
+    rough, _ = program_points(out["rough"], 5.0)
+    depths = np.unique(np.round(rough[:, 2], 4))
+    assert depths.min() >= -PLACE["depth_mm"] - 1e-9 and len(depths) > levels
+    # the finishing program is the same whether roughing runs first or not
+    _, _, alone = finish("ball", 2.0, stepover_mm=0.8)
+    assert out["gcode"] == alone["gcode"]
+    assert alone["rough"] == IDLE and np.all(out["cut"] <= alone["cut"] + 1e-6)
+
+
+def test_the_same_program_gives_the_same_bytes_in_every_file(tmp_path):
+    from graph.registry import default_registry
+
+    _, _, one = finish("ball", 2.0, stepover_mm=0.6)
+    _, _, two = finish("ball", 2.0, stepover_mm=0.6)
+    assert one["gcode"] == two["gcode"] and one["gcode"].isascii()
+    registry = default_registry()
+    data = set()
+    for ext in EXTENSIONS:
+        path = tmp_path / f"p.{ext}"
+        registry.writer_for("toolpath", ext).func(str(path), one["gcode"], {"relief:x": "y"})
+        data.add(path.read_bytes())
+    assert data == {one["gcode"].encode("ascii")}
+
+
+def test_the_toolpath_type_is_text_stored_as_it_is():
+    from graph.cache.memory import value_bytes
+
+    kind = TYPES["toolpath"]
+    assert not kind.is_map and kind.size("G21\n") is None
+    text = "G21\nG90\nG0 Z5\nM30\n"
+    arrays = kind.to_arrays(text)
+    assert kind.from_arrays(arrays) == text and value_bytes({"g": text}) == len(text)
+    for bad in (b"G21\n", 3, "G21 \u00b5\n"):
+        with pytest.raises(TypeError):
+            kind.coerce(bad)
+
+
+def test_a_program_goes_through_the_cache_unchanged(tmp_path):
+    from graph.cache import DiskStore
+
+    store = DiskStore(tmp_path / "cache")
+    text = IDLE + "G0 X1.5\n"
+    ports = {"gcode": "toolpath", "table": "table"}
+    store.put("ab" * 32, ports, {"gcode": text, "table": Table(("a",), ((1.0,),))})
+    got = store.get("ab" * 32, ports)
+    assert got["gcode"] == text and store.map_sizes("ab" * 32, ports) == []
+
+
+# -- bad input --------------------------------------------------------------------------------
+
+RECIPE = """
+version: 1
+nodes:
+  s: {{type: sample, params: {{name: torus, size: 32}}}}
+  t: {{type: toolpath, in: {{height: s.height, mask: s.mask}}, params: {{{p}}}}}
+outputs:
+  relief.nc: t.gcode
+"""
+
+
+@pytest.mark.parametrize("params,field", [
+    ("width_mm: 20, tool_mm: 25", "tool_mm"),
+    ("width_mm: 20, rough_tool_mm: 21", "rough_tool_mm"),
+    ("stepover_mm: 0", "stepover_mm"),
+    ("tool_mm: 2, stepover_mm: 2.5", "stepover_mm"),
+    ("tool_mm: 20, stepover_mm: null", None),
+    ("safe_mm: 0", "safe_mm"),
+    ("safe_mm: -5", "safe_mm"),
+    ("tool: vbit, angle_deg: 0", "angle_deg"),
+    ("tool: vbit, angle_deg: 180", "angle_deg"),
+    ("base_mm: 0", "base_mm"),
+    ("base_mm: -3, depth_mm: 5", "base_mm"),
+    ("stepdown_mm: 0, rough_tool_mm: 6", "stepdown_mm"),
+])
+def test_bad_params_are_one_line_errors_with_exit_code_2_before_any_work(tmp_path, capsys,
+                                                                         params, field):
+    recipe = write_recipe(tmp_path, RECIPE.format(p=params))
+    if field is None:  # the default stepover (10% of the tool) is always within the tool
+        code, _, err = run_cli(["validate", recipe], capsys)
+        assert code == 0, err
+        return
+    for command in (["validate", recipe], ["run", recipe, "--out", tmp_path / "out",
+                                           "--no-cache", "-q"]):
+        code, _, err = run_cli(command, capsys)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), err
+        assert "node 't'" in lines[0] and f"params.{field}" in lines[0], lines[0]
+        assert "Traceback" not in err
+    assert not (tmp_path / "out" / "relief.nc").exists()
+
+
+@pytest.mark.parametrize("params,field", [
+    ("width_mm: 40, tool_mm: 35", "tool_mm"),  # the plate is 30 mm tall
+    ("width_mm: 40, rough_tool_mm: 35", "rough_tool_mm"),
+    ("width_mm: 40, tool_mm: 0.1, stepover_mm: 0.001", "stepover_mm"),  # 30000 lines
+    ("width_mm: 40, direction: y, tool_mm: 0.1, stepover_mm: 0.001", "stepover_mm"),
+    ("width_mm: 40, tool_mm: 29, stepover_mm: 0.002", "stepover_mm"),  # a tool as wide as it
+    ("width_mm: 40, rough_tool_mm: 0.001", "rough_tool_mm"),
+    ("depth_mm: 50, rough_tool_mm: 6, stepdown_mm: 0.01", "stepdown_mm"),
+    ("stepover_mm: 1e-300", "stepover_mm"),
+    ("rough_tool_mm: 6, stepdown_mm: 1e-300", "stepdown_mm"),
+])
+def test_what_the_picture_decides_is_refused_when_run(tmp_path, capsys, params, field):
+    """The scene sample at 32 px is 32 x 24: 40 mm wide, 30 mm tall."""
+    recipe = write_recipe(tmp_path, RECIPE.format(p=params).replace("torus", "scene"))
+    code, _, err = run_cli(["run", recipe, "--out", tmp_path / "out", "--no-cache", "-q"],
+                           capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), err
+    assert "node 't'" in lines[0] and f"params.{field}" in lines[0], lines[0]
+
+
+@declare("_spiked", version="1", outputs=[Out("height", "height")])
+def _spiked_node(ctx):
+    """A height field with a hole (NaN) and an infinite spike on its foreground."""
+    h = np.zeros((24, 32), np.float32)
+    h[5, 7], h[9, 9] = np.nan, np.inf
+    return h
+
+
+def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path):
+    from graph import api
+    from graph.errors import UserError
+    from graph.registry import Registry, default_registry
+
+    base = default_registry()
+    registry = Registry(list(base.specs.values()) + [_spiked_node.spec],
+                        list(base.writers.values()))
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          h: {type: _spiked}
+          t: {type: toolpath, in: {height: h}, params: {width_mm: 16}}
+        outputs:
+          relief.nc: t.gcode
+        """)
+    with pytest.raises(UserError) as e:
+        api.run(recipe, registry=registry, no_cache=True)
+    text = str(e.value)
+    assert "\n" not in text and "node 't'" in text and "in.height" in text
+    assert "non-finite" in text and "row 5, column 7" in text
+    with pytest.raises(InputDataError):
+        run_node("toolpath", {"height": np.full((8, 8), np.inf, np.float32)}, width_mm=8.0)
