@@ -47,6 +47,7 @@ nav:
       - Recipes: recipes.md
       - Command line: cli.md
       - Tuning and making: tuning.md
+      - Carving: carving.md
       - Studio: studio.md
       - Sweeps and batches: sweeps.md
       - Python API: api.md

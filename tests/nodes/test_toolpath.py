@@ -1,7 +1,7 @@
-"""The toolpath node (nodes/carve/node.py), its value type and its files (nodes/toolpath_io.py):
-heights against OpenCAMLib on the mesh node's own STL, the written G-code read back by a parser
-we did not write, replayed to the cut, the bad inputs, the same bytes twice, the shipped
-recipe from the command line."""
+"""The toolpath node (nodes/carve/node.py): heights against OpenCAMLib on the mesh node's own
+STL, the written G-code read back by a parser we did not write, replayed to the cut, the bad
+inputs, the same bytes twice, the shipped recipe from the command line. Its value type and
+files: tests/nodes/test_toolpath_io.py."""
 
 from __future__ import annotations
 
@@ -13,13 +13,12 @@ from scipy import ndimage
 
 from graph.errors import InputDataError
 from graph.node import Out, declare
-from graph.types import TYPES, Table
+from graph.types import Table
 from nodes.carve.gcode import IDLE
 from nodes.carve.morphology import closing
 from nodes.carve.reach import target_mm
 from nodes.carve.toolpath import CLEAR_MM
 from nodes.carve.tools import Tool
-from nodes.toolpath_io import EXTENSIONS
 from tests.helpers import run_cli, write_recipe
 from tests.nodes._run import run_node
 from tests.nodes.test_carve import moves_of, parse, replay_by_sampling
@@ -170,43 +169,11 @@ def test_roughing_is_a_second_program_for_the_flat_mill():
     assert alone["rough"] == IDLE and np.all(out["cut"] <= alone["cut"] + 1e-6)
 
 
-def test_the_same_program_gives_the_same_bytes_in_every_file(tmp_path):
-    from graph.registry import default_registry
-
-    _, _, one = finish("ball", 2.0, stepover_mm=0.6)
-    _, _, two = finish("ball", 2.0, stepover_mm=0.6)
-    assert one["gcode"] == two["gcode"] and one["gcode"].isascii()
-    registry = default_registry()
-    data = set()
-    for ext in EXTENSIONS:
-        path = tmp_path / f"p.{ext}"
-        registry.writer_for("toolpath", ext).func(str(path), one["gcode"], {"relief:x": "y"})
-        data.add(path.read_bytes())
-    assert data == {one["gcode"].encode("ascii")}
-
-
-def test_the_toolpath_type_is_text_stored_as_it_is():
-    from graph.cache.memory import value_bytes
-
-    kind = TYPES["toolpath"]
-    assert not kind.is_map and kind.size("G21\n") is None
-    text = "G21\nG90\nG0 Z5\nM30\n"
-    arrays = kind.to_arrays(text)
-    assert kind.from_arrays(arrays) == text and value_bytes({"g": text}) == len(text)
-    for bad in (b"G21\n", 3, "G21 \u00b5\n"):
-        with pytest.raises(TypeError):
-            kind.coerce(bad)
-
-
-def test_a_program_goes_through_the_cache_unchanged(tmp_path):
-    from graph.cache import DiskStore
-
-    store = DiskStore(tmp_path / "cache")
-    text = IDLE + "G0 X1.5\n"
-    ports = {"gcode": "toolpath", "table": "table"}
-    store.put("ab" * 32, ports, {"gcode": text, "table": Table(("a",), ((1.0,),))})
-    got = store.get("ab" * 32, ports)
-    assert got["gcode"] == text and store.map_sizes("ab" * 32, ports) == []
+def test_the_same_relief_gives_the_same_program():
+    _, _, one = finish("ball", 2.0, stepover_mm=0.6, rough_tool_mm=3.0)
+    _, _, two = finish("ball", 2.0, stepover_mm=0.6, rough_tool_mm=3.0)
+    assert one["gcode"] == two["gcode"] and one["rough"] == two["rough"]
+    assert one["gcode"].isascii() and np.array_equal(one["preview"], two["preview"])
 
 
 # -- bad input --------------------------------------------------------------------------------
@@ -304,3 +271,28 @@ def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path)
     assert "non-finite" in text and "row 5, column 7" in text
     with pytest.raises(InputDataError):
         run_node("toolpath", {"height": np.full((8, 8), np.inf, np.float32)}, width_mm=8.0)
+# -- the shipped recipe -----------------------------------------------------------------------
+
+def test_the_carve_recipe_runs_from_the_command_line(tmp_path, capsys):
+    pytest.importorskip("gcodeparser")
+    import pathlib
+
+    recipe = pathlib.Path(__file__).resolve().parents[2] / "graphs" / "carve.yaml"
+    out = tmp_path / "out"
+    argv = ["run", recipe, "--out", out, "--cache-dir", tmp_path / "cache", "-q",
+            "--set", "scene.size=64"]
+    code, _, err = run_cli(argv, capsys)
+    assert code == 0, err
+    for name in ("relief.nc", "rough.nc", "left.tif", "preview.png", "sheet.png", "reach.csv",
+                 "toolpath.csv"):
+        assert (out / name).is_file(), name
+    assert (out / "rough.nc").read_text() == IDLE
+    text = (out / "relief.nc").read_text()
+    pts, _ = program_points(text, 5.0)  # checks the rules on the way
+    assert pts[:, 2].max() <= 0 and pts[:, 2].min() >= -5.0  # inside the 7 mm stock, below Z0
+    assert pts[:, 0].min() == 0 and pts[:, 0].max() == 80 and pts[:, 1].min() == 0
+    first = (out / "relief.nc").read_bytes()
+    code, _, err = run_cli(["run", recipe, "--out", tmp_path / "again", "--no-cache", "-q",
+                            "--set", "scene.size=64"], capsys)
+    assert code == 0, err
+    assert (tmp_path / "again" / "relief.nc").read_bytes() == first
