@@ -206,8 +206,7 @@ def _check_work(target, spacing, top, tool, step, direction, rough_tool_mm, step
                        else ("the roughing raster", "rough_tool_mm"))
         raise InputDataError(f"{what} would take about {(finishing + roughing) / 60:.3g} min "
                              f"to compute on {w} x {h} px, more than the {limit:g} s allowed: "
-                             f"raise {field}" + (" (or take a smaller tool)" if field ==
-                                                 "stepover_mm" else ""), field=field)
+                             f"raise {field}", field=field)
 
 
 @declare("toolpath", version="1", check=_check_toolpath,
