@@ -12,7 +12,13 @@
    finishing raster's samples) on the same relief (the mesh node's solid written as STL by the
    project's writer). OpenCAMLib runs on two random samples of the points; its time is the line
    through the two, at the whole count. Goal: <= 0.02x.
-4. A whole finishing program (drop-cutter, refinement, merging, clearance, the replayed cut).
+4. The toolpath node as a recipe runs it (3.175 mm ball, stepover 0.3 mm: the finishing raster,
+   its G-code, the replayed cut, the table and the preview) against OpenCAMLib's
+   BatchDropCutter for the same points on the same STL: the node's time against OpenCAMLib's
+   for the raster's samples (the points the node drops the tool at, before refining), taken on
+   two random samples of the program's own points and scaled; OpenCAMLib's heights checked
+   against the program's there. Goal: <= 0.02x.
+5. A whole finishing program (drop-cutter, refinement, merging, clearance, the replayed cut).
 
 Surfaces: the ``scene`` sample through gradient and solve (1024 x 770, set on a 1024 x 1024
 plate, mask outside) and a rough random one (Gaussian noise blurred by 3 px, 1 mm deep), the
@@ -168,6 +174,62 @@ def drop_rows(height, mask, folder):
     return rows
 
 
+def program_points(text: str, top: float, safe: float):
+    """The points the G1 moves of a program reach below the safe height, in the mesh node's
+    frame (X, Y, Z + ``top``), read back from its text."""
+    pos = {"X": None, "Y": None, "Z": None}
+    out = []
+    for line in text.splitlines():
+        words = line.split()
+        if words[0] not in ("G0", "G1"):
+            continue
+        for w in words[1:]:
+            if w[0] in pos:
+                pos[w[0]] = float(w[1:])
+        if words[0] == "G1" and pos["Z"] < safe and pos["X"] is not None:
+            out.append((pos["X"], pos["Y"], pos["Z"] + top))
+    return np.array(out)
+
+
+def toolpath_rows(height, mask, folder):
+    """The toolpath node against OpenCAMLib (module docstring, 4)."""
+    import opencamlib as ocl
+
+    from graph.registry import default_registry
+
+    spec = default_registry().get("toolpath")
+    target, _, spacing = target_mm(height, mask, WIDTH, DEPTH, BASE)
+    surface = relief_surface(target, spacing)
+    stl = pathlib.Path(folder) / "relief.stl"  # drop_rows wrote it
+    out = {}
+
+    def run():
+        out.update(spec.call(height=height, mask=mask, width_mm=WIDTH, depth_mm=DEPTH,
+                             base_mm=BASE, tool="ball", tool_mm=3.175, stepover_mm=0.3))
+
+    secs = timeit(run, repeat=1, warmup=1)
+    samples = len(np.concatenate(raster(surface.width_mm, surface.height_mm, "x", 0.3,
+                                        spacing)))
+    pts = program_points(out["gcode"], BASE + DEPTH, 5.0)
+    rng = np.random.default_rng(2)
+    small, large = 60, 240
+    pick = pts[rng.choice(len(pts), small + large, replace=False)]
+    cutter = ocl.BallCutter(3.175, 30.0)  # held here: the batch keeps a raw pointer to it
+    z1, t1 = ocl_batch(stl, cutter, pick[:small, :2])
+    z2, t2 = ocl_batch(stl, cutter, pick[small:, :2])
+    per = max((t2 - t1) / (large - small), 0.0)
+    fixed = max(t1 - per * small, 0.0)
+    theirs = fixed + per * samples
+    diff = np.abs(pick[:, 2] - np.concatenate([z1, z2]))
+    (path_mm, _, minutes, passes, _, scallop, _), = out["table"].rows
+    row = ["ball 3.175 mm, x, stepover 0.3 mm", f"{secs:.2f}", f"{samples}", f"{len(pts)}",
+           f"{len(out['gcode'].splitlines())}", f"{per * 1e6:.0f}", f"{theirs:.0f}",
+           f"{secs / theirs:.5f}x", f"{diff.max():.2e}", f"{passes}", f"{minutes:.1f}",
+           f"{scallop:.3f}"]
+    print(row, flush=True)
+    return [row]
+
+
 def program_rows(height, mask):
     target, fg, spacing = target_mm(height, mask, WIDTH, DEPTH, BASE)
     rows = []
@@ -218,6 +280,7 @@ def main():
               "tolerance_mm 0.05; median of 3.", ""]
     with tempfile.TemporaryDirectory() as folder:
         rows = drop_rows(*scene, folder)
+        tool_rows = toolpath_rows(*scene, folder)
     lines += ["### Drop-cutter against OpenCAMLib BatchDropCutter", "",
               table(["tool", "points", "ours s", "ours us/point", "OpenCAMLib us/point",
                      "OpenCAMLib fixed s", "OpenCAMLib s (scaled)", "ratio",
@@ -229,8 +292,21 @@ def main():
               "300 points. OpenCAMLib's ConeCutter misses cone contacts with triangle edges, "
               "so its V-bit heights are lower where those decide (never higher). Goal: ratio "
               "<= 0.02x.", ""]
+    lines += ["### The toolpath node against OpenCAMLib BatchDropCutter", "",
+              table(["program", "node s", "raster samples", "program points", "G-code lines",
+                     "OpenCAMLib us/point", "OpenCAMLib s (scaled to the samples)", "ratio",
+                     "max |program - OpenCAMLib| mm", "passes", "minutes at the feeds",
+                     "max scallop mm"], tool_rows), "",
+              "The node as a recipe runs it (scene relief, 1024 x 1024 at 0.1 mm a pixel, "
+              "3.175 mm ball, stepover 0.3 mm along x: the drop-cutter raster, refinement, "
+              "merging, clearance, the G-code, the replayed cut, the table and the preview), "
+              "once after a warm-up. OpenCAMLib: BallCutter on the same STL, timed on two "
+              "random samples (60 and 240) of the program's points, the line through them "
+              "taken at the raster's samples (the points the node drops the tool at before "
+              "refining; a CAM program needs at least those); the heights compared there. "
+              "Goal: ratio <= 0.02x.", ""]
     rows = program_rows(*scene)
-    lines += ["### A whole program (scene relief, stepover 0.5 mm)", "",
+    lines += ["### Whole programs (scene relief, stepover 0.5 mm)", "",
               table(["program", "seconds", "G-code lines", "path mm", "minutes at the feeds",
                      "passes", "max scallop mm", "max gouge mm"], rows), "",
               f"Whole benchmark: {time.perf_counter() - t_start:.0f} s."]
