@@ -19,7 +19,8 @@ adds or removes node entries (a new node, an input wired to another output;
 new validated recipe and a new plan (a refused structure changes nothing), is numbered and can
 be undone; :attr:`Session.recipe` is the live recipe and :attr:`Session.file_recipe` the one
 the file holds. :meth:`Session.snapshot` reads the recipe, plan and change number together;
-:meth:`Session.save` writes the live recipe back to a file.
+:meth:`Session.save` writes the live recipe back to a file. Changes naming one gesture (a
+slider drag) are one undo step; :meth:`Session.history` lists the steps.
 
 Every plan is made by :func:`graph.plan.prepare`, and export runs the recipe's outputs exactly
 as ``relief run`` does (same plan, same writers, same metadata), so the same params give the
@@ -133,9 +134,11 @@ class Session:
         self.recipe = self.file_recipe  # the live recipe: the file's, with restructure()s
         self.base_sets = [parse_set(s) if isinstance(s, str) else s for s in sets]
         self.changes: OrderedDict[tuple[str, str], object] = OrderedDict()
-        # ("param", node, param, before, after) or ("nodes", entries before, entries after)
+        # ("param", node, param, before, after), ("nodes", entries before, entries after) or
+        # ("group", [steps], label or None): one undo step each
         self.undo_stack: list[tuple] = []
         self.redo_stack: list[tuple] = []
+        self._gesture = None  # the gesture the newest undo step belongs to
         self.change = 0
         self.warnings: list[str] = []
         self.nodes: dict[str, NodeState] = {nid: NodeState() for nid in self.recipe.nodes}
@@ -207,9 +210,13 @@ class Session:
                                 file=file, node=nid, field=f"--set {nid}.{str(pname)[:40]}")
         return spec.param(pname)
 
-    def set(self, nid: str, pname: str, value, *, record: bool = True) -> int:
+    def set(self, nid: str, pname: str, value, *, record: bool = True,
+            gesture: str | None = None) -> int:
         """Change one param; returns the change's number. Raises :class:`UserError` (nothing
-        changes) when the value is refused. A relative path is read from the recipe's folder."""
+        changes) when the value is refused. A relative path is read from the recipe's folder.
+
+        Consecutive changes that name the same ``gesture`` (a slider drag, a preset) are one
+        undo step: the step goes back to the value before the gesture's first change."""
         decl = self.check_name(nid, pname, value)
         if decl.kind == "path" and isinstance(value, str) and value:
             p = pathlib.Path(value).expanduser()
@@ -227,19 +234,105 @@ class Session:
             self.plan = plan
             self.change += 1
             if record:
-                self.undo_stack.append(("param", nid, pname, before, self.value(nid, pname)))
-                self.redo_stack.clear()
+                self._record(("param", nid, pname, before, self.value(nid, pname)), gesture)
             self._changed_now()
             return self.change
 
-    def changed_params(self) -> dict:
-        """Every param that the session's ``--set`` overrides or changes set, with its current
-        value as a recipe file holds it: ``{(node, param): value}``, a path inside the
-        recipe's folder relative to that folder."""
+    def set_many(self, values: list, *, label: str | None = None) -> int | None:
+        """Change several params ``[(node, param, value), ...]`` as one undo step (a preset);
+        refused values raise :class:`UserError` after the accepted ones are taken back.
+        Returns the last change's number (None when ``values`` is empty)."""
+        with self._lock:
+            gesture = f"\0many{self.change}"
+            depth = len(self.undo_stack)
+            n = None
+            try:
+                for nid, pname, value in values:
+                    n = self.set(nid, pname, value, gesture=gesture)
+            except UserError:
+                if n is not None and len(self.undo_stack) > depth:
+                    self._apply(self.undo_stack.pop(), forward=False)
+                    self._gesture = None
+                raise
+            if n is not None and label and self.undo_stack[-1][0] == "group":
+                self.undo_stack[-1] = ("group", self.undo_stack[-1][1], label)
+            elif n is not None and label:
+                self.undo_stack[-1] = ("group", [self.undo_stack[-1]], label)
+            self._gesture = None
+            return n
+
+    def _record(self, item, gesture):
+        """Push an undo step, or merge it into the open gesture's step."""
+        top = self.undo_stack[-1] if self.undo_stack else None
+        if gesture is not None and top is not None and self._gesture == gesture:
+            if top[0] == "param" and item[0] == "param" and top[1:3] == item[1:3]:
+                self.undo_stack[-1] = (*top[:4], item[4])
+            elif top[0] == "group":
+                last = top[1][-1]
+                parts = list(top[1])
+                if last[0] == "param" and last[1:3] == item[1:3]:
+                    parts[-1] = (*last[:4], item[4])
+                else:
+                    parts.append(item)
+                self.undo_stack[-1] = ("group", parts, top[2])
+            else:
+                self.undo_stack[-1] = ("group", [top, item], None)
+        else:
+            self.undo_stack.append(item)
+        self._gesture = gesture
+        self.redo_stack.clear()
+
+    def history(self) -> dict:
+        """The undo steps (oldest first) and the redo steps (next first), as short labels."""
+        with self._lock:
+            return {"done": [_label(i) for i in self.undo_stack],
+                    "undone": [_label(i) for i in reversed(self.redo_stack)]}
+
+    def goto(self, steps: int) -> int | None:
+        """Undo or redo until ``steps`` undo steps are done (a step of :meth:`history`
+        clicked); the last change's number, None if nothing was to do."""
+        with self._lock:
+            total = len(self.undo_stack) + len(self.redo_stack)
+            if not (isinstance(steps, int) and 0 <= steps <= total):
+                raise OverrideError(f"there is no step {str(steps)[:20]} in the history "
+                                    f"(0 to {total})", field="steps")
+            n = None
+            while len(self.undo_stack) > steps:
+                n = self.undo()
+            while len(self.undo_stack) < steps:
+                n = self.redo()
+            return n
+
+    def startup_sets(self) -> list[str]:
+        """The ``--set`` values the session was started with (session values: see
+        :meth:`changed_params`), as ``node.param=value``."""
+        with self._lock:
+            return [ov.text for ov in self.base_sets]
+
+    def lineage(self, nid: str) -> str:
+        """A digest of what node ``nid``'s result depends on in the live plan: its type,
+        params and wiring and those of every node upstream. Two plans with the same lineage
+        give the same result (unless an input file changed on disk)."""
+        import hashlib
+
+        with self._lock:
+            plan = self.plan
+        if nid not in plan.graph:
+            return ""
+        up = nx.ancestors(plan.graph, nid) | {nid}
+        parts = [(s.id, s.spec.type, s.spec.version, repr(sorted(s.params.items())),
+                  sorted((k, v.node, v.port) for k, v in s.inputs.items()))
+                 for s in plan.steps if s.id in up]
+        return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+    def changed_params(self, startup: bool = True) -> dict:
+        """Every param that the session's ``--set`` overrides (unless not ``startup``) or
+        changes set, with its current value as a recipe file holds it: ``{(node, param):
+        value}``, a path inside the recipe's folder relative to that folder."""
         with self._lock:
             folder = self.recipe.folder
             changes = {}
-            for ov in self.base_sets:
+            for ov in self.base_sets if startup else ():
                 changes[(ov.node, ov.param)] = self.value(ov.node, ov.param)
             for key in self.changes:
                 changes[key] = self.value(*key)
@@ -251,20 +344,22 @@ class Session:
                                              if p.is_relative_to(folder) else str(p))
             return changes
 
-    def save(self, dest, edit) -> pathlib.Path:
+    def save(self, dest, edit, *, startup: bool = True) -> pathlib.Path:
         """Write the live recipe to the file ``dest`` (atomically) and read it back as the
         session's recipe (:meth:`reload`), with no change in between.
 
         ``edit(text, nodes, values)`` gives the new file's text from the recipe file's text,
         the live recipe's node entries and :meth:`changed_params` (studio/recipe_edit.py keeps
-        every other byte of the file). Returns ``dest``."""
+        every other byte of the file). Without ``startup`` the start-up ``--set`` values are
+        not written and stay session values. Returns ``dest``."""
         with self._lock:
-            values = self.changed_params()
+            values = self.changed_params(startup)
             text = self.recipe.path.read_text(encoding="utf-8")
             new = edit(text, self.recipe.nodes, values)
             with atomic_path(dest) as tmp:
                 pathlib.Path(tmp).write_text(new, encoding="utf-8")
-            self.reload(dest)
+            kept = [] if startup else list(self.base_sets)
+            self.reload(dest, keep_sets=kept)
         return dest
 
     def _changed_now(self):
@@ -309,8 +404,7 @@ class Session:
             self._sync_states()
             self.change += 1
             if record:
-                self.undo_stack.append(("nodes", before, dict(entries)))
-                self.redo_stack.clear()
+                self._record(("nodes", before, dict(entries)), None)
             self._changed_now()
             return self.change
 
@@ -354,6 +448,11 @@ class Session:
             _gone(nid, self._pending.pop(nid), self.recipe.file)
 
     def _apply(self, item, forward: bool) -> int:
+        if item[0] == "group":
+            n = None
+            for part in (item[1] if forward else reversed(item[1])):
+                n = self._apply(part, forward)
+            return n
         if item[0] == "nodes":
             _, before, after = item
             return self.restructure(after if forward else before, record=False)
@@ -365,6 +464,7 @@ class Session:
             if not self.undo_stack:
                 return None
             item = self.undo_stack[-1]
+            self._gesture = None
             n = self._apply(item, forward=False)
             self.undo_stack.pop()
             self.redo_stack.append(item)
@@ -375,18 +475,20 @@ class Session:
             if not self.redo_stack:
                 return None
             item = self.redo_stack[-1]
+            self._gesture = None
             n = self._apply(item, forward=True)
             self.redo_stack.pop()
             self.undo_stack.append(item)
             return n
 
-    def reload(self, recipe_path=None):
+    def reload(self, recipe_path=None, *, keep_sets=()):
         """Read the recipe again (after it was saved); the changes it now holds are dropped
-        from the session's own, the others kept."""
+        from the session's own, as are the start-up ``--set`` values but ``keep_sets``."""
         with self._lock:
             recipe = load_recipe(recipe_path or self.recipe.path)
             self.file_recipe = self.recipe = recipe
-            self.base_sets = []
+            self.base_sets = list(keep_sets)
+            self._gesture = None
             self.changes = OrderedDict()
             self.plan = self._plan(self.changes)
             self._sync_states()
@@ -536,6 +638,8 @@ class Session:
                 for st in self.nodes.values():
                     if st.state == "running":
                         st.state = "idle"
+                if nid in self.nodes and nid != bad and self.nodes[nid].state == "queued":
+                    self.nodes[nid].state = "idle"  # shown blocked by the failed node
                 self._running = None
                 self._bump()
             for _, fut in waiters:
@@ -547,6 +651,23 @@ class Session:
         for _, fut in waiters:
             if not fut.done():
                 fut.set_result(got["result"])
+
+    def _blocked(self) -> dict:
+        """Node -> the failed node upstream that keeps it from running (the nearest one)."""
+        failed = [n for n, st in self.nodes.items() if st.state == "failed"]
+        out = {}
+        g = self.plan.graph
+        for f in failed:
+            if f not in g:
+                continue
+            for d in nx.descendants(g, f):
+                if d not in out or nx.has_path(g, out[d], f):
+                    out[d] = f
+        return out
+
+    def warn(self, text: str):
+        """A warning the status lists (as the nodes' own warnings)."""
+        self._warned(text)
 
     def _warned(self, text):
         with self._lock:
@@ -563,6 +684,10 @@ class Session:
                     "queued": list(self._pending),
                     "undo": len(self.undo_stack), "redo": len(self.redo_stack),
                     "changed": [{"node": n, "param": p} for (n, p) in self.changes],
+                    "history": {"done": [_label(i) for i in self.undo_stack],
+                                "undone": [_label(i) for i in reversed(self.redo_stack)]},
+                    "startup": [ov.text for ov in self.base_sets],
+                    "blocked": self._blocked(),
                     "warnings": list(self.warnings),
                     "nodes": {nid: st.as_dict() for nid, st in self.nodes.items()},
                     "memory": {"bytes": getattr(self.store, "bytes", 0),
@@ -570,6 +695,20 @@ class Session:
                                "misses": getattr(self.store, "misses", 0)},
                     "time": time.time()}
 
+
+
+def _label(item) -> str:
+    """A short label of one undo step (the history the page lists)."""
+    if item[0] == "param":
+        text = _yaml_text(item[4])
+        return f"{item[1]}.{item[2]} = {text if len(text) <= 40 else text[:37] + '...'}"
+    if item[0] == "nodes":
+        added = [n for n, e in item[2].items() if e is not None and item[1].get(n) is None]
+        removed = [n for n, e in item[2].items() if e is None]
+        return ("add " + ", ".join(added) if added else
+                "remove " + ", ".join(removed) if removed else
+                "rewire " + ", ".join(item[2]))
+    return item[2] or f"{len(item[1])} changes"
 
 
 def _gone(nid: str, waiters, file: str):
