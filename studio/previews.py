@@ -9,6 +9,11 @@
   normals.
 
 Pictures larger than ``longest`` pixels a side are subsampled (every k-th pixel) first.
+
+The 3D view's meshes come from here too: a relief's solid as the ``mesh`` node makes it
+(:func:`relief_solid`; a display copy from every k-th sample, so that the view updates
+before the exact solid is made), as a GLB with the facts the page shows (:func:`glb_answer`),
+and heights in mm as the ``mesh`` node maps them (:func:`height_mm`).
 """
 
 from __future__ import annotations
@@ -103,3 +108,67 @@ def encode_png(rgb: np.ndarray) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(rgb)).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
+
+
+# -- meshes for the 3D view ------------------------------------------------------------------
+#: A display copy of a relief's solid has at most this many samples along its longest side.
+DISPLAY_SAMPLES = 256
+MESH_NODE = "mesh"  # the node type whose defaults make a height's relief
+
+
+def display_step(shape) -> int:
+    """Every k-th sample of a height field of ``shape`` makes its display copy (1: none)."""
+    return max(1, -(-max(shape[:2]) // DISPLAY_SAMPLES))
+
+
+def relief_solid(height, mask, params: dict, step: int = 1) -> Mesh:
+    """The solid the ``mesh`` node makes of ``height`` (and ``mask``) with ``params``, from
+    every ``step``-th sample (a display copy, ``step > 1``: the same plate, coarser; a
+    simplified top is then a plain grid)."""
+    from nodes.mesh.node import relief_mesh
+
+    if step > 1:
+        height = np.ascontiguousarray(np.asarray(height)[::step, ::step])
+        mask = None if mask is None else np.ascontiguousarray(np.asarray(mask)[::step, ::step])
+        params = {**params, "simplify_mm": 0.0}
+    return relief_mesh(height, mask, **params)
+
+
+def glb_answer(mesh: Mesh) -> tuple[bytes, dict]:
+    """The mesh as the GLB writer writes it (metres, +y up) and the facts the page shows:
+    triangles, watertight (``yes`` or ``no: why``), the binary STL's size, the extent in mm."""
+    from nodes.mesh.topology import solid_problem
+    from nodes.mesh_io import glb_bytes
+
+    why = solid_problem(mesh)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    ext = np.ptp(v, axis=0) if len(v) else np.zeros(3)
+    n = int(len(mesh.faces))
+    headers = {"X-Relief-Triangles": str(n),
+               "X-Relief-Watertight": "yes" if why is None else _ascii(f"no: {why}"),
+               "X-Relief-STL-Bytes": str(84 + 50 * n),
+               "X-Relief-Extent-mm": " ".join(f"{x:.6g}" for x in ext)}
+    return glb_bytes(mesh), headers
+
+
+def height_mm(height, mask, params: dict):
+    """Heights in mm as the ``mesh`` node maps them (a raised relief: the plate's top
+    ``base_mm``, the highest sample ``base_mm + depth_mm``), NaN where the solid has no top;
+    and the pixel's size in mm. None for the forms whose mapping differs (``style: sunken``,
+    ``crop: fit``, a margin or a rim)."""
+    from nodes.mesh.solid import checked_heights
+
+    p = params
+    if p.get("style") != "raised" or p.get("crop") not in ("plate", "mask") \
+            or p.get("margin_mm") or p.get("rim_mm"):
+        return None
+    zmm, used, _ = checked_heights(height, mask, p["width_mm"], p["depth_mm"], p["base_mm"],
+                                   p["crop"])
+    out = zmm.astype(np.float32)
+    out[~used] = np.nan
+    return out, p["width_mm"] / zmm.shape[1]
+
+
+def _ascii(text: str) -> str:
+    text = " ".join(str(text).split())
+    return text.encode("ascii", "replace").decode()[:300]

@@ -11,11 +11,19 @@ request does to the recipe is a public method of the live session (graph/live.py
 API (documented in the README):
 
 - ``GET /api/graph``: nodes, ports, wires, params with values and declarations;
-- ``POST /api/set`` ``{"node", "param", "value"}`` -> ``{"change": N}`` at once;
+- ``POST /api/set`` ``{"node", "param", "value", "gesture"?}`` -> ``{"change": N}`` at once
+  (changes of one gesture are one undo step);
 - ``GET /api/preview?node=ID&after=N[&port=P&azimuth=A&elevation=E&size=S]``: a PNG of the
   node's output once its result reflects change N;
 - ``GET /api/status``; ``GET /api/events`` (server-sent events: the status on every update);
 - ``POST /api/save`` ``{"path"?}``; ``POST /api/export``; ``POST /api/undo``, ``/api/redo``;
+- ``GET /api/mesh?node=ID&after=N[&port=P&exact=1]``: a GLB (metres, +y up) of the node's
+  mesh, or of a height's relief as the ``mesh`` node makes it with its defaults; a display
+  copy (header ``X-Relief-Display``) unless ``exact=1`` or the exact solid is at hand;
+- ``GET /api/values?node=ID&after=N[&port=P]``: a height or normals output as float32 (and
+  the heights in mm where a ``mesh`` node reads it), for measuring in the page;
+- ``POST /api/history`` ``{"steps": K}``; ``GET /api/presets``; ``POST /api/preset``
+  ``{"name"}``; ``GET /api/file?name=REL``: a file the last export wrote;
 - ``POST /api/mask`` ``{"name", "png", "node"?, "port"?}`` (base64): a painted mask written
   beside the recipe and, with ``node`` and ``port`` (an input of type mask), wired in: the
   port's ``load_mask`` node reads it if the port has one of its own, else a new ``load_mask``
@@ -27,6 +35,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import functools
 import hmac
 import json
 import os
@@ -35,8 +44,10 @@ import re
 import secrets
 import threading
 from collections import OrderedDict
+from urllib.parse import quote
 
 import networkx as nx
+import numpy as np
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
@@ -47,6 +58,7 @@ from graph.context import Context
 from graph.errors import OverrideError, SettingError, UserError, did_you_mean
 from graph.files import atomic_path
 from graph.live import Session, error_info
+from graph.plan import Source
 
 from . import previews
 from .recipe_edit import edit_nodes, edit_values
@@ -61,6 +73,10 @@ MAX_STREAMS = 16  # event streams open at once (each page keeps one)
 # file names the studio writes beside the recipe, matched whole (fullmatch: no final newline)
 MASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}\.png")
 RECIPE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._-]{0,95}\.ya?ml")
+MODULE_NAME = re.compile(r"(three/)?[A-Za-z0-9][A-Za-z0-9._-]{0,60}\.js")
+MODULES = "/m/"  # module scripts: /m/TOKEN/NAME.js, so that their relative imports carry it
+MESH_TYPES = ("mesh", "height")  # the port types the 3D view shows
+SIZE_ERROR = "inputs of different sizes meet here"  # graph/execute.py's message
 MASK_TYPE = "mask"  # the port type a painted picture feeds
 LOADER = "load_mask"  # the node type that reads a painted picture
 
@@ -149,6 +165,10 @@ class Studio:
         self.streams = 0  # event streams open now (counted on the event loop)
         self._png: OrderedDict = OrderedDict()  # (result key, port, options) -> PNG bytes
         self._png_lock = threading.Lock()
+        self._glb: OrderedDict = OrderedDict()  # (what, result key, ...) -> (GLB, headers)
+        self._exact: dict = {}  # (node, port) -> (lineage, key of its exact GLB)
+        self.painted: set[pathlib.Path] = set()  # masks painted in this studio (resolved)
+        self.exported: dict[str, pathlib.Path] = {}  # files the last export wrote
         self.app = self._build()
 
     # -- checks --------------------------------------------------------------------------------
@@ -191,6 +211,9 @@ class Studio:
             if o not in (f"http://{host}", f"https://{host}"):
                 return 403, f"refused: requests from origin '{origin[:60]}' are not accepted"
         token = headers.get("x-relief-token")
+        path = scope.get("path", "")
+        if token is None and path.startswith(MODULES):
+            token = path[len(MODULES):].split("/", 1)[0]
         if token is None:
             from urllib.parse import parse_qs
 
@@ -228,6 +251,13 @@ class Studio:
             Route("/api/undo", self.undo, methods=["POST"]),
             Route("/api/redo", self.redo, methods=["POST"]),
             Route("/api/mask", self.mask, methods=["POST"]),
+            Route("/api/mesh", self.mesh),
+            Route("/api/values", self.values),
+            Route("/api/history", self.goto, methods=["POST"]),
+            Route("/api/presets", self.presets),
+            Route("/api/preset", self.preset, methods=["POST"]),
+            Route("/api/file", self.file),
+            Route(MODULES + "{token}/{name:path}", self.module),
         ]
 
         async def not_found(request, exc):
@@ -276,6 +306,17 @@ class Studio:
         return Response(path.read_bytes(), media_type=kinds[path.suffix],
                         headers={"Cache-Control": "no-store"})
 
+    async def module(self, request: Request):
+        """A module script (the page's 3D view and the vendored three.js) at
+        ``/m/TOKEN/NAME.js`` or ``/m/TOKEN/three/NAME.js``: the token is in the path, so that
+        the scripts' relative imports carry it (the guard has checked it)."""
+        name = request.path_params["name"]
+        path = STATIC / name
+        if not MODULE_NAME.fullmatch(name) or ".." in name or not path.is_file():
+            return error(404, f"no such file: {name[:60]}")
+        return Response(path.read_bytes(), media_type="text/javascript",
+                        headers={"Cache-Control": "no-store"})
+
     # -- API -----------------------------------------------------------------------------------
     async def graph(self, request: Request):
         return JSONResponse(describe(self.session))
@@ -287,8 +328,12 @@ class Studio:
                 if key not in body:
                     raise _Bad(f"the body needs '{key}' (it has "
                                f"{', '.join(map(str, body)) or 'nothing'})")
-            change = await run_in_threadpool(self.session.set, body["node"], body["param"],
-                                             body["value"])
+            gesture = body.get("gesture")
+            if gesture is not None and not (isinstance(gesture, str) and len(gesture) <= 64):
+                raise _Bad("'gesture' is a string of at most 64 characters")
+            change = await run_in_threadpool(
+                functools.partial(self.session.set, body["node"], body["param"], body["value"],
+                                  gesture=gesture))
         except _Bad as exc:
             return error(400, str(exc))
         except UserError as exc:
@@ -320,19 +365,11 @@ class Studio:
             azimuth = _number(q, "azimuth", 315.0, float, -360.0, 720.0)
             elevation = _number(q, "elevation", 45.0, float, 0.0, 90.0)
             size = _number(q, "size", 1024, int, 16, 4096)
-            fut = self.session.request(nid, after)
         except _Bad as exc:
             return error(400, str(exc))
-        except UserError as exc:
-            return user_error(exc, 404 if exc.field == "node" else 409)
-        try:
-            result = await asyncio.wait_for(asyncio.wrap_future(fut), PREVIEW_TIMEOUT)
-        except asyncio.TimeoutError:
-            return error(504, f"the preview of '{nid}' took longer than {PREVIEW_TIMEOUT:g} s")
-        except UserError as exc:
-            return user_error(exc, 422)
-        except Exception as exc:  # noqa: BLE001 - an internal fault of a node, shown by its node
-            return user_error(exc, 500)
+        result = await self._result(nid, after)
+        if isinstance(result, Response):
+            return result
         port = q.get("port") or next(iter(result.types))
         if port not in result.types:
             return error(400, f"node '{nid}' has no output '{port[:40]}'; outputs: "
@@ -355,6 +392,339 @@ class Studio:
         if shape is not None and len(shape) >= 2:
             headers["X-Relief-Size"] = f"{shape[1]} {shape[0]}"  # full size, width height
         return Response(png, media_type="image/png", headers=headers)
+
+    async def _result(self, nid, after, retried: bool = False):
+        """The node's :class:`NodeValues` once they reflect change ``after``, or the 4xx/5xx
+        answer: 404 for an unknown node, 409 for a change not made, 422 when a node fails. A
+        mask painted here that no longer has its input's size (the size changed) is rescaled
+        to it, with a warning, and the request tried again once."""
+        try:
+            fut = self.session.request(nid, after)
+        except UserError as exc:
+            return user_error(exc, 404 if exc.field == "node" else 409)
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(fut), PREVIEW_TIMEOUT)
+        except asyncio.TimeoutError:
+            return error(504, f"the preview of '{nid}' took longer than {PREVIEW_TIMEOUT:g} s")
+        except UserError as exc:
+            if not retried and SIZE_ERROR in str(exc) and \
+                    await run_in_threadpool(self._follow_size, exc.node, after):
+                return await self._result(nid, after, retried=True)
+            return user_error(exc, 422)
+        except Exception as exc:  # noqa: BLE001 - an internal fault of a node, shown by its node
+            return user_error(exc, 500)
+
+    def _follow_size(self, nid, after) -> bool:
+        """Rescale the masks painted in this studio that node ``nid`` reads to the size of
+        its other map inputs (nearest neighbour); True if one was rescaled."""
+        from PIL import Image
+
+        s = self.session
+        now = s.snapshot()
+        step = next((st for st in now.plan.steps if st.id == nid), None)
+        if step is None:
+            return False
+        painted, sizes = [], set()
+        for port, src in step.inputs.items():
+            up = now.recipe.nodes.get(src.node)
+            spec = s.registry.get(up.type) if up else None
+            if spec is not None and spec.type == LOADER:
+                p = pathlib.Path(next(x for x in now.plan.steps if x.id == src.node)
+                                 .params["path"] or "").resolve()
+                if p in self.painted:
+                    painted.append(p)
+                    continue
+            try:
+                v = s.result(src.node, after, timeout=PREVIEW_TIMEOUT).values[src.port]
+            except Exception:  # noqa: BLE001 - then there is nothing to follow
+                return False
+            shape = getattr(v, "shape", None)
+            if shape is not None and len(shape) >= 2:
+                sizes.add((int(shape[1]), int(shape[0])))
+        if len(sizes) != 1 or not painted:
+            return False
+        (w, h), = sizes
+        done = False
+        for p in painted:
+            with Image.open(p) as img:
+                old = img.size
+                if old == (w, h):
+                    continue
+                new = img.convert("L").resize((w, h), Image.NEAREST)
+            with atomic_path(p) as tmp:
+                new.save(tmp, format="PNG")
+            s.warn(f"the painted mask {p.name} was {old[0]}x{old[1]}: rescaled to {w}x{h} to "
+                   f"follow its input's new size (node '{nid}')")
+            done = True
+        return done
+
+    def _mesh_source(self, nid: str, port: str | None):
+        """(port, its type) of the node's output the 3D view shows: ``port`` or the first
+        output of type mesh, else of type height; a 400 answer if there is none."""
+        s = self.session
+        entry = s.entry(nid)
+        if entry is None:
+            return None
+        outs = s.registry.get(entry.type).outputs
+        if port is not None:
+            out = next((o for o in outs if o.name == port), None)
+            if out is None or out.type not in MESH_TYPES:
+                return error(400, f"node '{nid}' has no mesh or height output "
+                                  f"'{str(port)[:40]}'; its outputs: "
+                                  + ", ".join(f"{o.name}: {o.type}" for o in outs))
+            return out.name, out.type
+        for kind in MESH_TYPES:
+            out = next((o for o in outs if o.type == kind), None)
+            if out is not None:
+                return out.name, out.type
+        return error(400, f"node '{nid}' has no mesh or height output to show in 3D; its "
+                          "outputs: " + ", ".join(f"{o.name}: {o.type}" for o in outs))
+
+    def _glb_cached(self, key, make):
+        with self._png_lock:
+            got = self._glb.get(key)
+            if got is not None:
+                self._glb.move_to_end(key)
+                return got
+        got = make()
+        with self._png_lock:
+            self._glb[key] = got
+            while len(self._glb) > 8:
+                self._glb.popitem(last=False)
+        return got
+
+    async def mesh(self, request: Request):
+        """The 3D view's mesh as a GLB (see the module's docstring and docs/studio.md)."""
+        q = request.query_params
+        s = self.session
+        try:
+            nid = q.get("node")
+            if not nid:
+                raise _Bad("mesh needs ?node=ID")
+            after = _number(q, "after", 0, int, 0, 1 << 62)
+            exact = q.get("exact", "") in ("1", "true", "yes")
+        except _Bad as exc:
+            return error(400, str(exc))
+        src = self._mesh_source(nid, q.get("port"))
+        if src is None:  # an unknown node: answered as the preview answers it
+            got = await self._result(nid, after)
+            return got if isinstance(got, Response) else error(404, f"no node '{nid[:40]}'")
+        if isinstance(src, Response):
+            return src
+        if after > s.change:
+            return error(409, f"change {after} has not been made (the last is {s.change})")
+        port, ptype = src
+        change, lineage = s.change, s.lineage(nid)
+        known = self._exact.get((nid, port))
+        if known is not None and known[0] == lineage:
+            with self._png_lock:
+                got = self._glb.get(known[1])
+            if got is not None:
+                return self._glb_response(got, change, None)
+        if not exact:
+            shown = await self._display(nid, port, ptype, after)
+            if isinstance(shown, Response) or shown is not None:
+                return shown
+        result = await self._result(nid, after)
+        if isinstance(result, Response):
+            return result
+        value = result.values[port]
+        try:
+            if ptype == "mesh":
+                key = ("exact", result.key, port)
+                got = await run_in_threadpool(self._glb_cached, key,
+                                              lambda: previews.glb_answer(value))
+            else:
+                key = ("relief", result.key, port)
+                params = self._mesh_defaults()
+                got = await run_in_threadpool(self._glb_cached, key, lambda: previews.glb_answer(
+                    previews.relief_solid(value, None, params)))
+        except UserError as exc:
+            return user_error(exc, 422)
+        if s.change == result.change:
+            self._exact[(nid, port)] = (s.lineage(nid), key)
+        return self._glb_response(got, result.change, None)
+
+    def _mesh_defaults(self) -> dict:
+        spec = self.session.registry.get(previews.MESH_NODE)
+        return {d.name: d.default for d in spec.params}
+
+    async def _display(self, nid, port, ptype, after):
+        """The display copy of a relief's solid (a ``mesh`` node's, or a height's with the
+        mesh node's defaults), or None when the exact solid is as quick (a small picture, or
+        a mesh made by another kind of node). The exact solid is asked for at once, so that
+        it follows."""
+        s = self.session
+        now = s.snapshot()
+        step = next(st for st in now.plan.steps if st.id == nid)
+        if ptype == "mesh":
+            if step.spec.type != previews.MESH_NODE or "height" not in step.inputs:
+                return None
+            hsrc, msrc = step.inputs["height"], step.inputs.get("mask")
+            params = dict(step.params)
+        else:
+            hsrc, msrc, params = Source(nid, port), None, self._mesh_defaults()
+        height = await self._result(hsrc.node, after)
+        if isinstance(height, Response):
+            return height
+        if ptype == "mesh":
+            s.request(nid, after)  # the exact solid, next on the worker
+        h = height.values[hsrc.port]
+        k = previews.display_step(np.shape(h))
+        if k == 1:
+            return None
+        mask, mkey = None, None
+        if msrc is not None:
+            got = await self._result(msrc.node, after)
+            if isinstance(got, Response):
+                return got
+            mask, mkey = got.values[msrc.port], got.key
+        key = ("display", height.key, hsrc.port, mkey, repr(sorted(params.items())), k)
+        try:
+            got = await run_in_threadpool(self._glb_cached, key, lambda: previews.glb_answer(
+                previews.relief_solid(h, mask, params, k)))
+        except UserError as exc:
+            return user_error(exc, 422)
+        spacing = params["width_mm"] * k / np.shape(h)[1]
+        return self._glb_response(got, height.change, f"simplified to {spacing:.2g} mm")
+
+    @staticmethod
+    def _glb_response(got, change, display):
+        data, facts = got
+        headers = {"X-Relief-Change": str(change), "Cache-Control": "no-store", **facts}
+        if display:
+            headers["X-Relief-Display"] = display
+        return Response(data, media_type="model/gltf-binary", headers=headers)
+
+    async def values(self, request: Request):
+        """A height or normals output as float32, row by row (H x W, or H x W x 3), then,
+        where a ``mesh`` node reads the height, the heights in mm (H x W, NaN off the solid)
+        and the header ``X-Relief-Mm`` ``{node, px_mm}``."""
+        q = request.query_params
+        try:
+            nid = q.get("node")
+            if not nid:
+                raise _Bad("values needs ?node=ID")
+            after = _number(q, "after", 0, int, 0, 1 << 62)
+        except _Bad as exc:
+            return error(400, str(exc))
+        result = await self._result(nid, after)
+        if isinstance(result, Response):
+            return result
+        port = q.get("port") or next(iter(result.types))
+        if result.types.get(port) not in ("height", "normals"):
+            return error(400, f"values are given for height and normals outputs; "
+                              f"'{nid}.{port[:40]}' is "
+                              f"{result.types.get(port, 'not an output')}")
+        arr = np.ascontiguousarray(result.values[port], dtype="<f4")
+        headers = {"X-Relief-Change": str(result.change), "Cache-Control": "no-store",
+                   "X-Relief-Type": result.types[port],
+                   "X-Relief-Size": f"{arr.shape[1]} {arr.shape[0]}"}
+        body = arr.tobytes()
+        if result.types[port] == "height":
+            mm = await self._mm(nid, port, arr, after)
+            if mm is not None:
+                zmm, px, reader = mm
+                body += np.ascontiguousarray(zmm, dtype="<f4").tobytes()
+                headers["X-Relief-Mm"] = json.dumps({"node": reader, "px_mm": px})
+        return Response(body, media_type="application/octet-stream", headers=headers)
+
+    async def _mm(self, nid, port, height, after):
+        """Heights in mm as the first ``mesh`` node reading ``nid.port`` maps them."""
+        now = self.session.snapshot()
+        for step in now.plan.steps:
+            src = step.inputs.get("height")
+            if step.spec.type != previews.MESH_NODE or src is None or \
+                    (src.node, src.port) != (nid, port):
+                continue
+            mask = None
+            if "mask" in step.inputs:
+                got = await self._result(step.inputs["mask"].node, after)
+                if isinstance(got, Response):
+                    return None
+                mask = got.values[step.inputs["mask"].port]
+            try:
+                out = await run_in_threadpool(previews.height_mm, height, mask, dict(step.params))
+            except UserError:
+                return None
+            return None if out is None else (*out, step.id)
+        return None
+
+    async def goto(self, request: Request):
+        try:
+            body = await self._json(request)
+            steps = body.get("steps")
+            if not isinstance(steps, int) or isinstance(steps, bool):
+                raise _Bad("the body needs 'steps': how many undo steps stay done")
+            change = await run_in_threadpool(self.session.goto, steps)
+        except _Bad as exc:
+            return error(400, str(exc))
+        except UserError as exc:
+            return user_error(exc, 409)
+        return JSONResponse({"change": change if change is not None else self.session.change})
+
+    def _preset_search(self):
+        from graph.params import PRESET_DIR
+
+        s = self.session
+        return [s.recipe.folder / "presets", *(s.preset_search or [PRESET_DIR])]
+
+    async def presets(self, request: Request):
+        """The presets the recipe can use: name, description, and whether a node of the
+        recipe has a type the preset sets."""
+        from graph.params import available_presets, load_preset
+
+        s = self.session
+        types = {e.type for e in s.recipe.nodes.values()}
+        out = []
+        for name in sorted(available_presets(self._preset_search())):
+            try:
+                pre = load_preset(name, self._preset_search(), s.recipe.folder, s.registry)
+            except UserError:
+                continue
+            out.append({"name": name, "description": pre.description,
+                        "applies": sorted(t for t in pre.params if t in types),
+                        "recipes": list(pre.recipes or [])})
+        return JSONResponse({"presets": out})
+
+    async def preset(self, request: Request):
+        """Apply a preset live: each of its values to every node of its type, as one undo
+        step."""
+        from graph.params import load_preset
+
+        s = self.session
+        try:
+            body = await self._json(request)
+            name = body.get("name")
+            if not isinstance(name, str) or not RECIPE_NAME.fullmatch(name + ".yaml"):
+                raise _Bad("a preset is named by a name of at most 90 letters, digits, '.', "
+                           "'_' or '-'")
+            pre = load_preset(name, self._preset_search(), s.recipe.folder, s.registry,
+                              field="name")
+            values = [(nid, k, v) for nid, e in s.recipe.nodes.items()
+                      for k, v in pre.params.get(e.type, {}).items()]
+            if not values:
+                raise _Bad(f"preset '{name}' sets none of this recipe's node types")
+            change = await run_in_threadpool(
+                functools.partial(s.set_many, values, label=f"preset {name}"))
+        except _Bad as exc:
+            return error(400, str(exc))
+        except UserError as exc:
+            return user_error(exc, 400)
+        return JSONResponse({"change": change, "set": [f"{n}.{k}" for n, k, _ in values]})
+
+    async def file(self, request: Request):
+        """A file the last export wrote (and only those), inside the output folder."""
+        name = request.query_params.get("name", "")
+        path = self.exported.get(name)
+        if path is None:
+            return error(404, f"no exported file '{name[:60]}' (Export lists what it wrote)")
+        p = path.resolve()
+        if not p.is_relative_to(self.out_dir.resolve()) or not p.is_file():
+            return error(404, f"no exported file '{name[:60]}'")
+        return Response(p.read_bytes(), media_type="application/octet-stream",
+                        headers={"Cache-Control": "no-store", "Content-Disposition":
+                                 f"attachment; filename=\"{_header_name(p.name)}\""})
 
     async def status(self, request: Request):
         return JSONResponse(self.session.status())
@@ -391,17 +761,28 @@ class Studio:
                                  headers={"Cache-Control": "no-store"})
 
     async def save(self, request: Request):
+        """Save (as). Start-up ``--set`` values are session values: while there are any, the
+        body must say ``"startup": true`` (write them too) or ``false`` (keep them out of the
+        file); without it the answer is 409 listing them, and nothing is written."""
         try:
             body = await self._json(request) if await request.body() else {}
             target = body.get("path")
-            path = await run_in_threadpool(self._save, target)
+            startup = body.get("startup")
+            sets = self.session.startup_sets()
+            if sets and not isinstance(startup, bool):
+                return error(409, "the start-up values " + ", ".join(sets) + " are session "
+                             "values: save with \"startup\": true to write them into the "
+                             "recipe too, or false to keep them out", startup=sets)
+            path = await run_in_threadpool(self._save, target, startup is not False)
         except _Bad as exc:
             return error(400, str(exc))
         except UserError as exc:
             return user_error(exc, 400)
-        return JSONResponse({"saved": str(path), "change": self.session.change})
+        return JSONResponse({"saved": str(path), "change": self.session.change,
+                             "startup": sets if startup else [],
+                             "kept_out": sets if startup is False else []})
 
-    def _save(self, target):
+    def _save(self, target, startup: bool = True):
         s = self.session
         src = s.recipe.path
         folder = s.recipe.folder
@@ -413,7 +794,7 @@ class Studio:
                            "'.', '_' or '-' ending in .yaml (saved in the recipe's folder)")
             dest = self.inside(folder / target, folder, "path")
         return s.save(dest, lambda text, nodes, values: edit_values(edit_nodes(text, nodes),
-                                                                     values))
+                                                                     values), startup=startup)
 
     async def export(self, request: Request):
         s = self.session
@@ -435,8 +816,17 @@ class Studio:
             return user_error(exc, 422)
         except Exception as exc:  # noqa: BLE001
             return user_error(exc, 500)
-        return JSONResponse({"out": str(self.out_dir), "outputs": report.get("outputs", {}),
-                             "nodes": report.get("nodes", {})})
+        outputs = report.get("outputs", {})
+        self.exported = {}
+        for name in outputs:
+            path = self.out_dir / name
+            if path.is_file() and path.resolve().is_relative_to(self.out_dir.resolve()):
+                self.exported[name] = path
+        files = [{"name": name, "bytes": path.stat().st_size,
+                  "url": f"/api/file?name={quote(name)}&token={self.token}"}
+                 for name, path in self.exported.items()]
+        return JSONResponse({"out": str(self.out_dir), "outputs": outputs,
+                             "nodes": report.get("nodes", {}), "files": files})
 
     async def mask(self, request: Request):
         """A painted picture (mask or strokes) written as a PNG beside the recipe, and wired
@@ -463,6 +853,7 @@ class Studio:
             dest = self.inside(folder / name, folder, "name")
             await run_in_threadpool(_write_mask, dest, raw,
                                     self.session.max_pixels or Context().max_pixels)
+            self.painted.add(dest)
             wired = {}
             if target is not None:
                 wired = await run_in_threadpool(self._wire_mask, *target, name)
@@ -571,6 +962,10 @@ def _write_mask(dest: pathlib.Path, raw: bytes, max_pixels: int):
 
 class _Bad(Exception):
     pass
+
+
+def _header_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:100]
 
 
 def _number(q, name, default, kind, lo, hi):
