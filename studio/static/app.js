@@ -13,9 +13,14 @@ const state = {
   status: null,       // the newest status (event stream)
   previewAbort: null, // the preview request in flight
   sizes: {},          // node -> [width, height] of its full-size picture
-  tool: null,         // null | {kind: "rect", param, length} | {kind: "paint", target}
+  tool: null,         // null | {kind: "rect", param, length} | {kind: "paint", target} | {kind: "profile"}
   fieldErrors: {},    // "node.param" -> message
+  view: "2d",         // "2d" | "3d": how the preview shows a mesh or a height
+  previewBusy: false, // a preview request is in flight
+  shownType: null,    // the port type of the picture shown
+  messages: [],       // {el, change}: messages that hold while the change number stays
 };
+const hooks = { shown: [], status: [], cleared: [], view: [] };  // measure.js and view3d.js listen here
 
 // -- the API ------------------------------------------------------------------------------------
 async function api(method, path, body) {
@@ -31,28 +36,47 @@ async function api(method, path, body) {
   return data;
 }
 
-function say(text, bad) {
-  const m = $("message");
-  m.textContent = text || "";
-  m.className = bad ? "error" : "dim";
+function say(text, bad, where, opts) {
+  // a message beside the control that caused it ("where": an element id); it goes away when
+  // the state it describes does: at the next change (opts.keep: it holds through changes)
+  const m = $(where || "message");
+  m.textContent = "";
+  if (opts && opts.nodes) m.append(...opts.nodes); else m.textContent = text || "";
+  m.title = text || "";
+  m.classList.toggle("bad", !!bad);
+  if (!where) m.className = bad ? "error" : "dim";
+  state.messages = state.messages.filter((x) => x.el !== m);
+  if (text && !(opts && opts.keep)) state.messages.push({ el: m, change: state.change });
 }
+
+function clearStaleMessages(change) {
+  state.messages = state.messages.filter((x) => {
+    if (change <= x.change) return true;  // an older status, sent before the message
+    x.el.textContent = ""; x.el.title = "";
+    return false;
+  });
+}
+
+let gestureSeq = 0;
+function newGesture() { gestureSeq += 1; return `g${Date.now().toString(36)}-${gestureSeq}`; }
 
 // -- setting params: one request in flight per field, the newest value wins (coalescing) -------
 const pending = {};  // "node.param" -> {value, busy}
 
-function setParam(node, param, value) {
+function setParam(node, param, value, gesture) {
+  // gesture: changes that name the same one are one undo step (a slider drag)
   const key = `${node}.${param}`;
   const slot = pending[key] || (pending[key] = { busy: false, value: undefined, has: false });
-  slot.value = value; slot.has = true;
+  slot.value = value; slot.has = true; slot.gesture = gesture || newGesture();
   if (!slot.busy) pump(node, param, slot);
 }
 
 async function pump(node, param, slot) {
   slot.busy = true;
   while (slot.has) {
-    const value = slot.value; slot.has = false;
+    const value = slot.value, gesture = slot.gesture; slot.has = false;
     try {
-      const r = await api("POST", "/api/set", { node, param, value });
+      const r = await api("POST", "/api/set", { node, param, value, gesture });
       state.change = Math.max(state.change, r.change);
       delete state.fieldErrors[`${node}.${param}`];
       markField(node, param, null);
@@ -144,20 +168,37 @@ function drawGraph() {
 
 function paintStatus() {
   const s = state.status;
+  const blocked = (s && s.blocked) || {};
   for (const g of document.querySelectorAll("#graph .node")) {
     const id = g.getAttribute("data-node");
     const st = s && s.nodes[id];
-    g.setAttribute("class", `node ${st ? st.state : "idle"}${id === state.selected ? " selected" : ""}`);
+    const by = blocked[id];
+    const shown = by && st && st.state !== "running" && st.state !== "computed" && st.state !== "cached" ?
+      "blocked" : (st ? st.state : "idle");
+    g.setAttribute("class", `node ${shown}${id === state.selected ? " selected" : ""}`);
+    g.dataset.state = shown;
     const secs = g.querySelector("text.secs");
     const bar = g.querySelector("rect.bar");
     if (!st) continue;
-    secs.textContent = st.state === "running" ? "…" :
+    secs.textContent = shown === "blocked" ? `blocked by ${by}` : st.state === "running" ?
+      (st.total ? `${Math.round(100 * st.done / st.total)}%` : "…") :
       (st.state === "computed" || st.state === "cached" || st.state === "stale") ?
         (st.state === "cached" ? "cached" : `${st.seconds.toFixed(2)} s`) :
         (st.state === "idle" ? "" : st.state);
     bar.setAttribute("width", st.state === "running" && st.total ? NODE_W * st.done / st.total : 0);
     g.querySelector("rect.box title").textContent =
-      `${id}: ${st.state}` + (st.error ? `\n${st.error.error}` : "");
+      `${id}: ${shown}` + (by ? ` by ${by}` : "") + (st.error ? `\n${st.error.error}` : "");
+  }
+  if (s) {
+    clearStaleMessages(s.change);
+    paintHistory(s.history);
+    const st = $("startup");
+    st.hidden = !(s.startup && s.startup.length);
+    st.textContent = st.hidden ? "" : `start-up values (not in the file): ${s.startup.join(", ")}`;
+    st.title = "given with --set when the studio started: session values; Save asks before writing them";
+    showBusy();
+    showBlocked();
+    for (const f of hooks.status) f(s);
   }
   if (s && state.selected && s.nodes[state.selected]) {
     const err = s.nodes[state.selected].error;
@@ -173,10 +214,89 @@ function paintStatus() {
   }
 }
 
+function paintHistory(h) {
+  if (!h) return;
+  const ol = $("history");
+  const key = JSON.stringify(h);
+  if (ol.dataset.key === key) return;
+  ol.dataset.key = key;
+  ol.textContent = "";
+  const add = (label, steps, cls) => {
+    const li = document.createElement("li");
+    li.textContent = label; li.className = cls; li.dataset.steps = steps;
+    li.title = steps === h.done.length ? "the state now" : "go back (or forward) to this step";
+    li.addEventListener("click", () => goto(steps));
+    ol.appendChild(li);
+  };
+  add("(the recipe as opened)", 0, h.done.length === 0 ? "now" : "");
+  h.done.forEach((label, i) => add(label, i + 1, i + 1 === h.done.length ? "now" : ""));
+  h.undone.forEach((label, i) => add(label, h.done.length + i + 1, "undone"));
+}
+
+async function goto(steps) {
+  try {
+    const r = await api("POST", "/api/history", { steps });
+    state.change = Math.max(state.change, r.change);
+    await reloadGraph();
+    refreshPreview();
+  } catch (e) { say(e.message, true, "msg-history"); }
+}
+
+function upstream(id) {
+  // the node and every node it reads from (the ones its preview computes)
+  const out = new Set([id]);
+  const stack = [id];
+  while (stack.length) {
+    const n = stack.pop();
+    for (const e of state.graph.edges) if (e.to === n && !out.has(e.from)) { out.add(e.from); stack.push(e.from); }
+  }
+  return out;
+}
+
+function showBusy() {
+  // a computing preview is dimmed, with its percent: the nodes it needs that are done, and
+  // the running one's own progress (ctx.progress)
+  const stage = $("stage"), busy = $("busy");
+  const s = state.status;
+  stage.classList.toggle("busy", state.previewBusy);
+  if (!state.previewBusy || !s || !previewNode()) { busy.hidden = true; return; }
+  const need = [...upstream(previewNode())];
+  let done = 0;
+  for (const id of need) {
+    const st = s.nodes[id];
+    if (!st) continue;
+    if ((st.state === "computed" || st.state === "cached") && st.change >= state.previewAfter) done += 1;
+    else if (st.state === "running" && st.total) done += st.done / st.total;
+  }
+  const pct = Math.min(99, Math.floor(100 * done / Math.max(1, need.length)));
+  busy.hidden = false;
+  busy.textContent = `computing… ${pct}%` + (s.running ? ` (${s.running})` : "");
+  busy.dataset.percent = pct;
+}
+
+function showBlocked() {
+  // the preview's node, blocked by a failed node upstream: said in the pane
+  const s = state.status, node = previewNode();
+  if (!s || !node) return;
+  const by = s.blocked && s.blocked[node];
+  const st = s.nodes[node];
+  const pane = $("pane-error");
+  if (st && st.state === "failed" && st.error) {
+    pane.hidden = false; pane.className = ""; pane.textContent = `${node} failed: ${st.error.error}`;
+  } else if (by && !(st && (st.state === "computed" || st.state === "cached" || st.state === "running"))) {
+    const e = s.nodes[by] && s.nodes[by].error;
+    pane.hidden = false; pane.className = "blocked";
+    pane.textContent = `blocked by ${by}` + (e ? `: ${e.error}` : "");
+  } else if (pane.dataset.sticky !== "1") {
+    pane.hidden = true;
+  }
+}
+
 // -- the params of the selected node ------------------------------------------------------------
 function select(id) {
+  const again = state.selected === id;
   state.selected = id;
-  stopTool();
+  if (!again) stopTool();
   const n = nodeById(id);
   $("node-title").textContent = `${n.id} (${n.type})`;
   $("node-doc").textContent = n.doc;
@@ -198,11 +318,26 @@ function fillPorts(n) {
   showLight();
 }
 
-function showLight() {
+function portType() {
   const n = nodeById(previewNode());
+  if (!n) return null;
   const out = n.outputs.find((o) => o.name === $("port").value) || n.outputs[0];
-  const lit = out.type === "height" || out.type === "mesh";
-  for (const id of ["azimuth", "elevation"]) $(id).parentElement.hidden = !lit;
+  return out.type;
+}
+
+function showLight() {
+  const t = portType();
+  const solid = t === "height" || t === "mesh";
+  $("views").hidden = !solid;
+  if (state.viewFor !== previewNode()) state.view = t === "mesh" ? "3d" : "2d";  // a new node
+  if (!solid) state.view = "2d";
+  state.viewFor = previewNode();
+  $("view-2d").classList.toggle("on", state.view === "2d");
+  $("view-3d").classList.toggle("on", state.view === "3d");
+  const lit = solid;
+  for (const id of ["light-az", "light-el"]) $(id).hidden = !lit;
+  $("shading-box").hidden = state.view !== "3d";
+  $("measure-tools").hidden = !(state.view === "2d" && (t === "height" || t === "normals"));
 }
 
 function bounds(p) {
@@ -263,7 +398,15 @@ function buildForm(n) {
     const row = document.createElement("div");
     row.className = "row";
     f.appendChild(row);
-    const send = (v) => { src.textContent = "studio"; setParam(n.id, p.name, v); };
+    const send = (v, gesture) => { src.textContent = "studio"; setParam(n.id, p.name, v, gesture); };
+    const reset = document.createElement("button");
+    reset.type = "button"; reset.className = "reset"; reset.textContent = "↺";
+    reset.title = `reset to the default (${JSON.stringify(p.default)})`;
+    reset.dataset.reset = p.name;
+    reset.addEventListener("click", () => {
+      send(p.default); updateValue(n.id, p.name, p.default); buildForm(n);
+    });
+    label.appendChild(reset);
     if (p.kind === "float" || p.kind === "int") {
       const num = document.createElement("input");
       num.type = "number"; num.name = p.name; num.value = p.value === null ? "" : p.value;
@@ -274,10 +417,22 @@ function buildForm(n) {
         s.type = "range"; s.min = sc.min; s.max = sc.max; s.step = sc.step;
         s.value = p.value === null ? sc.min : sc.to(p.value);
         s.dataset.param = p.name;
+        // one gesture from pointer down to up (a drag is one undo step); keys: one gesture
+        // until they pause
+        let drag = null, keys = null, keysAt = 0;
+        s.addEventListener("pointerdown", () => { drag = newGesture(); });
+        const end = () => { drag = null; };
+        s.addEventListener("pointerup", end);
+        s.addEventListener("pointercancel", end);
         s.addEventListener("input", () => {
           let v = sc.from(+s.value);
           v = p.kind === "int" ? Math.round(v) : +(+v).toPrecision(6);
-          num.value = v; send(v);
+          let g = drag;
+          if (!g) {
+            if (!keys || performance.now() - keysAt > 800) keys = newGesture();
+            keysAt = performance.now(); g = keys;
+          }
+          num.value = v; send(v, g);
         });
         num.addEventListener("change", () => { s.value = sc.to(+num.value); });
         row.appendChild(s);
@@ -362,16 +517,36 @@ function buildForm(n) {
 function maskInputs(n) { return n.inputs.filter((i) => i.type === "mask"); }
 
 // -- the preview --------------------------------------------------------------------------------
+function setBusy(on) {
+  state.previewBusy = on;
+  showBusy();
+}
+
+function paneError(text) {
+  // a failed preview: its one-line error in the pane, in place of a picture
+  const pane = $("pane-error");
+  pane.hidden = !text; pane.className = ""; pane.textContent = text || "";
+  pane.dataset.sticky = text ? "1" : "";
+  $("preview").style.visibility = text ? "hidden" : "";
+}
+
 async function refreshPreview() {
   if (!previewNode()) return;
+  showLight();
+  const node = previewNode();
+  const port = $("port").value;
+  $("view2d").hidden = state.view === "3d";
+  $("view3d").hidden = state.view !== "3d";
+  state.previewAfter = state.change;
+  for (const f of hooks.view) f(state.view);
+  if (state.view === "3d") { show3d(node, port); return; }
   if (state.previewAbort) state.previewAbort.abort();
   const ctl = new AbortController();
   state.previewAbort = ctl;
-  const node = previewNode();
-  const port = $("port").value;
   const q = new URLSearchParams({ node, after: state.change, port, azimuth: $("azimuth").value,
                                   elevation: $("elevation").value, token: TOKEN });
   $("preview-state").textContent = "computing…";
+  setBusy(true);
   try {
     const resp = await fetch(`/api/preview?${q}`, { signal: ctl.signal });
     if (!resp.ok) {
@@ -386,23 +561,37 @@ async function refreshPreview() {
     const img = $("preview");
     const old = img.src;
     img.onload = () => {
-      if (old && old.startsWith("blob:")) URL.revokeObjectURL(old);
+      if (old && old.startsWith("blob:") && old !== state.heldUrl) URL.revokeObjectURL(old);
       img.dataset.change = resp.headers.get("X-Relief-Change");
       img.dataset.node = node;
+      img.dataset.port = port;
+      state.shownType = resp.headers.get("X-Relief-Type");
       $("preview-state").textContent = `change ${img.dataset.change}`;
       fitOverlay();
+      for (const f of hooks.shown) f(node, port, +img.dataset.change, state.shownType);
       // the time the new picture reached the screen (read by bench/bench_studio.py)
       requestAnimationFrame(() => { img.dataset.paintedAt = performance.now().toFixed(1); });
     };
     img.src = URL.createObjectURL(blob);
+    paneError(null);
     $("preview-error").hidden = true;
     $("preview-title").textContent = `${node}`;
+    if (state.previewAbort === ctl) setBusy(false);
   } catch (e) {
     if (e.name === "AbortError") return;
+    if (state.previewAbort === ctl) setBusy(false);
     $("preview-state").textContent = "";
-    $("preview-error").hidden = false;
-    $("preview-error").textContent = e.message;
+    $("preview-title").textContent = `${node}`;
+    paneError(e.message);
   }
+}
+
+function show3d(node, port) {
+  // the 3D view (view3d.js, a module: it may load after this script)
+  const go = () => window.relief3d.show(node, port, state.change);
+  if (state.previewAbort) { state.previewAbort.abort(); state.previewAbort = null; }
+  if (window.relief3d) go();
+  else document.addEventListener("relief3d", go, { once: true });
 }
 
 // -- drawing on the picture: rectangles and painted masks ---------------------------------------
@@ -416,10 +605,45 @@ function pictureSize() {
   return s || [img.naturalWidth, img.naturalHeight];
 }
 
+function fitPicture() {
+  // the picture as large as the pane allows (small pictures are scaled up, pixels kept sharp)
+  const img = $("preview");
+  const [w, h] = [img.naturalWidth, img.naturalHeight];
+  if (!w || !h) return;
+  const pane = $("preview-pane");
+  const room = Math.max(160, pane.clientWidth - 20);
+  const tall = Math.max(160, window.innerHeight - 250);
+  const k = Math.min(room / w, tall / h, Math.max(1, 900 / w));
+  img.style.width = `${Math.round(w * k)}px`;
+  img.style.height = `${Math.round(h * k)}px`;
+}
+window.addEventListener("resize", fitPicture);
+
 function fitOverlay() {
   const [w, h] = pictureSize();
   overlay.width = w; overlay.height = h;
+  fitPicture();
   drawOverlay();
+}
+
+function shownRects() {
+  // the rectangles and points the selected node's params hold now, in pixels of the picture
+  // (drawn on its own preview, so that a dragged rectangle stays drawn)
+  const n = nodeById(state.selected);
+  if (!n || previewNode() !== n.id) return [];
+  const [w, h] = pictureSize();
+  const out = [];
+  for (const p of n.params) {
+    if (!isRect(p) || p.value === null || p.value === undefined) continue;
+    let v = p.value, frac = false;
+    if (v && !Array.isArray(v) && Array.isArray(v.frac)) { v = v.frac; frac = true; }
+    if (!Array.isArray(v) || (v.length !== 4 && v.length !== 2)) continue;
+    const k = frac ? [w, h, w, h] : [1, 1, 1, 1];
+    const px = v.map((x, i) => +x * k[i]);
+    out.push({ name: p.name, rect: px.length === 4 ? px : [px[0] - 2, px[1] - 2, 4, 4],
+               active: state.tool && state.tool.param === p.name });
+  }
+  return out;
 }
 
 function drawOverlay(rect) {
@@ -429,11 +653,21 @@ function drawOverlay(rect) {
     octx.drawImage(paintCanvas, 0, 0, overlay.width, overlay.height);
     octx.globalAlpha = 1;
   }
+  const lw = Math.max(1, overlay.width / 300);
+  const dragging = rect && state.tool && state.tool.kind === "rect" ? state.tool.param : null;
+  for (const r of shownRects()) {
+    if (r.name === dragging) continue;
+    octx.strokeStyle = r.active ? "#ffd24a" : "rgba(255, 210, 74, 0.6)"; octx.lineWidth = lw;
+    octx.setLineDash(r.active ? [6, 4] : [3, 3]);
+    octx.strokeRect(r.rect[0], r.rect[1], r.rect[2], r.rect[3]);
+  }
   if (rect) {
-    octx.strokeStyle = "#ffd24a"; octx.lineWidth = Math.max(1, overlay.width / 300);
+    octx.strokeStyle = "#ffd24a"; octx.lineWidth = lw;
     octx.setLineDash([6, 4]);
     octx.strokeRect(rect[0], rect[1], rect[2], rect[3]);
   }
+  octx.setLineDash([]);
+  for (const f of hooks.cleared) f(octx, lw);
 }
 
 function toPicture(ev) {
@@ -448,7 +682,7 @@ function stopTool() {
   overlay.classList.add("idle");
   $("paint").classList.remove("on");
   $("paint-tools").hidden = true;
-  for (const b of document.querySelectorAll("button[data-rect], button[data-paint]")) b.classList.remove("on");
+  for (const b of document.querySelectorAll("button[data-rect], button[data-paint], #profile")) b.classList.remove("on");
   $("tool-hint").textContent = "Select a node; its output shows here.";
   drawOverlay();
 }
@@ -483,13 +717,13 @@ function rectValue(px, length) {
 
 let dragFrom = null;
 overlay.addEventListener("pointerdown", (ev) => {
-  if (!state.tool) return;
+  if (!state.tool || state.tool.kind === "profile") return;
   overlay.setPointerCapture(ev.pointerId);
   dragFrom = toPicture(ev);
   if (state.tool.kind === "paint") dab(dragFrom, null);
 });
 overlay.addEventListener("pointermove", (ev) => {
-  if (!state.tool || !dragFrom) return;
+  if (!state.tool || !dragFrom || state.tool.kind === "profile") return;
   const at = toPicture(ev);
   if (state.tool.kind === "rect" && state.tool.length === 4) {
     drawOverlay(rectPixels(dragFrom, at, 4));
@@ -498,13 +732,14 @@ overlay.addEventListener("pointermove", (ev) => {
   }
 });
 overlay.addEventListener("pointerup", (ev) => {
-  if (!state.tool || !dragFrom) return;
+  if (!state.tool || !dragFrom || state.tool.kind === "profile") return;
   const at = toPicture(ev);
   if (state.tool.kind === "rect") {
     const px = rectPixels(dragFrom, at, state.tool.length);
     const v = rectValue(px, state.tool.length);
     state.tool.txt.value = JSON.stringify(v);
-    drawOverlay(state.tool.length === 4 ? px : [px[0] - 2, px[1] - 2, 4, 4]);
+    updateValue(state.selected, state.tool.param, v);
+    drawOverlay();
     setParam(state.selected, state.tool.param, v);
   }
   dragFrom = null; lastDab = null;
@@ -635,12 +870,12 @@ $("paint-save").addEventListener("click", async () => {
     if (r.change !== undefined) {
       state.change = Math.max(state.change, r.change);
       const how = r.added ? `new load_mask node ${r.node}` : `${r.node}.path`;
-      say(`saved ${r.saved}; ${targetText(target)} reads it (${how})`);
+      say(`saved ${r.saved}; ${targetText(target)} reads it (${how})`, false, "msg-paint");
       await reloadGraph();
     } else {
-      say(`saved ${r.saved} beside the recipe (no mask input to wire it to)`);
+      say(`saved ${r.saved} beside the recipe (no mask input to wire it to)`, false, "msg-paint");
     }
-  } catch (e) { say(e.message, true); }
+  } catch (e) { say(e.message, true, "msg-paint"); }
 });
 
 // -- buttons ------------------------------------------------------------------------------------
@@ -660,31 +895,87 @@ async function history(which) {
     const r = await api("POST", `/api/${which}`);
     state.change = Math.max(state.change, r.change);
     await reloadGraph();
-  } catch (e) { say(e.message, true); }
+    refreshPreview();
+  } catch (e) { say(e.message, true, "msg-history"); }
 }
 $("undo").addEventListener("click", () => history("undo"));
 $("redo").addEventListener("click", () => history("redo"));
+
+function typing(el) {
+  // a text field being edited keeps its own Ctrl+Z (the browser's undo of the typing)
+  return el && ((el.tagName === "INPUT" && ["text", "number", "search"].includes(el.type)) ||
+                el.tagName === "TEXTAREA") && el.value !== el.defaultValue;
+}
+
+function toggleShortcuts(on) {
+  $("shortcuts").hidden = on === undefined ? !$("shortcuts").hidden : !on;
+}
+
+// shortcuts wherever the focus is (capture phase: before a slider or a field takes the key)
 document.addEventListener("keydown", (ev) => {
-  if ((ev.ctrlKey || ev.metaKey) && ev.key.toLowerCase() === "z" && ev.target.tagName !== "INPUT") {
-    ev.preventDefault(); history(ev.shiftKey ? "redo" : "undo");
+  const mod = ev.ctrlKey || ev.metaKey;
+  const key = ev.key.toLowerCase();
+  if (mod && key === "s") { ev.preventDefault(); ev.stopPropagation(); save(); return; }
+  if (mod && (key === "z" || key === "y")) {
+    if (typing(ev.target)) return;
+    ev.preventDefault(); ev.stopPropagation();
+    history(ev.shiftKey || key === "y" ? "redo" : "undo");
+    return;
   }
-});
-$("save").addEventListener("click", async () => {
-  try { const r = await api("POST", "/api/save", {}); say(`saved ${r.saved}`); await reloadGraph(); }
-  catch (e) { say(e.message, true); }
-});
+  const inText = ev.target && (ev.target.tagName === "TEXTAREA" ||
+    (ev.target.tagName === "INPUT" && ["text", "number", "search"].includes(ev.target.type)));
+  if (mod || ev.altKey || inText) return;
+  if (ev.key === "?") { ev.preventDefault(); toggleShortcuts(); }
+  else if (ev.key === "Escape") { toggleShortcuts(false); stopTool(); }
+  else if (key === "f" && ev.target.tagName !== "SELECT") { ev.preventDefault(); fullScreen(); }
+  else if (key === "h" && ev.target.tagName !== "SELECT") { ev.preventDefault(); $("hold").click(); }
+}, true);
+$("help").addEventListener("click", () => toggleShortcuts());
+$("shortcuts-close").addEventListener("click", () => toggleShortcuts(false));
+
+async function save() {
+  // start-up --set values are session values: written only if the user says so
+  const startup = (state.status && state.status.startup) || [];
+  const body = {};
+  if (startup.length) {
+    body.startup = confirm(`The values given at start-up (${startup.join(", ")}) are session ` +
+      "values.\n\nOK: write them into the recipe too.\nCancel: save without them (they stay " +
+      "session values).");
+  }
+  try {
+    const r = await api("POST", "/api/save", body);
+    const kept = r.kept_out && r.kept_out.length ? `; not written (session values): ${r.kept_out.join(", ")}` :
+      (r.startup && r.startup.length ? `; with the start-up values ${r.startup.join(", ")}` : "");
+    await reloadGraph();
+    say(`saved ${r.saved}${kept}`, false, "msg-save");
+  } catch (e) { say(e.message, true, "msg-save"); }
+}
+$("save").addEventListener("click", save);
 $("save-as").addEventListener("click", async () => {
   const name = prompt("Save as (a file name in the recipe's folder):", `${state.graph.recipe.name}-tuned.yaml`);
   if (!name) return;
-  try { const r = await api("POST", "/api/save", { path: name }); say(`saved ${r.saved}`); await reloadGraph(); }
-  catch (e) { say(e.message, true); }
+  const startup = (state.status && state.status.startup) || [];
+  const body = { path: name };
+  if (startup.length) body.startup = confirm(`Write the start-up values (${startup.join(", ")}) into ${name} too?`);
+  try {
+    const r = await api("POST", "/api/save", body);
+    await reloadGraph();
+    say(`saved ${r.saved}`, false, "msg-save");
+  } catch (e) { say(e.message, true, "msg-save"); }
 });
 $("export").addEventListener("click", async () => {
-  say("exporting…");
+  say("exporting…", false, "msg-export", { keep: true });
   try {
     const r = await api("POST", "/api/export");
-    say(`wrote ${Object.keys(r.outputs).join(", ")} in ${r.out}`);
-  } catch (e) { say(e.message, true); }
+    const nodes = [document.createTextNode(`wrote in ${r.out}: `)];
+    for (const f of r.files || []) {
+      const a = document.createElement("a");
+      a.href = f.url; a.download = f.name.split("/").pop(); a.textContent = f.name;
+      a.title = `${f.bytes} bytes: download`;
+      nodes.push(a);
+    }
+    say(`wrote ${Object.keys(r.outputs).join(", ")} in ${r.out}`, false, "msg-export", { nodes });
+  } catch (e) { say(e.message, true, "msg-export"); }
 });
 $("port").addEventListener("change", () => { showLight(); refreshPreview(); });
 $("pin").addEventListener("click", () => {
@@ -693,13 +984,57 @@ $("pin").addEventListener("click", () => {
   $("pin").textContent = state.pinned ? `Pinned: ${state.pinned}` : "Pin";
   if (!state.pinned) { fillPorts(nodeById(state.selected)); refreshPreview(); }
 });
-for (const id of ["azimuth", "elevation"]) $(id).addEventListener("input", refreshPreview);
+function showLightNumbers() {
+  $("azimuth-out").textContent = `${$("azimuth").value}°`;
+  $("elevation-out").textContent = `${$("elevation").value}°`;
+}
+for (const id of ["azimuth", "elevation"]) {
+  $(id).addEventListener("input", () => {
+    showLightNumbers();
+    if (state.view === "3d") { if (window.relief3d) window.relief3d.light(); }
+    else refreshPreview();
+  });
+}
+$("view-2d").addEventListener("click", () => { state.view = "2d"; refreshPreview(); });
+$("view-3d").addEventListener("click", () => { state.view = "3d"; refreshPreview(); });
+$("shading").addEventListener("change", () => { if (window.relief3d) window.relief3d.shading(); });
+function fullScreen() {
+  if (document.fullscreenElement) document.exitFullscreen();
+  else $("stage").requestFullscreen().catch(() => {});
+}
+$("full").addEventListener("click", fullScreen);
+
+async function loadPresets() {
+  try {
+    const r = await api("GET", "/api/presets");
+    const sel = $("preset");
+    for (const p of r.presets) {
+      if (!p.applies.length) continue;
+      const o = document.createElement("option");
+      o.value = p.name; o.textContent = p.name; o.title = `${p.description} (sets ${p.applies.join(", ")})`;
+      sel.appendChild(o);
+    }
+  } catch (e) { /* no presets: the picker stays empty */ }
+}
+$("preset").addEventListener("change", async () => {
+  const name = $("preset").value;
+  if (!name) return;
+  try {
+    const r = await api("POST", "/api/preset", { name });
+    state.change = Math.max(state.change, r.change);
+    await reloadGraph();
+    refreshPreview();
+    say(`preset ${name}: set ${r.set.join(", ")}`, false, "msg-preset");
+  } catch (e) { say(e.message, true, "msg-preset"); }
+  $("preset").value = "";
+});
 
 // -- progress: server-sent events ---------------------------------------------------------------
 function listen() {
   const es = new EventSource(`/api/events?token=${encodeURIComponent(TOKEN)}`);
   es.onmessage = (ev) => {
     state.status = JSON.parse(ev.data);
+    state.change = Math.max(state.change, state.status.change);
     $("change").textContent = `change ${state.status.change}`;
     paintStatus();
   };
@@ -714,5 +1049,7 @@ function listen() {
       state.graph.nodes[state.graph.nodes.length - 1];
     select(first.id);
     listen();
+    showLightNumbers();
+    loadPresets();
   } catch (e) { say(e.message, true); }
 })();

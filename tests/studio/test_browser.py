@@ -163,7 +163,7 @@ def test_tune_drag_paint_save_reload(served, page):
     assert pg.locator("#paint-name").input_value() == "body_mask.png"
     pg.locator("#paint-name").fill("painted.png")
     pg.locator("#paint-save").click()
-    pg.locator("#message", has_text="body.mask reads it").wait_for(timeout=20000)
+    pg.locator("#msg-paint", has_text="body.mask reads it").wait_for(timeout=20000)
     mask_file = recipe.parent / "painted.png"
     from PIL import Image
 
@@ -184,6 +184,7 @@ def test_tune_drag_paint_save_reload(served, page):
     # an unconnected mask input, painted on a picture of another size (the mesh's shaded
     # view): the painting takes the size of the node's height input
     pg.locator('#graph g[data-node="solid"]').click()
+    pg.locator("#view-2d").click()  # a mesh opens in 3D
     pg.locator('#preview[data-node="solid"]').wait_for(timeout=60000)
     pg.locator('.field.port[data-port="mask"] .src', has_text="not connected").wait_for()
     pg.locator('button[data-paint="mask"]').click()
@@ -195,7 +196,7 @@ def test_tune_drag_paint_save_reload(served, page):
     pg.mouse.move(box["x"] + box["width"] * 0.7, box["y"] + box["height"] * 0.5, steps=4)
     pg.mouse.up()
     pg.locator("#paint-save").click()
-    pg.locator("#message", has_text="solid.mask reads it").wait_for(timeout=20000)
+    pg.locator("#msg-paint", has_text="solid.mask reads it").wait_for(timeout=20000)
     solid_mask = np.asarray(Image.open(recipe.parent / "solid_mask.png"))
     assert solid_mask.shape == studio.session.result("relief").values["height"].shape
     mid = solid_mask[solid_mask.shape[0] // 2]
@@ -206,7 +207,7 @@ def test_tune_drag_paint_save_reload(served, page):
     # save, reload, find the saved values
     pg.locator("#save").click()
     # the mask step above also said "saved painted.png ...": wait for the recipe's own line
-    pg.locator("#message", has_text=re.compile(r"saved \S*" + re.escape(recipe.name))).wait_for(
+    pg.locator("#msg-save", has_text=re.compile(r"saved \S*" + re.escape(recipe.name))).wait_for(
         timeout=20000)
     text = recipe.read_text()
     assert f"lambda: {value}" in text and "region: {frac: [" in text
