@@ -181,11 +181,11 @@ function paintStatus() {
     const bar = g.querySelector("rect.bar");
     if (!st) continue;
     secs.textContent = shown === "blocked" ? `blocked by ${by}` : st.state === "running" ?
-      (st.total ? `${Math.round(100 * st.done / st.total)}%` : "…") :
+      (st.total > 1 ? `${Math.round(100 * st.done / st.total)}%` : "…") :
       (st.state === "computed" || st.state === "cached" || st.state === "stale") ?
         (st.state === "cached" ? "cached" : `${st.seconds.toFixed(2)} s`) :
         (st.state === "idle" ? "" : st.state);
-    bar.setAttribute("width", st.state === "running" && st.total ? NODE_W * st.done / st.total : 0);
+    bar.setAttribute("width", st.state === "running" && st.total > 1 ? NODE_W * st.done / st.total : 0);
     g.querySelector("rect.box title").textContent =
       `${id}: ${shown}` + (by ? ` by ${by}` : "") + (st.error ? `\n${st.error.error}` : "");
   }
