@@ -8,7 +8,7 @@ command line prints for it. Files are written only inside the recipe's folder (s
 painted masks) and the output folder (export). The server is routes and HTTP only: what a
 request does to the recipe is a public method of the live session (graph/live.py).
 
-API (documented in the README):
+API (documented in docs/studio.md; module scripts at ``/m/TOKEN/NAME.js``):
 
 - ``GET /api/graph``: nodes, ports, wires, params with values and declarations;
 - ``POST /api/set`` ``{"node", "param", "value", "gesture"?}`` -> ``{"change": N}`` at once
@@ -25,10 +25,8 @@ API (documented in the README):
 - ``POST /api/history`` ``{"steps": K}``; ``GET /api/presets``; ``POST /api/preset``
   ``{"name"}``; ``GET /api/file?name=REL``: a file the last export wrote;
 - ``POST /api/mask`` ``{"name", "png", "node"?, "port"?}`` (base64): a painted mask written
-  beside the recipe and, with ``node`` and ``port`` (an input of type mask), wired in: the
-  port's ``load_mask`` node reads it if the port has one of its own, else a new ``load_mask``
-  node is added to the live recipe and the port connected to it (with ``node`` alone, a
-  ``load_mask`` node's own path is set).
+  beside the recipe and wired into ``node.port`` (an input of type mask) through its own
+  ``load_mask`` node or a new one (with ``node`` alone, a ``load_mask`` node's path is set).
 """
 
 from __future__ import annotations

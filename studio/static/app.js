@@ -907,6 +907,17 @@ function typing(el) {
                 el.tagName === "TEXTAREA") && el.value !== el.defaultValue;
 }
 
+// a value sent is no longer typing: Ctrl+Z then undoes the session's step
+$("params").addEventListener("change", (ev) => {
+  if (ev.target.tagName === "INPUT") ev.target.defaultValue = ev.target.value;
+}, true);
+$("params").addEventListener("input", (ev) => {
+  if (ev.target.type === "range") {
+    const num = ev.target.parentElement.querySelector("input[type=number]");
+    if (num) setTimeout(() => { num.defaultValue = num.value; }, 0);
+  }
+}, true);
+
 function toggleShortcuts(on) {
   $("shortcuts").hidden = on === undefined ? !$("shortcuts").hidden : !on;
 }
