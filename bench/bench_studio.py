@@ -12,7 +12,15 @@ never used before, each timed:
   the new picture is painted (the page records the animation frame after the image loaded);
 - the baseline: the same kind of change made with `relief run RECIPE --set ... -q` as a user
   runs it (a new process, same disk cache, so only the changed nodes and the outputs are
-  computed), median of 3 per param.
+  computed, the STL written), median of 3 per param.
+
+The 3D view: 10 more lambda changes each, from the change to the solid shown, over the API
+(POST /api/set, GET /api/mesh?node=solid&after=N until its last byte: the display copy, then
+GET ...&exact=1: the exact solid, as the page asks for them) and in chromium (WebGL through
+SwiftShader; the slider's input event until the canvas has drawn the display copy, and then
+the exact solid), against `relief run --set` writing the STL. And the first picture after
+opening the page on a warm cache (everything computed before): navigation start to the first
+preview painted, median of 5 reloads.
 
 The studio's server runs in this process on 127.0.0.1 and stops by itself.
 """
@@ -42,6 +50,10 @@ BASELINE_N = 3
 # param: (node, name, first value, step, goal in seconds)
 #: (label, node, param, first value, step between two new values, goal s): the API takes every
 #: second step from the first value on, the browser the steps between (change_values)
+MESH_LAMBDA = (0.3, 0.005)  # the 3D rows' lambda values: first, step (none used before)
+MESH_GOALS = (1.0, 2.0, 0.3)  # display copy s, exact solid s, x the baseline
+FIRST_GOAL = 1.0  # s, the first picture on a warm cache
+ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 PARAMS = [("lambda", "relief", "lambda", 0.06, 0.005, 0.5),
           ("beta", "boost", "beta", 1.25, 0.025, 0.5),
           ("alpha", "grad", "alpha", 1.05, 0.025, 0.5),
@@ -140,6 +152,59 @@ def browser_latency(page, node, param, values):
     return statistics.median(times)
 
 
+def api_mesh_latency(api, values):
+    """Median seconds from POST /api/set to the display copy's last byte, and to the exact
+    solid's (asked for after the display copy, as the page does)."""
+    api.fresh()
+    disp, exact = [], []
+    for v in values:
+        t0 = time.perf_counter()
+        _, body = api.call("POST", "/api/set", {"node": "relief", "param": "lambda", "value": v})
+        n = json.loads(body)["change"]
+        r, glb = api.call("GET", f"/api/mesh?node=solid&after={n}")
+        disp.append(time.perf_counter() - t0)
+        assert glb[:4] == b"glTF" and int(r.getheader("X-Relief-Change")) >= n
+        if r.getheader("X-Relief-Display"):
+            r, glb = api.call("GET", f"/api/mesh?node=solid&after={n}&exact=1")
+        exact.append(time.perf_counter() - t0)
+        assert glb[:4] == b"glTF" and r.getheader("X-Relief-Display") is None
+    return statistics.median(disp), statistics.median(exact)
+
+
+def browser_mesh_latency(page, values):
+    """The lambda slider's input event -> the canvas drew the display copy, and the exact
+    solid (the solid node pinned in 3D, the relief node's params shown)."""
+    disp, exact = [], []
+    for v in values:
+        d, e = page.evaluate(
+            """async (value) => {
+              const c = document.getElementById("canvas3d");
+              const s = document.querySelector('input[type=range][data-param="lambda"]');
+              const want = +c.dataset.change + 1;
+              const t0 = performance.now();
+              s.value = String(value);
+              s.dispatchEvent(new Event("input", {bubbles: true}));
+              const wait = async (ok) => { while (!ok()) await new Promise((r) => setTimeout(r, 2)); };
+              await wait(() => +c.dataset.change >= want && +c.dataset.paintedAt > t0);
+              const d = +c.dataset.paintedAt - t0;
+              await wait(() => +c.dataset.change >= want && +c.dataset.exactAt > t0);
+              return [d / 1000, (+c.dataset.exactAt - t0) / 1000];
+            }""", v)
+        disp.append(d)
+        exact.append(e)
+    return statistics.median(disp), statistics.median(exact)
+
+
+def first_picture(page, url, n=5):
+    """Navigation start -> the first preview painted, on a warm cache; median of ``n``."""
+    times = []
+    for _ in range(n):
+        page.goto(url)
+        page.locator("#preview[data-painted-at]").wait_for(timeout=600000)
+        times.append(float(page.locator("#preview").get_attribute("data-painted-at")) / 1000)
+    return statistics.median(times)
+
+
 def relief_run(recipe, cache, out, node, param, value):
     t0 = time.perf_counter()
     subprocess.run([sys.executable, str(ROOT / "cli.py"), "run", str(recipe), "--set",
@@ -176,6 +241,7 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
     studio = Studio(session, out_dir=tmp / f"out-{name}", port=port)
     stop = start_in_thread(studio, sock, stop_after=3000)
     rows = []
+    warm = None
     try:
         api = Api(port, studio.token)
         t0 = time.perf_counter()
@@ -208,13 +274,49 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
                          "yes" if max(api_s, web_s or 0) <= goal and
                          max(api_s, web_s or 0) <= 0.25 * base else "no"])
             print(rows[-1], flush=True)
+        if not only or "mesh" in only:
+            rows += mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache)
         if page is not None:
+            url = f"http://127.0.0.1:{port}/?token={studio.token}"
+            warm = first_picture(page, url)
             page.close()
     finally:
         stop()
         session.close()
         store.close()
-    return rows, first
+    return rows, first, warm
+
+
+def mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache):
+    """The 3D rows: a lambda change to the solid shown (display copy, exact solid)."""
+    start, step = MESH_LAMBDA
+    api_v, web_v, run_v = change_values(start, step)
+    api.fresh()
+    api.call("GET", "/api/mesh?node=solid&after=0&exact=1")  # the solid made once (warm)
+    api_d, api_e = api_mesh_latency(api, api_v)
+    web_d = web_e = None
+    if page is not None:
+        page.reload()
+        page.locator("#preview[data-change]").wait_for(timeout=600000)
+        page.locator('#graph g[data-node="solid"]').click()
+        page.locator('#canvas3d[data-exact="1"]').wait_for(state="attached", timeout=600000)
+        page.locator("#pin").click()
+        page.locator('#graph g[data-node="relief"]').click()
+        page.locator('input[type=range][data-param="lambda"]').wait_for()
+        web_d, web_e = browser_mesh_latency(page, web_v)
+    store.flush()
+    base = statistics.median(
+        relief_run(recipe, cache, tmp / f"cli-{name}", "relief", "lambda", v) for v in run_v)
+    goal_d, goal_e, ratio = MESH_GOALS
+    rows = []
+    for label, a, w, goal in (("lambda -> 3D display copy", api_d, web_d, goal_d),
+                              ("lambda -> 3D exact solid", api_e, web_e, goal_e)):
+        worst = max(a, w or 0)
+        rows.append([name, label, "n/a", a, w if w is not None else "n/a", base, a / base,
+                     (w / base) if w is not None else "n/a", goal,
+                     "yes" if worst <= goal and worst <= ratio * base else "no"])
+        print(rows[-1], flush=True)
+    return rows
 
 
 def one_case(name: str, only=()) -> dict:
@@ -230,8 +332,7 @@ def one_case(name: str, only=()) -> dict:
 
         if CHROMIUM.is_file():
             pw = sync_playwright().start()
-            browser = pw.chromium.launch(executable_path=str(CHROMIUM),
-                                         args=["--no-sandbox", "--disable-gpu"])
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
         else:
             why = f"{CHROMIUM} is absent"
     except ImportError:
@@ -239,13 +340,13 @@ def one_case(name: str, only=()) -> dict:
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench-studio-"))
     try:
         recipe = (demo_recipe if name == "demo" else lion_recipe)(tmp)
-        rows, first = run_case(name, recipe, tmp, browser, only)
+        rows, first, warm = run_case(name, recipe, tmp, browser, only)
     finally:
         if browser is not None:
             browser.close()
             pw.stop()
         shutil.rmtree(tmp, ignore_errors=True)
-    return {"rows": rows, "first": first, "why": why}
+    return {"rows": rows, "first": first, "warm": warm, "why": why}
 
 
 def main(argv=None):
@@ -259,11 +360,11 @@ def main(argv=None):
         print("RESULT " + json.dumps(result), flush=True)
         return
     only_cases = {a for a in argv if a in ("demo", "lion")}
-    only = {a for a in argv if a in {p[0] for p in PARAMS}}
+    only = {a for a in argv if a in {p[0] for p in PARAMS} | {"mesh"}}
     unknown = set(argv) - only_cases - only
     if unknown:
         raise SystemExit(f"unknown case or param: {sorted(unknown)[0][:40]}")
-    rows, firsts, why = [], [], ""
+    rows, firsts, warms, why = [], [], [], ""
     load = [os.getloadavg()[0]]
     names = ["demo"] + (["lion"] if LION.is_file() else [])
     for name in names:
@@ -280,6 +381,8 @@ def main(argv=None):
             print(row, flush=True)
         rows += result["rows"]
         firsts.append(f"{name} {result['first']:.1f} s")
+        if result["warm"] is not None:
+            warms.append(f"{name} {result['warm']:.2f} s")
         why = why or result["why"]
     load.append(os.getloadavg()[0])
     body = table(["case (1024 px)", "change", "nodes s", "studio API s", "studio browser s",
@@ -293,15 +396,23 @@ def main(argv=None):
              "the time of the nodes the studio computed for an API change (median): the rest "
              "of the API figure is the studio's own cost (HTTP, planning, the PNG). Goals: "
              "lambda, beta and alpha <= 0.5 s, sigma_c <= 1.5 s, and at most 0.25 x the "
-             "baseline. Each case runs in a process of its own (one recipe a studio). First "
-             f"preview after start (everything computed, cold cache): {', '.join(firsts)}. "
+             "baseline. The 3D rows: a lambda change until the solid is shown, over the API "
+             "(/api/set, then /api/mesh until its last byte: the display copy, then exact=1) "
+             "and in chromium (WebGL through SwiftShader, until the canvas has drawn it); "
+             f"goals {MESH_GOALS[0]:g} s for the display copy, {MESH_GOALS[1]:g} s for the "
+             f"exact solid, and at most {MESH_GOALS[2]:g} x the baseline (`relief run --set` "
+             "writing the STL, values from the same range). Each case runs in a process of its "
+             "own (one recipe a studio). First preview after start (everything computed, cold "
+             f"cache): {', '.join(firsts)}. First picture after opening the page on a warm "
+             f"cache (navigation start to the preview painted, median of 5; goal "
+             f"{FIRST_GOAL:g} s): {', '.join(warms) or 'not measured'}. "
              f"Load average (1 min) at the start and the end: {load[0]:.1f}, {load[1]:.1f} "
              f"on {os.cpu_count()} cores."
              + (f" Browser: not measured ({why})." if why else ""))
     if argv:
         print(body)
         return
-    write_section("studio", "Studio: a param change to the new preview", body)
+    write_section("studio", "Studio: a param change to the new preview and the 3D view", body)
 
 
 if __name__ == "__main__":

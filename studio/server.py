@@ -75,6 +75,7 @@ MODULE_NAME = re.compile(r"(three/)?[A-Za-z0-9][A-Za-z0-9._-]{0,60}\.js")
 MODULES = "/m/"  # module scripts: /m/TOKEN/NAME.js, so that their relative imports carry it
 MESH_TYPES = ("mesh", "height")  # the port types the 3D view shows
 SIZE_ERROR = "inputs of different sizes meet here"  # graph/execute.py's message
+GLB_KEPT, GLB_BYTES = 8, 256 << 20  # meshes kept for the 3D view: at most so many, so large
 MASK_TYPE = "mask"  # the port type a painted picture feeds
 LOADER = "load_mask"  # the node type that reads a painted picture
 
@@ -487,7 +488,8 @@ class Studio:
         got = make()
         with self._png_lock:
             self._glb[key] = got
-            while len(self._glb) > 8:
+            while len(self._glb) > 1 and (len(self._glb) > GLB_KEPT or sum(
+                    len(v[0]) for v in self._glb.values()) > GLB_BYTES):
                 self._glb.popitem(last=False)
         return got
 

@@ -439,7 +439,8 @@ $("hold").addEventListener("click", () => {
   if (measure.held) { release(); return; }
   let src;
   if (state.view === "3d") {
-    src = $("canvas3d").toDataURL("image/png");
+    if (!window.relief3d) return;
+    src = window.relief3d.snapshot();
   } else if (!$("heat").hidden) {
     src = $("heat").toDataURL("image/png");
   } else {

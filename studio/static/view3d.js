@@ -11,12 +11,34 @@ import { OrbitControls } from "./three/OrbitControls.js";
 
 const canvas = $("canvas3d");
 let renderer = null;  // made on the first show (a page without WebGL still works in 2D)
+
+function softwareGL() {
+  // WebGL drawn by the CPU (SwiftShader, llvmpipe): multisampling there costs more than the
+  // frame itself, so it is left out
+  try {
+    const gl = document.createElement("canvas").getContext("webgl2");
+    const ext = gl && gl.getExtension("WEBGL_debug_renderer_info");
+    const name = ext ? String(gl.getParameter(ext.UNMASKED_RENDERER_WEBGL)) : "";
+    const lose = gl && gl.getExtension("WEBGL_lose_context");
+    if (lose) lose.loseContext();
+    return /swiftshader|llvmpipe|software/i.test(name);
+  } catch (e) { return false; }
+}
+
 function webgl() {
   if (!renderer) {
-    renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    const soft = softwareGL();
+    renderer = new THREE.WebGLRenderer({ canvas, antialias: !soft });
     renderer.setPixelRatio(Math.min(2, window.devicePixelRatio || 1));
+    canvas.dataset.software = soft ? "1" : "0";
   }
   return renderer;
+}
+
+function snapshot() {
+  // the view as a picture (Hold): drawn and read in one go, the drawing buffer is not kept
+  render();
+  return canvas.toDataURL("image/png");
 }
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x111111);
@@ -176,16 +198,19 @@ async function show(node, port, after) {
     let got = await fetchMesh(node, port, after, false, ctl);
     for (;;) {
       if (request !== ctl) return;
+      const t0 = performance.now();
       const { pos, idx } = parseGlb(got.buf);
       place(pos, idx, got.facts);
+      canvas.dataset.drawMs = (performance.now() - t0).toFixed(1);  // parse, build, render
       shownKey = key;
       paneError(null);
       canvas.dataset.change = got.facts.change;
       $("preview-state").textContent = `change ${got.facts.change}` + (got.facts.display ? " (display copy)" : "");
       // the time the new mesh reached the screen (read by the tests and bench/bench_studio.py)
+      const exact = !got.facts.display;
       requestAnimationFrame(() => {
         canvas.dataset.paintedAt = performance.now().toFixed(1);
-        if (!got.facts.display) canvas.dataset.exactAt = canvas.dataset.paintedAt;
+        if (exact) canvas.dataset.exactAt = canvas.dataset.paintedAt;
       });
       if (!got.facts.display) break;
       got = await fetchMesh(node, port, after, true, ctl);
@@ -202,5 +227,5 @@ async function show(node, port, after) {
 controls.addEventListener("change", render);
 new ResizeObserver(() => render()).observe(canvas);
 
-window.relief3d = { show, light, shading, fit, render, version: THREE.REVISION };
+window.relief3d = { show, light, shading, fit, render, snapshot, version: THREE.REVISION };
 document.dispatchEvent(new Event("relief3d"));

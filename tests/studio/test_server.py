@@ -16,7 +16,10 @@ from tests.helpers import run_cli
 ENDPOINTS = [("GET", "/"), ("GET", "/static/app.js"), ("GET", "/api/graph"),
              ("POST", "/api/set"), ("GET", "/api/preview?node=look"), ("GET", "/api/status"),
              ("GET", "/api/events"), ("POST", "/api/save"), ("POST", "/api/export"),
-             ("POST", "/api/undo"), ("POST", "/api/redo"), ("POST", "/api/mask")]
+             ("POST", "/api/undo"), ("POST", "/api/redo"), ("POST", "/api/mask"),
+             ("GET", "/api/mesh?node=solid"), ("GET", "/api/values?node=relief"),
+             ("POST", "/api/history"), ("GET", "/api/presets"), ("POST", "/api/preset"),
+             ("GET", "/api/file?name=small.stl"), ("GET", "/static/measure.js")]
 
 
 def _png(resp) -> np.ndarray:
