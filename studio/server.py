@@ -47,6 +47,7 @@ from urllib.parse import quote
 import networkx as nx
 import numpy as np
 from starlette.applications import Starlette
+from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.responses import JSONResponse, Response, StreamingResponse
@@ -552,8 +553,8 @@ class Studio:
     async def _display(self, nid, port, ptype, after):
         """The display copy of a relief's solid (a ``mesh`` node's, or a height's with the
         mesh node's defaults), or None when the exact solid is as quick (a small picture, or
-        a mesh made by another kind of node). The exact solid is asked for at once, so that
-        it follows."""
+        a mesh made by another kind of node). The exact solid is asked for once the copy is
+        sent, so that it follows."""
         s = self.session
         now = s.snapshot()
         step = next(st for st in now.plan.steps if st.id == nid)
@@ -567,8 +568,6 @@ class Studio:
         height = await self._result(hsrc.node, after)
         if isinstance(height, Response):
             return height
-        if ptype == "mesh":
-            s.request(nid, after)  # the exact solid, next on the worker
         h = height.values[hsrc.port]
         k = previews.display_step(np.shape(h))
         if k == 1:
@@ -586,7 +585,11 @@ class Studio:
         except UserError as exc:
             return user_error(exc, 422)
         spacing = params["width_mm"] * k / np.shape(h)[1]
-        return self._glb_response(got, height.change, f"simplified to {spacing:.2g} mm")
+        answer = self._glb_response(got, height.change, f"simplified to {spacing:.2g} mm")
+        if ptype == "mesh":  # the exact solid, on the worker once the copy is sent (not before:
+            # its kernels would hold the interpreter while the copy is made and sent)
+            answer.background = BackgroundTask(s.request, nid, after)
+        return answer
 
     @staticmethod
     def _glb_response(got, change, display):
