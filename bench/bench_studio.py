@@ -156,7 +156,7 @@ def api_mesh_latency(api, values):
     """Median seconds from POST /api/set to the display copy's last byte, and to the exact
     solid's (asked for after the display copy, as the page does)."""
     api.fresh()
-    disp, exact = [], []
+    disp, exact, nodes = [], [], []
     for v in values:
         t0 = time.perf_counter()
         _, body = api.call("POST", "/api/set", {"node": "relief", "param": "lambda", "value": v})
@@ -164,11 +164,20 @@ def api_mesh_latency(api, values):
         r, glb = api.call("GET", f"/api/mesh?node=solid&after={n}")
         disp.append(time.perf_counter() - t0)
         assert glb[:4] == b"glTF" and int(r.getheader("X-Relief-Change")) >= n
+
+        def computed():  # the nodes computed for change n so far (a later run reads them
+            # from memory: "cached"), read after the answer
+            status = json.loads(api.call("GET", "/api/status")[1])
+            return {k: st["seconds"] for k, st in status["nodes"].items()
+                    if st["state"] == "computed" and st["change"] == n}
+
+        seen = computed()  # (a few ms, inside the exact solid's figure)
         if r.getheader("X-Relief-Display"):
             r, glb = api.call("GET", f"/api/mesh?node=solid&after={n}&exact=1")
         exact.append(time.perf_counter() - t0)
         assert glb[:4] == b"glTF" and r.getheader("X-Relief-Display") is None
-    return statistics.median(disp), statistics.median(exact)
+        nodes.append(sum({**seen, **computed()}.values()))
+    return statistics.median(disp), statistics.median(exact), statistics.median(nodes)
 
 
 def browser_mesh_latency(page, values):
@@ -293,7 +302,7 @@ def mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache):
     api_v, web_v, run_v = change_values(start, step)
     api.fresh()
     api.call("GET", "/api/mesh?node=solid&after=0&exact=1")  # the solid made once (warm)
-    api_d, api_e = api_mesh_latency(api, api_v)
+    api_d, api_e, nodes_s = api_mesh_latency(api, api_v)
     web_d = web_e = None
     if page is not None:
         page.reload()
@@ -312,7 +321,8 @@ def mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache):
     for label, a, w, goal in (("lambda -> 3D display copy", api_d, web_d, goal_d),
                               ("lambda -> 3D exact solid", api_e, web_e, goal_e)):
         worst = max(a, w or 0)
-        rows.append([name, label, "n/a", a, w if w is not None else "n/a", base, a / base,
+        rows.append([name, label, nodes_s or "n/a", a, w if w is not None else "n/a", base,
+                     a / base,
                      (w / base) if w is not None else "n/a", goal,
                      "yes" if worst <= goal and worst <= ratio * base else "no"])
         print(rows[-1], flush=True)
@@ -394,7 +404,8 @@ def main(argv=None):
              "`relief run --set` on the same disk cache (a new process: start-up, kernels "
              "loaded, the changed nodes, the mesh and the outputs written). \"nodes s\" is "
              "the time of the nodes the studio computed for an API change (median): the rest "
-             "of the API figure is the studio's own cost (HTTP, planning, the PNG). Goals: "
+             "of the API figure is the studio's own cost (HTTP, planning, the PNG; for the 3D rows "
+             "the nodes of the exact solid: the solve and the mesh). Goals: "
              "lambda, beta and alpha <= 0.5 s, sigma_c <= 1.5 s, and at most 0.25 x the "
              "baseline. The 3D rows: a lambda change until the solid is shown, over the API "
              "(/api/set, then /api/mesh until its last byte: the display copy, then exact=1) "
