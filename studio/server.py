@@ -358,10 +358,7 @@ class Studio:
     async def preview(self, request: Request):
         q = request.query_params
         try:
-            nid = q.get("node")
-            if not nid:
-                raise _Bad("preview needs ?node=ID")
-            after = _number(q, "after", 0, int, 0, 1 << 62)
+            nid, after = _node_after(q, "preview")
             azimuth = _number(q, "azimuth", 315.0, float, -360.0, 720.0)
             elevation = _number(q, "elevation", 45.0, float, 0.0, 90.0)
             size = _number(q, "size", 1024, int, 16, 4096)
@@ -499,10 +496,7 @@ class Studio:
         q = request.query_params
         s = self.session
         try:
-            nid = q.get("node")
-            if not nid:
-                raise _Bad("mesh needs ?node=ID")
-            after = _number(q, "after", 0, int, 0, 1 << 62)
+            nid, after = _node_after(q, "mesh")
             exact = q.get("exact", "") in ("1", "true", "yes")
         except _Bad as exc:
             return error(400, str(exc))
@@ -605,10 +599,7 @@ class Studio:
         and the header ``X-Relief-Mm`` ``{node, px_mm}``."""
         q = request.query_params
         try:
-            nid = q.get("node")
-            if not nid:
-                raise _Bad("values needs ?node=ID")
-            after = _number(q, "after", 0, int, 0, 1 << 62)
+            nid, after = _node_after(q, "values")
         except _Bad as exc:
             return error(400, str(exc))
         result = await self._result(nid, after)
@@ -968,6 +959,15 @@ class _Bad(Exception):
 
 def _header_name(name: str) -> str:
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)[:100]
+
+
+def _node_after(q, what: str) -> tuple[str, int]:
+    """``?node=ID`` (required) and ``?after=N`` (the change the answer must reflect, default 0)
+    of a request for a node's result."""
+    nid = q.get("node")
+    if not nid:
+        raise _Bad(f"{what} needs ?node=ID")
+    return nid, _number(q, "after", 0, int, 0, 1 << 62)
 
 
 def _number(q, name, default, kind, lo, hi):
