@@ -193,7 +193,9 @@ def _holes_node(ctx):
     return h
 
 
-def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path):
+def non_finite_error(tmp_path, node: str, output: str) -> str:
+    """The error of a run feeding ``_holes`` (a NaN and an infinity) into ``node`` (the YAML
+    of node ``c``'s entry), written as ``output``."""
     from graph import api
     from graph.errors import UserError
     from graph.registry import Registry, default_registry
@@ -201,17 +203,22 @@ def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path)
     base = default_registry()
     registry = Registry(list(base.specs.values()) + [_holes_node.spec],
                         list(base.writers.values()))
-    recipe = write_recipe(tmp_path, """
+    recipe = write_recipe(tmp_path, f"""
         version: 1
         nodes:
-          h: {type: _holes}
-          c: {type: carve, in: {height: h}, params: {width_mm: 16}}
+          h: {{type: _holes}}
+          c: {node}
         outputs:
-          t.csv: c.table
+          {output}
         """)
     with pytest.raises(UserError) as e:
         api.run(recipe, registry=registry, no_cache=True)
-    text = str(e.value)
+    return str(e.value)
+
+
+def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path):
+    text = non_finite_error(tmp_path, "{type: carve, in: {height: h}, params: {width_mm: 16}}",
+                            "t.csv: c.table")
     assert "\n" not in text and "node 'c'" in text and "in.height" in text
     assert "non-finite" in text and "row 5, column 7" in text
 

@@ -12,7 +12,6 @@ import pytest
 from scipy import ndimage
 
 from graph.errors import InputDataError
-from graph.node import Out, declare
 from graph.types import Table
 from nodes.carve.gcode import IDLE
 from nodes.carve.morphology import closing
@@ -21,7 +20,7 @@ from nodes.carve.toolpath import CLEAR_MM
 from nodes.carve.tools import Tool
 from tests.helpers import run_cli, write_recipe
 from tests.nodes._run import run_node
-from tests.nodes.test_carve import moves_of, parse, replay_by_sampling
+from tests.nodes.test_carve import moves_of, non_finite_error, parse, replay_by_sampling
 
 PLACE = dict(width_mm=14.0, depth_mm=4.0, base_mm=2.0)
 
@@ -240,34 +239,10 @@ def test_what_the_picture_decides_is_refused_when_run(tmp_path, capsys, params, 
     assert "node 't'" in lines[0] and f"params.{field}" in lines[0], lines[0]
 
 
-@declare("_spiked", version="1", outputs=[Out("height", "height")])
-def _spiked_node(ctx):
-    """A height field with a hole (NaN) and an infinite spike on its foreground."""
-    h = np.zeros((24, 32), np.float32)
-    h[5, 7], h[9, 9] = np.nan, np.inf
-    return h
-
-
 def test_non_finite_heights_are_a_one_line_error_naming_node_and_field(tmp_path):
-    from graph import api
-    from graph.errors import UserError
-    from graph.registry import Registry, default_registry
-
-    base = default_registry()
-    registry = Registry(list(base.specs.values()) + [_spiked_node.spec],
-                        list(base.writers.values()))
-    recipe = write_recipe(tmp_path, """
-        version: 1
-        nodes:
-          h: {type: _spiked}
-          t: {type: toolpath, in: {height: h}, params: {width_mm: 16}}
-        outputs:
-          relief.nc: t.gcode
-        """)
-    with pytest.raises(UserError) as e:
-        api.run(recipe, registry=registry, no_cache=True)
-    text = str(e.value)
-    assert "\n" not in text and "node 't'" in text and "in.height" in text
+    text = non_finite_error(tmp_path, "{type: toolpath, in: {height: h}, "
+                            "params: {width_mm: 16}}", "relief.nc: c.gcode")
+    assert "\n" not in text and "node 'c'" in text and "in.height" in text
     assert "non-finite" in text and "row 5, column 7" in text
     with pytest.raises(InputDataError):
         run_node("toolpath", {"height": np.full((8, 8), np.inf, np.float32)}, width_mm=8.0)
