@@ -36,8 +36,16 @@ $(WARM): $(DEV) $(KERNEL_SOURCES)
 demo: $(STAMP)
 	$(VENV)/bin/relief run graphs/demo.yaml --out out/demo --sheet out/demo/sheet.png
 
+# The suite on every core, in at most 4 worker processes (pytest-xdist; `make test TEST_JOBS=1`
+# for one): many tests start processes, browsers or Dask workers of their own. --dist loadfile:
+# each test file runs whole on one worker, so its module-scoped fixtures (a sequential
+# reference sweep, the docs site, a cached demo run) are made once: measured ~7% less CPU time
+# than load or worksteal, for the same wall clock within noise.
+TEST_JOBS ?= $(shell $(PYTHON) -c "import os; print(min(4, len(os.sched_getaffinity(0)) \
+	if hasattr(os, 'sched_getaffinity') else os.cpu_count() or 1))")
+
 test: $(WARM)
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile
 
 bench: $(WARM)
 	$(PY) bench/run_all.py
