@@ -33,6 +33,10 @@ from ..jit import njit, prange
 from .tools import Tool
 
 BLOCK = 8  # cells a side of the blocks that bound the cells' heights
+RUN = 256  # consecutive points dropped one after the other (each seeded by the last)
+# cells whose bound is within this of the best are looked at too, so that rounding in a bound
+# never decides the result: the same at every point whatever cell was tried first
+SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -132,7 +136,21 @@ def sweep_segments(shape, spacing: float, tool: Tool, start, end, out=None) -> n
     return out
 
 
-def clearance(surface: Surface, tool: Tool, start, end, heights=None):
+def vertex_blocks(heights: np.ndarray, nb: int = BLOCK) -> np.ndarray:
+    """The highest of ``heights`` (a vertex grid) in each block of ``nb`` x ``nb`` vertices."""
+    z = np.asarray(heights, np.float64)
+    n0, n1 = -(-z.shape[0] // nb), -(-z.shape[1] // nb)
+    out = np.full((n0, n1), -np.inf)
+    for i in range(nb):  # strided maxima: no padded copy of the grid
+        for j in range(nb):
+            part = z[i::nb, j::nb]
+            view = out[:part.shape[0], :part.shape[1]]
+            np.maximum(view, part, out=view)
+    return out
+
+
+def clearance(surface: Surface, tool: Tool, start, end, heights=None, *,
+              threshold: float = -np.inf, blocks=None):
     """How far the tool moving along each segment dips below the surface's vertices.
 
     Parameters
@@ -143,6 +161,11 @@ def clearance(surface: Surface, tool: Tool, start, end, heights=None):
         The segments' ends (x, y, z of the tip, mm).
     heights : array like ``surface.z``, optional
         The vertices' heights to keep clear of (``surface.z`` by default).
+    threshold : float
+        Only dips deeper than this are looked for: a move that dips no deeper is reported at
+        or below ``threshold`` (blocks of vertices that cannot dip deeper are skipped).
+    blocks : array, optional
+        :func:`vertex_blocks` of those heights (computed when None).
 
     Returns
     -------
@@ -155,10 +178,11 @@ def clearance(surface: Surface, tool: Tool, start, end, heights=None):
     a = np.ascontiguousarray(start, np.float64).reshape(-1, 3)
     b = np.ascontiguousarray(end, np.float64).reshape(-1, 3)
     z = surface.z if heights is None else np.ascontiguousarray(heights, np.float64)
+    zblock = vertex_blocks(z) if blocks is None else blocks
     excess = np.empty(a.shape[0])
     where = np.empty(a.shape[0])
-    _clearance(surface.xs, surface.vs, z, surface.spacing, a, b, tool.code, tool.radius,
-               tool.slope, excess, where)
+    _clearance(surface.xs, surface.vs, z, zblock, BLOCK, surface.spacing, a, b, tool.code,
+               tool.radius, tool.slope, float(threshold), excess, where)
     return excess, where
 
 
@@ -300,18 +324,25 @@ def _gap(c, lo, hi):
 
 
 @njit(cache=True)
-def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, pv):
+def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, pv, si, sj):
+    """(height, i, j): the tool's tip dropped at (px, pv) and the cell it rests on (-1, -1
+    when none lies under it); cell (si, sj) is tried first (a neighbour's contact)."""
     ni = cellmax.shape[0] - 1
     nj = cellmax.shape[1] - 1
     if px + rad < xs[0] or px - rad > xs[-1] or pv + rad < vs[0] or pv - rad > vs[-1]:
-        return -np.inf
+        return -np.inf, -1, -1
     i0, i1 = _index(pv - rad, spacing, ni), _index(pv + rad, spacing, ni)
     j0, j1 = _index(px - rad, spacing, nj), _index(px + rad, spacing, nj)
-    best = -np.inf
-    # first the cell under the tip, then the one under its facet's contact point
+    best, bi_, bj_ = -np.inf, -1, -1
+    if si >= 0:
+        best = _cell(xs, vs, z, si, sj, kind, rad, slope, px, pv)
+        bi_, bj_ = si, sj
+    # then the cell under the tip, and the one under its facet's contact point
     ic, jc = _index(pv, spacing, ni), _index(px, spacing, nj)
     if vs[ic] <= pv <= vs[ic + 1] and xs[jc] <= px <= xs[jc + 1]:
-        best = _cell(xs, vs, z, ic, jc, kind, rad, slope, px, pv)
+        got = _cell(xs, vs, z, ic, jc, kind, rad, slope, px, pv)
+        if got > best:
+            best, bi_, bj_ = got, ic, jc
         x0, x1, v0, v1 = xs[jc], xs[jc + 1], vs[ic], vs[ic + 1]
         ga = 0.5 * ((z[ic, jc + 1] - z[ic, jc]) + (z[ic + 1, jc + 1] - z[ic + 1, jc])) / (x1 - x0)
         gb = 0.5 * ((z[ic + 1, jc] - z[ic, jc]) + (z[ic + 1, jc + 1] - z[ic, jc + 1])) / (v1 - v0)
@@ -320,7 +351,9 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
             c = rad / math.sqrt(1.0 + g * g) if kind == 0 else rad / g
             ik, jk = _index(pv + gb * c, spacing, ni), _index(px + ga * c, spacing, nj)
             if ik != ic or jk != jc:
-                best = max(best, _cell(xs, vs, z, ik, jk, kind, rad, slope, px, pv))
+                got = _cell(xs, vs, z, ik, jk, kind, rad, slope, px, pv)
+                if got > best:
+                    best, bi_, bj_ = got, ik, jk
     r2 = rad * rad
     for bi in range(i0 // nb, i1 // nb + 1):
         ia, ib = bi * nb, min(bi * nb + nb, ni + 1)
@@ -329,7 +362,7 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
             ja, jb = bj * nb, min(bj * nb + nb, nj + 1)
             dx = _gap(px, xs[ja], xs[jb])
             d2 = dx * dx + dv * dv
-            if d2 > r2 or blockmax[bi, bj] - _profile(kind, rad, slope, math.sqrt(d2)) <= best:
+            if d2 > r2 or blockmax[bi, bj] - _profile(kind, rad, slope, math.sqrt(d2)) < best - SLACK:
                 continue
             for i in range(max(ia, i0), min(ib, i1 + 1)):
                 cv = _gap(pv, vs[i], vs[i + 1])
@@ -338,34 +371,50 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
                     e2 = cx * cx + cv * cv
                     if e2 > r2:
                         continue
-                    if cellmax[i, j] - _profile(kind, rad, slope, math.sqrt(e2)) <= best:
+                    if cellmax[i, j] - _profile(kind, rad, slope, math.sqrt(e2)) < best - SLACK:
                         continue
-                    best = max(best, _cell(xs, vs, z, i, j, kind, rad, slope, px, pv))
-    return best
+                    got = _cell(xs, vs, z, i, j, kind, rad, slope, px, pv)
+                    if got > best:
+                        best, bi_, bj_ = got, i, j
+    return best, bi_, bj_
 
 
 @njit(cache=True, parallel=True)
 def _drop(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, pv, out):
-    for k in prange(px.shape[0]):
-        out[k] = _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope,
-                           px[k], pv[k])
+    """Every point, in runs of :data:`RUN` consecutive points (one run a thread at a time):
+    each point first tries the cell its predecessor rests on, so that the best height is
+    close from the start when points follow a line (the result does not depend on it)."""
+    n = px.shape[0]
+    runs = (n + RUN - 1) // RUN
+    for r in prange(runs):
+        si, sj = -1, -1
+        for k in range(r * RUN, min(r * RUN + RUN, n)):
+            out[k], si, sj = _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad,
+                                       slope, px[k], pv[k], si, sj)
 
 
 @njit(cache=True)
-def _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope, qx, qv):
-    """(height, fraction): the lowest the tool's surface passes over the point q while its
-    tip moves from a to b (+inf when q never lies under it), and where along the move."""
+def _move(ax, av, az, bx, bv, bz):
+    """A move's terms in the plane: unit direction (ux, uv), length, rise per mm m and
+    m / sqrt(1 + m^2) (the ball's closest point, :func:`_lowest`)."""
     ux, uv = bx - ax, bv - av
     length = math.sqrt(ux * ux + uv * uv)
-    dx, dv = qx - ax, qv - av
+    if length == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    m = (bz - az) / length
+    return ux / length, uv / length, length, m, m / math.sqrt(1.0 + m * m)
+
+
+@njit(cache=True, inline="always")
+def _lowest(kind, rad, slope, ux, uv, length, m, cm, az, bz, dx, dv):
+    """(height, fraction): the lowest the tool's surface passes over the point ``a + (dx,
+    dv)`` while its tip moves from a (height az) to b (bz) (+inf when the point never lies
+    under it), and where along the move; the move's terms are :func:`_move`'s."""
     if length == 0.0:
         d = math.sqrt(dx * dx + dv * dv)
         if d > rad:
             return np.inf, 0.0
         return min(az, bz) + _profile(kind, rad, slope, d), 0.0 if az <= bz else 1.0
-    ux /= length
-    uv /= length
-    m = (bz - az) / length
     s0 = dx * ux + dv * uv
     d0 = abs(dx * uv - dv * ux)
     if d0 > rad:
@@ -375,32 +424,98 @@ def _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope, qx, qv):
     hi = min(length, s0 + hh)
     if lo > hi:
         return np.inf, 0.0
+    if kind == 0:  # the ball: its surface over the point is rad - sqrt(hh^2 - t^2) above the tip
+        s = min(max(s0 - cm * hh, lo), hi)
+        t = s - s0
+        return az + m * s + rad - math.sqrt(max(hh * hh - t * t, 0.0)), s / length
     s = min(max(s0 + _line_best(kind, rad, slope, m, d0, hh, -1.0), lo), hi)
     t = s - s0
     return az + m * s + _profile(kind, rad, slope, math.sqrt(d0 * d0 + t * t)), s / length
 
 
+@njit(cache=True, inline="always")
+def _row_span(ux, uv, length, rad, dv):
+    """The offsets dx (from the move's start) at which a point ``dv`` across from it can lie
+    under the tool somewhere along the move: ``(lo, hi)``, empty when lo > hi."""
+    if length == 0.0:
+        if abs(dv) > rad:
+            return 1.0, 0.0
+        w = math.sqrt(rad * rad - dv * dv)
+        return -w, w
+    lo, hi = -np.inf, np.inf
+    if uv != 0.0:  # within rad of the move's line
+        p, q = (dv * ux - rad) / uv, (dv * ux + rad) / uv
+        lo, hi = max(lo, min(p, q)), min(hi, max(p, q))
+    elif abs(dv * ux) > rad:
+        return 1.0, 0.0
+    if ux != 0.0:  # within rad of its ends, along it
+        p, q = (-rad - dv * uv) / ux, (length + rad - dv * uv) / ux
+        lo, hi = max(lo, min(p, q)), min(hi, max(p, q))
+    elif not -rad <= dv * uv <= length + rad:
+        return 1.0, 0.0
+    return lo, hi
+
+
+@njit(cache=True)
+def _block_floor(kind, rad, slope, ux, uv, length, m, az, bz, x0, x1, v0, v1):
+    """A lower bound of the tool's surface over the rectangle [x0, x1] x [v0, v1] (offsets
+    from the move's start) along the move: the lowest tip within reach of it plus the
+    profile at its nearest distance across; +inf when the tool never reaches it."""
+    if length == 0.0:
+        ex = max(x0, min(0.0, x1))
+        ev = max(v0, min(0.0, v1))
+        d = math.sqrt(ex * ex + ev * ev)
+        return np.inf if d > rad else min(az, bz) + _profile(kind, rad, slope, d)
+    smin, smax, emin, emax = np.inf, -np.inf, np.inf, -np.inf
+    for dx in (x0, x1):
+        for dv in (v0, v1):
+            s = dx * ux + dv * uv
+            e = dx * uv - dv * ux
+            smin, smax = min(smin, s), max(smax, s)
+            emin, emax = min(emin, e), max(emax, e)
+    d = 0.0 if emin <= 0.0 <= emax else min(abs(emin), abs(emax))
+    lo, hi = max(0.0, smin - rad), min(length, smax + rad)
+    if d > rad or lo > hi:
+        return np.inf
+    return min(az + m * lo, az + m * hi) + _profile(kind, rad, slope, d)
+
+
 @njit(cache=True, parallel=True)
-def _clearance(xs, vs, z, spacing, a, b, kind, rad, slope, excess, where):
-    """Per segment the largest z[i, j] less the lowest tool surface over vertex (i, j)."""
+def _clearance(xs, vs, z, zblock, nb, spacing, a, b, kind, rad, slope, threshold, excess,
+               where):
+    """Per segment the largest z[i, j] less the lowest tool surface over vertex (i, j), by
+    blocks of nb x nb vertices (``zblock`` their highest): a block, or a vertex, that cannot
+    beat the deepest found or ``threshold`` is skipped."""
     top = vs[-1]
     ni, nj = z.shape
     for n in prange(a.shape[0]):
         ax, av, az = a[n, 0], top - a[n, 1], a[n, 2]
         bx, bv, bz = b[n, 0], top - b[n, 1], b[n, 2]
+        ux, uv, length, m, cm = _move(ax, av, az, bx, bv, bz)
         j0 = _index(min(ax, bx) - rad, spacing, nj - 1)
         j1 = min(_index(max(ax, bx) + rad, spacing, nj - 1) + 1, nj - 1)
         i0 = _index(min(av, bv) - rad, spacing, ni - 1)
         i1 = min(_index(max(av, bv) + rad, spacing, ni - 1) + 1, ni - 1)
         worst, at = -np.inf, 0.0
-        floor = min(az, bz)  # the tool's surface is nowhere lower than its lower end's tip
-        for i in range(i0, i1 + 1):
-            for j in range(j0, j1 + 1):
-                if z[i, j] - floor <= worst:
+        for bi in range(i0 // nb, i1 // nb + 1):
+            ia, ib = max(bi * nb, i0), min(bi * nb + nb - 1, i1)
+            for bj in range(j0 // nb, j1 // nb + 1):
+                ja, jb = max(bj * nb, j0), min(bj * nb + nb - 1, j1)
+                low = _block_floor(kind, rad, slope, ux, uv, length, m, az, bz, xs[ja] - ax,
+                                   xs[jb] - ax, vs[ia] - av, vs[ib] - av)
+                limit = max(worst, threshold)
+                if zblock[bi, bj] - low <= limit:
                     continue
-                low, t = _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope, xs[j], vs[i])
-                if z[i, j] - low > worst:
-                    worst, at = z[i, j] - low, t
+                for i in range(ia, ib + 1):
+                    dv = vs[i] - av
+                    for j in range(ja, jb + 1):
+                        if z[i, j] - low <= limit:
+                            continue
+                        h, t = _lowest(kind, rad, slope, ux, uv, length, m, cm, az, bz,
+                                       xs[j] - ax, dv)
+                        if z[i, j] - h > limit:
+                            worst, at = z[i, j] - h, t
+                            limit = max(worst, threshold)
         excess[n] = worst
         where[n] = at
 
@@ -412,19 +527,22 @@ def _sweep_one(a, b, spacing, kind, rad, slope, r0, r1, out):
     top = h * spacing
     ax, av, az = a[0], top - a[1], a[2]
     bx, bv, bz = b[0], top - b[1], b[2]
-    # the rows and columns within the tool's radius of the segment
-    c0 = max(int(math.floor((min(ax, bx) - rad) / spacing - 0.5)), 0)
-    c1 = min(int(math.ceil((max(ax, bx) + rad) / spacing - 0.5)), w - 1)
+    ux, uv, length, m, cm = _move(ax, av, az, bx, bv, bz)
     ra = max(int(math.floor((min(av, bv) - rad) / spacing - 0.5)), r0)
     rb = min(int(math.ceil((max(av, bv) + rad) / spacing - 0.5)), r1 - 1)
     floor = min(az, bz)  # the tool's surface is nowhere lower than its lower end's tip
     for r in range(ra, rb + 1):
-        qv = (r + 0.5) * spacing
+        dv = (r + 0.5) * spacing - av
+        lo, hi = _row_span(ux, uv, length, rad, dv)
+        if lo > hi:
+            continue
+        c0 = max(int(math.floor((ax + lo) / spacing - 0.5)), 0)
+        c1 = min(int(math.ceil((ax + hi) / spacing - 0.5)), w - 1)
         for c in range(c0, c1 + 1):
             if out[r, c] <= floor:
                 continue
-            low, _ = _lowest_over(ax, av, az, bx, bv, bz, kind, rad, slope,
-                                  (c + 0.5) * spacing, qv)
+            low, _ = _lowest(kind, rad, slope, ux, uv, length, m, cm, az, bz,
+                             (c + 0.5) * spacing - ax, dv)
             if low < out[r, c]:
                 out[r, c] = low
 

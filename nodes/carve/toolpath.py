@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..jit import njit
-from .dropcutter import Surface, clearance, drop_cutter, relief_surface, sweep_segments
+from .dropcutter import (Surface, clearance, drop_cutter, relief_surface, sweep_segments,
+                         vertex_blocks)
 from .tools import Tool
 
 RAPID, FEED, PLUNGE = 0, 1, 2  # how a move reaches its point: G0, G1 at the feed, G1 plunging
@@ -129,7 +130,7 @@ def _drop_lines(height, lines, merge_mm: float):
     for n in counts:
         out.append(np.column_stack([allxy[start:start + n], allz[start:start + n]]))
         start += n
-    check = [np.ones(len(pts) - 1, bool) for pts in out]  # the segments to look at
+    check = [bends(pts[:, 2], merge_mm / 4) for pts in out]  # the segments to look at
     for _ in range(REFINE_LEVELS):
         mids, owners = [], []
         for k, pts in enumerate(out):
@@ -156,6 +157,19 @@ def _drop_lines(height, lines, merge_mm: float):
                 fresh[moved[sel] + 1] = True
             check[k] = fresh
     return out
+
+
+def bends(z: np.ndarray, tol_mm: float) -> np.ndarray:
+    """The segments between evenly spaced samples ``z`` that are worth halving: those next to
+    a sample where the line bends by more than ``tol_mm`` (its second difference), and the
+    first and the last. Where the drop-cutter heights are smooth, a midpoint lies within about
+    an eighth of the second difference of the chord."""
+    n = len(z) - 1
+    if n < 2:
+        return np.ones(max(n, 0), bool)
+    dd = np.full(n + 1, np.inf)
+    dd[1:-1] = np.abs(z[:-2] - 2.0 * z[1:-1] + z[2:])
+    return np.maximum(dd[:-1], dd[1:]) > tol_mm
 
 
 def merge(points: np.ndarray, tol_mm: float) -> np.ndarray:
@@ -225,8 +239,10 @@ def _clear(surface, tool, pts, height, keep):
     """The points with moves split where they pass more than :data:`CLEAR_MM` below a vertex
     of heights ``keep`` (a new point at the lowest place, at its own ``height``)."""
     look = np.arange(len(pts) - 1)  # the moves to look at: all, then the new halves
+    blocks = vertex_blocks(keep)
     for _ in range(CLEAR_ROUNDS):
-        excess, where = clearance(surface, tool, pts[look], pts[look + 1], keep)
+        excess, where = clearance(surface, tool, pts[look], pts[look + 1], keep,
+                                  threshold=CLEAR_MM, blocks=blocks)
         hit = excess > CLEAR_MM
         if not hit.any():
             break
