@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..jit import njit
 from .toolpath import PLUNGE, RAPID, Toolpath
 
 
@@ -25,6 +26,22 @@ def number(v: float) -> str:
     """A coordinate to 0.1 micrometre, without trailing zeros (``-0`` written ``0``)."""
     text = f"{v:.4f}".rstrip("0").rstrip(".")
     return "0" if text in ("-0", "") else text
+
+
+def tenths_um(values) -> np.ndarray:
+    """Values in mm as int64 counts of 0.1 micrometre, rounded as :func:`number` rounds them
+    (``number(v)`` is ``tenths_um(v)`` written with four decimals, trailing zeros dropped)."""
+    v = np.asarray(values, np.float64)
+    q = v * 1e4
+    n = np.rint(q)
+    # the product is within 1e-7 of the exact one (|v| <= 1e5 mm): nearly halfway between two
+    # counts, Python's correctly rounded formatting decides
+    near = np.flatnonzero(np.abs(np.abs(q - np.floor(q)) - 0.5) < 1e-6)
+    out = np.atleast_1d(n.astype(np.int64))
+    flat, vals = out.reshape(-1), np.atleast_1d(v).reshape(-1)
+    for k in near:
+        flat[k] = int(f"{vals[k]:.4f}".replace(".", ""))
+    return out.reshape(v.shape)
 
 
 IDLE = "G21\nG90\nG17\nM5\nM30\n"  # a program that moves nothing
@@ -50,32 +67,100 @@ def gcode(path: Toolpath) -> str:
     str
     """
     safe = number(path.safe_mm)
-    lines = ["G21", "G90", "G17", f"G0 Z{safe}",
-             f"M3 S{number(path.spindle_rpm)}"]
+    head = f"G21\nG90\nG17\nG0 Z{safe}\nM3 S{number(path.spindle_rpm)}\n"
     pts = np.asarray(path.points, np.float64)
     if len(pts):
         pts = pts - np.array([0.0, 0.0, path.top_mm])
-    cur_text = [None, None, safe]  # where the machine is, as written
-    feed = None
-    for (x, y, z), move in zip(pts, path.moves):
-        words = []
-        texts = [number(x), number(y), number(z)]
-        for k, axis in enumerate("XYZ"):
-            if texts[k] != cur_text[k]:
-                words.append(axis + texts[k])
-        if not words:
+    xyz = tenths_um(pts.reshape(-1, 3))
+    buf = np.empty(LINE_BYTES * len(pts) + LINE_BYTES, np.uint8)
+    feed, plunge = float(path.feed_mm_min), float(path.plunge_mm_min)
+    end, last_z, rate = _moves_text(
+        np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
+        np.ascontiguousarray(xyz[:, 2]), np.ascontiguousarray(path.moves, np.int8),
+        int(tenths_um(path.safe_mm)), feed, plunge, _ascii("F" + number(feed)),
+        _ascii("F" + number(plunge)), buf)
+    body = buf[:end].tobytes().decode("ascii")
+    del buf
+    tail = ""
+    if last_z != int(tenths_um(path.safe_mm)):
+        tail = f"G1 Z{safe}" + ("" if rate == feed else f" F{number(feed)}") + "\n"
+    return head + body + tail + "M5\nM30\n"
+
+
+# the longest line a move writes: "G1 X-99999.9999 Y-99999.9999 Z-99999.9999 F" + a rate
+LINE_BYTES = 96
+
+
+def _ascii(text: str) -> np.ndarray:
+    return np.frombuffer(text.encode("ascii"), np.uint8).copy()
+
+
+@njit(cache=True)
+def _put(buf, k, n):
+    """Write the count ``n`` of 0.1 micrometre as :func:`number` writes it, at ``buf[k]``;
+    returns the end."""
+    if n < 0:
+        buf[k] = 45  # -
+        k += 1
+        n = -n
+    whole, frac = n // 10000, n % 10000
+    start = k
+    while True:
+        buf[k] = 48 + whole % 10
+        k += 1
+        whole //= 10
+        if whole == 0:
+            break
+    i, j = start, k - 1
+    while i < j:
+        buf[i], buf[j] = buf[j], buf[i]
+        i += 1
+        j -= 1
+    if frac:
+        digits = 4
+        while frac % 10 == 0:
+            frac //= 10
+            digits -= 1
+        buf[k] = 46  # .
+        for d in range(digits, 0, -1):
+            buf[k + d] = 48 + frac % 10
+            frac //= 10
+        k += digits + 1
+    return k
+
+
+@njit(cache=True)
+def _moves_text(xs, ys, zs, moves, safe_z, feed, plunge, feed_text, plunge_text, buf):
+    """The moves' lines into ``buf``: a move to each point (counts of 0.1 micrometre), only
+    the coordinates that change, F only when the rate does. Returns (end, the last Z written,
+    the last rate: NaN when none was)."""
+    none = np.iinfo(np.int64).min
+    cur = np.array([none, none, safe_z])
+    rate = np.nan
+    k = 0
+    for i in range(xs.shape[0]):
+        at = (xs[i], ys[i], zs[i])
+        if at[0] == cur[0] and at[1] == cur[1] and at[2] == cur[2]:
             continue
-        if move == RAPID:
-            lines.append("G0 " + " ".join(words))
-        else:
-            rate = path.plunge_mm_min if move == PLUNGE else path.feed_mm_min
-            if rate != feed:
-                words.append("F" + number(rate))
-                feed = rate
-            lines.append("G1 " + " ".join(words))
-        cur_text = texts
-    if cur_text[2] != safe:
-        lines.append(f"G1 Z{safe}" + ("" if feed == path.feed_mm_min
-                                      else f" F{number(path.feed_mm_min)}"))
-    lines += ["M5", "M30"]
-    return "\n".join(lines) + "\n"
+        buf[k] = 71  # G
+        buf[k + 1] = 48 if moves[i] == RAPID else 49
+        k += 2
+        for axis in range(3):
+            if at[axis] != cur[axis]:
+                buf[k] = 32
+                buf[k + 1] = 88 + axis  # X, Y, Z
+                k = _put(buf, k + 2, at[axis])
+        if moves[i] != RAPID:
+            r = plunge if moves[i] == PLUNGE else feed
+            if r != rate:
+                text = plunge_text if moves[i] == PLUNGE else feed_text
+                buf[k] = 32
+                k += 1
+                for c in range(text.shape[0]):
+                    buf[k + c] = text[c]
+                k += text.shape[0]
+                rate = r
+        buf[k] = 10
+        k += 1
+        cur[0], cur[1], cur[2] = at[0], at[1], at[2]
+    return k, cur[2], rate
