@@ -33,6 +33,7 @@ from ..jit import njit, prange
 from .tools import Tool
 
 BLOCK = 8  # cells a side of the blocks that bound the cells' heights
+BAND = 512  # rows at a time where a whole-picture temporary is avoided
 RUN = 256  # consecutive points dropped one after the other (each seeded by the last)
 # cells whose bound is within this of the best are looked at too, so that rounding in a bound
 # never decides the result: the same at every point whatever cell was tried first
@@ -48,7 +49,7 @@ class Surface:
     xs: np.ndarray
     vs: np.ndarray
     z: np.ndarray
-    cellmax: np.ndarray
+    cellmax: np.ndarray  # float32, rounded up
     blockmax: np.ndarray
     spacing: float
 
@@ -63,19 +64,24 @@ class Surface:
 
 def relief_surface(target: np.ndarray, spacing: float) -> Surface:
     """The triangulated top of a relief (heights in mm at the pixel centres, ``spacing`` mm a
-    pixel), as the mesh node builds it (module docstring)."""
+    pixel), as the mesh node builds it (module docstring). The cells' highest corners are kept
+    in float32 rounded up (bounds only), so the surface costs 12 bytes a pixel."""
     t = np.asarray(target, np.float64)
     h, w = t.shape
     z = np.ascontiguousarray(np.pad(t, 1, mode="edge"))
     xs = np.concatenate([[0.0], np.arange(w) + 0.5, [float(w)]]) * spacing
     vs = np.concatenate([[0.0], np.arange(h) + 0.5, [float(h)]]) * spacing
-    cellmax = np.maximum(np.maximum(z[:-1, :-1], z[:-1, 1:]), np.maximum(z[1:, :-1], z[1:, 1:]))
-    nb = (-(-cellmax.shape[0] // BLOCK), -(-cellmax.shape[1] // BLOCK))
-    pad = np.full((nb[0] * BLOCK, nb[1] * BLOCK), -np.inf)
-    pad[:cellmax.shape[0], :cellmax.shape[1]] = cellmax
-    blockmax = pad.reshape(nb[0], BLOCK, nb[1], BLOCK).max(axis=(1, 3))
-    return Surface(xs, vs, z, np.ascontiguousarray(cellmax), np.ascontiguousarray(blockmax),
-                   float(spacing))
+    cellmax = np.empty((h + 1, w + 1), np.float32)
+    for r0 in range(0, h + 1, BAND):  # by bands of rows: no full-size float64 temporary
+        r1 = min(r0 + BAND, h + 1)
+        m = np.maximum(z[r0:r1, :-1], z[r0:r1, 1:])
+        np.maximum(m, z[r0 + 1:r1 + 1, :-1], out=m)
+        np.maximum(m, z[r0 + 1:r1 + 1, 1:], out=m)
+        part = m.astype(np.float32)
+        low = part < m
+        part[low] = np.nextafter(part[low], np.float32(np.inf))
+        cellmax[r0:r1] = part
+    return Surface(xs, vs, z, cellmax, vertex_blocks(cellmax), float(spacing))
 
 
 def drop_cutter(surface: Surface, tool: Tool, x, y) -> np.ndarray:
@@ -137,8 +143,9 @@ def sweep_segments(shape, spacing: float, tool: Tool, start, end, out=None) -> n
 
 
 def vertex_blocks(heights: np.ndarray, nb: int = BLOCK) -> np.ndarray:
-    """The highest of ``heights`` (a vertex grid) in each block of ``nb`` x ``nb`` vertices."""
-    z = np.asarray(heights, np.float64)
+    """The highest of ``heights`` (a vertex grid) in each block of ``nb`` x ``nb`` vertices
+    (float64)."""
+    z = np.asarray(heights)
     n0, n1 = -(-z.shape[0] // nb), -(-z.shape[1] // nb)
     out = np.full((n0, n1), -np.inf)
     for i in range(nb):  # strided maxima: no padded copy of the grid

@@ -165,8 +165,8 @@ def _reach(where: np.ndarray, p: int, seg: int) -> np.ndarray:
     rows and ``p`` columns of it."""
     h, w = where.shape
     nseg = -(-w // seg)
-    run = np.zeros((h, w + 1), np.int64)
-    np.cumsum(where, axis=1, out=run[:, 1:])
+    run = np.zeros((h, w + 1), np.int32)  # counts within a row: w < 2^31
+    np.cumsum(where, axis=1, dtype=np.int32, out=run[:, 1:])
     x0 = np.arange(nseg) * seg
     lo = np.clip(x0 - p, 0, w)
     hi = np.clip(x0 + seg + p, 0, w)

@@ -77,6 +77,7 @@ def carve_node(height, mask, width_mm, depth_mm, base_mm, tool, tool_mm, angle_d
     the plate's shorter side and a ball 128 pixels across).
     """
     target, fg, spacing = target_mm(height, mask, width_mm, depth_mm, base_mm)
+    target = target.astype(np.float32)  # what the closing takes: the float64 copy goes
     bit = Tool(tool, tool_mm, angle_deg)
     check_tool(bit, target.shape, spacing)
     if mask is not None and not fg.any():
@@ -290,9 +291,10 @@ def toolpath_node(height, mask, width_mm, depth_mm, base_mm, tool, tool_mm, angl
                      "program moves nothing")
         texts = {"gcode": gcode(prog.paths[-1]),
                  "rough": gcode(rough[0]) if rough else idle()}
+        cut = prog.cut.astype(np.float32)
+        prog.cut = None  # the float64 copy goes before the picture is made
         picture = path_picture(target, spacing, prog.paths)
         bar.update(1)
     s = prog.summary
     row = tuple(s[k] for k in TOOLPATH_COLUMNS)
-    return {**texts, "cut": prog.cut.astype(np.float32),
-            "table": Table(TOOLPATH_COLUMNS, (row,)), "preview": picture}
+    return {**texts, "cut": cut, "table": Table(TOOLPATH_COLUMNS, (row,)), "preview": picture}

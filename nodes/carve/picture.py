@@ -21,6 +21,7 @@ COLOURS = {"finishing": (1.0, 0.45, 0.05), "roughing": (0.15, 0.45, 1.0)}
 RAPID_COLOUR = (0.1, 0.85, 0.35)
 ALPHA = 0.6
 SHIFT = 4  # fractional bits of the drawn points (1/16 pixel)
+BAND = 512  # rows shaded and blended at a time
 
 
 def _pixels(points: np.ndarray, height: int, spacing: float) -> np.ndarray:
@@ -56,9 +57,7 @@ def path_picture(target: np.ndarray, spacing: float, paths) -> np.ndarray:
 
     t = np.asarray(target, np.float64)
     h, w = t.shape
-    grey = lambert_shade(t / float(spacing))
-    base = np.repeat((0.15 + 0.85 * grey)[:, :, None], 3, axis=2).astype(np.float32)
-    out = base
+    layers = []  # per drawn program: its lines' colours and their coverage, 4 bytes a pixel
     for path in paths:
         pts = np.asarray(path.points, np.float64)
         if len(pts) < 2:
@@ -80,8 +79,18 @@ def path_picture(target: np.ndarray, spacing: float, paths) -> np.ndarray:
             cv2.circle(layer, (int(c), int(r)), 2 << SHIFT, _bytes(RAPID_COLOUR), -1,
                        cv2.LINE_AA, SHIFT)
             cv2.circle(cover, (int(c), int(r)), 2 << SHIFT, 255, -1, cv2.LINE_AA, SHIFT)
-        a = cover.astype(np.float32) / 255.0
-        colour = layer.astype(np.float32) / np.maximum(cover, 1).astype(np.float32)[:, :, None]
-        a = (ALPHA * a)[:, :, None]
-        out = out * (1.0 - a) + np.clip(colour, 0.0, 1.0) * a
-    return np.clip(out, 0.0, 1.0).astype(np.float32)
+        layers.append((layer, cover))
+    picture = np.empty((h, w, 3), np.float32)
+    for r0 in range(0, h, BAND):  # shaded and blended by bands of rows (one row of margin
+        r1 = min(r0 + BAND, h)    # for the shading's slopes)
+        a0, a1 = max(r0 - 1, 0), min(r1 + 1, h)
+        grey = lambert_shade(t[a0:a1] / float(spacing))[r0 - a0:r0 - a0 + r1 - r0]
+        out = np.repeat((0.15 + 0.85 * grey)[:, :, None], 3, axis=2).astype(np.float32)
+        for layer, cover in layers:
+            lay, cov = layer[r0:r1], cover[r0:r1]
+            a = cov.astype(np.float32) / 255.0
+            colour = lay.astype(np.float32) / np.maximum(cov, 1).astype(np.float32)[:, :, None]
+            a = (ALPHA * a)[:, :, None]
+            out = out * (1.0 - a) + np.clip(colour, 0.0, 1.0) * a
+        picture[r0:r1] = np.clip(out, 0.0, 1.0)
+    return picture

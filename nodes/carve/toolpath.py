@@ -46,6 +46,7 @@ DIRECTIONS = ("x", "y", "both")
 REFINE_LEVELS = 6  # a segment is halved at most this many times (1/64 of a sample)
 CLEAR_MM = 1e-4  # a move may pass this far below a vertex of the surface (the G-code's digits)
 CLEAR_ROUNDS = 12  # rounds of splitting the moves that pass lower
+BAND = 512  # rows at a time where the figures avoid whole-picture temporaries
 
 
 @dataclass
@@ -421,13 +422,17 @@ def summary(paths, cut: np.ndarray, target: np.ndarray, closed: np.ndarray, fg: 
         passes += p.passes
         levels += p.levels if p.name == "roughing" else 0
     fgs = np.asarray(fg, bool)
-    left = (cut - target)[fgs]
-    scallop = (cut - closed)[fgs]
+    left = scallop = gouge = 0.0
+    for r0 in range(0, cut.shape[0], BAND):  # by bands of rows: no full-size temporaries
+        rows = slice(r0, r0 + BAND)
+        c, t, f = cut[rows], target[rows], fgs[rows]
+        if f.any():
+            left = max(left, float((c - t)[f].max()))
+            scallop = max(scallop, float((c - np.asarray(closed[rows], np.float64))[f].max()))
+        gouge = max(gouge, float((t - c).max()))
     return {"path_mm": float(path_mm), "rapid_mm": float(rapid_mm), "minutes": float(minutes),
-            "passes": int(passes), "levels": int(levels),
-            "max_left_mm": float(max(left.max(), 0.0)) if left.size else 0.0,
-            "max_scallop_mm": float(max(scallop.max(), 0.0)) if scallop.size else 0.0,
-            "max_gouge_mm": float(max((target - cut).max(), 0.0))}
+            "passes": int(passes), "levels": int(levels), "max_left_mm": left,
+            "max_scallop_mm": scallop, "max_gouge_mm": gouge}
 
 
 def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: float,
@@ -484,6 +489,6 @@ def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: floa
     paths.append(finishing(surface, tool, direction=direction, stepover_mm=stepover_mm,
                            **common))
     cut = replay(paths, t.shape, spacing, top)
-    closed = closing(t, spacing, tool).astype(np.float64)
+    closed = closing(t, spacing, tool)
     fg = np.ones(t.shape, bool) if fg is None else fg
     return Program(paths, cut, summary(paths, cut, t, closed, fg, rapid_mm_min))
