@@ -282,12 +282,14 @@ def load_height(path, scale, key, nodata, ctx):
         ctx.warn(f"{_name(path)}: an 8-bit height map has only 256 levels (terraces); "
                  "prefer 16-bit PNG, TIFF or EXR")
     z = raw.astype(np.float64)
+    del raw
     mask = np.isfinite(z)
     if nodata is not None:
         mask &= z != nodata
     if not mask.any():
         ctx.warn(f"{_name(path)}: no valid height value")
-    z = np.where(mask, z * scale, 0.0)
+    z *= scale  # in place, and the background set to 0: no whole-map temporaries
+    np.copyto(z, 0.0, where=~mask)
     if not np.isfinite(z).all():
         raise InputFileError(f"{_name(path)}: heights overflow after scaling", field="scale")
     return {"height": z.astype(np.float32), "mask": mask}
