@@ -545,8 +545,10 @@ def _sweep_one(a, b, spacing, kind, rad, slope, r0, r1, out):
             continue
         c0 = max(int(math.floor((ax + lo) / spacing - 0.5)), 0)
         c1 = min(int(math.ceil((ax + hi) / spacing - 0.5)), w - 1)
+        # along a row a move along it stays |dv| away: its surface is the profile higher
+        low_row = floor + _profile(kind, rad, slope, abs(dv)) if uv == 0.0 else floor
         for c in range(c0, c1 + 1):
-            if out[r, c] <= floor:
+            if out[r, c] <= low_row:
                 continue
             low, _ = _lowest(kind, rad, slope, ux, uv, length, m, cm, az, bz,
                              (c + 0.5) * spacing - ax, dv)
