@@ -2,7 +2,8 @@
 
 A 12000 x 8000 (96 MP) 16-bit PNG height field goes through ``load_height -> carve ->
 toolpath -> mesh (simplify_mm 0.05)`` with a 3.175 mm ball (stepover 10% of it), writing the
-G-code, the material left (TIFF), the simplified STL and both tables: the command's wall
+G-code, the material left (TIFF), the simplified STL and both tables, into an empty cache
+folder (what a first run stores): the command's wall
 clock and peak resident memory as the user sees them (kernels loaded from numba's cache, as
 after ``make``), and per node its seconds, the resident memory it added at its peak and that
 as bytes per pixel (bench/probe_steps.py samples it in the same process). The baseline is the
@@ -100,7 +101,7 @@ def run(name: str, work: pathlib.Path) -> dict:
     (folder / "panel.yaml").write_text(recipe(w * PIXEL_MM))
     probe = folder / "probe.json"
     cmd = [sys.executable, str(ROOT / "bench" / "probe_steps.py"), str(probe), "run",
-           "panel.yaml", "--out", "out", "--no-cache", "-q",
+           "panel.yaml", "--out", "out", "--cache-dir", "cache", "-q",
            "--max-pixels", str(max(h * w, 100_000_000))]
     t0 = time.perf_counter()
     code = subprocess.call(cmd, cwd=folder)

@@ -43,10 +43,26 @@ def _checksum(data: bytes) -> str:
     return xxhash.xxh3_128_hexdigest(data)
 
 
-def _npy_bytes(arr: np.ndarray) -> bytes:
-    bio = io.BytesIO()
-    _FMT.write_array(bio, np.ascontiguousarray(arr), allow_pickle=False)
-    return bio.getvalue()
+class _HashingFile:
+    """A file being written that counts and checksums what goes through it."""
+
+    def __init__(self, fh):
+        self.fh, self.size, self.hash = fh, 0, xxhash.xxh3_128()
+
+    def write(self, data) -> int:
+        self.fh.write(data)
+        self.hash.update(data)
+        self.size += len(data)
+        return len(data)
+
+
+def _write_npy(path: pathlib.Path, arr: np.ndarray) -> tuple[int, str]:
+    """Write ``arr`` as a ``.npy`` file, streamed (numpy writes it in chunks of 16 MiB, so no
+    copy of a large map is made); its size and checksum."""
+    with open(path, "wb") as fh:
+        out = _HashingFile(fh)
+        _FMT.write_array(out, np.ascontiguousarray(arr), allow_pickle=False)
+    return out.size, out.hash.hexdigest()
 
 
 def _parse_npy(data: bytes) -> np.ndarray:
@@ -255,10 +271,8 @@ class DiskStore(Store):
                 info = {"type": ptype, "arrays": {}}
                 for part, arr in arrays.items():
                     name = f"{port}.{part}.npy" if part else f"{port}.npy"
-                    data = _npy_bytes(arr)
-                    (work / name).write_bytes(data)
-                    info["arrays"][part] = {"file": name, "bytes": len(data),
-                                            "xxh3_128": _checksum(data)}
+                    size, digest = _write_npy(work / name, arr)
+                    info["arrays"][part] = {"file": name, "bytes": size, "xxh3_128": digest}
                 manifest["outputs"][port] = info
             (work / "manifest.json").write_text(json.dumps(manifest, sort_keys=True))
             final.parent.mkdir(parents=True, exist_ok=True)
