@@ -29,19 +29,32 @@ MIN_WIDTH_MM = 0.1
 MIN_BASE_MM = 0.001
 
 
-def map_heights(z: np.ndarray, base_mm: float, depth_mm: float) -> np.ndarray:
+def map_heights(z: np.ndarray, base_mm: float, depth_mm: float,
+                out: np.ndarray | None = None) -> np.ndarray:
     """Map heights linearly so that min(0, min z) -> base_mm and max z -> base_mm + depth_mm.
 
-    A flat field (max z == min(0, min z)) maps to base_mm everywhere.
+    A flat field (max z == min(0, min z)) maps to base_mm everywhere. ``out``: a float64 array
+    of z's shape to write the result into (it may be z itself), with no full-size temporaries;
+    the numbers are the same either way.
     """
     z = np.asarray(z, dtype=np.float64)
+    if out is None:
+        out = np.empty(z.shape)
+    elif out.dtype != np.float64 or out.shape != z.shape:
+        raise ValueError(f"out must be float64 of shape {z.shape}, got {out.dtype} {out.shape}")
     if z.size == 0:
-        return z.copy()
+        return out
     z0 = min(0.0, float(z.min()))
     z1 = float(z.max())
     if not z1 > z0:
-        return np.full(z.shape, float(base_mm))
-    return base_mm + depth_mm * (z - z0) / (z1 - z0)
+        out[...] = float(base_mm)
+        return out
+    # base_mm + depth_mm * (z - z0) / (z1 - z0), one operation at a time in that order
+    np.subtract(z, z0, out=out)
+    np.multiply(depth_mm, out, out=out)
+    np.divide(out, z1 - z0, out=out)
+    np.add(base_mm, out, out=out)
+    return out
 
 
 def checked_heights(height, mask, width_mm, depth_mm, base_mm, crop):
@@ -77,20 +90,34 @@ def checked_heights(height, mask, width_mm, depth_mm, base_mm, crop):
     if use_mask:
         if not mask.any():
             raise InputDataError("the mask is empty: there is nothing to cut out", field="mask")
-        used = mask
+        _check_finite(z, mask)
+        zmm = np.empty_like(z)
+        zmm[mask] = map_heights(z[mask], base_mm, depth_mm)
+        zmm[~mask] = 0.0
+        return zmm, mask, use_mask
+    # every sample is used: map in place, into a copy of our own (never into the caller's)
+    own = not (isinstance(height, np.ndarray) and np.may_share_memory(z, height))
+    if mask is not None:
+        z = np.where(mask, z, 0.0)  # background: the relief's ground level
+        own = True
+    _check_finite(z, None)
+    zmm = map_heights(z, base_mm, depth_mm, out=z if own else np.empty(z.shape))
+    return zmm, np.ones(z.shape, dtype=bool), use_mask
+
+
+def _check_finite(z, used):
+    """Raise if a used sample of z (all if ``used`` is None) is not finite."""
+    if used is None:  # min and max are finite exactly when every value is
+        if z.size == 0 or (np.isfinite(z.min()) and np.isfinite(z.max())):
+            return
+        bad = ~np.isfinite(z)
     else:
-        if mask is not None:
-            z = np.where(mask, z, 0.0)  # background: the relief's ground level
-        used = np.ones(z.shape, dtype=bool)
-    bad = ~np.isfinite(z) & used
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise InputDataError(f"height holds {int(bad.sum())} non-finite value(s) inside the "
-                             f"solid (first at row {r}, column {c})", field="height")
-    zmm = np.empty_like(z)
-    zmm[used] = map_heights(z[used], base_mm, depth_mm)
-    zmm[~used] = 0.0
-    return zmm, used, use_mask
+        bad = ~np.isfinite(z) & used
+        if not bad.any():
+            return
+    r, c = np.argwhere(bad)[0]
+    raise InputDataError(f"height holds {int(bad.sum())} non-finite value(s) inside the "
+                         f"solid (first at row {r}, column {c})", field="height")
 
 
 def _closed_cut(g: CutGrid, lab, top_faces, seg):

@@ -282,6 +282,43 @@ def test_map_heights():
     np.testing.assert_allclose(map_heights(np.array([0.0, 0.0]), 1.0, 2.0), [1.0, 1.0])
 
 
+def test_map_heights_into_out_gives_the_same_bits():
+    rng = np.random.default_rng(3)
+    for z in (rng.normal(size=(7, 9)) * 3.0 + 1.0, np.abs(rng.normal(size=(4, 5))),
+              np.zeros((3, 3)), np.zeros((0, 4))):
+        if z.size:
+            z0, z1 = min(0.0, z.min()), z.max()
+            want = 1.5 + 4.0 * (z - z0) / (z1 - z0) if z1 > z0 else np.full(z.shape, 1.5)
+        else:
+            want = z.copy()
+        np.testing.assert_array_equal(map_heights(z, 1.5, 4.0), want)
+        out = np.empty(z.shape)
+        assert map_heights(z, 1.5, 4.0, out=out) is out
+        np.testing.assert_array_equal(out, want)
+        zc = z.copy()
+        assert map_heights(zc, 1.5, 4.0, out=zc) is zc  # in place
+        np.testing.assert_array_equal(zc, want)
+    with pytest.raises(ValueError):
+        map_heights(np.ones((2, 2)), 1.0, 2.0, out=np.empty((2, 2), np.float32))
+
+
+def test_checked_heights_leaves_the_callers_heights_alone():
+    from nodes.mesh.solid import checked_heights
+
+    rng = np.random.default_rng(4)
+    z = rng.normal(size=(6, 8))
+    keep = z.copy()
+    mask = z > 0
+    for m, crop in ((None, "plate"), (mask, "plate"), (mask, "mask")):
+        zmm, used, _ = checked_heights(z, m, 10.0, 3.0, 1.0, crop)
+        np.testing.assert_array_equal(z, keep)
+        zmm32, _, _ = checked_heights(z.astype(np.float32), m, 10.0, 3.0, 1.0, crop)
+        np.testing.assert_array_equal(
+            zmm32, checked_heights(z.astype(np.float32).astype(np.float64), m, 10.0, 3.0, 1.0,
+                                   crop)[0])
+        assert used.all() == (crop == "plate")
+
+
 def test_node_declaration_matches_the_spec():
     spec = mesh_node.spec
     assert spec.type == "mesh"
