@@ -57,16 +57,16 @@ def target_mm(height: np.ndarray, mask: np.ndarray | None, width_mm: float, dept
     spacing : float
         One pixel in mm.
     """
-    z = np.asarray(height, np.float64)
+    z = np.array(height, np.float64)  # a copy of our own: masked and mapped in place
     fg = np.ones(z.shape, bool) if mask is None else np.asarray(mask, bool)
     if mask is not None:
-        z = np.where(fg, z, 0.0)
-    bad = ~np.isfinite(z)
-    if bad.any():
+        np.copyto(z, 0.0, where=~fg)
+    if not np.isfinite(z).all():
+        bad = ~np.isfinite(z)
         r, c = np.argwhere(bad)[0]
         raise InputDataError(f"height holds {int(bad.sum())} non-finite value(s) (first at "
                              f"row {r}, column {c})", field="height")
-    target = map_heights(z, base_mm, depth_mm)
+    target = map_heights(z, base_mm, depth_mm, out=z)
     if not np.isfinite(target).all():
         raise InputDataError("the heights' range is too large to place in mm", field="height")
     return target, fg, float(width_mm) / z.shape[1]
