@@ -40,13 +40,20 @@ def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
 
 
 @njit(cache=True)
+def _z_at(z, x, y):
+    """The height at grid point (x, y), its row and column clamped to the grid."""
+    return z[min(y, z.shape[0] - 1), min(x, z.shape[1] - 1)]
+
+
+@njit(cache=True)
 def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any, clip, tol):
     """Largest vertical distance between the plane through a, b, c and the grid heights at
     the grid points in the triangle (positions xs[column], ys[row]: the border ring is closer
     than one spacing); inf if it overlaps a cell that must stay at full resolution, or crosses
-    the grid's edge unless ``clip`` (then z extends past the grid and only the grid's points
-    count); -1 if it covers no cell of the surface. The scan stops at the first distance over
-    ``tol`` (the triangle is split whatever the rest)."""
+    the grid's edge unless ``clip`` (then a corner past the edge takes the height of the
+    nearest grid point, row and column clamped, and only the grid's points count); -1 if it
+    covers no cell of the surface. The scan stops at the first distance over ``tol`` (the
+    triangle is split whatever the rest)."""
     if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
         return -1.0
     xmin, xmax = min(ax, bx, cx), max(ax, bx, cx)
@@ -57,7 +64,7 @@ def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any, cli
         xmax, ymax = min(xmax, wp - 1), min(ymax, hp - 1)
     if _count(sat_fine, xmin, ymin, xmax, ymax) > 0:
         return np.inf
-    za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
+    za, zb, zc = _z_at(z, ax, ay), _z_at(z, bx, by), _z_at(z, cx, cy)
     pax, pay = xs[ax], ys[ay]
     ubx, uby = xs[bx] - pax, ys[by] - pay
     ucx, ucy = xs[cx] - pax, ys[cy] - pay
@@ -262,7 +269,8 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
     """Walk the hierarchy from the two top triangles; emit a triangle when its error is within
     ``tol``, or when it is a grid half-cell of one of ``cells``. Triangles are (a, b, c) with
     hypotenuse a-b; written counter-clockwise seen from above (y up = -row) as rows
-    (ax, ay, bx, by, cx, cy) of ``out``; returns their number."""
+    (ax, ay, bx, by, cx, cy) of ``out``, as many as it holds; returns their number (all of
+    them, so that a call with too small an ``out`` tells the size it needs)."""
     n1 = n + 1
     stack = np.empty((64, 6), dtype=np.int64)
     stack[0] = (0, 0, n, n, n, 0)
@@ -288,19 +296,23 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
         cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         if cross > 0:
             bx, by, cx, cy = cx, cy, bx, by
-        out[k, 0], out[k, 1], out[k, 2] = ax, ay, bx
-        out[k, 3], out[k, 4], out[k, 5] = by, cx, cy
+        if k < out.shape[0]:
+            out[k, 0], out[k, 1], out[k, 2] = ax, ay, bx
+            out[k, 3], out[k, 4], out[k, 5] = by, cx, cy
         k += 1
     return k
 
 
 @njit(cache=True)
-def _clip_to_grid(tris, X, Y, zext, faces, zvert):
-    """Clip triangles (rows ax, ay, bx, by, cx, cy) to the grid [0, X] x [0, Y] and fan the
-    pieces. RTIN edges are axis-aligned or diagonal, so every crossing with a grid line is a
-    grid point; its height is the triangle's plane there (linear along the crossed edge, so the
-    two triangles sharing that edge agree). Writes faces (flat ids row * (X + 1) + column) and
-    the vertex heights; returns the number of faces."""
+def _clip_to_grid(tris, X, Y, z, faces, zright, zbottom):
+    """Clip triangles (rows ax, ay, bx, by, cx, cy) to the grid [0, X] x [0, Y] of heights z
+    (corners past its edge read with clamped indices) and fan the pieces. RTIN edges are
+    axis-aligned or diagonal, so every crossing with a grid line is a grid point; its height
+    is the triangle's plane there (linear along the crossed edge, so the two triangles sharing
+    that edge agree). Writes faces (flat ids row * (X + 1) + column) and the heights of the
+    pieces' points on the grid's far edges, the last one written winning: ``zright[row]`` at
+    column X, ``zbottom[column]`` at row Y (the others are corners, at their grid height);
+    returns the number of faces."""
     w1 = X + 1
     px = np.empty(8, np.int64)
     py = np.empty(8, np.int64)
@@ -313,7 +325,7 @@ def _clip_to_grid(tris, X, Y, zext, faces, zvert):
         cnt = 3
         for i in range(3):
             px[i], py[i] = tris[t, 2 * i], tris[t, 2 * i + 1]
-            pz[i] = zext[py[i], px[i]]
+            pz[i] = _z_at(z, px[i], py[i])
         for axis in range(2):
             lim = X if axis == 0 else Y
             k = 0
@@ -342,7 +354,10 @@ def _clip_to_grid(tris, X, Y, zext, faces, zvert):
                 px[cnt], py[cnt], pz[cnt] = qx[i], qy[i], qz[i]
                 cnt += 1
         for i in range(cnt):
-            zvert[py[i] * w1 + px[i]] = pz[i]
+            if px[i] == X:
+                zright[py[i]] = pz[i]
+            elif py[i] == Y:
+                zbottom[px[i]] = pz[i]
         for i in range(1, cnt - 1):
             area = (px[i] - px[0]) * (py[i + 1] - py[0]) - (py[i] - py[0]) * (px[i + 1] - px[0])
             if area == 0:
@@ -358,41 +373,58 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     """Adaptive plate: RTIN on the pixel-centre grid (clipped at its far edges, so that sizes
     other than 2^k + 1 cost nothing extra), then the half-pixel ledge out to the picture's edge
     extruded from the grid's boundary edges, then walls and bottom."""
-    h, w = zmm.shape
+    z = np.ascontiguousarray(zmm, dtype=np.float64)
+    h, w = z.shape
     X, Y = w - 1, h - 1
     n = 2
     while n < max(X, Y):
         n *= 2
-    zext = np.pad(np.asarray(zmm, np.float64), ((0, n + 1 - h), (0, n + 1 - w)), mode="edge")
-    fine = np.zeros((Y, X), dtype=bool)
-    r, c = np.unravel_index(np.argmax(zmm), zmm.shape)  # the highest sample stays a vertex
-    fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
-    sat_fine = np.zeros((h, w), dtype=np.int64)
-    sat_fine[1:, 1:] = fine.astype(np.int64).cumsum(0).cumsum(1)
-    sat_any = np.zeros((h, w), dtype=np.int64)
-    sat_any[1:, 1:] = np.ones((Y, X), np.int64).cumsum(0).cumsum(1)
+    ints = np.int32 if (n + 1) * (n + 1) < 2**31 else np.int64  # grid ids and coordinates
+    # summed-area tables: of the cells kept at full resolution (the highest sample's, at most
+    # 2 x 2: counts <= 4) and of all cells (y * x at row y, column x)
+    r, c = np.unravel_index(np.argmax(z), z.shape)  # the highest sample stays a vertex
+    r0, r1, c0, c1 = max(r - 1, 0), min(r + 1, Y), max(c - 1, 0), min(c + 1, X)
+    sat_fine = np.multiply.outer(np.clip(np.arange(h) - r0, 0, r1 - r0).astype(np.uint8),
+                                 np.clip(np.arange(w) - c0, 0, c1 - c0).astype(np.uint8))
+    big = np.int32 if h * w < 2**31 else np.int64
+    sat_any = np.multiply.outer(np.arange(h, dtype=big), np.arange(w, dtype=big))
     coord = np.arange(n + 1, dtype=np.float64)
-    err = np.zeros((n + 1) * (n + 1))
+    err = np.zeros((n + 1) * (n + 1))  # only the pages of the grid's split points are touched
     s = 2
     while s <= n:
         for diagonal in (False, True):
-            _rtin_level(err, n, s, diagonal, zext, coord, coord, h, w, sat_fine, sat_any, True,
+            _rtin_level(err, n, s, diagonal, z, coord, coord, h, w, sat_fine, sat_any, True,
                         float(tol), False)
         s *= 2
-    out = np.empty((2 * X * Y + 16, 6), dtype=np.int64)
-    k = _rtin_extract(err, n, float(tol), h, w, np.ones((Y, X), np.bool_), sat_any, out)
-    faces = np.empty((3 * k + 16, 3), dtype=np.int64)
-    zvert = np.full(h * w, np.nan)
-    m = _clip_to_grid(out[:k], X, Y, zext, faces, zvert)
+    cells = np.broadcast_to(np.True_, (Y, X))  # every cell
+    out = np.empty((0, 6), dtype=ints)
+    k = _rtin_extract(err, n, float(tol), h, w, cells, sat_any, out)  # count, then write
+    out = np.empty((k, 6), dtype=ints)
+    _rtin_extract(err, n, float(tol), h, w, cells, sat_any, out)
+    del err, sat_fine, sat_any
+    faces = np.empty((3 * k + 16, 3), dtype=ints)
+    zright, zbottom = np.full(h, np.nan), np.full(w, np.nan)
+    m = _clip_to_grid(out, X, Y, z, faces, zright, zbottom)
+    del out
     faces = faces[:m]
     used = np.zeros(h * w, dtype=bool)
     used[faces.ravel()] = True
+    corners_at = [0, X, Y * w, Y * w + X]  # the grid's corners: always vertices
+    if not used[corners_at].all():
+        raise AssertionError("a corner of the grid is no vertex of the plate")
     ids = np.nonzero(used)[0]
-    remap = np.full(h * w, -1, dtype=np.int64)
-    remap[ids] = np.arange(len(ids))
-    faces = remap[faces]
+    del used
+    remap = np.empty(h * w, dtype=ints)  # read at the used ids only
+    remap[ids] = np.arange(len(ids), dtype=ints)
+    faces = remap[faces].astype(np.int64)
+    corner_ids = remap[corners_at].astype(np.int64)
+    del remap
     col, row = ids % w, ids // w
-    verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zvert[ids]], 1)
+    zv = z.ravel()[ids]
+    zv[col == X] = zright[row[col == X]]
+    on_bottom = (row == Y) & (col < X)
+    zv[on_bottom] = zbottom[col[on_bottom]]
+    verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zv], 1)
     # the ledge between the outer pixel centres and the picture's edge
     seg = boundary_edges(faces, len(verts))
     a, b = seg[:, 0], seg[:, 1]
@@ -415,8 +447,7 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     corners = []
     extra = []
     lookup = dict(zip(ukeys.tolist(), range(len(ukeys))))
-    for cc, rr, s1, s2 in ((0, 0, 0, 2), (X, 0, 1, 2), (0, Y, 0, 3), (X, Y, 1, 3)):
-        v = int(remap[rr * w + cc])
+    for v, s1, s2 in zip(corner_ids.tolist(), (0, 1, 0, 1), (2, 2, 3, 3)):
         p1, p2 = nv + lookup[v * 4 + s1], nv + lookup[v * 4 + s2]
         corner = verts[v].copy()
         corner[0] = 0.0 if s1 == 0 else w * spacing
