@@ -7,9 +7,9 @@ from its lower edge, z up from the bed, in mm; the stock's top (the relief's hig
 Finishing: lines along x (or y, or x then y) ``stepover_mm`` apart, the first and last on the
 plate's edges, sampled every ``sample_mm`` (a pixel by default). Each sample's height is the
 exact drop-cutter on the relief's triangulated top (:mod:`nodes.carve.dropcutter`), so the tool
-never cuts into it there; where a segment's midpoint is more than ``merge_mm`` off the line
-between its ends, the midpoint is added (down to 1/64 of a sample), so that the moves follow
-steps and ridges. Samples within ``merge_mm`` of the straight move that skips them are then
+never cuts into it there; next to a sample where the line bends (:func:`bends`), a segment's
+midpoint more than ``merge_mm`` off the line between its ends is added (down to 1/64 of a
+sample), so that the moves follow steps and ridges. Samples within ``merge_mm`` of the straight move that skips them are then
 merged (a corridor of slopes from each kept point: the move passes within ``merge_mm``
 vertically of every skipped sample). Last, a move that passes more than :data:`CLEAR_MM` below
 a vertex of the surface (a pixel centre, where the tool is lowest over it,
