@@ -13,13 +13,14 @@ found in closed form and clipped to the edge's chord under the disc) or inside t
 the tool's surface is parallel to the plane: a ball's centre one radius off the plane, a flat's
 or a V-bit's rim on the steepest line, or the V-bit's tip) — the vertex, edge and facet tests of
 CAM programs. Cells are skipped when their highest corner less the profile at their nearest
-point cannot beat the best height found, first by blocks of cells; the cell under the tip and
-the one under its facet's contact point are taken first, so that the best is close from the
-start.
+point cannot beat the best height found, first by blocks of cells; the cell the point before
+rested on (points run along lines), the cell under the tip and the one under its facet's
+contact point are taken first, so that the best is close from the start.
 
 The tool moving along a straight segment leaves the lower envelope of its surfaces: at a point
 ``q`` the minimum over the segment of ``z(t) + f(|q - p(t)|)``, a one-dimensional convex
-minimum found in closed form the same way (:func:`sweep_segments`).
+minimum found in closed form the same way (:func:`sweep_segments`, and :func:`clearance`, which
+skips blocks of vertices that cannot rise above that envelope by more than a threshold).
 """
 
 from __future__ import annotations
