@@ -105,6 +105,29 @@ def _tri_nested(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
     return abs(0.5 * (z[ay, ax] + z[by, bx]) - z[(ay + by) // 2, (ax + bx) // 2])
 
 
+@njit(cache=True)
+def _level_triangle(bi, bj, s, t, diagonal):
+    """Corners (a, b, c: hypotenuse a-b, right angle at c) of triangle ``t`` of block
+    (row bi, column bj) on the level of side ``s``: on the diagonal level the block's two
+    halves (split along the diagonal that alternates with bi + bj), on the edge level the four
+    triangles from its sides to its centre."""
+    x0, y0 = bj * s, bi * s
+    if diagonal:
+        if (bi + bj) % 2 == 0:
+            cx, cy = (x0 + s, y0) if t == 0 else (x0, y0 + s)
+            return x0, y0, x0 + s, y0 + s, cx, cy
+        cx, cy = (x0, y0) if t == 0 else (x0 + s, y0 + s)
+        return x0 + s, y0, x0, y0 + s, cx, cy
+    cx, cy = x0 + s // 2, y0 + s // 2
+    if t == 0:
+        return x0, y0, x0 + s, y0, cx, cy
+    if t == 1:
+        return x0 + s, y0, x0 + s, y0 + s, cx, cy
+    if t == 2:
+        return x0 + s, y0 + s, x0, y0 + s, cx, cy
+    return x0, y0 + s, x0, y0, cx, cy
+
+
 @njit(cache=True, nogil=True)
 def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip, tol, nested,
                 b0=0, b1=-1, c0=0, c1=-1):
@@ -123,28 +146,10 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
         nb_y = min(nb_y, b1 + 1)
     if c1 >= 0:
         nb_x = min(nb_x, c1 + 1)
-    h2 = s // 2
     for bi in range(b0, nb_y):
         for bj in range(c0, nb_x):
-            x0, y0 = bj * s, bi * s
             for t in range(2 if diagonal else 4):
-                if diagonal:
-                    if (bi + bj) % 2 == 0:
-                        ax, ay, bx, by = x0, y0, x0 + s, y0 + s
-                        cx, cy = (x0 + s, y0) if t == 0 else (x0, y0 + s)
-                    else:
-                        ax, ay, bx, by = x0 + s, y0, x0, y0 + s
-                        cx, cy = (x0, y0) if t == 0 else (x0 + s, y0 + s)
-                else:
-                    cx, cy = x0 + h2, y0 + h2
-                    if t == 0:
-                        ax, ay, bx, by = x0, y0, x0 + s, y0
-                    elif t == 1:
-                        ax, ay, bx, by = x0 + s, y0, x0 + s, y0 + s
-                    elif t == 2:
-                        ax, ay, bx, by = x0 + s, y0 + s, x0, y0 + s
-                    else:
-                        ax, ay, bx, by = x0, y0 + s, x0, y0
+                ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
                 m = ((ay + by) // 2) * n1 + (ax + bx) // 2
                 # children (c, a, m') and (b, c, m'): split points mid(a, c), mid(b, c)
                 child = -1.0
@@ -163,6 +168,31 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
                     if te > e:
                         e = te
                 err[m] = e
+
+
+@njit(cache=True, nogil=True)
+def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
+    """:func:`_rtin_level` clipped at the grid's far edges and measured at every sample,
+    keeping of each error only whether it exceeds ``tol`` (``split``: 1 if so, else 0, at the
+    split points), which is all that the extraction and the next levels ask of it: the max of
+    errors exceeds tol when one of them does, and a triangle is measured only when neither
+    its own entry nor its children's exceeds it."""
+    n1 = n + 1
+    nb_x = min(n // s, (wp - 2) // s + 1)
+    nb_y = min(n // s, (hp - 2) // s + 1)
+    for bi in range(nb_y):
+        for bj in range(nb_x):
+            for t in range(2 if diagonal else 4):
+                ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
+                m = ((ay + by) // 2) * n1 + (ax + bx) // 2
+                f = split[m]
+                if (ax + cx) % 2 == 0 and (ay + cy) % 2 == 0:
+                    f |= split[((ay + cy) // 2) * n1 + (ax + cx) // 2]
+                    f |= split[((by + cy) // 2) * n1 + (bx + cx) // 2]
+                if f == 0 and _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
+                                         sat_any, True, tol) > tol:
+                    f = 1
+                split[m] = f
 
 
 @njit(cache=True)
@@ -389,19 +419,19 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     big = np.int32 if h * w < 2**31 else np.int64
     sat_any = np.multiply.outer(np.arange(h, dtype=big), np.arange(w, dtype=big))
     coord = np.arange(n + 1, dtype=np.float64)
-    err = np.zeros((n + 1) * (n + 1))  # only the pages of the grid's split points are touched
+    # whether each split point's error exceeds tol (only the grid's pages are touched)
+    split = np.zeros((n + 1) * (n + 1), dtype=np.uint8)
     s = 2
     while s <= n:
         for diagonal in (False, True):
-            _rtin_level(err, n, s, diagonal, z, coord, coord, h, w, sat_fine, sat_any, True,
-                        float(tol), False)
+            _split_level(split, n, s, diagonal, z, coord, h, w, sat_fine, sat_any, float(tol))
         s *= 2
     cells = np.broadcast_to(np.True_, (Y, X))  # every cell
     out = np.empty((0, 6), dtype=ints)
-    k = _rtin_extract(err, n, float(tol), h, w, cells, sat_any, out)  # count, then write
+    k = _rtin_extract(split, n, 0.0, h, w, cells, sat_any, out)  # count, then write
     out = np.empty((k, 6), dtype=ints)
-    _rtin_extract(err, n, float(tol), h, w, cells, sat_any, out)
-    del err, sat_fine, sat_any
+    _rtin_extract(split, n, 0.0, h, w, cells, sat_any, out)
+    del split, sat_fine, sat_any
     faces = np.empty((3 * k + 16, 3), dtype=ints)
     zright, zbottom = np.full(h, np.nan), np.full(w, np.nan)
     m = _clip_to_grid(out, X, Y, z, faces, zright, zbottom)
