@@ -31,11 +31,14 @@ def _count(sat, xmin, ymin, xmax, ymax):
 
 @njit(cache=True)
 def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
-    """True when the triangle's bounding box holds no cell of the surface."""
+    """True when the triangle's bounding box holds no cell of the surface (``sat_any``: its
+    summed-area table; an empty table stands for every cell of the grid)."""
     xmin, ymin = min(ax, bx, cx), min(ay, by, cy)
     if xmin >= wp - 1 or ymin >= hp - 1:
         return True
     xmax, ymax = min(max(ax, bx, cx), wp - 1), min(max(ay, by, cy), hp - 1)
+    if sat_any.size == 0:  # the count would be (xmax - xmin) * (ymax - ymin)
+        return xmax == xmin or ymax == ymin
     return _count(sat_any, xmin, ymin, xmax, ymax) == 0
 
 
@@ -410,14 +413,13 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     while n < max(X, Y):
         n *= 2
     ints = np.int32 if (n + 1) * (n + 1) < 2**31 else np.int64  # grid ids and coordinates
-    # summed-area tables: of the cells kept at full resolution (the highest sample's, at most
-    # 2 x 2: counts <= 4) and of all cells (y * x at row y, column x)
+    # summed-area table of the cells kept at full resolution (the highest sample's, at most
+    # 2 x 2: counts <= 4); every cell is of the surface (an empty table, see _outside)
     r, c = np.unravel_index(np.argmax(z), z.shape)  # the highest sample stays a vertex
     r0, r1, c0, c1 = max(r - 1, 0), min(r + 1, Y), max(c - 1, 0), min(c + 1, X)
     sat_fine = np.multiply.outer(np.clip(np.arange(h) - r0, 0, r1 - r0).astype(np.uint8),
                                  np.clip(np.arange(w) - c0, 0, c1 - c0).astype(np.uint8))
-    big = np.int32 if h * w < 2**31 else np.int64
-    sat_any = np.multiply.outer(np.arange(h, dtype=big), np.arange(w, dtype=big))
+    sat_any = np.zeros((0, 0), dtype=np.int32)
     coord = np.arange(n + 1, dtype=np.float64)
     # whether each split point's error exceeds tol (only the grid's pages are touched)
     split = np.zeros((n + 1) * (n + 1), dtype=np.uint8)
