@@ -5,10 +5,12 @@ the grid is split recursively at hypotenuse midpoints, and a triangle is kept wh
 the plane through its corners is within the tolerance of EVERY height sample it covers, so the
 vertical bound holds by construction at all pixel centres. On a plate
 (:func:`plate_adaptive`) the grid's far edges are clipped rather than refined, so any picture
-size costs the same. Measured against manifold3d's edge-collapse simplification
-(``Manifold.simplify``, bench/bench_mesh.py): manifold3d bounds how far the surface moves in 3D,
-not vertically, overshot the asked vertical error about twofold, kept more triangles and took
-over ten times as long.
+size costs the same; the heights past them are read with clamped indices rather than padded,
+and each split point keeps only whether its error exceeds the tolerance (one byte), so that
+the plate needs little memory beyond the heights themselves. Measured against manifold3d's
+edge-collapse simplification (``Manifold.simplify``, bench/bench_mesh.py): manifold3d bounds
+how far the surface moves in 3D, not vertically, overshot the asked vertical error about
+twofold, kept more triangles and took over ten times as long.
 """
 
 from __future__ import annotations
