@@ -36,9 +36,6 @@ from .tools import Tool
 BLOCK = 8  # cells a side of the blocks that bound the cells' heights
 BAND = 512  # rows at a time where a whole-picture temporary is avoided
 RUN = 256  # consecutive points dropped one after the other (each seeded by the last)
-# cells whose bound is within this of the best are looked at too, so that rounding in a bound
-# never decides the result: the same at every point whatever cell was tried first
-SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -50,7 +47,7 @@ class Surface:
     xs: np.ndarray
     vs: np.ndarray
     z: np.ndarray
-    cellmax: np.ndarray  # float32, rounded up
+    cellmax: np.ndarray
     blockmax: np.ndarray
     spacing: float
 
@@ -65,23 +62,19 @@ class Surface:
 
 def relief_surface(target: np.ndarray, spacing: float) -> Surface:
     """The triangulated top of a relief (heights in mm at the pixel centres, ``spacing`` mm a
-    pixel), as the mesh node builds it (module docstring). The cells' highest corners are kept
-    in float32 rounded up (bounds only), so the surface costs 12 bytes a pixel."""
+    pixel), as the mesh node builds it (module docstring)."""
     t = np.asarray(target, np.float64)
     h, w = t.shape
     z = np.ascontiguousarray(np.pad(t, 1, mode="edge"))
     xs = np.concatenate([[0.0], np.arange(w) + 0.5, [float(w)]]) * spacing
     vs = np.concatenate([[0.0], np.arange(h) + 0.5, [float(h)]]) * spacing
-    cellmax = np.empty((h + 1, w + 1), np.float32)
-    for r0 in range(0, h + 1, BAND):  # by bands of rows: no full-size float64 temporary
-        r1 = min(r0 + BAND, h + 1)
-        m = np.maximum(z[r0:r1, :-1], z[r0:r1, 1:])
-        np.maximum(m, z[r0 + 1:r1 + 1, :-1], out=m)
-        np.maximum(m, z[r0 + 1:r1 + 1, 1:], out=m)
-        part = m.astype(np.float32)
-        low = part < m
-        part[low] = np.nextafter(part[low], np.float32(np.inf))
-        cellmax[r0:r1] = part
+    cellmax = np.empty((h + 1, w + 1))
+    for r0 in range(0, h + 1, BAND):  # by bands of rows: no whole-picture temporaries
+        rows = cellmax[r0:r0 + BAND]
+        r1 = r0 + rows.shape[0]
+        np.maximum(z[r0:r1, :-1], z[r0:r1, 1:], out=rows)
+        np.maximum(rows, z[r0 + 1:r1 + 1, :-1], out=rows)
+        np.maximum(rows, z[r0 + 1:r1 + 1, 1:], out=rows)
     return Surface(xs, vs, z, cellmax, vertex_blocks(cellmax), float(spacing))
 
 
@@ -332,6 +325,20 @@ def _gap(c, lo, hi):
 
 
 @njit(cache=True)
+def _clamped_cell(xs, vs, z, cellmax, i, j, kind, rad, slope, px, pv):
+    """:func:`_cell` no higher than the cell's bound (its highest corner less the profile at
+    its nearest point), so that a cell skipped by its bound could not have raised the best
+    even by a rounding: the best is then the same whatever order the cells come in."""
+    cx = _gap(px, xs[j], xs[j + 1])
+    cv = _gap(pv, vs[i], vs[i + 1])
+    e2 = cx * cx + cv * cv
+    if e2 > rad * rad:
+        return -np.inf
+    return min(_cell(xs, vs, z, i, j, kind, rad, slope, px, pv),
+               cellmax[i, j] - _profile(kind, rad, slope, math.sqrt(e2)))
+
+
+@njit(cache=True)
 def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, pv, si, sj):
     """(height, i, j): the tool's tip dropped at (px, pv) and the cell it rests on (-1, -1
     when none lies under it); cell (si, sj) is tried first (a neighbour's contact)."""
@@ -343,12 +350,12 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
     j0, j1 = _index(px - rad, spacing, nj), _index(px + rad, spacing, nj)
     best, bi_, bj_ = -np.inf, -1, -1
     if si >= 0:
-        best = _cell(xs, vs, z, si, sj, kind, rad, slope, px, pv)
+        best = _clamped_cell(xs, vs, z, cellmax, si, sj, kind, rad, slope, px, pv)
         bi_, bj_ = si, sj
     # then the cell under the tip, and the one under its facet's contact point
     ic, jc = _index(pv, spacing, ni), _index(px, spacing, nj)
     if vs[ic] <= pv <= vs[ic + 1] and xs[jc] <= px <= xs[jc + 1]:
-        got = _cell(xs, vs, z, ic, jc, kind, rad, slope, px, pv)
+        got = _clamped_cell(xs, vs, z, cellmax, ic, jc, kind, rad, slope, px, pv)
         if got > best:
             best, bi_, bj_ = got, ic, jc
         x0, x1, v0, v1 = xs[jc], xs[jc + 1], vs[ic], vs[ic + 1]
@@ -359,7 +366,7 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
             c = rad / math.sqrt(1.0 + g * g) if kind == 0 else rad / g
             ik, jk = _index(pv + gb * c, spacing, ni), _index(px + ga * c, spacing, nj)
             if ik != ic or jk != jc:
-                got = _cell(xs, vs, z, ik, jk, kind, rad, slope, px, pv)
+                got = _clamped_cell(xs, vs, z, cellmax, ik, jk, kind, rad, slope, px, pv)
                 if got > best:
                     best, bi_, bj_ = got, ik, jk
     r2 = rad * rad
@@ -370,7 +377,7 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
             ja, jb = bj * nb, min(bj * nb + nb, nj + 1)
             dx = _gap(px, xs[ja], xs[jb])
             d2 = dx * dx + dv * dv
-            if d2 > r2 or blockmax[bi, bj] - _profile(kind, rad, slope, math.sqrt(d2)) < best - SLACK:
+            if d2 > r2 or blockmax[bi, bj] - _profile(kind, rad, slope, math.sqrt(d2)) <= best:
                 continue
             for i in range(max(ia, i0), min(ib, i1 + 1)):
                 cv = _gap(pv, vs[i], vs[i + 1])
@@ -379,9 +386,10 @@ def _drop_one(xs, vs, z, cellmax, blockmax, nb, spacing, kind, rad, slope, px, p
                     e2 = cx * cx + cv * cv
                     if e2 > r2:
                         continue
-                    if cellmax[i, j] - _profile(kind, rad, slope, math.sqrt(e2)) < best - SLACK:
+                    bound = cellmax[i, j] - _profile(kind, rad, slope, math.sqrt(e2))
+                    if bound <= best:
                         continue
-                    got = _cell(xs, vs, z, i, j, kind, rad, slope, px, pv)
+                    got = min(_cell(xs, vs, z, i, j, kind, rad, slope, px, pv), bound)
                     if got > best:
                         best, bi_, bj_ = got, i, j
     return best, bi_, bj_

@@ -1,5 +1,5 @@
 """What keeps large panels cheap in nodes/carve, checked against plain formulas: the cells'
-float32 bounds, the blocks' maxima, the figures and the preview taken by bands of rows, the
+bounds by bands, the blocks' maxima, the figures and the preview taken by bands of rows, the
 G-code kernel against a line-by-line writer, the clearance threshold, and drop-cutter heights
 that do not depend on the order the points come in."""
 
@@ -22,16 +22,14 @@ def rough(shape, seed=0, amp=3.0):
     return 4.0 + amp * ndimage.gaussian_filter(rng.normal(size=shape), 3.0)
 
 
-def test_the_cell_bounds_are_float32_and_never_below_the_corners():
-    t = rough((37, 53)) * 1000.0 + 1e-3  # magnitudes whose float32 rounding is visible
+def test_the_cell_bounds_are_the_highest_corners_by_bands(monkeypatch):
+    monkeypatch.setattr(dropcutter, "BAND", 4)
+    t = rough((37, 53))
     s = relief_surface(t, 0.1)
     z = s.z
     corners = np.maximum(np.maximum(z[:-1, :-1], z[:-1, 1:]), np.maximum(z[1:, :-1], z[1:, 1:]))
-    assert s.cellmax.dtype == np.float32
-    assert np.all(s.cellmax.astype(np.float64) >= corners)
-    # at most one float32 step above: bounds, not loose ones
-    assert np.all(s.cellmax <= np.nextafter(corners.astype(np.float32), np.float32(np.inf)))
-    assert (s.cellmax.astype(np.float64) > corners).any()  # rounding up did happen
+    np.testing.assert_array_equal(s.cellmax, corners)
+    np.testing.assert_array_equal(s.blockmax, vertex_blocks(corners))
 
 
 @pytest.mark.parametrize("shape,nb", [((17, 23), 8), ((16, 8), 8), ((5, 40), 3)])
