@@ -37,12 +37,13 @@ def high_water() -> int:
 
 def main(argv: list[str]) -> int:
     out, args = pathlib.Path(argv[0]), argv[1:]
-    peak = [0]
-    steps = []
+    current = [[0]]  # the running step's peak: a new list each step, so that a sample taken
+    steps = []       # during one step never lands in the next one's
 
     def sample():
         while True:
-            peak[0] = max(peak[0], resident())
+            slot = current[0]
+            slot[0] = max(slot[0], resident())
             time.sleep(0.003)
 
     threading.Thread(target=sample, daemon=True).start()
@@ -50,13 +51,13 @@ def main(argv: list[str]) -> int:
 
     def run_step(step, inputs, ctx):
         before = resident()
-        peak[0] = before
+        slot = current[0] = [before]
         t0 = time.perf_counter()
         result = plain(step, inputs, ctx)
         took = time.perf_counter() - t0
         time.sleep(0.01)  # one more sample
         steps.append({"id": step.id, "type": step.spec.type, "seconds": took,
-                      "rss_before": before, "rss_peak": max(peak[0], resident())})
+                      "rss_before": before, "rss_peak": max(slot[0], resident())})
         return result
 
     execute.run_step = run_step
