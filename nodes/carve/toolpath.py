@@ -7,9 +7,9 @@ from its lower edge, z up from the bed, in mm; the stock's top (the relief's hig
 Finishing: lines along x (or y, or x then y) ``stepover_mm`` apart, the first and last on the
 plate's edges, sampled every ``sample_mm`` (a pixel by default). Each sample's height is the
 exact drop-cutter on the relief's triangulated top (:mod:`nodes.carve.dropcutter`), so the tool
-never cuts into it there; where a segment's midpoint is more than ``merge_mm`` off the line
-between its ends, the midpoint is added (down to 1/64 of a sample), so that the moves follow
-steps and ridges. Samples within ``merge_mm`` of the straight move that skips them are then
+never cuts into it there; next to a sample where the line bends (:func:`bends`), a segment's
+midpoint more than ``merge_mm`` off the line between its ends is added (down to 1/64 of a
+sample), so that the moves follow steps and ridges. Samples within ``merge_mm`` of the straight move that skips them are then
 merged (a corridor of slopes from each kept point: the move passes within ``merge_mm``
 vertically of every skipped sample). Last, a move that passes more than :data:`CLEAR_MM` below
 a vertex of the surface (a pixel centre, where the tool is lowest over it,
@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..jit import njit
-from .dropcutter import Surface, clearance, drop_cutter, relief_surface, sweep_segments
+from .dropcutter import (Surface, clearance, drop_cutter, relief_surface, sweep_segments,
+                         vertex_blocks)
 from .tools import Tool
 
 RAPID, FEED, PLUNGE = 0, 1, 2  # how a move reaches its point: G0, G1 at the feed, G1 plunging
@@ -45,6 +46,7 @@ DIRECTIONS = ("x", "y", "both")
 REFINE_LEVELS = 6  # a segment is halved at most this many times (1/64 of a sample)
 CLEAR_MM = 1e-4  # a move may pass this far below a vertex of the surface (the G-code's digits)
 CLEAR_ROUNDS = 12  # rounds of splitting the moves that pass lower
+BAND = 512  # rows at a time where the figures avoid whole-picture temporaries
 
 
 @dataclass
@@ -129,7 +131,7 @@ def _drop_lines(height, lines, merge_mm: float):
     for n in counts:
         out.append(np.column_stack([allxy[start:start + n], allz[start:start + n]]))
         start += n
-    check = [np.ones(len(pts) - 1, bool) for pts in out]  # the segments to look at
+    check = [bends(pts[:, 2], merge_mm / 4) for pts in out]  # the segments to look at
     for _ in range(REFINE_LEVELS):
         mids, owners = [], []
         for k, pts in enumerate(out):
@@ -156,6 +158,19 @@ def _drop_lines(height, lines, merge_mm: float):
                 fresh[moved[sel] + 1] = True
             check[k] = fresh
     return out
+
+
+def bends(z: np.ndarray, tol_mm: float) -> np.ndarray:
+    """The segments between evenly spaced samples ``z`` that are worth halving: those next to
+    a sample where the line bends by more than ``tol_mm`` (its second difference), and the
+    first and the last. Where the drop-cutter heights are smooth, a midpoint lies within about
+    an eighth of the second difference of the chord."""
+    n = len(z) - 1
+    if n < 2:
+        return np.ones(max(n, 0), bool)
+    dd = np.full(n + 1, np.inf)
+    dd[1:-1] = np.abs(z[:-2] - 2.0 * z[1:-1] + z[2:])
+    return np.maximum(dd[:-1], dd[1:]) > tol_mm
 
 
 def merge(points: np.ndarray, tol_mm: float) -> np.ndarray:
@@ -225,8 +240,10 @@ def _clear(surface, tool, pts, height, keep):
     """The points with moves split where they pass more than :data:`CLEAR_MM` below a vertex
     of heights ``keep`` (a new point at the lowest place, at its own ``height``)."""
     look = np.arange(len(pts) - 1)  # the moves to look at: all, then the new halves
+    blocks = vertex_blocks(keep)
     for _ in range(CLEAR_ROUNDS):
-        excess, where = clearance(surface, tool, pts[look], pts[look + 1], keep)
+        excess, where = clearance(surface, tool, pts[look], pts[look + 1], keep,
+                                  threshold=CLEAR_MM, blocks=blocks)
         hit = excess > CLEAR_MM
         if not hit.any():
             break
@@ -405,13 +422,17 @@ def summary(paths, cut: np.ndarray, target: np.ndarray, closed: np.ndarray, fg: 
         passes += p.passes
         levels += p.levels if p.name == "roughing" else 0
     fgs = np.asarray(fg, bool)
-    left = (cut - target)[fgs]
-    scallop = (cut - closed)[fgs]
+    left = scallop = gouge = 0.0
+    for r0 in range(0, cut.shape[0], BAND):  # by bands of rows: no full-size temporaries
+        rows = slice(r0, r0 + BAND)
+        c, t, f = cut[rows], target[rows], fgs[rows]
+        if f.any():
+            left = max(left, float((c - t)[f].max()))
+            scallop = max(scallop, float((c - np.asarray(closed[rows], np.float64))[f].max()))
+        gouge = max(gouge, float((t - c).max()))
     return {"path_mm": float(path_mm), "rapid_mm": float(rapid_mm), "minutes": float(minutes),
-            "passes": int(passes), "levels": int(levels),
-            "max_left_mm": float(max(left.max(), 0.0)) if left.size else 0.0,
-            "max_scallop_mm": float(max(scallop.max(), 0.0)) if scallop.size else 0.0,
-            "max_gouge_mm": float(max((target - cut).max(), 0.0))}
+            "passes": int(passes), "levels": int(levels), "max_left_mm": left,
+            "max_scallop_mm": scallop, "max_gouge_mm": gouge}
 
 
 def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: float,
@@ -468,6 +489,6 @@ def program(target: np.ndarray, spacing: float, tool: Tool, *, stepover_mm: floa
     paths.append(finishing(surface, tool, direction=direction, stepover_mm=stepover_mm,
                            **common))
     cut = replay(paths, t.shape, spacing, top)
-    closed = closing(t, spacing, tool).astype(np.float64)
+    closed = closing(t, spacing, tool)
     fg = np.ones(t.shape, bool) if fg is None else fg
     return Program(paths, cut, summary(paths, cut, t, closed, fg, rapid_mm_min))

@@ -5,10 +5,12 @@ the grid is split recursively at hypotenuse midpoints, and a triangle is kept wh
 the plane through its corners is within the tolerance of EVERY height sample it covers, so the
 vertical bound holds by construction at all pixel centres. On a plate
 (:func:`plate_adaptive`) the grid's far edges are clipped rather than refined, so any picture
-size costs the same. Measured against manifold3d's edge-collapse simplification
-(``Manifold.simplify``, bench/bench_mesh.py): manifold3d bounds how far the surface moves in 3D,
-not vertically, overshot the asked vertical error about twofold, kept more triangles and took
-over ten times as long.
+size costs the same; the heights past them are read with clamped indices rather than padded,
+and each split point keeps only whether its error exceeds the tolerance (one byte), so that
+the plate needs little memory beyond the heights themselves. Measured against manifold3d's
+edge-collapse simplification (``Manifold.simplify``, bench/bench_mesh.py): manifold3d bounds
+how far the surface moves in 3D, not vertically, overshot the asked vertical error about
+twofold, kept more triangles and took over ten times as long.
 """
 
 from __future__ import annotations
@@ -31,12 +33,21 @@ def _count(sat, xmin, ymin, xmax, ymax):
 
 @njit(cache=True)
 def _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
-    """True when the triangle's bounding box holds no cell of the surface."""
+    """True when the triangle's bounding box holds no cell of the surface (``sat_any``: its
+    summed-area table; an empty table stands for every cell of the grid)."""
     xmin, ymin = min(ax, bx, cx), min(ay, by, cy)
     if xmin >= wp - 1 or ymin >= hp - 1:
         return True
     xmax, ymax = min(max(ax, bx, cx), wp - 1), min(max(ay, by, cy), hp - 1)
+    if sat_any.size == 0:  # the count would be (xmax - xmin) * (ymax - ymin)
+        return xmax == xmin or ymax == ymin
     return _count(sat_any, xmin, ymin, xmax, ymax) == 0
+
+
+@njit(cache=True)
+def _z_at(z, x, y):
+    """The height at grid point (x, y), its row and column clamped to the grid."""
+    return z[min(y, z.shape[0] - 1), min(x, z.shape[1] - 1)]
 
 
 @njit(cache=True)
@@ -44,9 +55,10 @@ def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any, cli
     """Largest vertical distance between the plane through a, b, c and the grid heights at
     the grid points in the triangle (positions xs[column], ys[row]: the border ring is closer
     than one spacing); inf if it overlaps a cell that must stay at full resolution, or crosses
-    the grid's edge unless ``clip`` (then z extends past the grid and only the grid's points
-    count); -1 if it covers no cell of the surface. The scan stops at the first distance over
-    ``tol`` (the triangle is split whatever the rest)."""
+    the grid's edge unless ``clip`` (then a corner past the edge takes the height of the
+    nearest grid point, row and column clamped, and only the grid's points count); -1 if it
+    covers no cell of the surface. The scan stops at the first distance over ``tol`` (the
+    triangle is split whatever the rest)."""
     if _outside(ax, ay, bx, by, cx, cy, hp, wp, sat_any):
         return -1.0
     xmin, xmax = min(ax, bx, cx), max(ax, bx, cx)
@@ -57,7 +69,7 @@ def _tri_error(ax, ay, bx, by, cx, cy, z, xs, ys, hp, wp, sat_fine, sat_any, cli
         xmax, ymax = min(xmax, wp - 1), min(ymax, hp - 1)
     if _count(sat_fine, xmin, ymin, xmax, ymax) > 0:
         return np.inf
-    za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
+    za, zb, zc = _z_at(z, ax, ay), _z_at(z, bx, by), _z_at(z, cx, cy)
     pax, pay = xs[ax], ys[ay]
     ubx, uby = xs[bx] - pax, ys[by] - pay
     ucx, ucy = xs[cx] - pax, ys[cy] - pay
@@ -98,6 +110,29 @@ def _tri_nested(ax, ay, bx, by, cx, cy, z, hp, wp, sat_fine, sat_any):
     return abs(0.5 * (z[ay, ax] + z[by, bx]) - z[(ay + by) // 2, (ax + bx) // 2])
 
 
+@njit(cache=True)
+def _level_triangle(bi, bj, s, t, diagonal):
+    """Corners (a, b, c: hypotenuse a-b, right angle at c) of triangle ``t`` of block
+    (row bi, column bj) on the level of side ``s``: on the diagonal level the block's two
+    halves (split along the diagonal that alternates with bi + bj), on the edge level the four
+    triangles from its sides to its centre."""
+    x0, y0 = bj * s, bi * s
+    if diagonal:
+        if (bi + bj) % 2 == 0:
+            cx, cy = (x0 + s, y0) if t == 0 else (x0, y0 + s)
+            return x0, y0, x0 + s, y0 + s, cx, cy
+        cx, cy = (x0, y0) if t == 0 else (x0 + s, y0 + s)
+        return x0 + s, y0, x0, y0 + s, cx, cy
+    cx, cy = x0 + s // 2, y0 + s // 2
+    if t == 0:
+        return x0, y0, x0 + s, y0, cx, cy
+    if t == 1:
+        return x0 + s, y0, x0 + s, y0 + s, cx, cy
+    if t == 2:
+        return x0 + s, y0 + s, x0, y0 + s, cx, cy
+    return x0, y0 + s, x0, y0, cx, cy
+
+
 @njit(cache=True, nogil=True)
 def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip, tol, nested,
                 b0=0, b1=-1, c0=0, c1=-1):
@@ -116,28 +151,10 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
         nb_y = min(nb_y, b1 + 1)
     if c1 >= 0:
         nb_x = min(nb_x, c1 + 1)
-    h2 = s // 2
     for bi in range(b0, nb_y):
         for bj in range(c0, nb_x):
-            x0, y0 = bj * s, bi * s
             for t in range(2 if diagonal else 4):
-                if diagonal:
-                    if (bi + bj) % 2 == 0:
-                        ax, ay, bx, by = x0, y0, x0 + s, y0 + s
-                        cx, cy = (x0 + s, y0) if t == 0 else (x0, y0 + s)
-                    else:
-                        ax, ay, bx, by = x0 + s, y0, x0, y0 + s
-                        cx, cy = (x0, y0) if t == 0 else (x0 + s, y0 + s)
-                else:
-                    cx, cy = x0 + h2, y0 + h2
-                    if t == 0:
-                        ax, ay, bx, by = x0, y0, x0 + s, y0
-                    elif t == 1:
-                        ax, ay, bx, by = x0 + s, y0, x0 + s, y0 + s
-                    elif t == 2:
-                        ax, ay, bx, by = x0 + s, y0 + s, x0, y0 + s
-                    else:
-                        ax, ay, bx, by = x0, y0 + s, x0, y0
+                ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
                 m = ((ay + by) // 2) * n1 + (ax + bx) // 2
                 # children (c, a, m') and (b, c, m'): split points mid(a, c), mid(b, c)
                 child = -1.0
@@ -156,6 +173,31 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
                     if te > e:
                         e = te
                 err[m] = e
+
+
+@njit(cache=True, nogil=True)
+def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
+    """:func:`_rtin_level` clipped at the grid's far edges and measured at every sample,
+    keeping of each error only whether it exceeds ``tol`` (``split``: 1 if so, else 0, at the
+    split points), which is all that the extraction and the next levels ask of it: the max of
+    errors exceeds tol when one of them does, and a triangle is measured only when neither
+    its own entry nor its children's exceeds it."""
+    n1 = n + 1
+    nb_x = min(n // s, (wp - 2) // s + 1)
+    nb_y = min(n // s, (hp - 2) // s + 1)
+    for bi in range(nb_y):
+        for bj in range(nb_x):
+            for t in range(2 if diagonal else 4):
+                ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
+                m = ((ay + by) // 2) * n1 + (ax + bx) // 2
+                f = split[m]
+                if (ax + cx) % 2 == 0 and (ay + cy) % 2 == 0:
+                    f |= split[((ay + cy) // 2) * n1 + (ax + cx) // 2]
+                    f |= split[((by + cy) // 2) * n1 + (bx + cx) // 2]
+                if f == 0 and _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
+                                         sat_any, True, tol) > tol:
+                    f = 1
+                split[m] = f
 
 
 @njit(cache=True)
@@ -262,7 +304,8 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
     """Walk the hierarchy from the two top triangles; emit a triangle when its error is within
     ``tol``, or when it is a grid half-cell of one of ``cells``. Triangles are (a, b, c) with
     hypotenuse a-b; written counter-clockwise seen from above (y up = -row) as rows
-    (ax, ay, bx, by, cx, cy) of ``out``; returns their number."""
+    (ax, ay, bx, by, cx, cy) of ``out``, as many as it holds; returns their number (all of
+    them, so that a call with too small an ``out`` tells the size it needs)."""
     n1 = n + 1
     stack = np.empty((64, 6), dtype=np.int64)
     stack[0] = (0, 0, n, n, n, 0)
@@ -288,19 +331,23 @@ def _rtin_extract(err, n, tol, hp, wp, cells, sat_any, out):
         cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         if cross > 0:
             bx, by, cx, cy = cx, cy, bx, by
-        out[k, 0], out[k, 1], out[k, 2] = ax, ay, bx
-        out[k, 3], out[k, 4], out[k, 5] = by, cx, cy
+        if k < out.shape[0]:
+            out[k, 0], out[k, 1], out[k, 2] = ax, ay, bx
+            out[k, 3], out[k, 4], out[k, 5] = by, cx, cy
         k += 1
     return k
 
 
 @njit(cache=True)
-def _clip_to_grid(tris, X, Y, zext, faces, zvert):
-    """Clip triangles (rows ax, ay, bx, by, cx, cy) to the grid [0, X] x [0, Y] and fan the
-    pieces. RTIN edges are axis-aligned or diagonal, so every crossing with a grid line is a
-    grid point; its height is the triangle's plane there (linear along the crossed edge, so the
-    two triangles sharing that edge agree). Writes faces (flat ids row * (X + 1) + column) and
-    the vertex heights; returns the number of faces."""
+def _clip_to_grid(tris, X, Y, z, faces, zright, zbottom):
+    """Clip triangles (rows ax, ay, bx, by, cx, cy) to the grid [0, X] x [0, Y] of heights z
+    (corners past its edge read with clamped indices) and fan the pieces. RTIN edges are
+    axis-aligned or diagonal, so every crossing with a grid line is a grid point; its height
+    is the triangle's plane there (linear along the crossed edge, so the two triangles sharing
+    that edge agree). Writes faces (flat ids row * (X + 1) + column) and the heights of the
+    pieces' points on the grid's far edges, the last one written winning: ``zright[row]`` at
+    column X, ``zbottom[column]`` at row Y (the others are corners, at their grid height);
+    returns the number of faces."""
     w1 = X + 1
     px = np.empty(8, np.int64)
     py = np.empty(8, np.int64)
@@ -313,7 +360,7 @@ def _clip_to_grid(tris, X, Y, zext, faces, zvert):
         cnt = 3
         for i in range(3):
             px[i], py[i] = tris[t, 2 * i], tris[t, 2 * i + 1]
-            pz[i] = zext[py[i], px[i]]
+            pz[i] = _z_at(z, px[i], py[i])
         for axis in range(2):
             lim = X if axis == 0 else Y
             k = 0
@@ -342,7 +389,10 @@ def _clip_to_grid(tris, X, Y, zext, faces, zvert):
                 px[cnt], py[cnt], pz[cnt] = qx[i], qy[i], qz[i]
                 cnt += 1
         for i in range(cnt):
-            zvert[py[i] * w1 + px[i]] = pz[i]
+            if px[i] == X:
+                zright[py[i]] = pz[i]
+            elif py[i] == Y:
+                zbottom[px[i]] = pz[i]
         for i in range(1, cnt - 1):
             area = (px[i] - px[0]) * (py[i + 1] - py[0]) - (py[i] - py[0]) * (px[i + 1] - px[0])
             if area == 0:
@@ -358,41 +408,57 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     """Adaptive plate: RTIN on the pixel-centre grid (clipped at its far edges, so that sizes
     other than 2^k + 1 cost nothing extra), then the half-pixel ledge out to the picture's edge
     extruded from the grid's boundary edges, then walls and bottom."""
-    h, w = zmm.shape
+    z = np.ascontiguousarray(zmm, dtype=np.float64)
+    h, w = z.shape
     X, Y = w - 1, h - 1
     n = 2
     while n < max(X, Y):
         n *= 2
-    zext = np.pad(np.asarray(zmm, np.float64), ((0, n + 1 - h), (0, n + 1 - w)), mode="edge")
-    fine = np.zeros((Y, X), dtype=bool)
-    r, c = np.unravel_index(np.argmax(zmm), zmm.shape)  # the highest sample stays a vertex
-    fine[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = True
-    sat_fine = np.zeros((h, w), dtype=np.int64)
-    sat_fine[1:, 1:] = fine.astype(np.int64).cumsum(0).cumsum(1)
-    sat_any = np.zeros((h, w), dtype=np.int64)
-    sat_any[1:, 1:] = np.ones((Y, X), np.int64).cumsum(0).cumsum(1)
+    ints = np.int32 if (n + 1) * (n + 1) < 2**31 else np.int64  # grid ids and coordinates
+    # summed-area table of the cells kept at full resolution (the highest sample's, at most
+    # 2 x 2: counts <= 4); every cell is of the surface (an empty table, see _outside)
+    r, c = np.unravel_index(np.argmax(z), z.shape)  # the highest sample stays a vertex
+    r0, r1, c0, c1 = max(r - 1, 0), min(r + 1, Y), max(c - 1, 0), min(c + 1, X)
+    sat_fine = np.multiply.outer(np.clip(np.arange(h) - r0, 0, r1 - r0).astype(np.uint8),
+                                 np.clip(np.arange(w) - c0, 0, c1 - c0).astype(np.uint8))
+    sat_any = np.zeros((0, 0), dtype=np.int32)
     coord = np.arange(n + 1, dtype=np.float64)
-    err = np.zeros((n + 1) * (n + 1))
+    # whether each split point's error exceeds tol (only the grid's pages are touched)
+    split = np.zeros((n + 1) * (n + 1), dtype=np.uint8)
     s = 2
     while s <= n:
         for diagonal in (False, True):
-            _rtin_level(err, n, s, diagonal, zext, coord, coord, h, w, sat_fine, sat_any, True,
-                        float(tol), False)
+            _split_level(split, n, s, diagonal, z, coord, h, w, sat_fine, sat_any, float(tol))
         s *= 2
-    out = np.empty((2 * X * Y + 16, 6), dtype=np.int64)
-    k = _rtin_extract(err, n, float(tol), h, w, np.ones((Y, X), np.bool_), sat_any, out)
-    faces = np.empty((3 * k + 16, 3), dtype=np.int64)
-    zvert = np.full(h * w, np.nan)
-    m = _clip_to_grid(out[:k], X, Y, zext, faces, zvert)
+    cells = np.broadcast_to(np.True_, (Y, X))  # every cell
+    out = np.empty((0, 6), dtype=ints)
+    k = _rtin_extract(split, n, 0.0, h, w, cells, sat_any, out)  # count, then write
+    out = np.empty((k, 6), dtype=ints)
+    _rtin_extract(split, n, 0.0, h, w, cells, sat_any, out)
+    del split, sat_fine, sat_any
+    faces = np.empty((3 * k + 16, 3), dtype=ints)
+    zright, zbottom = np.full(h, np.nan), np.full(w, np.nan)
+    m = _clip_to_grid(out, X, Y, z, faces, zright, zbottom)
+    del out
     faces = faces[:m]
     used = np.zeros(h * w, dtype=bool)
     used[faces.ravel()] = True
+    corners_at = [0, X, Y * w, Y * w + X]  # the grid's corners: always vertices
+    if not used[corners_at].all():
+        raise AssertionError("a corner of the grid is no vertex of the plate")
     ids = np.nonzero(used)[0]
-    remap = np.full(h * w, -1, dtype=np.int64)
-    remap[ids] = np.arange(len(ids))
-    faces = remap[faces]
+    del used
+    remap = np.empty(h * w, dtype=ints)  # read at the used ids only
+    remap[ids] = np.arange(len(ids), dtype=ints)
+    faces = remap[faces].astype(np.int64)
+    corner_ids = remap[corners_at].astype(np.int64)
+    del remap
     col, row = ids % w, ids // w
-    verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zvert[ids]], 1)
+    zv = z.ravel()[ids]
+    zv[col == X] = zright[row[col == X]]
+    on_bottom = (row == Y) & (col < X)
+    zv[on_bottom] = zbottom[col[on_bottom]]
+    verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zv], 1)
     # the ledge between the outer pixel centres and the picture's edge
     seg = boundary_edges(faces, len(verts))
     a, b = seg[:, 0], seg[:, 1]
@@ -415,8 +481,7 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     corners = []
     extra = []
     lookup = dict(zip(ukeys.tolist(), range(len(ukeys))))
-    for cc, rr, s1, s2 in ((0, 0, 0, 2), (X, 0, 1, 2), (0, Y, 0, 3), (X, Y, 1, 3)):
-        v = int(remap[rr * w + cc])
+    for v, s1, s2 in zip(corner_ids.tolist(), (0, 1, 0, 1), (2, 2, 3, 3)):
         p1, p2 = nv + lookup[v * 4 + s1], nv + lookup[v * 4 + s2]
         corner = verts[v].copy()
         corner[0] = 0.0 if s1 == 0 else w * spacing
