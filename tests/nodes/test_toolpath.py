@@ -20,7 +20,8 @@ from nodes.carve.toolpath import CLEAR_MM
 from nodes.carve.tools import Tool
 from tests.helpers import run_cli, write_recipe
 from tests.nodes._run import run_node
-from tests.nodes.test_carve import moves_of, non_finite_error, parse, replay_by_sampling
+from tests.nodes.test_carve import (moves_of, non_finite_error, ocl_drop, parse,
+                                    replay_by_sampling)
 
 PLACE = dict(width_mm=14.0, depth_mm=4.0, base_mm=2.0)
 
@@ -53,21 +54,6 @@ def program_points(text, safe):
 
 # -- against OpenCAMLib ---------------------------------------------------------------------
 
-def ocl_heights(stl, cutter, xy):
-    ocl = pytest.importorskip("opencamlib")
-    surface = ocl.STLSurf()
-    ocl.STLReader(str(stl), surface)
-    batch = ocl.BatchDropCutter()
-    batch.setSTL(surface)
-    batch.setCutter(cutter)  # the batch keeps a raw pointer: ``cutter`` stays referenced here
-    for x, y in xy:
-        batch.appendPoint(ocl.CLPoint(float(x), float(y), -100.0))
-    batch.run()
-    got = batch.getCLPoints()
-    assert np.allclose([[p.x, p.y] for p in got], xy)
-    return np.array([p.z for p in got])
-
-
 @pytest.mark.parametrize("kind", ["ball", "flat"])
 def test_every_finishing_point_agrees_with_opencamlib_on_the_mesh_node_s_stl(tmp_path, kind):
     ocl = pytest.importorskip("opencamlib")
@@ -81,7 +67,7 @@ def test_every_finishing_point_agrees_with_opencamlib_on_the_mesh_node_s_stl(tmp
     assert len(pts) > 300
     top = PLACE["base_mm"] + PLACE["depth_mm"]
     cutter = ocl.BallCutter(3.175, 20.0) if kind == "ball" else ocl.CylCutter(3.175, 20.0)
-    ref = ocl_heights(stl, cutter, pts[:, :2])
+    ref = ocl_drop(stl, cutter, pts[:, :2])
     np.testing.assert_allclose(pts[:, 2] + top, ref, rtol=0, atol=0.01)
 
 
