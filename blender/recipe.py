@@ -178,23 +178,10 @@ def _strip_comment(line: str) -> str:
     return "".join(out).rstrip()
 
 
-def _depth_change(text: str) -> int:
-    depth, quote = 0, None
-    for ch in text:
-        if quote:
-            quote = None if ch == quote else quote
-        elif ch in "\"'":
-            quote = ch
-        elif ch in "[{":
-            depth += 1
-        elif ch in "]}":
-            depth -= 1
-    return depth
-
-
-def _split_top(text: str) -> list:
-    """``text`` split at the commas outside brackets and quotes."""
-    parts, depth, quote, start = [], 0, None, 0
+def _top_commas(text: str):
+    """The positions of the commas outside brackets and quotes, and the bracket depth at the
+    end of ``text``."""
+    commas, depth, quote = [], 0, None
     for i, ch in enumerate(text):
         if quote:
             quote = None if ch == quote else quote
@@ -205,9 +192,18 @@ def _split_top(text: str) -> list:
         elif ch in "]}":
             depth -= 1
         elif ch == "," and depth == 0:
-            parts.append(text[start:i])
-            start = i + 1
-    return parts + [text[start:]]
+            commas.append(i)
+    return commas, depth
+
+
+def _depth_change(text: str) -> int:
+    return _top_commas(text)[1]
+
+
+def _split_top(text: str) -> list:
+    """``text`` split at the commas outside brackets and quotes."""
+    cuts = [-1] + _top_commas(text)[0] + [len(text)]
+    return [text[a + 1:b] for a, b in zip(cuts, cuts[1:])]
 
 
 def _flow(text: str) -> dict:
