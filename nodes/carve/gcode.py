@@ -74,15 +74,16 @@ def gcode(path: Toolpath) -> str:
     xyz = tenths_um(pts.reshape(-1, 3))
     buf = np.empty(LINE_BYTES * len(pts) + LINE_BYTES, np.uint8)
     feed, plunge = float(path.feed_mm_min), float(path.plunge_mm_min)
+    safe_z = int(tenths_um(path.safe_mm))
     end, last_z, rate = _moves_text(
         np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
         np.ascontiguousarray(xyz[:, 2]), np.ascontiguousarray(path.moves, np.int8),
-        int(tenths_um(path.safe_mm)), feed, plunge, _ascii("F" + number(feed)),
+        safe_z, feed, plunge, _ascii("F" + number(feed)),
         _ascii("F" + number(plunge)), buf)
     body = buf[:end].tobytes().decode("ascii")
     del buf
     tail = ""
-    if last_z != int(tenths_um(path.safe_mm)):
+    if last_z != safe_z:
         tail = f"G1 Z{safe}" + ("" if rate == feed else f" F{number(feed)}") + "\n"
     return head + body + tail + "M5\nM30\n"
 
