@@ -32,6 +32,7 @@ import numpy as np
 from graph.errors import InputDataError
 from graph.types import Mesh
 
+from ..regions import label4
 from .solid import checked_heights, grid_solid, map_heights
 
 STYLES = ("raised", "sunken")
@@ -233,7 +234,5 @@ def form_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm: 
     if inside.all():
         return grid_solid(zp, inside, xs_out, ys_out, (0.5 * (x1 - x0), 0.5 * (y1 - y0)),
                           simplify_mm)
-    from scipy import ndimage  # deferred: start-up of the command line
-
-    labels = ndimage.label(inside)[0]
+    labels = label4(inside)[0]
     return grid_solid(zp, inside, xs_out, ys_out, None, simplify_mm, labels=labels, sdf=sdf)

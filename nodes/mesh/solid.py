@@ -17,6 +17,7 @@ import numpy as np
 from graph.errors import InputDataError
 from graph.types import Mesh
 
+from ..regions import label4
 from .grid import CutGrid, grid_coords, grid_top
 from .rtin import plate_adaptive
 from .topology import close_top, drop_unused, flat_polygons
@@ -180,10 +181,8 @@ def build_solid(height: np.ndarray, mask: np.ndarray | None = None, *, width_mm:
     xs, ys = grid_coords(h, w, spacing)
     zp = np.pad(zmm, 1, mode="edge")
     if use_mask:
-        from scipy import ndimage  # deferred: start-up of the command line
-
         inside = np.pad(used, 1, mode="edge")
-        lab = np.pad(ndimage.label(used)[0], 1, mode="edge")
+        lab = np.pad(label4(used)[0], 1, mode="edge")
     else:
         inside, lab = np.ones(zp.shape, dtype=bool), None
     return grid_solid(zp, inside, xs, ys, (0.5 * width_mm, 0.5 * h * spacing), adaptive_mm,

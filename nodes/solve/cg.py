@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import njit, prange
+from ..regions import label4
 
 
 @njit(cache=True)
@@ -160,11 +161,8 @@ class Deflated:
     components."""
 
     def __init__(self, mg, act, diag, lam2):
-        import scipy.ndimage as ndi
-
         self.mg, self.act, self.diag, self.lam2 = mg, act, diag, lam2
-        lab, k = ndi.label(act > 0)
-        self.lab = lab.astype(np.int32)
+        self.lab, k = label4(act > 0)
         self.k = k
         size = np.bincount(self.lab.ravel(), minlength=k + 1).astype(np.float64)
         self.coef = np.zeros(k + 1)
@@ -226,9 +224,7 @@ def pcg(segs, chunks, diag, b, pre, tol, maxiter, progress=None, work=None):
 
 def component_mean_zero(z, fg):
     """Subtract from z the mean of each 4-connected foreground component (in place)."""
-    import scipy.ndimage as ndi
-
-    lab, k = ndi.label(fg)
+    lab, k = label4(fg)
     if k == 0:
         return z
     s = np.bincount(lab.ravel(), weights=z.ravel(), minlength=k + 1)

@@ -176,7 +176,11 @@ def _residual9_rows(act, S, x, b, r, i0, i1):
 
 @njit(cache=True, parallel=True)
 def _residual9_bands(act, S, x, b, r, rows):
-    """r = b - A x on a 9-point level, the row bands rows[k] <= i < rows[k + 1] side by side."""
+    """r = b - A x on a 9-point level, the row bands rows[k] <= i < rows[k + 1] side by side
+    (one band: here, with no parallel launch)."""
+    if rows.shape[0] == 2:
+        _residual9_rows(act, S, x, b, r, rows[0], rows[1])
+        return
     for k in prange(rows.shape[0] - 1):
         _residual9_rows(act, S, x, b, r, rows[k], rows[k + 1])
 
@@ -207,7 +211,10 @@ def _gs9_run(act, idiag, S, x, b, forward, i0, i1):
 def _gs9_bands(act, idiag, S, x, b, forward, lo, hi, seps):
     """One Gauss-Seidel sweep of a 9-point level in the order of its row bands (see
     :func:`_row_parts`): forward, the bands lo[p] <= i < hi[p] side by side, then the separator
-    rows; backward, the exact reverse."""
+    rows; backward, the exact reverse. One band: swept here, with no parallel launch."""
+    if lo.shape[0] == 1:
+        _gs9_run(act, idiag, S, x, b, forward, lo[0], hi[0])
+        return
     if not forward:  # (the direction passed as ``forward``: a literal would compile another
         for q in range(seps.shape[0]):  # version of _gs9_run)
             _gs9_run(act, idiag, S, x, b, forward, seps[q], seps[q] + 1)
@@ -254,7 +261,11 @@ def _restrict_rows(actc, r, bc, cy, cx, I0, I1):
 
 @njit(cache=True, parallel=True)
 def _restrict_bands(actc, r, bc, cy, cx, rows):
-    """:func:`_restrict_rows` on the coarse row bands rows[k] <= I < rows[k + 1] side by side."""
+    """:func:`_restrict_rows` on the coarse row bands rows[k] <= I < rows[k + 1] side by side
+    (one band: here, with no parallel launch)."""
+    if rows.shape[0] == 2:
+        _restrict_rows(actc, r, bc, cy, cx, rows[0], rows[1])
+        return
     for k in prange(rows.shape[0] - 1):
         _restrict_rows(actc, r, bc, cy, cx, rows[k], rows[k + 1])
 
@@ -274,7 +285,11 @@ def _prolong_rows(act, xc, x, cy, cx, i0, i1):
 
 @njit(cache=True, parallel=True)
 def _prolong_bands(act, xc, x, cy, cx, rows):
-    """:func:`_prolong_rows` on the fine row bands rows[k] <= i < rows[k + 1] side by side."""
+    """:func:`_prolong_rows` on the fine row bands rows[k] <= i < rows[k + 1] side by side
+    (one band: here, with no parallel launch)."""
+    if rows.shape[0] == 2:
+        _prolong_rows(act, xc, x, cy, cx, rows[0], rows[1])
+        return
     for k in prange(rows.shape[0] - 1):
         _prolong_rows(act, xc, x, cy, cx, rows[k], rows[k + 1])
 
@@ -517,15 +532,6 @@ def _level0_parts(segs, n, lo, hi, seps):
     return part, sep
 
 
-def _pointwise(rows, banded, serial, *args) -> None:
-    """A pointwise step over a level's rows: ``banded(*args, rows)`` on its row bands side by
-    side, or ``serial(*args, rows[0], rows[1])`` where it has one band (no parallel launch)."""
-    if len(rows) > 2:
-        banded(*args, rows)
-    else:
-        serial(*args, rows[0], rows[1])
-
-
 class _Level:
     __slots__ = ("act", "diag", "idiag", "S", "uni", "ref", "cy", "cx", "x", "b", "r", "lo",
                  "hi", "seps", "rows")
@@ -628,10 +634,7 @@ class Multigrid:
 
     def _smooth(self, lev, x, b, forward):
         for _ in range(self.nu):
-            if len(lev.lo) > 1:
-                _gs9_bands(lev.act, lev.idiag, lev.S, x, b, forward, lev.lo, lev.hi, lev.seps)
-            else:
-                _gs9_run(lev.act, lev.idiag, lev.S, x, b, forward, 1, lev.act.shape[0] - 1)
+            _gs9_bands(lev.act, lev.idiag, lev.S, x, b, forward, lev.lo, lev.hi, lev.seps)
 
     def _vcycle(self, level, x, b):
         lev = self.levels[level]
@@ -647,10 +650,8 @@ class Multigrid:
                              k == 0, k == self.nu - 1)
         else:
             self._smooth(lev, x, b, True)
-            _pointwise(lev.rows, _residual9_bands, _residual9_rows, lev.act, lev.S, x, b,
-                       lev.r)
-        _pointwise(nxt.rows, _restrict_bands, _restrict_rows, nxt.act, lev.r, nxt.b, lev.cy,
-                   lev.cx)
+            _residual9_bands(lev.act, lev.S, x, b, lev.r, lev.rows)
+        _restrict_bands(nxt.act, lev.r, nxt.b, lev.cy, lev.cx, nxt.rows)
         nxt.x[...] = 0.0
         self._vcycle(level + 1, nxt.x, nxt.b)
         if level == 0:
@@ -658,8 +659,7 @@ class Multigrid:
                 _gs0_backward(self.segs, self.part, self.sep, lev.idiag, x, b, nxt.x, lev.cy,
                               lev.cx, k == 0)
         else:
-            _pointwise(lev.rows, _prolong_bands, _prolong_rows, lev.act, nxt.x, x, lev.cy,
-                       lev.cx)
+            _prolong_bands(lev.act, nxt.x, x, lev.cy, lev.cx, lev.rows)
             self._smooth(lev, x, b, False)
 
     def nbytes(self) -> int:
