@@ -687,9 +687,7 @@ class Session:
                     "blocked": self._blocked(),
                     "warnings": list(self.warnings),
                     "nodes": {nid: st.as_dict() for nid, st in self.nodes.items()},
-                    "memory": {"bytes": getattr(self.store, "bytes", 0),
-                               "hits": getattr(self.store, "hits", 0),
-                               "misses": getattr(self.store, "misses", 0)},
+                    "memory": self.store.memory(),
                     "time": time.time()}
 
 

@@ -66,6 +66,11 @@ class Store(abc.ABC):
         Default: :func:`graph.cache.keys.code_fingerprint` (a store may remember them)."""
         return keys.code_fingerprint(func)
 
+    def memory(self) -> dict:
+        """What the store holds in memory: ``{"bytes", "hits", "misses"}`` (the studio's
+        status shows it). Default: nothing held, all zero."""
+        return {"bytes": 0, "hits": 0, "misses": 0}
+
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until every entry put is kept for good; False if ``timeout`` passed first.
         Default: True (nothing waits)."""

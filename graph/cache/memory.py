@@ -146,6 +146,9 @@ class MemoryStore(Store):
         return [tuple(int(n) for n in values[p].shape[:2]) for p, ptype in ports.items()
                 if TYPES[ptype].is_map]
 
+    def memory(self) -> dict:
+        return {"bytes": self.bytes, "hits": self.hits, "misses": self.misses}
+
     def get_side_files(self, key: str) -> list | None:
         return self.inner.get_side_files(key)
 

@@ -195,3 +195,15 @@ def test_a_pending_entry_no_longer_held_is_still_found():
     assert mem.get("u" * 32, PORTS)["height"][0, 0] == 3.0
     mem.close()
     assert inner.order == ["u" * 32]
+
+
+def test_memory_reports_what_is_held_and_the_plain_stores_hold_nothing(tmp_path):
+    disk = DiskStore(tmp_path)
+    assert disk.memory() == {"bytes": 0, "hits": 0, "misses": 0}
+    mem = MemoryStore(disk, max_bytes=1 << 20)
+    v = _val(16)
+    mem.put("c" * 32, PORTS, v)
+    mem.get("c" * 32, PORTS)
+    mem.get("d" * 32, PORTS)
+    assert mem.memory() == {"bytes": value_bytes(v), "hits": 1, "misses": 1}
+    assert value_bytes(v) >= 16 * 16 * 4
