@@ -19,7 +19,7 @@ import numpy as np
 
 from graph.types import Mesh
 
-from ..jit import njit
+from ..jit import njit, prange
 from .topology import boundary_edges, close_top
 
 # numba kernels (compiled on first use, see nodes.jit)
@@ -175,17 +175,22 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
                 err[m] = e
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
     """:func:`_rtin_level` clipped at the grid's far edges and measured at every sample,
     keeping of each error only whether it exceeds ``tol`` (``split``: 1 if so, else 0, at the
     split points), which is all that the extraction and the next levels ask of it: the max of
     errors exceeds tol when one of them does, and a triangle is measured only when neither
-    its own entry nor its children's exceeds it."""
+    its own entry nor its children's exceeds it.
+
+    Rows of blocks run side by side. Two triangles of a level may share a split point (a
+    block's diagonal, or the side between two blocks); a flag is only ever set, never
+    cleared, so it ends as the OR of both in any order, and a triangle that finds it set
+    already just skips its measure. Children belong to the level before, complete."""
     n1 = n + 1
     nb_x = min(n // s, (wp - 2) // s + 1)
     nb_y = min(n // s, (hp - 2) // s + 1)
-    for bi in range(nb_y):
+    for bi in prange(nb_y):
         for bj in range(nb_x):
             for t in range(2 if diagonal else 4):
                 ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
@@ -197,7 +202,8 @@ def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
                 if f == 0 and _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
                                          sat_any, True, tol) > tol:
                     f = 1
-                split[m] = f
+                if f:
+                    split[m] = 1
 
 
 @njit(cache=True)

@@ -259,6 +259,29 @@ def test_simplification_bound_on_a_larger_relief():
     assert np.max(np.abs(_sample_top(m, n, n, 100.0 / n) - ref)) <= 0.05 + 1e-9
 
 
+def test_simplified_plate_is_the_same_on_one_thread_and_on_all():
+    # the split flags of a level are set side by side in rows of blocks: any order, and any
+    # number of threads, must give the same triangles
+    import numba
+
+    rng = np.random.default_rng(11)
+    for h, w in [(129, 200), (300, 517)]:
+        yy, xx = np.mgrid[0:h, 0:w]
+        z = (8 * np.sin(xx / 9.0) * np.cos(yy / 13.0) + rng.normal(0, 0.02, (h, w)))
+        z[h // 3:h // 2, w // 4:w // 2] = 3.0  # a flat patch: large triangles measured whole
+        z = z.astype(np.float32)
+        want = relief_mesh(z, simplify_mm=0.03)
+        before = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            one = relief_mesh(z, simplify_mm=0.03)
+        finally:
+            numba.set_num_threads(before)
+        np.testing.assert_array_equal(one.faces, want.faces)
+        np.testing.assert_array_equal(one.vertices, want.vertices)
+        assert len(want.faces) < 2 * h * w
+
+
 def test_simplified_mask_crop():
     h, w = 80, 80
     yy, xx = np.mgrid[0:h, 0:w]
