@@ -472,3 +472,23 @@ def test_cell_cases_match_the_corner_flags():
         assert np.array_equal(case, want)
         assert np.array_equal(full, want == 15)
         assert np.array_equal(partial, (want > 0) & (want < 15))
+
+
+def test_a_solve_and_a_mask_cut_solid_import_no_scipy_ndimage():
+    # a late change in a new process (the solve, the solid cut along the mask) pays for
+    # importing what these steps use: the labelling of the mask's regions is OpenCV's
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys, numpy as np\n"
+            "from nodes.solve import screened_poisson\n"
+            "from nodes.mesh import relief_mesh\n"
+            "m = np.zeros((40, 50), bool); m[5:20, 5:20] = True; m[25:35, 30:45] = True\n"
+            "g = np.zeros((40, 50, 2)); g[..., 0] = 0.1\n"
+            "z = screened_poisson(g, m, None, 0.3, 'free').astype(np.float32)\n"
+            "s = relief_mesh(z, m, crop='mask')\n"
+            "print(len(s.faces) > 0, 'scipy.ndimage' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[2],
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False"]
