@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import os
 import threading
 
 _LOCK = threading.RLock()
@@ -60,8 +61,7 @@ class LazyKernel:
             return self._compiled
         with _LOCK:  # re-entrant: binding one kernel's globals may create the others
             if self._compiled is None:
-                import numba
-
+                numba = import_numba()
                 _load_without_refresh()
                 self._compiled = numba.njit(**self.options)(self.py_func)
                 _bind(self.py_func.__globals__, numba)
@@ -117,11 +117,22 @@ def _load_without_refresh():
     cache.load_overload = load_overload
 
 
+def import_numba():
+    """numba, imported with its parallel threads set to wait for work passively between
+    parallel steps (``OMP_WAIT_POLICY=PASSIVE``, unless the environment says otherwise; read
+    when the first parallel kernel starts the threads). Spinning threads gain a little on an
+    idle machine and lose several times beside anything else that runs (the studio's browser,
+    a sweep's other workers): see docs/choices.md."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    import numba
+
+    return numba
+
+
 def threads() -> int:
     """numba's thread count (numba is imported here): one band of rows each for the parallel
     kernels whose results do not depend on how a grid is cut."""
-    import numba
-
+    numba = import_numba()
     return max(int(numba.get_num_threads()), 1)
 
 

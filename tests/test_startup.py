@@ -192,3 +192,20 @@ def test_a_background_compilation_does_not_start_while_another_holds_the_lock(mo
     with open(path, "a+") as held:  # another open file: flock conflicts within one process too
         fcntl.flock(held, fcntl.LOCK_EX)
         assert warm._background() == 0
+
+
+@pytest.mark.parametrize("given, want", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_parallel_threads_wait_passively_unless_the_environment_says(given, want):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if given is not None:
+        env["OMP_WAIT_POLICY"] = given
+    code = ("import os, sys, numpy as np\n"
+            "from nodes.shade import lambert_shade\n"
+            "before = os.environ.get('OMP_WAIT_POLICY')\n"
+            "lambert_shade(np.zeros((8, 8), np.float32))\n"  # a parallel kernel: numba imported
+            "print(before, os.environ.get('OMP_WAIT_POLICY'), 'numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == [str(given), want, "True"]
