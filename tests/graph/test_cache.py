@@ -283,3 +283,20 @@ def test_sigkill_leaves_cache_usable(big, repo_root):
         assert store.get(key, ports) is not None
     np.testing.assert_array_equal(np.load(big / "out" / "merged.npy"),
                                   np.load(big / "ref" / "merged.npy"))
+
+
+@pytest.mark.parametrize("how", ["prune", "clear"])
+def test_maintenance_sweeps_temporary_folders_of_dead_runs_and_keeps_fresh_ones(tmp_path, how):
+    store = DiskStore(tmp_path / "cache")
+    old, fresh = store.tmp / "k1.123.dead", store.tmp / "k2.456.live"
+    for folder in (old, fresh):
+        (folder / "deep").mkdir(parents=True)
+        (folder / "deep" / "height.npy").write_bytes(b"x" * 100)
+    past = time.time() - 2 * evict.STALE_SECONDS
+    os.utime(old, (past, past))
+    if how == "prune":
+        evict.prune(store, 1 << 30)
+    else:
+        evict.clear(store)
+    assert not old.exists()  # a run that died an hour ago: its whole folder goes
+    assert (fresh / "deep" / "height.npy").read_bytes() == b"x" * 100  # a run under way

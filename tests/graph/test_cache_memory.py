@@ -185,6 +185,25 @@ def test_a_result_let_go_unwritten_is_queued_again_when_read_from_memory():
     mem.close()
 
 
+def test_a_result_let_go_unwritten_then_put_again_is_written_once():
+    one = value_bytes(_val(16))
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)  # 3 may wait, 7 held
+    mem.pause_writes()
+    keys = [c * 32 for c in "vwxyz"]
+    for k in keys:
+        mem.put(k, PORTS, _val(16))
+    assert mem.dropped == 2  # v and w let go unwritten
+    mem.put(keys[0], PORTS, _val(16))  # v computed and put again: queued, no longer "let go"
+    mem.resume_writes()
+    assert mem.flush(timeout=30)
+    assert inner.order.count(keys[0]) == 1
+    assert mem.get(keys[0], PORTS) is not None  # read from memory: already written
+    assert mem.flush(timeout=30) and mem.pending == 0
+    assert inner.order.count(keys[0]) == 1 and keys[1] not in inner.order
+    mem.close()
+
+
 def test_a_pending_entry_no_longer_held_is_still_found():
     inner = _CountingStore()
     mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)

@@ -94,3 +94,66 @@ def test_a_damaged_entry_is_found_when_read(tmp_path, capsys, reads):
     assert statuses["merge"] == "computed" and statuses["split"] == "computed"
     assert keys["merge"] in reads and keys["split"] in reads
     assert _bytes(tmp_path / "out2") == _bytes(tmp_path / "out")
+
+
+# -- what a node's function may return ------------------------------------------------------
+
+from graph.context import Context  # noqa: E402
+from graph.execute import NodeFailed, execute  # noqa: E402
+from graph.node import Choice, Out, declare  # noqa: E402
+from graph.plan import prepare  # noqa: E402
+from graph.registry import Registry, default_registry  # noqa: E402
+
+
+@declare("_two_out", version="1", outputs=[Out("a", "height"), Out("b", "height")],
+         params=[Choice("how", "dict", ["dict", "tuple", "short", "three", "list"],
+                         "what to return")])
+def _two_out(how, ctx):
+    import numpy as np
+
+    a, b = np.zeros((2, 3), np.float32), np.ones((2, 3), np.float32)
+    return {"dict": {"a": a, "b": b}, "tuple": (a, b), "short": {"a": a},
+            "three": (a, b, a), "list": [a, b]}[how]
+
+
+def _plan(tmp_path, how):
+    base = default_registry()
+    reg = Registry(list(base.specs.values()) + [_two_out.spec], list(base.writers.values()))
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          t: {{type: _two_out, params: {{how: {how}}}}}
+        outputs:
+          b.npy: t.b
+        """, name=f"{how}.yaml")
+    return prepare(recipe, reg)
+
+
+@pytest.mark.parametrize("how", ["dict", "tuple"])
+def test_a_dict_or_a_tuple_names_the_outputs(tmp_path, how):
+    ex = execute(_plan(tmp_path, how), DiskStore(tmp_path / "c"), Context(quiet=True))
+    assert float(ex.outputs[("t", "b")][0, 0]) == 1.0
+
+
+@pytest.mark.parametrize("how, says", [("short", "returned no value for output(s) b"),
+                                       ("three", "returned 3 values for 2 outputs"),
+                                       ("list", "must return a dict of its outputs a, b")])
+def test_what_does_not_name_every_output_is_a_failure_of_the_node(tmp_path, how, says):
+    with pytest.raises(NodeFailed) as e:
+        execute(_plan(tmp_path, how), DiskStore(tmp_path / "c"), Context(quiet=True))
+    assert says in str(e.value.__cause__ or e.value)
+
+
+def test_a_cached_step_hands_on_its_ports_unread_until_looked_up(tmp_path, reads):
+    plan = _plan(tmp_path, "dict")
+    store = DiskStore(tmp_path / "c")
+    execute(plan, store, Context(quiet=True))
+    seen = {}
+    execute(plan, store, Context(quiet=True),
+            on_done=lambda step, result, values: seen.update(r=result, v=values))
+    assert seen["r"].status == "cached"
+    values = seen["v"]
+    before = len(reads)
+    assert len(values) == 2 and sorted(values) == ["a", "b"]
+    assert len(reads) == before  # counting and listing the ports reads nothing
+    assert float(values["a"].max()) == 0.0 and len(reads) == before + 1

@@ -89,3 +89,17 @@ def test_a_marker_not_refreshed_is_stale_and_a_refreshed_one_is_not(tmp_path):
     marker.unlink()
     w.join(5)
     assert np.array_equal(result["v"]["height"], _value()["height"])
+
+
+def test_a_held_marker_is_refreshed_while_its_entry_is_computed(tmp_path):
+    store = InflightStore(DiskStore(tmp_path), heartbeat=0.05)
+    assert store.get(KEY, PORTS) is None  # a miss: claimed, computed by this process
+    marker = tmp_path / "inflight" / KEY
+    old = time.time() - 1000
+    os.utime(marker, (old, old))  # as if the claim were long ago
+    deadline = time.time() + 10
+    while marker.stat().st_mtime < old + 500 and time.time() < deadline:
+        time.sleep(0.02)
+    assert marker.stat().st_mtime > time.time() - 60  # refreshed: others see it alive
+    store.put(KEY, PORTS, _value())
+    assert not marker.exists()
