@@ -39,3 +39,7 @@
   why: "sort_keys of the side-file record's JSON: the reader looks each path and name up by key"
 - mutant: "nodes/gradient.py:normals_to_gradient:const:1->2#3"
   why: "alpha == -1 becomes alpha == -2: alpha = -1 then takes np.power(nz, -1), which is 1 / nz up to a rounding step, and alpha = -2 is outside the documented and declared range alpha >= -1"
+- mutant: "graph/context.py:_NoProgress.__exit__:stmt:self.close()->pass#0"
+  why: "the silent bar's close does nothing: leaving a with-block of it without calling close is the same"
+- mutant: "graph/cache/inflight.py:InflightStore._take_over:slice:8->(8 - 1)#0"
+  why: "the length of the random part of the name a stale marker is renamed to before it is removed"
