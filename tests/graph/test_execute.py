@@ -157,3 +157,31 @@ def test_a_cached_step_hands_on_its_ports_unread_until_looked_up(tmp_path, reads
     assert len(values) == 2 and sorted(values) == ["a", "b"]
     assert len(reads) == before  # counting and listing the ports reads nothing
     assert float(values["a"].max()) == 0.0 and len(reads) == before + 1
+
+
+def test_the_report_marks_the_node_that_failed_and_only_it(tmp_path):
+    import numpy as np
+
+    from graph import api
+
+    normals = np.zeros((6, 8, 3), np.float32)
+    normals[..., 2] = 1.0
+    np.save(tmp_path / "n.npy", normals)
+    np.save(tmp_path / "m.npy", np.zeros((6, 8), bool))  # no foreground: the solve refuses it
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          src: {type: load_normals, params: {path: n.npy}}
+          mask: {type: load_mask, params: {path: m.npy}}
+          grad: {type: gradient, in: {normals: src}}
+          relief: {type: solve, in: {gradient: grad, mask: mask}}
+          look: {type: shade, in: {height: relief}}
+        outputs:
+          look.png: look
+        """)
+    res = api.run(str(recipe), cache_dir=tmp_path / "c", check=False)
+    assert not res.ok
+    nodes = res.report["nodes"]
+    assert nodes["relief"].get("failed") is True and nodes["relief"]["status"] == "skipped"
+    assert all("failed" not in nodes[n] for n in ("src", "mask", "grad"))
+    assert nodes["src"]["status"] == "computed"
