@@ -43,3 +43,5 @@
   why: "the silent bar's close does nothing: leaving a with-block of it without calling close is the same"
 - mutant: "graph/cache/inflight.py:InflightStore._take_over:slice:8->(8 - 1)#0"
   why: "the length of the random part of the name a stale marker is renamed to before it is removed"
+- mutant: "graph/execute.py:execute:const:True->False#1"
+  why: "the failed=True a step's result starts with: execute hands its results back only when every step ran, each having set failed to False; the report of a failed run is made by the runner from the error (graph/runner.py, _partial_results)"
