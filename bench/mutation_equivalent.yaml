@@ -45,3 +45,5 @@
   why: "the length of the random part of the name a stale marker is renamed to before it is removed"
 - mutant: "graph/execute.py:execute:const:True->False#1"
   why: "the failed=True a step's result starts with: execute hands its results back only when every step ran, each having set failed to False; the report of a failed run is made by the runner from the error (graph/runner.py, _partial_results)"
+- mutant: "graph/live.py:Session.goto:slice:20->(20 - 1)#0"
+  why: "how many characters of a bad step number the message quotes (at most a short piece either way; a step number is a small integer, whose text is never that long)"

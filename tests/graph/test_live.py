@@ -236,6 +236,50 @@ def test_undo_redo(recipe, registry, tmp_path):
         s.close()
 
 
+def test_a_gesture_is_one_step_that_undoes_to_before_it_and_redoes_to_its_last_value(
+        recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        for k in (2.0, 3.0, 4.0):  # one slider drag
+            s.set("held", "k", k, gesture="drag-1")
+        s.set("held", "k", 6.0)  # a typed value: a step of its own
+        for k in (7.0, 8.0):
+            s.set("held", "k", k, gesture="drag-2")
+        assert s.history() == {"done": ["held.k = 4.0", "held.k = 6.0", "held.k = 8.0"],
+                               "undone": []}
+        s.undo()
+        assert s.value("held", "k") == 6.0  # before the second drag's first change
+        s.goto(0)
+        assert s.value("held", "k") == 1.0 and len(s.history()["undone"]) == 3
+        s.redo()
+        assert s.value("held", "k") == 4.0  # the drag's last value, not its first
+        s.goto(3)
+        assert s.value("held", "k") == 8.0 and s.history()["undone"] == []
+        with pytest.raises(OverrideError):
+            s.goto(4)
+    finally:
+        s.close()
+
+
+def test_a_gesture_over_several_params_undoes_each_of_them(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)  # as a preset applied live: one step
+    try:
+        az_look, az_other = s.value("look", "azimuth"), s.value("other", "azimuth")
+        s.set("held", "k", 2.0, gesture="preset")
+        s.set("look", "azimuth", 100.0, gesture="preset")
+        s.set("look", "azimuth", 110.0, gesture="preset")  # the same param again: merged
+        s.set("other", "azimuth", 120.0, gesture="preset")  # same name, another node
+        assert s.history()["done"] == ["3 changes"]
+        s.undo()
+        assert (s.value("held", "k"), s.value("look", "azimuth"),
+                s.value("other", "azimuth")) == (1.0, az_look, az_other)
+        s.redo()
+        assert (s.value("held", "k"), s.value("look", "azimuth"),
+                s.value("other", "azimuth")) == (2.0, 110.0, 120.0)
+    finally:
+        s.close()
+
+
 def test_restructure_adds_wires_and_undoes_a_node(recipe, registry, tmp_path):
     import dataclasses
 
