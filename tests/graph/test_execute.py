@@ -100,7 +100,7 @@ def test_a_damaged_entry_is_found_when_read(tmp_path, capsys, reads):
 
 from graph.context import Context  # noqa: E402
 from graph.execute import NodeFailed, execute  # noqa: E402
-from graph.node import Choice, Out, declare  # noqa: E402
+from graph.node import Choice, In, Out, declare  # noqa: E402
 from graph.plan import prepare  # noqa: E402
 from graph.registry import Registry, default_registry  # noqa: E402
 
@@ -185,3 +185,53 @@ def test_the_report_marks_the_node_that_failed_and_only_it(tmp_path):
     assert nodes["relief"].get("failed") is True and nodes["relief"]["status"] == "skipped"
     assert all("failed" not in nodes[n] for n in ("src", "mask", "grad"))
     assert nodes["src"]["status"] == "computed"
+
+
+_ALIVE: dict = {}  # node -> a weak reference to its value
+_SEEN: list = []  # which of them were alive as each _inc step ran
+
+
+@declare("_make", version="1", outputs=[Out("height", "height")])
+def _make(ctx):
+    import numpy as np
+
+    return np.ones((64, 64), np.float32)
+
+
+@declare("_inc", version="1", inputs=[In("height", "height")], outputs=[Out("height", "height")])
+def _inc(height, ctx):
+    _SEEN.append({n: ref() is not None for n, ref in _ALIVE.items()})
+    return height + 1
+
+
+def test_an_intermediate_value_is_let_go_once_its_last_reader_has_run(tmp_path):
+    import weakref
+
+    from graph.cache import NullStore
+
+    base = default_registry()
+    reg = Registry(list(base.specs.values()) + [_make.spec, _inc.spec],
+                   list(base.writers.values()))
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          a: {type: _make}
+          b: {type: _inc, in: {height: a}}
+          c: {type: _inc, in: {height: b}}
+          d: {type: _inc, in: {height: c}}
+        outputs:
+          d.npy: d
+        """, name="chain.yaml")
+    _ALIVE.clear()
+    _SEEN.clear()
+
+    def done(step, result, values):
+        if step.id in ("a", "b"):
+            _ALIVE[step.id] = weakref.ref(values["height"])
+
+    ex = execute(prepare(recipe, reg), NullStore(), Context(quiet=True), on_done=done)
+    seen = _SEEN  # what was alive when b, c and d computed
+    assert seen[0] == {"a": True}  # b reads a
+    assert seen[1] == {"a": False, "b": True}  # a's only reader has run
+    assert seen[2] == {"a": False, "b": False}
+    assert float(ex.outputs[("d", "height")][0, 0]) == 4.0
