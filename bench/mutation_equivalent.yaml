@@ -47,3 +47,7 @@
   why: "the failed=True a step's result starts with: execute hands its results back only when every step ran, each having set failed to False; the report of a failed run is made by the runner from the error (graph/runner.py, _partial_results)"
 - mutant: "graph/live.py:Session.goto:slice:20->(20 - 1)#0"
   why: "how many characters of a bad step number the message quotes (at most a short piece either way; a step number is a small integer, whose text is never that long)"
+- mutant: "graph/outputs.py:_write_index:const:1->2#0"
+  why: "the indent of the output folder's record (.relief-outputs.json): it is read back as JSON, by key, so its layout changes nothing"
+- mutant: "graph/outputs.py:_write_index:const:True->False#0"
+  why: "sort_keys of the output folder's record: it is read back as JSON, by key"

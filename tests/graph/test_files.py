@@ -162,3 +162,33 @@ def test_bounded_glob_refuses_past_its_bounds(tmp_path):
         for i in range(1100):
             (tmp_path / f"g{i}").write_bytes(b"")
         bounded_glob(str(tmp_path / "*.txt"), seconds=0)
+
+
+def test_path_text_limits_are_the_documented_ones(tmp_path):
+    # docs/cli.md: names of at most 200 bytes; a whole path of at most 4000
+    from graph.errors import SettingError
+    from graph.files import check_path_text
+
+    check_path_text(tmp_path / ("a" * 200), "--out")
+    check_path_text(tmp_path / ("é" * 100), "--out")  # 200 bytes in UTF-8
+    for bad in (tmp_path / ("a" * 201), tmp_path / ("é" * 100 + "a")):
+        with pytest.raises(SettingError) as e:
+            check_path_text(bad, "--out")
+        assert e.value.field == "--out" and "200 bytes" in str(e.value)
+    deep = "/" + "/".join(["d" * 99] * 41)  # 4100 bytes, every name short
+    with pytest.raises(SettingError) as e:
+        check_path_text(deep, "--report")
+    assert "4000 bytes" in str(e.value) and e.value.field == "--report"
+
+
+def test_a_system_error_is_said_in_its_own_words_or_as_its_text(tmp_path):
+    import errno
+
+    from graph.outputs import _writing
+
+    full = _writing(tmp_path / "x.stl", OSError(errno.EACCES, "Permission denied"))
+    assert str(full).endswith("Permission denied") and "Errno" not in str(full)
+    plain = _writing(tmp_path / "x.stl", OSError("the writer gave up"))
+    assert str(plain).endswith("the writer gave up")
+    disk = _writing(tmp_path / "x.stl", OSError(errno.ENOSPC, "No space left on device"))
+    assert str(disk).endswith("no space left on the device")
