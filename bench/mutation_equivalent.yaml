@@ -51,3 +51,7 @@
   why: "the indent of the output folder's record (.relief-outputs.json): it is read back as JSON, by key, so its layout changes nothing"
 - mutant: "graph/outputs.py:_write_index:const:True->False#0"
   why: "sort_keys of the output folder's record: it is read back as JSON, by key"
+- mutant: "graph/runtime.py:<module>:const:31->32#0"
+  why: "the trim threshold handed to glibc's mallopt as a C int: (1 << 32) - 1 wraps to -1, which glibc reads as the largest size, so freed memory is again never trimmed (no call can read the setting back)"
+- mutant: "graph/template.py:_expand:stmt:check(size)->pass#0"
+  why: "the bound checked at each reference only stops the scan early: the same check after the last reference refuses the same text with the same message, and the pieces gathered meanwhile are references to quoted texts already made (one each), so no memory goes with them"

@@ -235,3 +235,29 @@ def test_an_intermediate_value_is_let_go_once_its_last_reader_has_run(tmp_path):
     assert seen[1] == {"a": False, "b": True}  # a's only reader has run
     assert seen[2] == {"a": False, "b": False}
     assert float(ex.outputs[("d", "height")][0, 0]) == 4.0
+
+
+def test_the_report_gives_each_stage_and_each_node_to_the_microsecond(tmp_path):
+    import numpy as np
+
+    from graph import api
+
+    normals = np.zeros((6, 8, 3), np.float32)
+    normals[..., 2] = 1.0
+    np.save(tmp_path / "n.npy", normals)
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          src: {type: load_normals, params: {path: n.npy}}
+          grad: {type: gradient, in: {normals: src}}
+          relief: {type: solve, in: {gradient: grad}}
+        outputs:
+          height.npy: relief
+        """, name="small.yaml")
+    res = api.run(str(recipe), cache_dir=tmp_path / "c", out=tmp_path / "out")
+    stages = res.report["seconds"]
+    assert set(stages) == {"execute", "outputs"} and all(v >= 0 for v in stages.values())
+    assert (tmp_path / "out" / "height.npy").is_file()
+    for node in res.report["nodes"].values():
+        assert node["seconds"] >= 0 and node["seconds"] == round(node["seconds"], 6)
+    assert any(node["seconds"] > 0 for node in res.report["nodes"].values())

@@ -73,3 +73,33 @@ def test_numpy_loaded_first_is_switched_too():
 def test_idempotent_and_boolean():
     first = runtime.keep_freed_memory()
     assert runtime.keep_freed_memory() is first
+
+
+@pytest.mark.parametrize("libc", ["missing", "not glibc"])
+def test_without_glibc_nothing_is_set_and_it_says_false(monkeypatch, libc):
+    monkeypatch.setattr(runtime, "_applied", None)
+    monkeypatch.setenv("RELIEF_KEEP_MEMORY", "1")
+    monkeypatch.setattr(runtime, "_no_huge_pages", lambda: None)
+
+    calls = []
+
+    def mallopt(param, value):
+        calls.append((param, value))
+        return 1
+
+    class NotGlibc:  # a C library with a mallopt but without glibc's version call (musl's
+        # mallopt takes the call and does nothing)
+        def __getattr__(self, name):
+            if name == "mallopt":
+                return mallopt
+            raise AttributeError(name)
+
+    def cdll(name):
+        if libc == "missing":
+            raise OSError("no C library")
+        return NotGlibc()
+
+    monkeypatch.setattr(runtime.ctypes, "CDLL", cdll)
+    assert runtime.keep_freed_memory() is False
+    assert runtime.keep_freed_memory() is False  # decided once
+    assert calls == []

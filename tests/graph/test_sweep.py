@@ -402,3 +402,27 @@ def test_scheduler_addresses_that_parse():
     assert parse_scheduler(None) == "local"
     for ok in ("local", "dask", "tcp://127.0.0.1:8786", "tcp://[::1]:8786", "tcp://host:1"):
         assert parse_scheduler(ok) == ok
+
+
+def test_expand_counts_the_product_of_the_axes_against_the_cap():
+    from graph.sweep import MAX_CASES, expand, parse_grid
+
+    ten = ",".join(str(i) for i in range(10))
+    cases = expand([parse_grid(f"a.x={ten}"), parse_grid(f"b.y={ten}"), parse_grid("c.z=1,2")])
+    assert len(cases) == 200  # 10 x 10 x 2, the first axis outermost
+    axes = [parse_grid(f"{n}.p={ten}") for n in "abcd"]  # 10^4: the cap (docs/sweeps.md)
+    assert len(expand(axes)) == MAX_CASES
+    with pytest.raises(OverrideError) as e:
+        expand(axes + [parse_grid("e.p=1,2")])
+    assert e.value.field == "--grid" and "20000 cases is more than 10000" in str(e.value)
+
+
+def test_the_same_param_on_two_axes_is_refused():
+    from graph.sweep import expand, parse_grid
+
+    with pytest.raises(OverrideError) as e:
+        expand([parse_grid("relief.lambda=0,1"), parse_grid("boost.beta=1"),
+                parse_grid("relief.lambda=2")])
+    assert "relief.lambda is given twice" in str(e.value) and e.value.field == "--grid"
+    with pytest.raises(OverrideError):
+        expand([])
