@@ -55,3 +55,5 @@
   why: "the trim threshold handed to glibc's mallopt as a C int: (1 << 32) - 1 wraps to -1, which glibc reads as the largest size, so freed memory is again never trimmed (no call can read the setting back)"
 - mutant: "graph/template.py:_expand:stmt:check(size)->pass#0"
   why: "the bound checked at each reference only stops the scan early: the same check after the last reference refuses the same text with the same message, and the pieces gathered meanwhile are references to quoted texts already made (one each), so no memory goes with them"
+- mutant: "nodes/bilateral/vectors.py:normalise_result.rows:cmp:length > 1e-12->(length >= 1e-12)#0"
+  why: "the length is a float32 and 1e-12 is not one: no length equals it, so > and >= split the same values"

@@ -11,6 +11,11 @@ from graph.registry import default_registry
 from graph.template import expand_references
 from tests.helpers import run_cli, write_recipe
 
+# the bounds docs/recipes.md gives: a text param at most 65,536 characters once expanded, a
+# recipe's expanded texts at most 1 MiB together
+TEXT_CHARS = 65_536
+TOTAL_CHARS = 1 << 20
+
 RECIPE = """
 version: 1
 nodes:
@@ -59,8 +64,6 @@ def _quoting(tmp_path, long_chars: int, references: int, captions: int = 1):
 
 
 def test_expansion_within_bounds_is_exact(tmp_path):
-    from graph.template import TEXT_CHARS
-
     n = TEXT_CHARS // 1001  # n quotes of 1000 characters and n - 1 spaces fit
     path = _quoting(tmp_path, 1000, n)
     text = resolve(load_recipe(path), default_registry()).values["cap0"]["text"]
@@ -68,8 +71,6 @@ def test_expansion_within_bounds_is_exact(tmp_path):
 
 
 def test_one_text_past_its_bound_is_refused(tmp_path, capsys):
-    from graph.template import TEXT_CHARS
-
     path = _quoting(tmp_path, 1000, TEXT_CHARS // 1000 + 1)
     with pytest.raises(ParamError, match=f"past {TEXT_CHARS} characters"):
         resolve(load_recipe(path), default_registry())
@@ -97,8 +98,6 @@ def test_a_bomb_is_refused_before_it_grows(tmp_path):
 
 
 def test_many_texts_together_are_bounded(tmp_path):
-    from graph.template import TEXT_CHARS, TOTAL_CHARS
-
     per = TEXT_CHARS // 1001  # each caption is within its own bound
     captions = TOTAL_CHARS // (per * 1001) + 1  # but together they pass the recipe's
     path = _quoting(tmp_path, 1000, per, captions)
