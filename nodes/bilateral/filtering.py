@@ -87,6 +87,8 @@ def _filter(unit, fg, sigma_c, sigma_s, method, progress, out=None):
         pixels = np.flatnonzero(fg.ravel())
         acc = np.zeros((3, fg.size), np.float32)
         acc[:, pixels] = direct_sums(unit, fg, sigma_c, sigma_s, pixels).T
+        if progress is not None:  # the direct sums are the pass's one step
+            progress.update(1)
         return normalise_result(acc, unit, fg, out)
     short = series_degree(sigma_s, SERIES_TOL_SMALL_WINDOW)
     if short[0] < k and method == "auto" and short_series_pays(unit, fg, sigma_c, short, k):

@@ -766,3 +766,87 @@ def test_direct_on_usual_settings_is_accepted():
     for sigma_c in (3.0, 6.2, 12.0):
         check_cost((1024, 1024), 1024 * 1024, radius(sigma_c), sigma_c, 0.01)
     check_cost((2048, 2048), 2048 * 2048, radius(15.0), 15.0, 0.01)
+
+
+# -- the cost model: when the faster paths are taken (both paths give the same bound) -------
+
+def test_bands_are_taken_only_when_their_passes_cost_less():
+    from nodes.bilateral.bands import BANDS_PAY, bands_pay
+
+    h, w, r = 400, 300, 10
+    # one band over the whole picture, one piece over its whole height: both passes whole,
+    # plus the halo: more than BANDS_PAY of two whole passes
+    assert not bands_pay([(0, h, 0, w)], [(0, w, 0, h)], h, w, r)
+    # a band of 40 rows: a tenth of the rows and the halo
+    assert bands_pay([(100, 140, 0, w)], [(0, w, 100, 140)], h, w, r)
+    # the bound itself: pieces and bands at exactly BANDS_PAY of the two passes pay
+    rows = int(BANDS_PAY * h)
+    assert bands_pay([(0, rows, 0, w)], [(0, w, r, rows - r)], h, w, r)
+    assert not bands_pay([(0, rows + 1, 0, w)], [(0, w, r, rows - r)], h, w, r)
+
+
+def test_the_short_series_pays_on_a_smooth_picture_with_a_large_window_only():
+    from nodes.bilateral.cost import SERIES_TOL_SMALL_WINDOW, degree_for, short_series_pays
+    from nodes.bilateral.series import series_degree
+
+    from tests.helpers import sphere_normals
+
+    n, m = sphere_normals(512, 512)
+    unit = np.ascontiguousarray(np.moveaxis(n.astype(np.float32), 2, 0))
+    short = series_degree(0.9, SERIES_TOL_SMALL_WINDOW)
+    for sigma_c in (9.0, 15.0):  # windows past SMALL_WINDOW: the long series is longer
+        k = degree_for(0.9, sigma_c)[0]
+        assert short[0] < k and short_series_pays(unit, m, sigma_c, short, k)
+    # forty sharp patches: a few pixels to recompute exactly, still far cheaper than the
+    # blurs the short series saves
+    rng = np.random.default_rng(40)
+    patched = unit.copy()
+    for _ in range(40):
+        y, x = rng.integers(150, 360, 2)
+        patched[:, y:y + 12, x:x + 12] = np.array([0.8, 0.0, 0.6], np.float32)[:, None, None]
+    assert short_series_pays(patched, m, 9.0, short, degree_for(0.9, 9.0)[0])
+    small = np.ascontiguousarray(unit[:, :48, :48])  # too small to predict: the long series
+    assert not short_series_pays(small, m[:48, :48], 9.0, short, degree_for(0.9, 9.0)[0])
+
+
+def test_the_plain_function_s_defaults_are_the_node_s():
+    import inspect
+
+    from nodes.bilateral import bilateral_split
+    from nodes.bilateral.node import bilateral_split_node
+
+    sig = inspect.signature(bilateral_split).parameters
+    for p in bilateral_split_node.spec.params:
+        assert sig[p.pyname].default == p.default, p.name
+
+
+@pytest.mark.parametrize("sigma_s", [0.32, 0.35, 0.9])  # series degrees 11 (direct), 10, 4
+def test_the_progress_bar_counts_exactly_the_steps_the_filter_makes(sigma_s):
+    from graph.context import Context
+    from nodes.bilateral.cost import MAX_DEGREE, degree_for
+    from nodes.bilateral.node import bilateral_split_node
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(64, 80)
+    seen = []
+    ctx = Context(node="split", quiet=True, on_progress=lambda *a: seen.append(a[1:]))
+    bilateral_split_node(n.astype(np.float32), 3.0, sigma_s, 0.0, 0.9, "auto", ctx)
+    done, total = seen[-1]
+    assert done == total and all(d <= total for d, _ in seen)
+    k = degree_for(sigma_s, 3.0)[0]
+    assert (total == 1) == (k > MAX_DEGREE)  # the direct sums are one step
+
+
+def test_past_the_largest_series_degree_the_filter_is_the_direct_sum():
+    from nodes.bilateral import bilateral_split
+    from nodes.bilateral.cost import degree_for
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(40, 52)
+    n = n.astype(np.float32)
+    assert degree_for(0.32, 3.0)[0] == 11 and degree_for(0.35, 3.0)[0] == 10
+    for s, same in ((0.32, True), (0.35, False)):  # degree 10 is still a series
+        auto = bilateral_split(n, 3.0, s)[0]
+        direct = bilateral_split(n, 3.0, s, method="direct")[0]
+        assert np.array_equal(auto, direct) == same
+        np.testing.assert_allclose(auto, direct, atol=2e-3)
