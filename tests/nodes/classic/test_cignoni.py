@@ -60,3 +60,22 @@ def test_perspective_keeps_near_forms_and_flattens_far_ones():
 def test_ratio_one_is_identity_up_to_offset():
     z = np.arange(12.0).reshape(3, 4) + 5
     np.testing.assert_allclose(compress(z, None, 1.0, "perspective"), z - 5)
+
+
+def test_the_node_compresses_its_foreground_and_refuses_what_is_not_finite():
+    from graph.context import null_context
+    from graph.errors import InputDataError
+    from nodes.classic.cignoni import compress_depth_node
+
+    rng = np.random.default_rng(5)
+    z = rng.random((12, 15)).astype(np.float32) * 40
+    fg = np.ones_like(z, bool)
+    fg[:, :3] = False
+    got = compress_depth_node(z, fg, "linear", 0.25, null_context())
+    np.testing.assert_allclose(got, np.where(fg, _ref(z.astype(np.float64), fg, 0.25,
+                                                      "linear"), 0), rtol=1e-5, atol=1e-5)
+    assert got.dtype == np.float32 and (got[~fg] == 0).all()
+    bad = z.copy()
+    bad[5, 7] = np.nan
+    with pytest.raises(InputDataError):
+        compress_depth_node(bad, fg, "linear", 0.25, null_context())

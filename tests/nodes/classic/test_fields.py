@@ -139,3 +139,50 @@ def test_rescale_matches_loops(depth):
 
 def test_rescale_of_a_flat_height_is_zero():
     assert not rescale(np.full((4, 5), 3.0), None, 10.0).any()
+
+
+def _ref_inner(z, fg):
+    """Loops: per axis, the mean of the differences to the foreground neighbours (one-sided
+    at a silhouette, 0 with none); y up, so the row difference changes sign."""
+    H, W = z.shape
+    gx, gy = np.zeros((H, W)), np.zeros((H, W))
+    for i in range(H):
+        for j in range(W):
+            if not fg[i, j]:
+                continue
+            dx = [z[i, j + 1] - z[i, j]] if j + 1 < W and fg[i, j + 1] else []
+            dx += [z[i, j] - z[i, j - 1]] if j > 0 and fg[i, j - 1] else []
+            dy = [z[i + 1, j] - z[i, j]] if i + 1 < H and fg[i + 1, j] else []
+            dy += [z[i, j] - z[i - 1, j]] if i > 0 and fg[i - 1, j] else []
+            gx[i, j] = np.mean(dx) if dx else 0.0
+            gy[i, j] = -np.mean(dy) if dy else 0.0
+    return gx, gy
+
+
+def test_inner_slopes_match_loops_at_silhouettes_and_isolated_pixels():
+    from nodes.classic.fields import inner_slopes
+
+    rng = np.random.default_rng(9)
+    z = rng.random((11, 13)) * 10
+    fg = rng.random((11, 13)) < 0.7
+    gx, gy = inner_slopes(z, fg)
+    rx, ry = _ref_inner(z, fg)
+    np.testing.assert_allclose(gx, rx, atol=1e-12)
+    np.testing.assert_allclose(gy, ry, atol=1e-12)
+    ramp = np.add.outer(np.zeros(6), 2.0 * np.arange(7))  # dz/dx = 2 everywhere
+    gx, gy = inner_slopes(ramp, np.ones((6, 7), bool))
+    assert np.allclose(gx, 2.0) and np.allclose(gy, 0.0)
+
+
+def test_a_gradient_with_non_finite_values_on_the_foreground_is_refused():
+    from graph.errors import InputDataError
+    from nodes.classic.fields import check_gradient
+
+    g = np.zeros((5, 6, 2))
+    g[0, 0, 1] = np.inf
+    mask = np.ones((5, 6), bool)
+    with pytest.raises(InputDataError) as e:
+        check_gradient(g, mask)
+    assert e.value.field == "gradient"
+    mask[0, 0] = False  # off the foreground it does not matter
+    assert check_gradient(g, mask).sum() == 29
