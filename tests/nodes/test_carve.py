@@ -539,3 +539,17 @@ def test_a_flat_relief_is_cut_down_from_the_stock_top():
     assert np.all(path.moves[below] != RAPID) and np.allclose(path.points[below, 2], 2.0)
     np.testing.assert_allclose(prog.cut, 2.0, atol=1e-12)
     assert "Z-5" in gcode(path)
+
+
+def test_only_an_empty_mask_is_warned_about():
+    from graph.context import Context
+
+    h = np.outer(np.hanning(24), np.hanning(32)).astype(np.float32) * 10
+    said = {}
+    for name, mask in (("none", None), ("some", h > 2), ("empty", np.zeros(h.shape, bool))):
+        ctx = Context(quiet=True)
+        run_node("carve", {"height": h, "mask": mask}, ctx, width_mm=16.0, tool="ball",
+                 tool_mm=2.0)
+        said[name] = ctx.warnings
+    assert said["none"] == [] and said["some"] == []
+    assert len(said["empty"]) == 1 and "mask is empty" in said["empty"][0]

@@ -257,3 +257,40 @@ def test_the_carve_recipe_runs_from_the_command_line(tmp_path, capsys):
                             "--set", "scene.size=64"], capsys)
     assert code == 0, err
     assert (tmp_path / "again" / "relief.nc").read_bytes() == first
+
+
+def test_the_work_estimate_grows_with_the_tool_until_it_covers_the_picture():
+    from nodes.carve.node import work_seconds
+
+    shape, spacing = (200, 300), 0.1  # 30 x 20 mm
+    est = [sum(work_seconds(shape, spacing, Tool("ball", d), 0.5, "x")) for d in
+           (1.0, 3.0, 10.0)]
+    assert est[0] < est[1] < est[2]  # more pixels under a wider ball, each sample
+    # a disc wider than the picture covers at most the picture: the same as one that covers
+    # it just, on the same raster
+    wide = [sum(work_seconds(shape, spacing, Tool("flat", d), 0.5, "x")) for d in
+            (40.0, 80.0)]
+    assert wide[0] == wide[1] > sum(work_seconds(shape, spacing, Tool("flat", 10.0), 0.5, "x"))
+    # roughing adds a level of the flat mill's raster for each stepdown
+    one = work_seconds(shape, spacing, Tool("ball", 3.0), 0.5, "x", 6.0, 1.0, 0.0, 1.0)[1]
+    three = work_seconds(shape, spacing, Tool("ball", 3.0), 0.5, "x", 6.0, 1.0, 0.0, 3.0)[1]
+    assert three == pytest.approx(2.0 * one)  # deep / stepdown + 1 levels: 4 against 2
+
+
+def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
+    # a relief at the stock's top but for a dip of 0.2 mm (heights 1 map to the top, 0 to the
+    # base 2 mm below): every point is within the 0.4 mm allowance of the top, so the flat
+    # mill has no level to clear (an idle program, no pass, no level)
+    flat = np.ones((24, 32), np.float32)
+    flat[10, 12] = 0.9
+    from graph.context import Context
+
+    kw = dict(width_mm=16.0, depth_mm=2.0, base_mm=1.0, tool="ball", tool_mm=2.0,
+              stepdown_mm=1.0, allowance_mm=0.4)
+    ctx, ctx_alone = Context(quiet=True), Context(quiet=True)
+    out = run_node("toolpath", {"height": flat}, ctx, rough_tool_mm=4.0, **kw)
+    alone = run_node("toolpath", {"height": flat}, ctx_alone, **kw)
+    warned, quiet = ctx.warnings, ctx_alone.warnings
+    assert out["rough"] == IDLE and out["gcode"] == alone["gcode"]
+    assert out["table"].rows == alone["table"].rows  # no roughing pass nor level counted
+    assert any("moves nothing" in w for w in warned) and not quiet
