@@ -39,3 +39,9 @@ def test_join_tables():
     assert got.rows == (("a", 1.0), ("b", 2.0))
     with pytest.raises(InputDataError):
         join_tables_node(ctx=None, a=t1, b=Table(("m",), (("c",),)))
+
+
+def test_one_column_stacks_the_images_and_too_many_columns_make_one_row():
+    a = np.zeros((10, 12), np.float32)
+    assert tiled([a] * 4, columns=1, gap=2).shape == (4 * 10 + 5 * 2, 12 + 2 * 2, 3)
+    assert tiled([a] * 3, columns=7, gap=2).shape == (10 + 2 * 2, 3 * 12 + 4 * 2, 3)
