@@ -63,3 +63,7 @@
   why: "every tool's profile is the same for the rows dy and -dy (round tools, a disc symmetric about its centre, trimmed alike), so reading row y - dy with the profile of dy is reading it with its own; only the order the rows are visited in changes, and a maximum does not depend on it"
 - mutant: "nodes/carve/morphology.py:_rows:const:1e-6->1.000001#0"
   why: "the slack of the trim that leaves out offsets whose profile exceeds the span: a larger slack keeps more offsets, which never win (their profile is above the span, so never the maximum), so the closing is the same, only slower"
+- mutant: "nodes/kernel_list.py:<module>:const:11->12#4"
+  why: "an index in a recipe's list of kernels to compile ahead (a record written by python -m nodes.warm --record): another kernel compiled ahead and the listed one at its first call instead, seconds and never a result (that the demo's list holds every kernel it calls is tested)"
+- mutant: "nodes/kernel_list.py:<module>:const:17->18#11"
+  why: "an index in a recipe's list of kernels to compile ahead, as above: seconds, never a result"
