@@ -209,3 +209,39 @@ def test_parallel_threads_wait_passively_unless_the_environment_says(given, want
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, check=True)
     assert out.stdout.split() == [str(given), want, "True"]
+
+
+def test_a_kernel_loaded_from_numba_s_cache_skips_the_compiler_s_registries():
+    # loading a cached kernel needs none of numba's typing and lowering tables (whose first
+    # refresh imports SciPy's linear algebra and takes most of a second): nodes/jit.py
+    code = ("import sys, numpy as np\n"
+            "from nodes.shade import lambert_shade\n"
+            "lambert_shade(np.zeros((8, 8), np.float32))\n"
+            "print('numba.np.linalg' in sys.modules, 'scipy.linalg' in sys.modules)")
+    run = [sys.executable, "-c", code]
+    subprocess.run(run, cwd=ROOT, capture_output=True, text=True, check=True)  # now cached
+    out = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_a_kernel_calling_another_compiles_afresh(tmp_path):
+    # a lazy kernel's module globals are bound to numba's dispatchers on first call, so a
+    # kernel that calls another compiles (here without numba's cache: compiled every time)
+    (tmp_path / "twokernels.py").write_text(
+        "from nodes.jit import njit, prange\n\n"
+        "@njit\n"
+        "def inner(x):\n"
+        "    return 2.0 * x\n\n"
+        "@njit(parallel=True)\n"
+        "def outer(a):\n"
+        "    s = 0.0\n"
+        "    for i in prange(a.shape[0]):\n"
+        "        s += inner(a[i])\n"
+        "    return s\n")
+    code = ("import sys, numpy as np\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "import twokernels\n"
+            "print(twokernels.outer(np.arange(5.0)), twokernels.inner(1.5))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == ["20.0", "3.0"]
