@@ -71,4 +71,5 @@ def test_the_solve_s_row_bands_are_warmed(monkeypatch):
     assert set(calls) == {"_gs0_forward", "_gs0_backward", "_gs9_bands", "_residual9_bands",
                           "_restrict_bands", "_prolong_bands"}
     assert all(args[2].shape[0] > 0 for args in calls["_gs0_forward"])  # its separators
-    assert all(len(args[8]) > 0 for args in calls["_gs9_bands"])
+    assert any(len(args[8]) > 0 for args in calls["_gs9_bands"])  # a level in bands, with
+    # separators (the one-band levels run in the same kernel, without a parallel launch)
