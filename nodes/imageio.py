@@ -47,6 +47,8 @@ def probe_shape(path) -> tuple[int, int]:
     """(height, width) read from the file's header without decoding its pixels."""
     path = pathlib.Path(path)
     ext = path.suffix.lower()
+    if not os.path.lexists(path):  # said so for every format (OpenEXR's own words name the
+        raise _fail(path, "file not found")  # whole path)
     try:
         if ext == ".npy":
             arr = np.load(path, mmap_mode="r", allow_pickle=False)

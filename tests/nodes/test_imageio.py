@@ -127,3 +127,13 @@ def test_every_spec_extension_has_a_writer():
     for t, exts in spec.items():
         for e in exts:
             assert reg.writer_for(t, e) is not None, (t, e)
+
+
+@pytest.mark.parametrize("ext", [".npy", ".npz", ".exr", ".png", ".tif"])
+def test_probing_a_missing_file_says_it_is_not_found(tmp_path, ext):
+    from graph.errors import InputFileError
+    from nodes.imageio import probe_shape
+
+    with pytest.raises(InputFileError) as e:
+        probe_shape(tmp_path / f"gone{ext}")
+    assert "file not found" in str(e.value) and f"gone{ext}" in str(e.value)

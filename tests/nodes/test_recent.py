@@ -29,3 +29,16 @@ def test_digest_tells_content_dtype_and_shape_apart():
     assert digest(b) != digest(a)
     assert digest(a.reshape(4, 3)) != digest(a)
     assert digest(a.astype(np.uint32)) != digest(a)
+
+
+def test_a_value_exactly_the_budget_is_kept_and_clear_forgets_all():
+    r = Recent(3, max_bytes=100)
+    r.put("a", 1, 100)  # exactly the budget: kept, alone
+    assert r.get("a") == 1
+    r.put("b", 2, 10)  # together past the budget: the oldest goes
+    assert r.get("a") is None and r.get("b") == 2
+    r.put("c", 3, 10)
+    r.clear()
+    assert r.get("b") is None and r.get("c") is None and r.take("c") is None
+    r.put("d", 4, 10)  # usable again after a clear
+    assert r.get("d") == 4
