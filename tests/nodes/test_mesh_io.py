@@ -199,3 +199,24 @@ def test_a_mesh_writer_is_fingerprinted_as_its_encoder_not_the_whole_module():
         assert ("nodes.mesh_io", "load_mesh") not in units, ext
         assert ("nodes.mesh_io", f"{ext}_bytes") in units or any(
             name.endswith("_bytes") for _, name in units), ext
+
+
+_PLY_HEAD = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+             "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+             "end_header\n")
+
+
+@pytest.mark.parametrize("body, says", [
+    ("0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "bad.ply: malformed face list"),  # a missing vertex
+    ("0 0 0\n1 0 zz\n", "cannot read mesh bad.ply: ValueError"),  # not numbers, cut short
+])
+def test_a_damaged_mesh_file_is_one_line_naming_it(tmp_path, body, says):
+    from graph.errors import InputFileError
+    from nodes.mesh_io import load_mesh
+
+    path = tmp_path / "bad.ply"
+    path.write_text(_PLY_HEAD + body)
+    with pytest.raises(InputFileError) as e:
+        load_mesh(path)
+    assert says in str(e.value) and "\n" not in str(e.value) and e.value.field == "path"
+    assert str(tmp_path) not in str(e.value)  # the file's name, not its whole path
