@@ -109,6 +109,16 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def _settle(below: float = 1.0, limit: float = 180.0) -> float:
+    """Wait (at most ``limit`` s) for the 1-minute load to fall below ``below``, so that the
+    short timings that follow the installs and the test suite are not taken in their wake
+    (the parallel kernels are measured against a warm process); seconds waited."""
+    t0 = time.perf_counter()
+    while os.getloadavg()[0] >= below and time.perf_counter() - t0 < limit:
+        time.sleep(5.0)
+    return time.perf_counter() - t0
+
+
 def _wait_background(pycache_root: pathlib.Path, limit: float = 900.0) -> float:
     """Wait for a background compilation (its lock under ``pycache_root``) to end; seconds."""
     import fcntl
@@ -350,7 +360,9 @@ def main(argv: list[str]) -> int:
             clone, pip = kept["clone"], kept["pip"]
             body.append(f"(The fresh-clone and plain-install tables are kept from the full run "
                         f"of {kept['when']}; `--quick` left them out.)\n")
+        waited = _settle()
         cached, floor, cached_min, floor_min, heavy = cached_run(tmp)
+        late_load = _load()
         late = late_change(tmp)
         shutil.rmtree(tmp, ignore_errors=True)
     if clone:
@@ -415,9 +427,11 @@ def main(argv: list[str]) -> int:
                    ["of it, measured in the new process: importing numba", imp, "-"],
                    [f"of it, measured in the new process: loading {n} cached kernels", loads,
                     "-"]]), "",
-            f"Medians of {CHANGES} changes (node time: the steps recomputed; the rest of the "
-            "difference is the other libraries the steps import, SciPy's ndimage, the mesh "
-            f"writers'). Goal: <= 0.3 s for loading the kernels: **{imp + loads:.2f} s** "
+            f"Medians of {CHANGES} changes (load {late_load} at their start; the cached runs "
+            f"and these waited {waited:.0f} s for the 1-minute load to fall below 1 after the "
+            "installs and the suite). Node time: the steps recomputed; the rest of the "
+            "difference is the other libraries the steps import and the pages a new process "
+            f"touches for the first time. Goal: <= 0.3 s for loading the kernels: **{imp + loads:.2f} s** "
             f"(numba's import and its loads; {'met' if imp + loads <= 0.3 else 'NOT met'}).",
             ""]
     write_section("startup", "Start-up: a fresh clone, a plain install, the cached run, a late "
