@@ -67,3 +67,7 @@
   why: "an index in a recipe's list of kernels to compile ahead (a record written by python -m nodes.warm --record): another kernel compiled ahead and the listed one at its first call instead, seconds and never a result (that the demo's list holds every kernel it calls is tested)"
 - mutant: "nodes/kernel_list.py:<module>:const:17->18#11"
   why: "an index in a recipe's list of kernels to compile ahead, as above: seconds, never a result"
+- mutant: "nodes/kernel_list.py:<module>:const:26->27#13"
+  why: "an index in a recipe's list of kernels to compile ahead, as above: seconds, never a result"
+- mutant: "nodes/kernel_list.py:<module>:const:46->47#1"
+  why: "an index in a recipe's list of kernels to compile ahead, as above: seconds, never a result"
