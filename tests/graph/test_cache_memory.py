@@ -168,15 +168,22 @@ def test_a_full_queue_lets_the_oldest_unwritten_go_while_writes_wait():
     mem.close()
 
 
-def test_a_result_let_go_unwritten_is_queued_again_when_read_from_memory():
+def _two_let_go(letters):
+    """A paused write-behind layer where 3 entries may wait and 7 are held, after five puts:
+    the first two were let go unwritten."""
     one = value_bytes(_val(16))
     inner = _CountingStore()
-    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)  # 3 may wait, 7 held
+    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)
     mem.pause_writes()
-    keys = [c * 32 for c in "pqrst"]
+    keys = [c * 32 for c in letters]
     for k in keys:
         mem.put(k, PORTS, _val(16))
-    assert mem.dropped == 2  # p and q let go unwritten
+    assert mem.dropped == 2
+    return mem, inner, keys
+
+
+def test_a_result_let_go_unwritten_is_queued_again_when_read_from_memory():
+    mem, inner, keys = _two_let_go("pqrst")  # p and q let go unwritten
     assert mem.get(keys[0], PORTS) is not None  # back to the first value: p queued again,
     assert mem.dropped == 3  # which lets the oldest waiting one (r) go
     mem.resume_writes()
@@ -186,14 +193,7 @@ def test_a_result_let_go_unwritten_is_queued_again_when_read_from_memory():
 
 
 def test_a_result_let_go_unwritten_then_put_again_is_written_once():
-    one = value_bytes(_val(16))
-    inner = _CountingStore()
-    mem = MemoryStore(inner, max_bytes=7 * one, write_behind=True)  # 3 may wait, 7 held
-    mem.pause_writes()
-    keys = [c * 32 for c in "vwxyz"]
-    for k in keys:
-        mem.put(k, PORTS, _val(16))
-    assert mem.dropped == 2  # v and w let go unwritten
+    mem, inner, keys = _two_let_go("vwxyz")  # v and w let go unwritten
     mem.put(keys[0], PORTS, _val(16))  # v computed and put again: queued, no longer "let go"
     mem.resume_writes()
     assert mem.flush(timeout=30)
