@@ -1,12 +1,22 @@
-"""Execution reads a cached step's values only when something needs them."""
+"""Execution: a cached step's values read only when something needs them, what a node's
+function may return, the report's failed node and times, intermediate values let go."""
 
 from __future__ import annotations
 
 import json
+import weakref
 
+import numpy as np
 import pytest
 
+from graph import api
+from graph.cache import NullStore
 from graph.cache.store import DiskStore
+from graph.context import Context
+from graph.execute import NodeFailed, execute
+from graph.node import Choice, In, Out, declare
+from graph.plan import prepare
+from graph.registry import Registry, default_registry
 from tests.helpers import run_cli, sphere_normals, write_normal_png, write_recipe
 
 CHAIN = """
@@ -98,19 +108,10 @@ def test_a_damaged_entry_is_found_when_read(tmp_path, capsys, reads):
 
 # -- what a node's function may return ------------------------------------------------------
 
-from graph.context import Context  # noqa: E402
-from graph.execute import NodeFailed, execute  # noqa: E402
-from graph.node import Choice, In, Out, declare  # noqa: E402
-from graph.plan import prepare  # noqa: E402
-from graph.registry import Registry, default_registry  # noqa: E402
-
-
 @declare("_two_out", version="1", outputs=[Out("a", "height"), Out("b", "height")],
          params=[Choice("how", "dict", ["dict", "tuple", "short", "three", "list"],
                          "what to return")])
 def _two_out(how, ctx):
-    import numpy as np
-
     a, b = np.zeros((2, 3), np.float32), np.ones((2, 3), np.float32)
     return {"dict": {"a": a, "b": b}, "tuple": (a, b), "short": {"a": a},
             "three": (a, b, a), "list": [a, b]}[how]
@@ -160,10 +161,6 @@ def test_a_cached_step_hands_on_its_ports_unread_until_looked_up(tmp_path, reads
 
 
 def test_the_report_marks_the_node_that_failed_and_only_it(tmp_path):
-    import numpy as np
-
-    from graph import api
-
     normals = np.zeros((6, 8, 3), np.float32)
     normals[..., 2] = 1.0
     np.save(tmp_path / "n.npy", normals)
@@ -193,8 +190,6 @@ _SEEN: list = []  # which of them were alive as each _inc step ran
 
 @declare("_make", version="1", outputs=[Out("height", "height")])
 def _make(ctx):
-    import numpy as np
-
     return np.ones((64, 64), np.float32)
 
 
@@ -205,10 +200,6 @@ def _inc(height, ctx):
 
 
 def test_an_intermediate_value_is_let_go_once_its_last_reader_has_run(tmp_path):
-    import weakref
-
-    from graph.cache import NullStore
-
     base = default_registry()
     reg = Registry(list(base.specs.values()) + [_make.spec, _inc.spec],
                    list(base.writers.values()))
@@ -238,10 +229,6 @@ def test_an_intermediate_value_is_let_go_once_its_last_reader_has_run(tmp_path):
 
 
 def test_the_report_gives_each_stage_and_each_node_to_the_microsecond(tmp_path):
-    import numpy as np
-
-    from graph import api
-
     normals = np.zeros((6, 8, 3), np.float32)
     normals[..., 2] = 1.0
     np.save(tmp_path / "n.npy", normals)
