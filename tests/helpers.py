@@ -111,7 +111,7 @@ def relief_child(*args, cwd, limit_mib: int = 2048, timeout: float = 120,
     def limit():
         resource.setrlimit(resource.RLIMIT_AS, (limit_mib << 20, limit_mib << 20))
 
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    env = dict(os.environ)
     env.pop("RELIEF_CACHE_DIR", None)
     env["XDG_CACHE_HOME"] = str(pathlib.Path(cwd) / ".xdg-cache")
     peak_file = tempfile.NamedTemporaryFile(delete=False)
