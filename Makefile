@@ -12,6 +12,11 @@ KERNEL_SOURCES := $(shell grep -rl --include='*.py' -e njit -e jit_kernels nodes
 .PHONY: demo test fuzz bench mutate gallery gallery-check docs kernels clean blender-extension \
 	test-blender
 
+# Python writes the bytecode of what it imports, once: with PYTHONDONTWRITEBYTECODE set in the
+# caller's environment, a venv installed --no-compile would compile numpy's, scipy's and numba's
+# modules again in every process (twice the time of a cached run, docs/choices.md)
+unexport PYTHONDONTWRITEBYTECODE
+
 # the project and what it needs to run (--no-compile: the bytecode of the modules a run imports
 # is written when they are first imported, instead of every installed module's now: half the time)
 $(STAMP): pyproject.toml
