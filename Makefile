@@ -24,10 +24,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --no-compile -e .
 	touch $(STAMP)
 
-# and what the tests and benchmarks need
-$(DEV): $(STAMP)
+# and what the tests and benchmarks need, in one pip run where the venv is new
+$(DEV): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --no-compile -e '.[test,bench]'
-	touch $(DEV)
+	touch $(STAMP) $(DEV)
 
 # Every numba kernel the shipped recipes call, compiled once in parallel worker processes
 # (nodes/warm.py), and the project's bytecode, so that runs and tests load them.
