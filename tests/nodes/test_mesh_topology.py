@@ -62,3 +62,12 @@ def test_it_agrees_with_manifold3d_on_reliefs_and_their_damage(seed):
         with pytest.raises(ValueError):
             check_solid(Mesh(solid.vertices, damaged))
         assert "not watertight" in solid_problem(Mesh(solid.vertices, damaged))
+
+
+def test_a_closed_shell_of_no_volume_is_named_as_not_positive():
+    # two triangles back to back: every edge once each way, the enclosed volume exactly 0
+    flat = Mesh(TETRA.vertices[:3], np.array([[0, 1, 2], [0, 2, 1]], np.int64))
+    assert "is 0 mm^3, not positive" in solid_problem(flat)
+    # a tetrahedron folded flat (its apex in the base's plane) is the same
+    folded = Mesh(TETRA.vertices * np.array([1.0, 1.0, 0.0]), TETRA.faces)
+    assert "not positive" in solid_problem(folded)

@@ -377,3 +377,28 @@ def test_picture_size_limit_is_a_user_error(meshes):
     with pytest.raises(InputDataError, match="limit"):
         render_mesh(v, f, size=1000, max_pixels=100_000)
     assert render_mesh(v, f, size=3).mask.shape[1] == 3
+
+
+def test_faces_naming_missing_vertices_are_refused():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    for bad in ([[0, 1, 3]], [[0, -1, 2]]):
+        with pytest.raises(InputDataError, match="the mesh's faces index missing vertices"):
+            render_mesh(v, np.array(bad), size=16)
+
+
+def test_orient_faces_pairs_edges_exactly_with_indices_past_float_precision():
+    """The edges shared by two faces are told apart exactly however many vertices the mesh
+    has: here indices near 2**29 of 2**30, where a float key of the pair would merge edges
+    one index apart."""
+    from nodes.render_mesh import orient_faces
+
+    n = 1 << 30
+    a, b = (1 << 29) + 10, (1 << 29) + 20
+    x, y, z = a + 30, a + 40, a + 50
+    # T1 and T2 share a -> b running the same way (one must turn); T3's edge (a + 1, b) is
+    # another edge, next to it
+    faces = np.array([[a, b, x], [a, b, y], [a + 1, b, z]], np.int64)
+    out = orient_faces(faces, n)
+    edges = lambda f: {(int(f[i]), int(f[(i + 1) % 3])) for i in range(3)}  # noqa: E731
+    assert (b, a) in edges(out[1]) and (a, b) in edges(out[0])  # wound as one patch
+    assert np.array_equal(out[0], faces[0]) and np.array_equal(out[2], faces[2])
