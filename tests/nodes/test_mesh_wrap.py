@@ -285,3 +285,62 @@ def test_a_broken_solid_fails_the_node_naming_its_params(tmp_path, capsys, monke
     assert code == 2 and len(lines) == 1 and "node 'w'" in err, err
     assert "watertight" in err and "angle_deg 90" in err and "radius_mm 40" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_shell_points_lie_along_the_surface_normal_and_the_depth_maps_follow_them():
+    """Per sample of the projected relief: the outer point is the surface point moved along
+    its normal by the relief's height, the inner one moved by -wall; a cut point moves its
+    inside end's surface point within that end's tangent plane. The depth maps the adaptive
+    sides are fitted to are those points' depths along the projection, 0 outside."""
+    from nodes.mesh.grid import cut_grid
+    from nodes.mesh.wrap import _along_normal, _sheet_points
+
+    rng = np.random.default_rng(8)
+    h, w = 12, 15
+    yy, xx = np.mgrid[0:h, 0:w]
+    inside = ((yy - 6.0) ** 2 / 16 + (xx - 7.0) ** 2 / 30 < 1) & (rng.random((h, w)) < 0.9)
+    xs, ys = np.arange(w) * 0.7 - 4.0, 3.0 - np.arange(h) * 0.7
+    surf = rng.uniform(-2, 2, (h, w))
+    nrm = rng.uniform(-0.6, 0.6, (h, w, 3)) + [0, 0, 1]
+    nrm /= np.linalg.norm(nrm, axis=2, keepdims=True)
+    assert nrm[..., 2].min() > 0.3
+    z_mm = rng.uniform(0, 3, (h, w))
+    wall = 1.3
+    R = np.ascontiguousarray(np.linalg.qr(rng.normal(size=(3, 3)))[0])
+    c = np.array([5.0, -2.0, 7.0])
+    g = cut_grid(z_mm, inside, xs, ys)
+    outer, inner, outer_w = (np.full((g.n_top, 3), np.nan) for _ in range(3))
+    _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, wall, R, c, outer, inner,
+                  outer_w)
+    r, q = np.nonzero(inside)
+    P = np.stack([xs[q], ys[r], surf[r, q]], 1)
+    n = nrm[r, q]
+    k = len(r)
+    np.testing.assert_allclose(outer[:k], P + n * z_mm[r, q, None], atol=1e-12)
+    np.testing.assert_allclose(inner[:k], P - n * wall, atol=1e-12)
+    # the cut points: horizontal then vertical, each from its inside end
+    ends = []
+    for cut, (dr, dq) in ((g.hcut, (0, 1)), (g.vcut, (1, 0))):
+        cr, cq = np.nonzero(cut)
+        keep = inside[cr, cq]
+        ends.append((np.where(keep, cr, cr + dr), np.where(keep, cq, cq + dq)))
+    er, eq = np.concatenate([e[0] for e in ends]), np.concatenate([e[1] for e in ends])
+    assert len(er) == g.n_top - k > 10
+    E, nE = np.stack([xs[eq], ys[er], surf[er, eq]], 1), nrm[er, eq]
+    base_o = outer[k:] - nE * z_mm[er, eq, None]
+    base_i = inner[k:] + nE * wall
+    np.testing.assert_allclose(base_o, base_i, atol=1e-12)
+    np.testing.assert_allclose(base_o[:, :2], g.top[k:, :2], atol=1e-12)  # at the cut
+    np.testing.assert_allclose(np.sum((base_o - E) * nE, 1), 0, atol=1e-12)  # tangent plane
+    np.testing.assert_allclose(outer_w, outer @ R + c, atol=1e-12)
+    # the depth maps (over memory that held other numbers)
+    for _ in range(3):
+        junk = np.full((h, w), 7.0)
+        del junk
+        inward = _along_normal(inside, surf, nrm, inward=wall)
+        junk = np.full((h, w), 7.0)
+        del junk
+        outward = _along_normal(inside, surf, nrm, outward=z_mm)
+        assert np.all(inward[~inside] == 0) and np.all(outward[~inside] == 0)
+        np.testing.assert_allclose(inward[inside], inner[:k, 2], atol=1e-12)
+        np.testing.assert_allclose(outward[inside], outer[:k, 2], atol=1e-12)
