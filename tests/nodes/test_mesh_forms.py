@@ -251,3 +251,61 @@ def test_the_grid_bound_counts_what_the_plate_samples():
     check_grid(side * 0.999, side * 0.999, 0.1, pixels)
     with pytest.raises(InputDataError):
         check_grid(side * 1.01, side * 1.01, 0.1, pixels)
+
+
+@pytest.mark.parametrize("plate", ["ellipse", "rectangle", "rounded"])
+def test_fit_box_is_the_smallest_plate_of_the_box_proportions_holding_the_foreground(plate):
+    """crop: fit: the plate's rectangle is the foreground's bounding box (an ellipse: the
+    smallest ellipse of the box's proportions holding every foreground pixel's corners) plus
+    margin_mm on every side, width_mm wide; picture mm: x right from the left edge, y up from
+    the bottom edge."""
+    from nodes.mesh.forms import _fit_box
+
+    h, w = 30, 40
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (xx >= 6) & (yy >= 3) & (xx - 6 < 1.6 * (yy - 3)) & (yy < 25)  # a slanted wedge
+    mask |= (xx - 30) ** 2 + (yy - 8) ** 2 < 12  # and a blob up to the right
+    rows, cols = np.nonzero(mask)
+    bw, bh = cols.max() + 1 - cols.min(), rows.max() + 1 - rows.min()
+    assert bw != bh
+    margin, width = 2.5, 50.0
+    s, (x0, x1, y0, y1) = _fit_box(mask, plate, margin, width)
+    assert x1 - x0 == pytest.approx(width, abs=1e-9)
+    A, B = 0.5 * (x1 - x0) - margin, 0.5 * (y1 - y0) - margin
+    assert A / B == pytest.approx(bw / bh, rel=1e-12)  # the box's proportions
+    # every foreground pixel's corners, in picture mm
+    px = np.concatenate([cols, cols + 1, cols, cols + 1]) * s
+    py = (h - np.concatenate([rows, rows, rows + 1, rows + 1])) * s
+    # the box's centre is the plate's
+    assert 0.5 * (px.min() + px.max()) == pytest.approx(0.5 * (x0 + x1), abs=1e-9)
+    assert 0.5 * (py.min() + py.max()) == pytest.approx(0.5 * (y0 + y1), abs=1e-9)
+    if plate == "ellipse":
+        reach = np.hypot((px - 0.5 * (x0 + x1)) / A, (py - 0.5 * (y0 + y1)) / B)
+        assert reach.max() == pytest.approx(1.0, abs=1e-12)  # held, and no smaller
+        assert A > 0.5 * bw * s * 1.01  # larger than the box itself (its corners stick out)
+    else:
+        assert s == pytest.approx((width - 2 * margin) / bw, rel=1e-12)
+        assert (px.min() - x0, x1 - px.max()) == pytest.approx((margin, margin), abs=1e-9)
+        assert (py.min() - y0, y1 - py.max()) == pytest.approx((margin, margin), abs=1e-9)
+
+
+def test_a_fitted_ellipse_solid_has_the_fitted_outline():
+    """The solid of crop: fit, plate: ellipse is cut along that ellipse: its outline points
+    lie on it, and the relief's samples sit at the fitted spacing."""
+    from nodes.mesh.forms import _fit_box
+
+    z, mask = _scene()
+    mask = mask & (np.arange(W) < 40)  # lopsided
+    m = relief_mesh(z, mask, width_mm=WIDTH, depth_mm=DEPTH, base_mm=BASE, crop="fit",
+                    plate="ellipse", margin_mm=3.0)
+    t = _solid(m)
+    s, (x0, x1, y0, y1) = _fit_box(mask, "ellipse", 3.0, WIDTH)
+    a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    v = np.asarray(m.vertices)
+    rim = v[v[:, 2] == 0]
+    reach = np.hypot((rim[:, 0] - a) / a, (rim[:, 1] - b) / b)
+    assert reach.max() == pytest.approx(1.0, abs=1e-6) and (reach > 0.99).sum() > 50
+    assert t.bounds[1][1] - t.bounds[0][1] == pytest.approx(2 * b, abs=0.01)
+    # the relief's pixel centres sit on the fitted spacing
+    raised = np.unique(np.round(v[v[:, 2] > BASE + 1e-6, 0], 9))
+    assert np.diff(raised).min() == pytest.approx(s, rel=1e-6)
