@@ -309,3 +309,31 @@ def test_a_fitted_ellipse_solid_has_the_fitted_outline():
     # the relief's pixel centres sit on the fitted spacing
     raised = np.unique(np.round(v[v[:, 2] > BASE + 1e-6, 0], 9))
     assert np.diff(raised).min() == pytest.approx(s, rel=1e-6)
+
+
+@pytest.mark.parametrize("params, refused", [
+    # sunken cut along the mask needs a margin: any positive one
+    ("style: sunken, crop: mask, margin_mm: 0.5", None),
+    ("style: sunken, crop: mask, margin_mm: 0", "margin_mm"),
+    # a fitted margin on both sides must leave part of width_mm to the relief
+    ("crop: fit, width_mm: 50, margin_mm: 24.9", None),
+    ("crop: fit, width_mm: 50, margin_mm: 25", "margin_mm"),
+    ("crop: plate, width_mm: 50, margin_mm: 25", None),  # no fit: not this bound
+    # a rim on both sides narrower than the plate
+    ("rim_mm: 24.9, width_mm: 50", None),
+    ("rim_mm: 25, width_mm: 50", "rim_mm"),
+    # corners of at most half the width
+    ("plate: rounded, corner_mm: 25, width_mm: 50", None),
+    ("plate: rounded, corner_mm: 25.1, width_mm: 50", "corner_mm"),
+    ("plate: rectangle, corner_mm: 60, width_mm: 50", None),  # corners unused
+    ("style: sunken, groove_mm: 1", None),
+    ("crop: mask, plate: rectangle", None),
+])
+def test_plan_time_bounds_lie_where_the_docs_put_them(tmp_path, params, refused):
+    from tests.nodes._plan import plan_error
+
+    err = plan_error(tmp_path, NODE.format(p=params))
+    if refused is None:
+        assert err is None, err
+    else:
+        assert err is not None and refused in err and "node 'm'" in err, err
