@@ -492,3 +492,29 @@ def test_a_solve_and_a_mask_cut_solid_import_no_scipy_ndimage():
     out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[2],
                          capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "False"]
+
+
+def test_relief_mesh_defaults_are_the_nodes_declared_defaults():
+    """Calling relief_mesh with only the heights makes what a recipe leaving every param out
+    makes."""
+    import inspect
+
+    declared = {p.name: p.default for p in mesh_node.spec.params}
+    sig = inspect.signature(relief_mesh).parameters
+    assert {k: sig[k].default for k in declared} == declared
+
+
+def test_sunken_without_a_foreground_warns():
+    from graph.context import Context
+
+    z = _field(6, 8)
+    kw = dict(_PLAIN_KW, style="sunken")
+    for mask in (None, np.zeros((6, 8), bool)):
+        ctx = Context(quiet=True)
+        mesh_node(z, mask, 10.0, 2.0, 1.0, "plate", 0.0, *kw.values(), ctx)
+        assert any("style: sunken without a foreground" in w for w in ctx.warnings)
+    ctx = Context(quiet=True)
+    mask = np.zeros((6, 8), bool)
+    mask[2:4, 3:6] = True
+    mesh_node(z, mask, 10.0, 2.0, 1.0, "plate", 0.0, *kw.values(), ctx)
+    assert not any("sunken" in w for w in ctx.warnings)

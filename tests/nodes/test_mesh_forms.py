@@ -337,3 +337,62 @@ def test_plan_time_bounds_lie_where_the_docs_put_them(tmp_path, params, refused)
         assert err is None, err
     else:
         assert err is not None and refused in err and "node 'm'" in err, err
+
+
+def _boundary_distance(x, y, outline):
+    """Distance from each point to a densely sampled closed outline (k x 2)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(outline).query(np.stack([x.ravel(), y.ravel()], 1))[0].reshape(x.shape)
+
+
+@pytest.mark.parametrize("radius", [0.0, 1.5])
+def test_rounded_rect_sdf_is_the_signed_distance_to_the_outline(radius):
+    from nodes.mesh.forms import rounded_rect_sdf
+
+    x0, x1, y0, y1 = 2.0, 9.0, -3.0, 4.5  # off the origin, not square
+    t = np.linspace(0, 1, 4001)[:-1]
+    sides = [np.c_[x0 + radius + t * (x1 - x0 - 2 * radius), np.full_like(t, y)] for y in (y0, y1)]
+    sides += [np.c_[np.full_like(t, x), y0 + radius + t * (y1 - y0 - 2 * radius)] for x in (x0, x1)]
+    a = t * 0.5 * np.pi
+    corners = ((x0 + radius, y0 + radius, -1, -1), (x1 - radius, y0 + radius, 1, -1),
+               (x0 + radius, y1 - radius, -1, 1), (x1 - radius, y1 - radius, 1, 1))
+    for cx, cy, sx, sy in corners:  # the quarter circles
+        sides.append(np.c_[cx + sx * radius * np.cos(a), cy + sy * radius * np.sin(a)])
+    outline = np.concatenate(sides)
+    yy, xx = np.mgrid[-5:7:0.37, 0:11:0.41]
+    got = rounded_rect_sdf(xx, yy, x0, x1, y0, y1, radius)
+    inside = (xx > x0) & (xx < x1) & (yy > y0) & (yy < y1)
+    for cx, cy, sx, sy in corners:
+        corner = ((xx - cx) * sx > 0) & ((yy - cy) * sy > 0)
+        inside &= ~corner | (np.hypot(xx - cx, yy - cy) < radius)
+    want = np.where(inside, -1, 1) * _boundary_distance(xx, yy, outline)
+    np.testing.assert_allclose(got, want, atol=5e-3)
+
+
+def test_ellipse_sdf_is_zero_on_the_outline_and_signed_by_side():
+    from nodes.mesh.forms import ellipse_sdf
+
+    cx, cy, a, b = 3.0, -2.0, 5.0, 2.0
+    t = np.linspace(0, 2 * np.pi, 97)
+    on = ellipse_sdf(cx + a * np.cos(t), cy + b * np.sin(t), cx, cy, a, b)
+    np.testing.assert_allclose(on, 0.0, atol=1e-12)
+    for k in (0.5, 1.3):
+        v = ellipse_sdf(cx + k * a * np.cos(t), cy + k * b * np.sin(t), cx, cy, a, b)
+        np.testing.assert_allclose(v, (k - 1) * min(a, b), atol=1e-12)  # the radial scale
+    # on the axes the radial scale is the true distance along the shorter one
+    assert ellipse_sdf(cx, cy + b + 0.3, cx, cy, a, b) == pytest.approx(0.3)
+
+
+def test_sample_reads_the_picture_at_its_pixels_and_fills_outside():
+    from nodes.mesh.forms import _sample
+
+    a = np.arange(4 * 5, dtype=float).reshape(4, 5)
+    rows = np.array([-1, 0, 1, 3, 4, 2])
+    cols = np.array([-1, 0, 4, 2, 5, 3, 1])
+    got = _sample(a, rows, cols, -7.0)
+    for i, r in enumerate(rows):
+        for j, c in enumerate(cols):
+            want = a[r, c] if 0 <= r < 4 and 0 <= c < 5 else -7.0
+            assert got[i, j] == want, (r, c)
+    assert np.array_equal(_sample(a, np.arange(4), np.arange(5), 0.0), a)

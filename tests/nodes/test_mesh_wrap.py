@@ -344,3 +344,38 @@ def test_shell_points_lie_along_the_surface_normal_and_the_depth_maps_follow_the
         assert np.all(inward[~inside] == 0) and np.all(outward[~inside] == 0)
         np.testing.assert_allclose(inward[inside], inner[:k, 2], atol=1e-12)
         np.testing.assert_allclose(outward[inside], outer[:k, 2], atol=1e-12)
+
+
+@pytest.mark.parametrize("params", [
+    "angle_deg: 0.5, radius_mm: 1000",  # any angle above 0 whose arc is wide enough
+    "surface: sphere, angle_deg: 359.9",
+    "wall_mm: 39.9, radius_mm: 40",
+    "wall_mm: 0",
+    "surface: mesh, target: nowhere.stl, wall_mm: 0.5, simplify_mm: 0.5",
+    "surface: mesh, target: nowhere.stl, wall_mm: 0.5, direction: [0, 0, 0.001]",
+])
+def test_what_the_bounds_allow_is_planned(tmp_path, params):
+    from tests.nodes._plan import plan_error
+
+    assert plan_error(tmp_path, NODE.format(p=params)) is None
+
+
+@pytest.mark.parametrize("d", [[0, 0, -1], [0.3, -1, 0.2], [0, 1, 0], [1, 0.5, 0.1],
+                               [0, -0.95, 0.3], [0, 0.85, 0.5]])
+def test_projection_frame_is_right_handed_with_the_documented_up(d):
+    """u, v, w: w = -direction; v the world's +y made square to it, or +z when the direction
+    is near the y axis (|d_y| >= 0.9 once unit); u = v x w."""
+    from graph.errors import InputDataError
+    from nodes.mesh.wrap import _frame
+
+    u, v, w = _frame(np.array(d, float) * 3.0)
+    unit = np.asarray(d, float) / np.linalg.norm(d)
+    np.testing.assert_allclose(w, -unit, atol=1e-12)
+    F = np.stack([u, v, w])
+    np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.cross(u, v), w, atol=1e-12)
+    up = np.array([0.0, 0.0, 1.0]) if abs(unit[1]) >= 0.9 else np.array([0.0, 1.0, 0.0])
+    want = up - (up @ unit) * unit
+    np.testing.assert_allclose(v, want / np.linalg.norm(want), atol=1e-12)
+    with pytest.raises(InputDataError, match="zero vector"):
+        _frame([0.0, 0.0, 0.0])

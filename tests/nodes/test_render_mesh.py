@@ -402,3 +402,15 @@ def test_orient_faces_pairs_edges_exactly_with_indices_past_float_precision():
     edges = lambda f: {(int(f[i]), int(f[(i + 1) % 3])) for i in range(3)}  # noqa: E731
     assert (b, a) in edges(out[1]) and (a, b) in edges(out[0])  # wound as one patch
     assert np.array_equal(out[0], faces[0]) and np.array_equal(out[2], faces[2])
+
+
+def test_render_mesh_defaults_are_the_nodes_declared_defaults():
+    """Calling render_mesh with only the model renders what a recipe leaving every view param
+    out renders."""
+    import inspect
+
+    from nodes.render_mesh import VIEW_PARAMS
+
+    sig = inspect.signature(render_mesh).parameters
+    assert {p.name: sig[p.name].default for p in VIEW_PARAMS} == {
+        p.name: p.default for p in VIEW_PARAMS}
