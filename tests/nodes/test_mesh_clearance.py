@@ -198,3 +198,28 @@ def test_grid_over_points_has_a_margin_of_one_to_three_cells():
         for o, n, a, b in ((grid.x0, ew, lo[0], hi[0]), (grid.y0, eh, lo[1], hi[1])):
             assert o <= a - cs + 1e-9 and o + n * cs >= b + cs - 1e-9
             assert o > a - 3 * cs and o + n * cs < b + 3 * cs
+
+
+def test_envelope_does_not_depend_on_where_the_triangles_lie():
+    # the same triangles moved by whole cells far from the origin bound the same cells by
+    # the same heights, a thin sliver (its plane barely defined) included
+    rng = np.random.default_rng(12)
+    tris = _triangles(rng, 40, 1.0, 5.0, 0.3)
+    sliver = np.array([[[1.1, 3.1, 1.1], [3.9, 3.1, 3.9], [2.5, 3.1 + 4e-9, 2.5]]])
+    tris = np.concatenate([tris, sliver])
+    f = np.arange(3 * len(tris)).reshape(-1, 3)
+    near = Grid([0.0, 0.0], [6.0, 6.0], CS)
+    near.envelope(tris.reshape(-1, 3), f)
+    for shift in ([0.0, 400.0], [-300.0, 0.0], [250.0, -150.0]):
+        moved = tris + [shift[0], shift[1], 0.0]
+        far = Grid(shift, [shift[0] + 6.0, shift[1] + 6.0], CS)
+        far.envelope(moved.reshape(-1, 3), f)
+        assert np.array_equal(np.isfinite(far.env), np.isfinite(near.env))
+        np.testing.assert_allclose(far.env[np.isfinite(far.env)],
+                                   near.env[np.isfinite(near.env)], rtol=0, atol=1e-6)
+    # the sliver's cells along it hold its plane (z = x), not only its highest corner
+    one = Grid([0.0, 0.0], [6.0, 6.0], CS)
+    one.envelope(sliver[0], np.array([[0, 1, 2]]))
+    r, q = np.nonzero(np.isfinite(one.env))
+    right = one.x0 + (q + 1) * CS
+    np.testing.assert_allclose(one.env[r, q], np.minimum(right, 3.9), atol=1e-5)
