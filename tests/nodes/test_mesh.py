@@ -518,3 +518,23 @@ def test_sunken_without_a_foreground_warns():
     mask[2:4, 3:6] = True
     mesh_node(z, mask, 10.0, 2.0, 1.0, "plate", 0.0, *kw.values(), ctx)
     assert not any("sunken" in w for w in ctx.warnings)
+
+
+def test_an_adaptive_plate_missing_a_grid_corner_is_refused_as_a_program_error(monkeypatch):
+    """The grid's four corners are always vertices of the adaptive top (the ledge and walls
+    are built from them): a triangulation without one is the program's error, raised as such
+    rather than made into a broken plate."""
+    from nodes.mesh import rtin
+
+    real = rtin._clip_to_grid
+
+    def losing_a_corner(out, X, Y, z, faces, zright, zbottom):
+        m = real(out, X, Y, z, faces, zright, zbottom)
+        keep = ~(faces[:m] == 0).any(1)  # the triangles at the grid's first corner
+        k = int(keep.sum())
+        faces[:k] = faces[:m][keep]
+        return k
+
+    monkeypatch.setattr(rtin, "_clip_to_grid", losing_a_corner)
+    with pytest.raises(AssertionError, match="a corner of the grid is no vertex of the plate"):
+        relief_mesh(_field(9, 12), width_mm=12.0, simplify_mm=0.05)

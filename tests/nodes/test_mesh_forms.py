@@ -329,7 +329,7 @@ def test_a_fitted_ellipse_solid_has_the_fitted_outline():
     ("style: sunken, groove_mm: 1", None),
     ("crop: mask, plate: rectangle", None),
 ])
-def test_plan_time_bounds_lie_where_the_docs_put_them(tmp_path, params, refused):
+def test_plan_time_bounds_refuse_only_past_their_limits(tmp_path, params, refused):
     from tests.nodes._plan import plan_error
 
     err = plan_error(tmp_path, NODE.format(p=params))
