@@ -220,3 +220,104 @@ def test_a_damaged_mesh_file_is_one_line_naming_it(tmp_path, body, says):
         load_mesh(path)
     assert says in str(e.value) and "\n" not in str(e.value) and e.value.field == "path"
     assert str(tmp_path) not in str(e.value)  # the file's name, not its whole path
+
+
+def _tetra_stl():
+    from graph.types import Mesh
+    from nodes.mesh_io import stl_bytes
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    return stl_bytes(Mesh(v, f))
+
+
+def _refusal(path):
+    from graph.errors import InputFileError
+    from nodes.mesh_io import load_mesh
+
+    with pytest.raises(InputFileError) as e:
+        load_mesh(path)
+    msg = str(e.value)
+    assert "\n" not in msg and e.value.field == "path" and str(path.parent) not in msg
+    assert msg.startswith("path: ")  # the param it names, then the message
+    return msg[len("path: "):]
+
+
+def test_binary_headers_that_promise_what_the_file_cannot_hold_are_refused(tmp_path):
+    from nodes.mesh_io import load_mesh
+
+    stl = _tetra_stl()
+    assert len(stl) == 84 + 50 * 4
+    whole = tmp_path / "t.stl"
+    whole.write_bytes(stl)
+    v, f = load_mesh(whole, to_view=False)
+    assert f.shape == (4, 3) and np.ptp(v, axis=0).tolist() == [1.0, 1.0, 1.0]
+    cut = tmp_path / "cut.stl"
+    cut.write_bytes(stl[:-10])
+    assert _refusal(cut) == ("cut.stl: truncated binary STL: its header declares 4 triangles "
+                             "(284 bytes), the file has 274 bytes")
+    tiny = tmp_path / "tiny.stl"
+    tiny.write_bytes(b"\x01" * 50)
+    assert _refusal(tiny) == "tiny.stl: a binary STL needs at least 84 bytes, the file has 50"
+    empty_ascii = tmp_path / "a.stl"
+    empty_ascii.write_bytes(b"solid a\nendsolid a\n")  # ASCII, shorter than a binary header
+    assert _refusal(empty_ascii) == "a.stl holds no triangles"
+    glb = tmp_path / "m.glb"
+    glb.write_bytes(b"glTF" + struct.pack("<II", 2, 500) + b"\0" * 88)
+    assert _refusal(glb) == ("m.glb: the GLB header declares 500 bytes, the file has 100 "
+                             "(truncated or damaged)")
+    glb.write_bytes(b"glTf" + struct.pack("<II", 2, 100) + b"\0" * 88)
+    assert _refusal(glb) == "m.glb: not a GLB file (no glTF header)"
+    glb.write_bytes(b"glTF" + b"\0" * 6)
+    assert _refusal(glb) == "m.glb: not a GLB file (no glTF header)"
+
+
+def test_off_files_declaring_more_than_they_hold_are_refused(tmp_path):
+    from nodes.mesh_io import load_mesh
+
+    body = "0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
+    ok = tmp_path / "ok.off"
+    ok.write_text("# a comment first\nOFF # the keyword\n4 4 6\n" + body)
+    v, f = load_mesh(ok, to_view=False)
+    assert len(v) == 4 and len(f) == 4
+    big = tmp_path / "big.off"
+    big.write_text("OFF\n1000 2000 0\n" + body)
+    size = big.stat().st_size
+    assert _refusal(big) == (f"big.off: truncated OFF: it declares 1000 vertices and 2000 "
+                             f"faces, more than {size} bytes can list")
+    short = tmp_path / "short.off"
+    short.write_text("OFF\n4 5 6\n" + body)  # one face fewer than declared
+    assert _refusal(short) == ("short.off: truncated OFF: it declares 4 vertices and 5 faces, "
+                               "and holds 4 and 4")
+
+
+@pytest.mark.parametrize("verts, says", [
+    ("v 0 0 0\nv 1 0 nan\nv 0 1 0\n", "t.obj: some vertex coordinates are not finite"),
+    ("v 2 2 2\nv 2 2 2\nv 2 2 2\n", "t.obj: every vertex is at the same point"),
+    ("v -1e308 0 0\nv 1e308 0 0\nv 0 1 0\n", "t.obj: the model is too large to measure"),
+])
+def test_vertices_no_view_can_use_are_refused(tmp_path, verts, says):
+    path = tmp_path / "t.obj"
+    path.write_text(verts + "f 1 2 3\n")
+    assert _refusal(path) == says
+
+
+def test_a_model_of_extreme_size_is_brought_near_1_by_a_power_of_two(tmp_path):
+    from nodes.mesh_io import load_mesh
+
+    for scale in (1e-35, 1e33):
+        path = tmp_path / "t.obj"
+        path.write_text(f"v 0 0 0\nv {3 * scale!r} 0 0\nv 0 {scale!r} {2 * scale!r}\n"
+                        "f 1 2 3\n")
+        raw, _ = load_mesh(path, to_view=False)
+        assert np.ptp(raw, axis=0).max() == pytest.approx(3 * scale)
+        v, _ = load_mesh(path)
+        extent = np.ptp(v, axis=0)
+        assert 0.5 <= extent.max() < 1.0  # extent * 2**k
+        k = np.log2(extent.max() / (3 * scale))
+        assert k == round(k)
+        np.testing.assert_allclose(v, (raw - (raw.max(0) + raw.min(0)) / 2) * 2.0 ** k,
+                                   rtol=1e-15, atol=0)
+    path.write_text("v 0 0 0\nv 3 0 0\nv 0 1 2\nf 1 2 3\n")  # an ordinary size: as it is
+    v, _ = load_mesh(path)
+    assert v.tolist() == [[0, 0, 0], [3, 0, 0], [0, 1, 2]]
