@@ -538,3 +538,22 @@ def test_an_adaptive_plate_missing_a_grid_corner_is_refused_as_a_program_error(m
     monkeypatch.setattr(rtin, "_clip_to_grid", losing_a_corner)
     with pytest.raises(AssertionError, match="a corner of the grid is no vertex of the plate"):
         relief_mesh(_field(9, 12), width_mm=12.0, simplify_mm=0.05)
+
+
+def test_smallest_sizes_are_accepted_and_just_below_them_refused():
+    """The function's own bounds are the declaration's (docs/nodes.md): width_mm >= 0.1,
+    depth_mm >= 0 (a flat plate), base_mm >= 0.001."""
+    from nodes.mesh.solid import MIN_BASE_MM, MIN_WIDTH_MM
+
+    assert (MIN_WIDTH_MM, MIN_BASE_MM) == (0.1, 0.001)
+    z = _field(6, 8)
+    low = dict(width_mm=0.1, depth_mm=0.0, base_mm=0.001)
+    m = relief_mesh(z, **low)
+    b = _tm(m).bounds
+    assert b[1][0] == pytest.approx(0.1) and b[1][2] == pytest.approx(0.001)
+    spec = {p.name: p for p in mesh_node.spec.params}
+    for name, value in low.items():
+        assert spec[name].ge == value
+        with pytest.raises(InputDataError) as e:
+            relief_mesh(z, **dict(low, **{name: value - 1e-4 if value else -1e-9}))
+        assert e.value.field == name
