@@ -461,3 +461,41 @@ def test_the_solid_is_the_same_with_one_numba_thread_or_two():
         numba.set_num_threads(before)
     assert len(set(out.values())) == 1
     _tm(m)
+
+
+def _grid_sheet(n):
+    """An n x n vertex grid sheet (counter-clockwise from +z), its outline (the sheet on its
+    left) and the two triangles of each cell."""
+    ids = np.arange(n * n).reshape(n, n)  # row r at y = r
+    a, b, c, d = ids[:-1, :-1], ids[:-1, 1:], ids[1:, 1:], ids[1:, :-1]
+    sheet = np.stack([np.stack([a, b, c], -1), np.stack([a, c, d], -1)], -2).reshape(-1, 3)
+    ring = np.concatenate([ids[0, :-1], ids[:-1, -1], ids[-1, :0:-1], ids[:0:-1, 0]])
+    seg = np.stack([ring, np.roll(ring, -1)], 1)
+    return sheet, seg, ids
+
+
+def test_clear_part_leaves_out_triangles_at_pinched_vertices_and_finds_its_boundary():
+    """S must be bounded by simple loops: clear triangles meeting others only at a corner are
+    left out (with whatever else touches that corner); S's boundary (S on its left) is that of
+    the triangles kept, computed here from their edges alone."""
+    n = 7
+    sheet, seg, ids = _grid_sheet(n)
+    cell = lambda r, q: [2 * ((n - 1) * r + q), 2 * ((n - 1) * r + q) + 1]  # noqa: E731
+    clear = np.zeros(len(sheet), bool)
+    for r in range(0, 3):  # a block of 3 x 3 cells along the outline
+        for q in range(0, 3):
+            clear[cell(r, q)] = True
+    clear[cell(3, 3)] = True  # touching the block at its corner alone: a bow tie
+    clear[cell(5, 5)] = True  # alone, touching nothing
+    got, edges = unite_mod._clear_part(sheet, clear.copy(), n * n, seg)
+    assert not got[cell(3, 3)].any()  # the bow tie's second half is out...
+    assert got[cell(5, 5)].all()
+    pinch = ids[3, 3]
+    assert not got[np.any(sheet == pinch, 1)].any()  # ...and every triangle at its corner
+    assert (got <= clear).all() and got.sum() == clear.sum() - 4  # two cells at the corner
+    # S's boundary: the directed edges of its triangles whose reverse it lacks
+    e = np.concatenate([sheet[got][:, [0, 1]], sheet[got][:, [1, 2]], sheet[got][:, [2, 0]]])
+    fwd = set(map(tuple, e.tolist()))
+    want = sorted(p for p in fwd if p[::-1] not in fwd)
+    assert sorted(map(tuple, edges.tolist())) == want
+    assert np.bincount(edges[:, 0]).max() == 1  # simple loops: one edge leaves each vertex
