@@ -396,3 +396,48 @@ def test_sample_reads_the_picture_at_its_pixels_and_fills_outside():
             want = a[r, c] if 0 <= r < 4 and 0 <= c < 5 else -7.0
             assert got[i, j] == want, (r, c)
     assert np.array_equal(_sample(a, np.arange(4), np.arange(5), 0.0), a)
+
+
+def test_what_only_the_data_can_refuse_is_one_user_error_naming_its_param():
+    from graph.errors import InputDataError
+
+    z, mask = _scene()  # 64 x 48 mm
+    cases = [
+        # a rim narrower than half the width (so planned) but covering the 48 mm height
+        (dict(rim_mm=24.5), "rim_mm 24.5 covers the whole plate", "rim_mm"),
+        (dict(mask=np.zeros((H, W), bool), crop="fit"),
+         "the mask is empty: there is nothing to cut out or fit", "mask"),
+        (dict(mask=np.zeros((H, W), bool), crop="mask", margin_mm=1.0),
+         "the mask is empty: there is nothing to cut out or fit", "mask"),
+        (dict(style="carved"), "unknown style 'carved'", "style"),
+        (dict(plate="oval"), "unknown plate 'oval'", "plate"),
+        (dict(crop="box"), "unknown crop 'box'", "crop"),
+    ]
+    for kw, says, field in cases:
+        kw = {"mask": mask, **kw}
+        with pytest.raises(InputDataError) as e:
+            relief_mesh(z, kw.pop("mask"), width_mm=WIDTH, margin_mm=kw.pop("margin_mm", 0.5),
+                        **kw)
+        assert says in str(e.value) and e.value.field == field, (kw, str(e.value))
+    # a rim just short of that leaves a plate inside it
+    _solid(relief_mesh(z, mask, width_mm=WIDTH, rim_mm=23.0))
+
+
+def test_corners_larger_than_half_the_plate_are_cut_down_with_a_warning():
+    z, mask = _scene()  # 64 x 48 mm
+    said = []
+    m = relief_mesh(z, mask, width_mm=WIDTH, plate="rounded", corner_mm=30.0, warn=said.append)
+    assert said == ["corner_mm 30 is more than half the plate's smaller side: 24 mm used"]
+    v = np.asarray(m.vertices)
+    # the 48 mm sides are whole half circles: the outline points lie on circles of 24 mm
+    # about (24, 24) and (40, 24)
+    rim = v[v[:, 2] == 0]
+    left, right = rim[rim[:, 0] < 24.0], rim[rim[:, 0] > 40.0]
+    for part, cx in ((left, 24.0), (right, 40.0)):
+        assert len(part) > 20
+        # (cut where the linearly interpolated distance crosses zero: within s^2 / 8r)
+        np.testing.assert_allclose(np.hypot(part[:, 0] - cx, part[:, 1] - 24.0), 24.0,
+                                   atol=0.01)
+    said.clear()
+    relief_mesh(z, mask, width_mm=WIDTH, plate="rounded", corner_mm=24.0, warn=said.append)
+    assert said == []
