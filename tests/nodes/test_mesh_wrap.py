@@ -379,3 +379,42 @@ def test_projection_frame_is_right_handed_with_the_documented_up(d):
     np.testing.assert_allclose(v, want / np.linalg.norm(want), atol=1e-12)
     with pytest.raises(InputDataError, match="zero vector"):
         _frame([0.0, 0.0, 0.0])
+
+
+def test_relief_depths_map_the_foreground_and_refuse_bad_maps():
+    """0 at min(0, min z), depth_mm at max z, the background at 0 (docs: the relief's heights
+    Z as map_heights with base 0)."""
+    from graph.errors import InputDataError
+
+    z = np.array([[1.0, 3.0, -1.0], [5.0, 2.0, 0.0]])
+    mask = np.array([[True, True, False], [True, False, True]])
+    got = relief_depths(z, mask, 4.0)
+    zm = np.where(mask, z, 0.0)
+    lo = min(0.0, zm.min())
+    np.testing.assert_allclose(got, 4.0 * (zm - lo) / (zm.max() - lo))
+    assert got[0, 2] == 0 and got[1, 0] == 4.0
+    np.testing.assert_allclose(relief_depths(z, None, 2.0), 2.0 * (z + 1.0) / 6.0)
+    bad = z.copy()
+    bad[1, 1] = np.nan
+    assert relief_depths(bad, mask, 1.0)[1, 1] == 0  # not used: no matter
+    for args, says, field in [
+        ((bad, None), "height holds 1 non-finite value(s) (first at row 1, column 1)", "height"),
+        ((z, np.ones((3, 2), bool)), "mask is 2x3 but height is 3x2", "mask"),
+        ((np.zeros(5), None), "height must be a non-empty H x W map, got shape (5,)", "height"),
+        ((np.zeros((0, 4)), None), "non-empty", "height"),
+    ]:
+        with pytest.raises(InputDataError) as e:
+            relief_depths(*args, 1.0)
+        assert says in str(e.value) and e.value.field == field
+
+
+def test_an_inside_out_target_is_turned_outward_and_a_missing_one_names_target(tmp_path):
+    from graph.errors import InputFileError
+
+    box = trimesh.creation.box(extents=[20.0, 10.0, 8.0])
+    trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False).export(tmp_path / "in.stl")
+    t = load_target(tmp_path / "in.stl")
+    assert t.volume == pytest.approx(1600.0) and t.is_winding_consistent
+    with pytest.raises(InputFileError) as e:
+        load_target(tmp_path / "none.stl")
+    assert e.value.field == "target" and "not found" in str(e.value)
