@@ -557,3 +557,17 @@ def test_smallest_sizes_are_accepted_and_just_below_them_refused():
         with pytest.raises(InputDataError) as e:
             relief_mesh(z, **dict(low, **{name: value - 1e-4 if value else -1e-9}))
         assert e.value.field == name
+
+
+@pytest.mark.parametrize("shape", [(2, 40), (40, 2), (3, 40), (9, 17)])
+def test_a_flat_picture_simplified_keeps_few_triangles_down_to_two_samples_a_side(shape):
+    """A flat top needs few triangles (its outline's ledge and walls remain): from two samples
+    a side up, a simplified flat plate keeps at most a third of the full one's triangles, and
+    stays a solid of the same box."""
+    z = np.zeros(shape, np.float32)
+    full = relief_mesh(z, width_mm=40.0)
+    simple = relief_mesh(z, width_mm=40.0, simplify_mm=0.1)
+    assert len(simple.faces) <= len(full.faces) / 3
+    t = _assert_solid(simple)
+    np.testing.assert_allclose(t.bounds, _tm(full).bounds, atol=1e-9)
+    assert t.volume == pytest.approx(_tm(full).volume, rel=1e-9)
