@@ -492,3 +492,82 @@ def test_a_solve_and_a_mask_cut_solid_import_no_scipy_ndimage():
     out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[2],
                          capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "False"]
+
+
+def test_relief_mesh_defaults_are_the_nodes_declared_defaults():
+    """Calling relief_mesh with only the heights makes what a recipe leaving every param out
+    makes."""
+    import inspect
+
+    declared = {p.name: p.default for p in mesh_node.spec.params}
+    sig = inspect.signature(relief_mesh).parameters
+    assert {k: sig[k].default for k in declared} == declared
+
+
+def test_sunken_without_a_foreground_warns():
+    from graph.context import Context
+
+    z = _field(6, 8)
+    kw = dict(_PLAIN_KW, style="sunken")
+    for mask in (None, np.zeros((6, 8), bool)):
+        ctx = Context(quiet=True)
+        mesh_node(z, mask, 10.0, 2.0, 1.0, "plate", 0.0, *kw.values(), ctx)
+        assert any("style: sunken without a foreground" in w for w in ctx.warnings)
+    ctx = Context(quiet=True)
+    mask = np.zeros((6, 8), bool)
+    mask[2:4, 3:6] = True
+    mesh_node(z, mask, 10.0, 2.0, 1.0, "plate", 0.0, *kw.values(), ctx)
+    assert not any("sunken" in w for w in ctx.warnings)
+
+
+def test_an_adaptive_plate_missing_a_grid_corner_is_refused_as_a_program_error(monkeypatch):
+    """The grid's four corners are always vertices of the adaptive top (the ledge and walls
+    are built from them): a triangulation without one is the program's error, raised as such
+    rather than made into a broken plate."""
+    from nodes.mesh import rtin
+
+    real = rtin._clip_to_grid
+
+    def losing_a_corner(out, X, Y, z, faces, zright, zbottom):
+        m = real(out, X, Y, z, faces, zright, zbottom)
+        keep = ~(faces[:m] == 0).any(1)  # the triangles at the grid's first corner
+        k = int(keep.sum())
+        faces[:k] = faces[:m][keep]
+        return k
+
+    monkeypatch.setattr(rtin, "_clip_to_grid", losing_a_corner)
+    with pytest.raises(AssertionError, match="a corner of the grid is no vertex of the plate"):
+        relief_mesh(_field(9, 12), width_mm=12.0, simplify_mm=0.05)
+
+
+def test_smallest_sizes_are_accepted_and_just_below_them_refused():
+    """The function's own bounds are the declaration's (docs/nodes.md): width_mm >= 0.1,
+    depth_mm >= 0 (a flat plate), base_mm >= 0.001."""
+    from nodes.mesh.solid import MIN_BASE_MM, MIN_WIDTH_MM
+
+    assert (MIN_WIDTH_MM, MIN_BASE_MM) == (0.1, 0.001)
+    z = _field(6, 8)
+    low = dict(width_mm=0.1, depth_mm=0.0, base_mm=0.001)
+    m = relief_mesh(z, **low)
+    b = _tm(m).bounds
+    assert b[1][0] == pytest.approx(0.1) and b[1][2] == pytest.approx(0.001)
+    spec = {p.name: p for p in mesh_node.spec.params}
+    for name, value in low.items():
+        assert spec[name].ge == value
+        with pytest.raises(InputDataError) as e:
+            relief_mesh(z, **dict(low, **{name: value - 1e-4 if value else -1e-9}))
+        assert e.value.field == name
+
+
+@pytest.mark.parametrize("shape", [(2, 40), (40, 2), (3, 40), (9, 17)])
+def test_a_flat_picture_simplified_keeps_few_triangles_down_to_two_samples_a_side(shape):
+    """A flat top needs few triangles (its outline's ledge and walls remain): from two samples
+    a side up, a simplified flat plate keeps at most a third of the full one's triangles, and
+    stays a solid of the same box."""
+    z = np.zeros(shape, np.float32)
+    full = relief_mesh(z, width_mm=40.0)
+    simple = relief_mesh(z, width_mm=40.0, simplify_mm=0.1)
+    assert len(simple.faces) <= len(full.faces) / 3
+    t = _assert_solid(simple)
+    np.testing.assert_allclose(t.bounds, _tm(full).bounds, atol=1e-9)
+    assert t.volume == pytest.approx(_tm(full).volume, rel=1e-9)

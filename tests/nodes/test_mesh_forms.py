@@ -251,3 +251,193 @@ def test_the_grid_bound_counts_what_the_plate_samples():
     check_grid(side * 0.999, side * 0.999, 0.1, pixels)
     with pytest.raises(InputDataError):
         check_grid(side * 1.01, side * 1.01, 0.1, pixels)
+
+
+@pytest.mark.parametrize("plate", ["ellipse", "rectangle", "rounded"])
+def test_fit_box_is_the_smallest_plate_of_the_box_proportions_holding_the_foreground(plate):
+    """crop: fit: the plate's rectangle is the foreground's bounding box (an ellipse: the
+    smallest ellipse of the box's proportions holding every foreground pixel's corners) plus
+    margin_mm on every side, width_mm wide; picture mm: x right from the left edge, y up from
+    the bottom edge."""
+    from nodes.mesh.forms import _fit_box
+
+    h, w = 30, 40
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (xx >= 6) & (yy >= 3) & (xx - 6 < 1.6 * (yy - 3)) & (yy < 25)  # a slanted wedge
+    mask |= (xx - 30) ** 2 + (yy - 8) ** 2 < 12  # and a blob up to the right
+    rows, cols = np.nonzero(mask)
+    bw, bh = cols.max() + 1 - cols.min(), rows.max() + 1 - rows.min()
+    assert bw != bh
+    margin, width = 2.5, 50.0
+    s, (x0, x1, y0, y1) = _fit_box(mask, plate, margin, width)
+    assert x1 - x0 == pytest.approx(width, abs=1e-9)
+    A, B = 0.5 * (x1 - x0) - margin, 0.5 * (y1 - y0) - margin
+    assert A / B == pytest.approx(bw / bh, rel=1e-12)  # the box's proportions
+    # every foreground pixel's corners, in picture mm
+    px = np.concatenate([cols, cols + 1, cols, cols + 1]) * s
+    py = (h - np.concatenate([rows, rows, rows + 1, rows + 1])) * s
+    # the box's centre is the plate's
+    assert 0.5 * (px.min() + px.max()) == pytest.approx(0.5 * (x0 + x1), abs=1e-9)
+    assert 0.5 * (py.min() + py.max()) == pytest.approx(0.5 * (y0 + y1), abs=1e-9)
+    if plate == "ellipse":
+        reach = np.hypot((px - 0.5 * (x0 + x1)) / A, (py - 0.5 * (y0 + y1)) / B)
+        assert reach.max() == pytest.approx(1.0, abs=1e-12)  # held, and no smaller
+        assert A > 0.5 * bw * s * 1.01  # larger than the box itself (its corners stick out)
+    else:
+        assert s == pytest.approx((width - 2 * margin) / bw, rel=1e-12)
+        assert (px.min() - x0, x1 - px.max()) == pytest.approx((margin, margin), abs=1e-9)
+        assert (py.min() - y0, y1 - py.max()) == pytest.approx((margin, margin), abs=1e-9)
+
+
+def test_a_fitted_ellipse_solid_has_the_fitted_outline():
+    """The solid of crop: fit, plate: ellipse is cut along that ellipse: its outline points
+    lie on it, and the relief's samples sit at the fitted spacing."""
+    from nodes.mesh.forms import _fit_box
+
+    z, mask = _scene()
+    mask = mask & (np.arange(W) < 40)  # lopsided
+    m = relief_mesh(z, mask, width_mm=WIDTH, depth_mm=DEPTH, base_mm=BASE, crop="fit",
+                    plate="ellipse", margin_mm=3.0)
+    t = _solid(m)
+    s, (x0, x1, y0, y1) = _fit_box(mask, "ellipse", 3.0, WIDTH)
+    a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    v = np.asarray(m.vertices)
+    rim = v[v[:, 2] == 0]
+    reach = np.hypot((rim[:, 0] - a) / a, (rim[:, 1] - b) / b)
+    assert reach.max() == pytest.approx(1.0, abs=1e-6) and (reach > 0.99).sum() > 50
+    assert t.bounds[1][1] - t.bounds[0][1] == pytest.approx(2 * b, abs=0.01)
+    # the relief's pixel centres sit on the fitted spacing
+    raised = np.unique(np.round(v[v[:, 2] > BASE + 1e-6, 0], 9))
+    assert np.diff(raised).min() == pytest.approx(s, rel=1e-6)
+
+
+@pytest.mark.parametrize("params, refused", [
+    # sunken cut along the mask needs a margin: any positive one
+    ("style: sunken, crop: mask, margin_mm: 0.5", None),
+    ("style: sunken, crop: mask, margin_mm: 0", "margin_mm"),
+    # a fitted margin on both sides must leave part of width_mm to the relief
+    ("crop: fit, width_mm: 50, margin_mm: 24.9", None),
+    ("crop: fit, width_mm: 50, margin_mm: 25", "margin_mm"),
+    ("crop: plate, width_mm: 50, margin_mm: 25", None),  # no fit: not this bound
+    # a rim on both sides narrower than the plate
+    ("rim_mm: 24.9, width_mm: 50", None),
+    ("rim_mm: 25, width_mm: 50", "rim_mm"),
+    # corners of at most half the width
+    ("plate: rounded, corner_mm: 25, width_mm: 50", None),
+    ("plate: rounded, corner_mm: 25.1, width_mm: 50", "corner_mm"),
+    ("plate: rectangle, corner_mm: 60, width_mm: 50", None),  # corners unused
+    ("style: sunken, groove_mm: 1", None),
+    ("crop: mask, plate: rectangle", None),
+])
+def test_plan_time_bounds_refuse_only_past_their_limits(tmp_path, params, refused):
+    from tests.nodes._plan import plan_error
+
+    err = plan_error(tmp_path, NODE.format(p=params))
+    if refused is None:
+        assert err is None, err
+    else:
+        assert err is not None and refused in err and "node 'm'" in err, err
+
+
+def _boundary_distance(x, y, outline):
+    """Distance from each point to a densely sampled closed outline (k x 2)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(outline).query(np.stack([x.ravel(), y.ravel()], 1))[0].reshape(x.shape)
+
+
+@pytest.mark.parametrize("radius", [0.0, 1.5])
+def test_rounded_rect_sdf_is_the_signed_distance_to_the_outline(radius):
+    from nodes.mesh.forms import rounded_rect_sdf
+
+    x0, x1, y0, y1 = 2.0, 9.0, -3.0, 4.5  # off the origin, not square
+    t = np.linspace(0, 1, 4001)[:-1]
+    sides = [np.c_[x0 + radius + t * (x1 - x0 - 2 * radius), np.full_like(t, y)] for y in (y0, y1)]
+    sides += [np.c_[np.full_like(t, x), y0 + radius + t * (y1 - y0 - 2 * radius)] for x in (x0, x1)]
+    a = t * 0.5 * np.pi
+    corners = ((x0 + radius, y0 + radius, -1, -1), (x1 - radius, y0 + radius, 1, -1),
+               (x0 + radius, y1 - radius, -1, 1), (x1 - radius, y1 - radius, 1, 1))
+    for cx, cy, sx, sy in corners:  # the quarter circles
+        sides.append(np.c_[cx + sx * radius * np.cos(a), cy + sy * radius * np.sin(a)])
+    outline = np.concatenate(sides)
+    yy, xx = np.mgrid[-5:7:0.37, 0:11:0.41]
+    got = rounded_rect_sdf(xx, yy, x0, x1, y0, y1, radius)
+    inside = (xx > x0) & (xx < x1) & (yy > y0) & (yy < y1)
+    for cx, cy, sx, sy in corners:
+        corner = ((xx - cx) * sx > 0) & ((yy - cy) * sy > 0)
+        inside &= ~corner | (np.hypot(xx - cx, yy - cy) < radius)
+    want = np.where(inside, -1, 1) * _boundary_distance(xx, yy, outline)
+    np.testing.assert_allclose(got, want, atol=5e-3)
+
+
+def test_ellipse_sdf_is_zero_on_the_outline_and_signed_by_side():
+    from nodes.mesh.forms import ellipse_sdf
+
+    cx, cy, a, b = 3.0, -2.0, 5.0, 2.0
+    t = np.linspace(0, 2 * np.pi, 97)
+    on = ellipse_sdf(cx + a * np.cos(t), cy + b * np.sin(t), cx, cy, a, b)
+    np.testing.assert_allclose(on, 0.0, atol=1e-12)
+    for k in (0.5, 1.3):
+        v = ellipse_sdf(cx + k * a * np.cos(t), cy + k * b * np.sin(t), cx, cy, a, b)
+        np.testing.assert_allclose(v, (k - 1) * min(a, b), atol=1e-12)  # the radial scale
+    # on the axes the radial scale is the true distance along the shorter one
+    assert ellipse_sdf(cx, cy + b + 0.3, cx, cy, a, b) == pytest.approx(0.3)
+
+
+def test_sample_reads_the_picture_at_its_pixels_and_fills_outside():
+    from nodes.mesh.forms import _sample
+
+    a = np.arange(4 * 5, dtype=float).reshape(4, 5)
+    rows = np.array([-1, 0, 1, 3, 4, 2])
+    cols = np.array([-1, 0, 4, 2, 5, 3, 1])
+    got = _sample(a, rows, cols, -7.0)
+    for i, r in enumerate(rows):
+        for j, c in enumerate(cols):
+            want = a[r, c] if 0 <= r < 4 and 0 <= c < 5 else -7.0
+            assert got[i, j] == want, (r, c)
+    assert np.array_equal(_sample(a, np.arange(4), np.arange(5), 0.0), a)
+
+
+def test_what_only_the_data_can_refuse_is_one_user_error_naming_its_param():
+    from graph.errors import InputDataError
+
+    z, mask = _scene()  # 64 x 48 mm
+    cases = [
+        # a rim narrower than half the width (so planned) but covering the 48 mm height
+        (dict(rim_mm=24.5), "rim_mm 24.5 covers the whole plate", "rim_mm"),
+        (dict(mask=np.zeros((H, W), bool), crop="fit"),
+         "the mask is empty: there is nothing to cut out or fit", "mask"),
+        (dict(mask=np.zeros((H, W), bool), crop="mask", margin_mm=1.0),
+         "the mask is empty: there is nothing to cut out or fit", "mask"),
+        (dict(style="carved"), "unknown style 'carved'", "style"),
+        (dict(plate="oval"), "unknown plate 'oval'", "plate"),
+        (dict(crop="box"), "unknown crop 'box'", "crop"),
+    ]
+    for kw, says, field in cases:
+        kw = {"mask": mask, **kw}
+        with pytest.raises(InputDataError) as e:
+            relief_mesh(z, kw.pop("mask"), width_mm=WIDTH, margin_mm=kw.pop("margin_mm", 0.5),
+                        **kw)
+        assert says in str(e.value) and e.value.field == field, (kw, str(e.value))
+    # a rim just short of that leaves a plate inside it
+    _solid(relief_mesh(z, mask, width_mm=WIDTH, rim_mm=23.0))
+
+
+def test_corners_larger_than_half_the_plate_are_cut_down_with_a_warning():
+    z, mask = _scene()  # 64 x 48 mm
+    said = []
+    m = relief_mesh(z, mask, width_mm=WIDTH, plate="rounded", corner_mm=30.0, warn=said.append)
+    assert said == ["corner_mm 30 is more than half the plate's smaller side: 24 mm used"]
+    v = np.asarray(m.vertices)
+    # the 48 mm sides are whole half circles: the outline points lie on circles of 24 mm
+    # about (24, 24) and (40, 24)
+    rim = v[v[:, 2] == 0]
+    left, right = rim[rim[:, 0] < 24.0], rim[rim[:, 0] > 40.0]
+    for part, cx in ((left, 24.0), (right, 40.0)):
+        assert len(part) > 20
+        # (cut where the linearly interpolated distance crosses zero: within s^2 / 8r)
+        np.testing.assert_allclose(np.hypot(part[:, 0] - cx, part[:, 1] - 24.0), 24.0,
+                                   atol=0.01)
+    said.clear()
+    relief_mesh(z, mask, width_mm=WIDTH, plate="rounded", corner_mm=24.0, warn=said.append)
+    assert said == []

@@ -285,3 +285,136 @@ def test_a_broken_solid_fails_the_node_naming_its_params(tmp_path, capsys, monke
     assert code == 2 and len(lines) == 1 and "node 'w'" in err, err
     assert "watertight" in err and "angle_deg 90" in err and "radius_mm 40" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_shell_points_lie_along_the_surface_normal_and_the_depth_maps_follow_them():
+    """Per sample of the projected relief: the outer point is the surface point moved along
+    its normal by the relief's height, the inner one moved by -wall; a cut point moves its
+    inside end's surface point within that end's tangent plane. The depth maps the adaptive
+    sides are fitted to are those points' depths along the projection, 0 outside."""
+    from nodes.mesh.grid import cut_grid
+    from nodes.mesh.wrap import _along_normal, _sheet_points
+
+    rng = np.random.default_rng(8)
+    h, w = 12, 15
+    yy, xx = np.mgrid[0:h, 0:w]
+    inside = ((yy - 6.0) ** 2 / 16 + (xx - 7.0) ** 2 / 30 < 1) & (rng.random((h, w)) < 0.9)
+    xs, ys = np.arange(w) * 0.7 - 4.0, 3.0 - np.arange(h) * 0.7
+    surf = rng.uniform(-2, 2, (h, w))
+    nrm = rng.uniform(-0.6, 0.6, (h, w, 3)) + [0, 0, 1]
+    nrm /= np.linalg.norm(nrm, axis=2, keepdims=True)
+    assert nrm[..., 2].min() > 0.3
+    z_mm = rng.uniform(0, 3, (h, w))
+    wall = 1.3
+    R = np.ascontiguousarray(np.linalg.qr(rng.normal(size=(3, 3)))[0])
+    c = np.array([5.0, -2.0, 7.0])
+    g = cut_grid(z_mm, inside, xs, ys)
+    outer, inner, outer_w = (np.full((g.n_top, 3), np.nan) for _ in range(3))
+    _sheet_points(inside, g.hcut, g.vcut, xs, ys, surf, nrm, g.top, wall, R, c, outer, inner,
+                  outer_w)
+    r, q = np.nonzero(inside)
+    P = np.stack([xs[q], ys[r], surf[r, q]], 1)
+    n = nrm[r, q]
+    k = len(r)
+    np.testing.assert_allclose(outer[:k], P + n * z_mm[r, q, None], atol=1e-12)
+    np.testing.assert_allclose(inner[:k], P - n * wall, atol=1e-12)
+    # the cut points: horizontal then vertical, each from its inside end
+    ends = []
+    for cut, (dr, dq) in ((g.hcut, (0, 1)), (g.vcut, (1, 0))):
+        cr, cq = np.nonzero(cut)
+        keep = inside[cr, cq]
+        ends.append((np.where(keep, cr, cr + dr), np.where(keep, cq, cq + dq)))
+    er, eq = np.concatenate([e[0] for e in ends]), np.concatenate([e[1] for e in ends])
+    assert len(er) == g.n_top - k > 10
+    E, nE = np.stack([xs[eq], ys[er], surf[er, eq]], 1), nrm[er, eq]
+    base_o = outer[k:] - nE * z_mm[er, eq, None]
+    base_i = inner[k:] + nE * wall
+    np.testing.assert_allclose(base_o, base_i, atol=1e-12)
+    np.testing.assert_allclose(base_o[:, :2], g.top[k:, :2], atol=1e-12)  # at the cut
+    np.testing.assert_allclose(np.sum((base_o - E) * nE, 1), 0, atol=1e-12)  # tangent plane
+    np.testing.assert_allclose(outer_w, outer @ R + c, atol=1e-12)
+    # the depth maps (over memory that held other numbers)
+    for _ in range(3):
+        junk = np.full((h, w), 7.0)
+        del junk
+        inward = _along_normal(inside, surf, nrm, inward=wall)
+        junk = np.full((h, w), 7.0)
+        del junk
+        outward = _along_normal(inside, surf, nrm, outward=z_mm)
+        assert np.all(inward[~inside] == 0) and np.all(outward[~inside] == 0)
+        np.testing.assert_allclose(inward[inside], inner[:k, 2], atol=1e-12)
+        np.testing.assert_allclose(outward[inside], outer[:k, 2], atol=1e-12)
+
+
+@pytest.mark.parametrize("params", [
+    "angle_deg: 0.5, radius_mm: 1000",  # any angle above 0 whose arc is wide enough
+    "surface: sphere, angle_deg: 359.9",
+    "wall_mm: 39.9, radius_mm: 40",
+    "wall_mm: 0",
+    "surface: mesh, target: nowhere.stl, wall_mm: 0.5, simplify_mm: 0.5",
+    "surface: mesh, target: nowhere.stl, wall_mm: 0.5, direction: [0, 0, 0.001]",
+])
+def test_what_the_bounds_allow_is_planned(tmp_path, params):
+    from tests.nodes._plan import plan_error
+
+    assert plan_error(tmp_path, NODE.format(p=params)) is None
+
+
+@pytest.mark.parametrize("d", [[0, 0, -1], [0.3, -1, 0.2], [0, 1, 0], [1, 0.5, 0.1],
+                               [0, -0.95, 0.3], [0, 0.85, 0.5]])
+def test_projection_frame_is_right_handed_with_the_documented_up(d):
+    """u, v, w: w = -direction; v the world's +y made square to it, or +z when the direction
+    is near the y axis (|d_y| >= 0.9 once unit); u = v x w."""
+    from graph.errors import InputDataError
+    from nodes.mesh.wrap import _frame
+
+    u, v, w = _frame(np.array(d, float) * 3.0)
+    unit = np.asarray(d, float) / np.linalg.norm(d)
+    np.testing.assert_allclose(w, -unit, atol=1e-12)
+    F = np.stack([u, v, w])
+    np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.cross(u, v), w, atol=1e-12)
+    up = np.array([0.0, 0.0, 1.0]) if abs(unit[1]) >= 0.9 else np.array([0.0, 1.0, 0.0])
+    want = up - (up @ unit) * unit
+    np.testing.assert_allclose(v, want / np.linalg.norm(want), atol=1e-12)
+    with pytest.raises(InputDataError, match="zero vector"):
+        _frame([0.0, 0.0, 0.0])
+
+
+def test_relief_depths_map_the_foreground_and_refuse_bad_maps():
+    """0 at min(0, min z), depth_mm at max z, the background at 0 (docs: the relief's heights
+    Z as map_heights with base 0)."""
+    from graph.errors import InputDataError
+
+    z = np.array([[1.0, 3.0, -1.0], [5.0, 2.0, 0.0]])
+    mask = np.array([[True, True, False], [True, False, True]])
+    got = relief_depths(z, mask, 4.0)
+    zm = np.where(mask, z, 0.0)
+    lo = min(0.0, zm.min())
+    np.testing.assert_allclose(got, 4.0 * (zm - lo) / (zm.max() - lo))
+    assert got[0, 2] == 0 and got[1, 0] == 4.0
+    np.testing.assert_allclose(relief_depths(z, None, 2.0), 2.0 * (z + 1.0) / 6.0)
+    bad = z.copy()
+    bad[1, 1] = np.nan
+    assert relief_depths(bad, mask, 1.0)[1, 1] == 0  # not used: no matter
+    for args, says, field in [
+        ((bad, None), "height holds 1 non-finite value(s) (first at row 1, column 1)", "height"),
+        ((z, np.ones((3, 2), bool)), "mask is 2x3 but height is 3x2", "mask"),
+        ((np.zeros(5), None), "height must be a non-empty H x W map, got shape (5,)", "height"),
+        ((np.zeros((0, 4)), None), "non-empty", "height"),
+    ]:
+        with pytest.raises(InputDataError) as e:
+            relief_depths(*args, 1.0)
+        assert says in str(e.value) and e.value.field == field
+
+
+def test_an_inside_out_target_is_turned_outward_and_a_missing_one_names_target(tmp_path):
+    from graph.errors import InputFileError
+
+    box = trimesh.creation.box(extents=[20.0, 10.0, 8.0])
+    trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False).export(tmp_path / "in.stl")
+    t = load_target(tmp_path / "in.stl")
+    assert t.volume == pytest.approx(1600.0) and t.is_winding_consistent
+    with pytest.raises(InputFileError) as e:
+        load_target(tmp_path / "none.stl")
+    assert e.value.field == "target" and "not found" in str(e.value)
