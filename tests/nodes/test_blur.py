@@ -102,3 +102,29 @@ def test_blur_rejects_what_it_cannot_blur_and_takes_empty_pictures():
         bl.blur(np.zeros((2, 3, 4), np.float32), 1.0)
     for shape in ((0, 5), (4, 0), (0, 0)):
         assert bl.blur(np.zeros(shape, np.float32), 2.0).shape == shape
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.5, 1.0, 1.3, 2.0])  # radii 1, 2, 3, 4, 6
+def test_the_column_pass_adds_in_the_row_pass_s_order(sigma):
+    """The module's order of float32 operations is one for both passes (the centre tap, then
+    the taps in pairs, the last alone when r is odd): the column pass of a picture is, bit for
+    bit, the row pass of its transpose, for odd and even radii and for pictures shorter than
+    the window."""
+    rng = np.random.default_rng(11)
+    g, r = bl.taps(sigma)
+    for h, w in ((23, 17), (r + 1, 9), (2, 5), (1, 4)):
+        a = rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
+        down = np.empty_like(a)
+        bl.pass_cols(a, 0, h, 0, w, 0, h, g, down)
+        t = np.ascontiguousarray(a.T)
+        across = np.empty_like(t)
+        bl.pass_rows(t, 0, w, 0, h, g, across)
+        assert np.array_equal(down, across.T), (h, w)
+        # and both are the definition's sums along one axis, in float64 to float32 rounding
+        k = np.arange(-r, r + 1)
+        full = np.exp(-k * k / (2.0 * sigma * sigma))
+        full /= full.sum()
+        pad = np.zeros((h + 2 * r, w))
+        pad[r:r + h] = a
+        want = sum(full[d + r] * pad[r + d:r + d + h] for d in range(-r, r + 1))
+        assert np.abs(down - want).max() <= 2e-6 * np.abs(a).max()
