@@ -55,3 +55,29 @@ def test_a_huge_sigma_is_a_picture_wide_kernel():
     f = a.astype(np.float32)
     out = cv_gaussian(f, 1e8, cv2.BORDER_REPLICATE)
     assert out.shape == f.shape and np.isfinite(out).all() and np.ptp(out) < 0.2 * np.ptp(f)
+
+
+def test_opencv_s_kernel_is_kept_up_to_twice_the_longer_side_plus_one():
+    """The clip is by the LONGER side, on a tall and on a wide picture (a kernel wider than
+    the short side but within twice the long one is OpenCV's own), and the smallest kernels
+    (3 taps: sigma 0.1 to 0.3 on floats, 0.1 to 0.4 on bytes) still blur."""
+    import cv2
+
+    rng = np.random.default_rng(6)
+    for shape in ((40, 6), (6, 40)):
+        f = rng.random(shape).astype(np.float32)
+        u8 = (f * 255).astype(np.uint8)
+        for a, sigma in ((f, 3.0), (f, 4.5), (u8, 4.0), (u8, 6.0)):
+            # 25, 37, 25 and 37 taps: more than 2 x 6 + 1, at most 2 x 40 + 1
+            own = cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+            assert np.array_equal(cv_gaussian(a, sigma, cv2.BORDER_REPLICATE), own)
+    f = rng.random((12, 15)).astype(np.float32)
+    u8 = (f * 255).astype(np.uint8)
+    for a, sigma in ((f, 0.25), (f, 0.3), (u8, 0.35), (u8, 0.4)):
+        out = cv_gaussian(a, sigma, cv2.BORDER_REFLECT_101)
+        own = cv2.GaussianBlur(a, (3, 3), sigma, borderType=cv2.BORDER_REFLECT_101)
+        assert np.array_equal(out, own) and not np.array_equal(out, a)
+    # below 3 taps there is nothing to blur: a copy
+    for a, sigma in ((f, 0.05), (u8, 0.05)):
+        out = cv_gaussian(a, sigma, cv2.BORDER_REFLECT_101)
+        assert np.array_equal(out, a) and not np.shares_memory(out, a)
