@@ -79,3 +79,24 @@ def test_a_job_on_the_helper_that_splits_again_does_not_wait_for_itself():
     t.start()
     assert done.wait(30), "in_halves waited for itself"
     assert sum(b - a for a, b, _ in calls) == 20
+
+
+@pytest.mark.parametrize("cores", [None, 1])
+def test_a_machine_of_one_core_or_of_an_unknown_count_runs_all_here(cores, monkeypatch):
+    """os.cpu_count() may be None (the count cannot be told): that is taken as one core, and
+    one core runs job(0, n) in the calling thread alone."""
+    monkeypatch.setattr(halves.os, "cpu_count", lambda: cores)
+    calls, job = _recorder()
+    halves.in_halves(64, job)
+    assert calls == [(0, 64, threading.get_ident())]
+
+
+def test_two_cores_split_at_the_middle(monkeypatch):
+    monkeypatch.setattr(halves.os, "cpu_count", lambda: 2)
+    for n, least in ((7, 2), (2, 2), (64, 64)):
+        calls, job = _recorder()
+        halves.in_halves(n, job, least=least)
+        assert sorted((a, b) for a, b, _ in calls) == [(0, n // 2), (n // 2, n)]
+    calls, job = _recorder()
+    halves.in_halves(63, job, least=64)
+    assert [(a, b) for a, b, _ in calls] == [(0, 63)]
