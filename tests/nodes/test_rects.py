@@ -152,3 +152,19 @@ def test_one_recipe_with_a_fraction_region_on_two_picture_sizes(tmp_path, capsys
         # every foreground pixel of the lower half is flat, and the tilted ones are above it
         assert flat[h // 2:][fg[h // 2:]].all()
         assert np.flatnonzero(tilted.any(1)).max() < h // 2
+
+
+def test_a_sliver_anywhere_is_one_pixel_where_it_starts():
+    """A fraction rectangle narrower than a pixel (its corners round to the same column or
+    row) is one pixel wide or tall at round(x W), at the left edge, in the middle or at the
+    far edge; a point's fractions round the same way."""
+    for shape in ((40, 50), (7, 3)):
+        H, W = shape
+        for x in (0.0, 0.3, 0.5, 0.999):
+            for y in (0.0, 0.45, 0.999):
+                got = rect_pixels({"frac": [x, y, 1e-4, 1e-4]}, shape)
+                want_x, want_y = min(round(x * W), W - 1), min(round(y * H), H - 1)
+                assert got == [want_x, want_y, 1, 1], (shape, x, y)
+        # as wide as asked when that is more than a pixel
+        assert rect_pixels({"frac": [0.5, 0.0, 0.5, 1e-4]}, shape) == [round(W / 2), 0,
+                                                                     W - round(W / 2), 1]
