@@ -106,3 +106,22 @@ def test_a_filter_again_touches_no_new_buffer_and_gives_the_same_bytes(disc, mon
     assert pays == [disc, disc]
     assert BUFFERS.made == made and BUFFERS.held() > 0
     assert first.tobytes() == second.tobytes()
+
+
+def test_by_default_at_most_512_mib_are_held():
+    """The default bound: a buffer of 512 MiB is kept for the next call, one a byte larger is
+    let go (np.empty maps such buffers without touching their pages: nothing is written)."""
+    pool = WorkBuffers()
+    lent = []
+    pool.take(512 << 20, np.uint8, lent)
+    pool.give(lent)
+    assert pool.held() == 512 << 20
+    pool.clear()
+    pool.take((512 << 20) + 1, np.uint8, lent)
+    pool.give(lent)
+    assert pool.held() == 0
+    # the bound is on what is held in all: two halves and a byte too many drop the larger
+    pool.take(256 << 20, np.uint8, lent)
+    pool.take((256 << 20) + 1, np.uint8, lent)
+    pool.give(lent)
+    assert pool.held() == 256 << 20
