@@ -261,3 +261,24 @@ def test_a_blur_below_one_pixel_still_blurs():
         soft = h_function((12, 12), "steps", labels=lab, levels=[0, 8], blur=sigma)
         assert 0 < soft[0, 5] < 8 and 0 < soft[0, 6] < 8 and soft[0, 5] < soft[0, 6]
         assert np.abs(soft - sharp).max() < 8 and np.allclose(soft[:, 0], 0, atol=1e-6)
+
+
+def test_the_pixel_limit_message_counts_the_pixels_asked_for():
+    from graph.context import Context
+
+    ctx = Context(max_pixels=100)
+    for w, hpx in ((11, 10), (3, 40)):
+        with pytest.raises(InputDataError) as e:
+            h_function_node.spec.call(width=w, height_px=hpx, ctx=ctx)
+        assert e.value.message == (f"{w} x {hpx} is {w * hpx} pixels, more than the limit "
+                                   f"of 100")
+        assert e.value.field == "width"
+    assert h_function_node.spec.call(width=4, height_px=25, ctx=ctx).shape == (25, 4)
+
+
+def test_the_size_comes_from_the_first_two_axes_only():
+    """Whatever follows H x W (channels, none of them, more axes) does not enter the size,
+    nor refuses the map."""
+    for like in (np.zeros((4, 5, 0)), np.zeros((4, 5, 3, 0)), np.zeros((4, 5, 1), bool)):
+        h = h_function_node.spec.call(like=like, kind="constant", value=1.5)
+        assert h.shape == (4, 5) and np.all(h == 1.5)
