@@ -122,3 +122,19 @@ def test_kernel_is_the_numpy_formula(alpha):
             assert np.array_equal(got, w)
         else:
             np.testing.assert_allclose(got, w, rtol=3e-7, atol=0)
+
+
+def test_alpha_minus_one_is_the_division_bit_for_bit():
+    """For alpha = -1 the scale is 1 / nz, the float32 division (docs: identical results for
+    alpha 0, 1 and -1), not a power: the C library's powf(nz, -1) differs from it in the last
+    bit for a few nz in a thousand. A dense sweep of nz over [nz_min, 1] meets such values."""
+    nz = np.linspace(1e-3, 1.0, 20000).astype(np.float32).reshape(100, 200)
+    nx = np.sqrt(np.float32(1.0) - nz * nz)
+    ny = np.float32(0.5) * nx
+    n = np.stack([nx, ny, nz], -1)
+    g = normals_to_gradient(n, -1.0)
+    s = np.float32(1.0) / nz
+    assert np.array_equal(g[..., 0], -nx * s) and np.array_equal(g[..., 1], -ny * s)
+    # alpha 1 and 0: the product and the components themselves
+    assert np.array_equal(normals_to_gradient(n, 1.0)[..., 0], -nx * nz)
+    assert np.array_equal(normals_to_gradient(n, 0.0)[..., 1], -ny)
