@@ -13,8 +13,8 @@ term max(0, n . L).
 
 The shading runs as one compiled per-pixel kernel (numba through :mod:`nodes.jit`, loaded only
 when the node runs) that evaluates the numpy formula (``numpy.gradient`` slopes of the heights
-with NaN as 0, then the Lambert term, in float64) in the same order: identical results, 0.044 s
--> 0.016 s at 1655 x 1024; the studio redraws it after every change.
+with NaN as 0, then the Lambert term, in float64) in the same order: identical results, in one
+pass over the pixels (the studio redraws it after every change).
 """
 
 from __future__ import annotations
