@@ -50,3 +50,49 @@ def test_thresholds_strictly_ascending_and_an_input_refused_while_planning(tmp_p
                       "params: {thresholds: [0.2, 0.6]}}\n") is None
     assert_refused(tmp_path, "  q: {type: quantize, params: {count: 3}}\n", "in.height",
                    "connect a height or an image")
+
+
+def test_thresholds_closer_than_one_and_the_equal_ones():
+    """Any strictly ascending thresholds are taken, however close; an equal pair or a
+    descending one is refused with the thresholds named."""
+    v = np.array([[0.0, 0.15, 0.2, 0.25, 0.3]])
+    np.testing.assert_array_equal(quantize(v, [0.1, 0.2, 0.2001]), [[0, 1, 2, 3, 3]])
+    for bad in ([0.1, 0.1], [0.3, 0.2], [0.1, 0.2, 0.15]):
+        with pytest.raises(InputDataError) as e:
+            quantize(v, bad)
+        assert e.value.field == "thresholds"
+        assert e.value.message == f"thresholds {bad} must be strictly ascending"
+
+
+def test_non_finite_values_are_background_and_stay_out_of_the_range():
+    v = np.array([[np.nan, 0.0, 1.0, 2.0, np.inf, -np.inf, 3.0]])
+    lab = quantize(v, count=3)  # the finite range 0..3: thresholds 1 and 2
+    np.testing.assert_array_equal(lab, [[0, 0, 1, 2, 0, 0, 2]])
+    np.testing.assert_array_equal(quantize(v, [0.5]), [[0, 0, 1, 1, 0, 0, 1]])
+    # nothing finite: every label 0
+    np.testing.assert_array_equal(quantize(np.full((2, 2), np.nan), count=4), np.zeros((2, 2)))
+
+
+def test_the_background_is_label_0_whatever_the_thresholds():
+    v = np.array([[-5.0, 0.0, 5.0]])
+    mask = np.array([[False, True, False]])
+    lab = quantize(v, [-np.inf, -1.0, 1.0], mask=mask)
+    np.testing.assert_array_equal(lab, [[0, 2, 0]])
+
+
+def test_declared_defaults_and_bounds_at_their_edges():
+    from graph.errors import ParamError
+    from tests.nodes._run import run_node
+
+    h = np.array([[0.0, 1.0, 2.0, 3.0]], np.float32)
+    # the default: two equal bins over the foreground's range
+    np.testing.assert_array_equal(run_node("quantize", {"height": h})["labels"], [[0, 0, 1, 1]])
+    spec = quantize_node.spec
+    for name, ok, bad in (("thresholds", [[-1e12, 1e12], list(range(255))],
+                           [[-1e12 * 1.0001], [1e12 * 1.0001], list(range(256))]),
+                          ("count", [1, 255], [0, 256])):
+        for v in ok:
+            assert spec.param(name).check(v) == v
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)

@@ -75,3 +75,52 @@ def test_node_and_errors():
     for p in spec.params:
         if p.kind in ("float", "list"):
             assert p.ge is not None and p.le is not None
+
+
+def test_an_unknown_mode_is_refused_with_its_name():
+    a, b = _fields()
+    with pytest.raises(InputDataError) as e:
+        merge_heights(a, b, "average")
+    assert e.value.field == "mode" and e.value.message == "unknown mode 'average'"
+
+
+def test_a_mask_of_another_size_is_refused_naming_both_sizes():
+    a, b = _fields()  # b is 16 wide, 10 tall
+    with pytest.raises(InputDataError) as e:
+        merge_heights(a, b, "add", mask=np.ones((4, 7), bool))
+    assert e.value.message == "mask is 7x4 but b is 16x10: the mask belongs to b"
+
+
+def test_non_finite_heights_of_b_are_placed_as_zero():
+    """A NaN or infinite height of b adds nothing (it is placed as 0), so the merge stays
+    finite; the rest of b lands as usual."""
+    a, b = _fields()
+    bad = b.copy()
+    bad[2, 3], bad[5, 9], bad[7, 1] = np.nan, np.inf, -np.inf
+    zeroed = b.copy()
+    zeroed[2, 3] = zeroed[5, 9] = zeroed[7, 1] = 0.0
+    for mode in ("add", "max"):
+        out = merge_heights(a, bad, mode, scale=16 / 60)
+        assert np.isfinite(out).all()
+        assert np.array_equal(out, merge_heights(a, zeroed, mode, scale=16 / 60))
+
+
+def test_declared_defaults_and_bounds_at_their_edges():
+    """Through the declaration, as a recipe runs it: add, b's centre at the middle of a, b as
+    wide as a (so b of a's size lands on a pixel for pixel); offsets -1..2, scales 0.01..100."""
+    from graph.errors import ParamError
+    from tests.nodes._run import run_node
+
+    a, _ = _fields()
+    b = np.random.default_rng(9).normal(size=a.shape).astype(np.float32)
+    out = run_node("merge_heights", {"a": a, "b": b})["height"]
+    np.testing.assert_allclose(out, a.astype(np.float64) + b, atol=1e-6)
+    spec = merge_heights_node.spec
+    for name, ok, bad in (("scale", [0.01, 1.0, 100.0], [0.01 - 1e-9, 100.0 + 1e-9, 0.0]),
+                          ("offset", [[-1.0, 2.0], [0.5, 0.5]],
+                           [[-1.0 - 1e-9, 0.5], [0.5, 2.0 + 1e-9], [0.5]])):
+        for v in ok:
+            assert spec.param(name).check(v) == v
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)

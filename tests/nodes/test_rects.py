@@ -168,3 +168,19 @@ def test_a_sliver_anywhere_is_one_pixel_where_it_starts():
         # as wide as asked when that is more than a pixel
         assert rect_pixels({"frac": [0.5, 0.0, 0.5, 1e-4]}, shape) == [round(W / 2), 0,
                                                                      W - round(W / 2), 1]
+
+
+def test_points_are_whole_pixels_by_default_and_floats_for_a_centre():
+    """A corner (the default) is whole pixels, ints, in both forms; a centre keeps floats,
+    in both forms; None stays None."""
+    shape = (40, 30)
+    for point in ([3, 4], [3.7, 4.2], {"frac": [0.25, 0.5]}):
+        got = point_pixels(point, shape)
+        assert all(type(v) is int for v in got), point
+    assert point_pixels([3.7, 4.2], shape) == [3, 4]
+    assert point_pixels({"frac": [0.25, 0.5]}, shape) == [8, 20]  # round(7.5) = 8
+    centre = point_pixels([3, 4], shape, integer=False)
+    assert centre == [3.0, 4.0] and all(type(v) is float for v in centre)
+    assert point_pixels({"frac": [0.1, 0.7]}, shape, integer=False) == [0.1 * 30, 0.7 * 40]
+    assert point_pixels(None, shape) is None and rect_pixels(None, shape) is None
+    assert rect_pixels([1.9, 2, 3, 4.5], shape) == [1, 2, 3, 4]
