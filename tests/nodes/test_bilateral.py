@@ -850,3 +850,31 @@ def test_past_the_largest_series_degree_the_filter_is_the_direct_sum():
         direct = bilateral_split(n, 3.0, s, method="direct")[0]
         assert np.array_equal(auto, direct) == same
         np.testing.assert_allclose(auto, direct, atol=2e-3)
+
+
+def test_the_node_s_declared_bounds_at_their_edges():
+    """As declared (``relief nodes``): sigma_c in (0, 500], sigma_s in [0.01, 100], pre_sigma_c
+    in [0, 500] (0 = no denoising), pre_sigma_s in [0.01, 100]; the three methods; the
+    paper's defaults."""
+    from graph.errors import ParamError
+
+    spec = bilateral_split_node.spec
+    for name, ok, bad in (("sigma_c", [1e-9, 3.0, 500.0], [0.0, -1.0, 500.0 + 1e-9]),
+                          ("sigma_s", [0.01, 0.9, 100.0], [0.01 - 1e-9, 100.0 + 1e-9]),
+                          ("pre_sigma_c", [0.0, 500.0], [-1e-9, 500.0 + 1e-9]),
+                          ("pre_sigma_s", [0.01, 100.0], [0.01 - 1e-9, 100.0 + 1e-9]),
+                          ("method", ["auto", "series", "direct"], ["exact", ""])):
+        for v in ok:
+            assert spec.param(name).check(v) == v
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)
+    assert {p.name: p.default for p in spec.params} == {
+        "sigma_c": 3.0, "sigma_s": 0.9, "pre_sigma_c": 0.0, "pre_sigma_s": 0.9,
+        "method": "auto"}
+
+
+@pytest.mark.parametrize("cores, threads", [(None, 1), (1, 1), (2, 2), (16, 2)])
+def test_the_filter_runs_on_two_threads_where_there_are_two_cores(cores, threads, monkeypatch):
+    monkeypatch.setattr(schedule.os, "cpu_count", lambda: cores)
+    assert schedule.worker_count() == threads
