@@ -282,3 +282,21 @@ def test_the_size_comes_from_the_first_two_axes_only():
     for like in (np.zeros((4, 5, 0)), np.zeros((4, 5, 3, 0)), np.zeros((4, 5, 1), bool)):
         h = h_function_node.spec.call(like=like, kind="constant", value=1.5)
         assert h.shape == (4, 5) and np.all(h == 1.5)
+
+
+def test_height_valued_params_are_bounded_by_a_million_pixels():
+    from graph.errors import ParamError
+    from graph.registry import default_registry
+
+    spec = default_registry().get("h_function")
+    for name in ("value", "low", "high", "height", "scale"):
+        for v in (-1e6, 0.0, 1e6):
+            assert spec.param(name).check(v) == v
+        for v in (-1e6 - 1e-3, 1e6 + 1e-3):
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)
+    levels = spec.param("levels")
+    assert levels.check([-1e6, 1e6]) == [-1e6, 1e6] and levels.check(list(range(256)))
+    for bad in ([1e6 + 1e-3], [-1e6 - 1e-3], list(range(257))):
+        with pytest.raises(ParamError):
+            levels.check(bad)
