@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graph.errors import InputDataError
+from graph.errors import InputDataError, ParamError
 from nodes import normal_ops as ops
 from nodes.normal_ops import (edit_region, height_to_normals, ominus, oplus, region_mask, select,
                               transfer_patch, tune_detail)
@@ -499,3 +499,50 @@ def test_rectangles_without_area_are_refused_while_planning(tmp_path, node, fiel
     ok = [0, 0, 4, 4]
     assert plan_error(tmp_path, src + f"  e: {{type: {node}, in: {wires}, params: "
                       f"{{{field}: {ok}}}}}\n") is None
+
+
+@pytest.mark.parametrize("node, name, ok, bad", [
+    ("tune_detail", "beta", [0.0, 1.0, 100.0], [-1e-9, 100.0 + 1e-9]),
+    ("tune_detail", "gamma", [0.01, 1.0, 100.0], [0.01 - 1e-9, 0.0, 100.0 + 1e-9]),
+    ("tune_detail", "theta_max", [0.0, np.pi], [-1e-9, np.pi + 1e-9]),
+    ("edit_region", "sigma", [1e-9, 8.0, 500.0], [0.0, 500.0 + 1e-9]),
+    ("edit_region", "strength", [0.0, 1.0], [-1e-9, 1.0 + 1e-9]),
+    ("edit_region", "blend", [0.0, 1000.0], [-1e-9, 1000.0 + 1e-9]),
+    ("edit_region", "sigma_s", [0.01, 100.0], [0.01 - 1e-9, 100.0 + 1e-9]),
+    ("edit_region", "region", [None, [-10**6, -10**6, 10**6, 10**6]],
+     [[0, 0, 10**6 + 1, 1], [-10**6 - 1, 0, 1, 1], [0, 0, 1]]),
+    ("transfer_patch", "source", [None, [0, 0, 10**6, 10**6]], [[0, 0, 10**6 + 1, 1]]),
+    ("transfer_patch", "target", [[-10**6, 10**6], [0, 0]], [[10**6 + 1, 0], [0, 0, 0]]),
+    ("select", "feather", [0.0, 1000.0], [-1e-9, 1000.0 + 1e-9]),
+])
+def test_declared_bounds_at_their_edges(node, name, ok, bad):
+    from graph.registry import default_registry
+
+    decl = default_registry().get(node).param(name)
+    for v in ok:
+        assert decl.check(v) == v
+    for v in bad:
+        with pytest.raises(ParamError):
+            decl.check(v)
+
+
+def test_declared_defaults_of_the_edits():
+    from graph.registry import default_registry
+
+    reg = default_registry()
+    want = {"tune_detail": {"beta": 1.0, "gamma": 1.0, "theta_max": 0.0},
+            "edit_region": {"op": "smooth", "sigma": 8.0, "strength": 1.0, "blend": 4.0,
+                            "sigma_s": 0.9, "region": None, "invert": False},
+            "transfer_patch": {"source": None, "target": [0, 0], "mode": "transfer"},
+            "select": {"feather": 0.0}}
+    for node, defaults in want.items():
+        assert {p.name: p.default for p in reg.get(node).params} == defaults, node
+    # the plain functions' defaults are the declarations'
+    import inspect
+
+    for fn, node in ((ops.edit_region, "edit_region"), (ops.tune_detail, "tune_detail"),
+                     (ops.select, "select")):
+        sig = inspect.signature(fn).parameters
+        for name, value in want[node].items():
+            if name in sig:
+                assert sig[name].default == value, (node, name)
