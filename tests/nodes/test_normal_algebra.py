@@ -207,3 +207,22 @@ def test_lengths_past_float32_squares_and_thread_independence(monkeypatch):
 
     monkeypatch.setattr(halves.os, "cpu_count", lambda: 1)  # both halves in this thread
     np.testing.assert_array_equal(oplus(big_a, big_b), two)
+
+
+def test_an_opencv_that_allocates_its_planes_gives_the_same_bytes(monkeypatch):
+    """OpenCV writes the split planes and the merged rows into the arrays it is given; one that
+    allocated new arrays instead (the result is then copied) gives the same bytes."""
+    import cv2
+
+    a, b = _random_pairs(300, 9)
+    a[::17] = 0.0  # background rows among them
+    b[5] = [0.0, 0.0, -1.0]
+    a32, b32 = a.astype(np.float32), b.astype(np.float32)
+    want_minus, want_plus = ominus(a32, b32), oplus(a32, b32)
+    real_split, real_merge = cv2.split, cv2.merge
+    monkeypatch.setattr(cv2, "split", lambda m, dst=None: tuple(
+        np.array(p, copy=True) for p in real_split(np.ascontiguousarray(m))))
+    monkeypatch.setattr(cv2, "merge", lambda planes, dst=None: real_merge(
+        [np.array(p, copy=True) for p in planes]))
+    assert np.array_equal(ominus(a32, b32), want_minus)
+    assert np.array_equal(oplus(a32, b32), want_plus)
