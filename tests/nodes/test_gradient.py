@@ -138,3 +138,23 @@ def test_alpha_minus_one_is_the_division_bit_for_bit():
     # alpha 1 and 0: the product and the components themselves
     assert np.array_equal(normals_to_gradient(n, 1.0)[..., 0], -nx * nz)
     assert np.array_equal(normals_to_gradient(n, 0.0)[..., 1], -ny)
+
+
+def test_every_vector_of_nonzero_length_is_foreground():
+    """Only the zero vector (and non-finite ones) is background: vectors whose components'
+    squares would cancel under any other sign still get -(nx, ny) max(nz, nz_min)^alpha."""
+    rows = np.array([[0.6, 0.6, 0.0], [0.6, 0.0, 0.6], [0.0, 0.6, 0.6], [0.5, 0.5, 0.70710677],
+                     [0.0, 0.0, 0.25], [-0.6, 0.6, 0.0]], np.float32)
+    n = rows[None]
+    for alpha in (-1.0, 0.0, 1.0, 2.0):
+        g = normals_to_gradient(n, alpha)
+        s = np.maximum(rows[:, 2], np.float32(1e-3)).astype(np.float64) ** alpha
+        np.testing.assert_allclose(g[0], -rows[:, :2] * s[:, None], rtol=1e-6)
+        assert np.all(np.abs(g[0, :4]).sum(axis=-1) > 0)
+
+
+def test_only_an_image_of_three_components_is_taken():
+    for shape in ((4, 5), (4, 5, 2), (4, 5, 4), (4, 5, 3, 1)):
+        with pytest.raises(ValueError) as e:
+            normals_to_gradient(np.zeros(shape, np.float32))
+        assert str(e.value) == f"normals must be (H, W, 3), got shape {shape}"
