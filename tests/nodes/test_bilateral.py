@@ -878,3 +878,23 @@ def test_the_node_s_declared_bounds_at_their_edges():
 def test_the_filter_runs_on_two_threads_where_there_are_two_cores(cores, threads, monkeypatch):
     monkeypatch.setattr(schedule.os, "cpu_count", lambda: cores)
     assert schedule.worker_count() == threads
+
+
+def test_runs_more_than_2r_background_rows_apart_are_separate_pieces():
+    """bands.band_layout: two runs of foreground rows in one band of columns make one piece
+    when at most 2 r background rows lie between them (their halos meet), two beyond; each
+    band of rows spans its foreground's columns grown by r, clipped to the picture."""
+    r = 3
+    for gap, count in ((2 * r - 1, 1), (2 * r, 1), (2 * r + 1, 2), (2 * r + 5, 2)):
+        fg = np.zeros((40, 20), bool)
+        fg[2:5, 6:9] = True
+        fg[5 + gap:8 + gap, 10:12] = True
+        rows, pieces = bands.band_layout(fg, r)
+        if count == 1:
+            assert pieces == [(0, 20, 2, 8 + gap)], gap
+        else:
+            assert pieces == [(0, 20, 2, 5), (0, 20, 5 + gap, 8 + gap)], gap
+        assert rows == [(0, 40, 6 - r, 12 + r)]
+    fg = np.zeros((10, 9), bool)
+    fg[4, 1] = fg[4, 7] = True
+    assert bands.band_layout(fg, 2)[0] == [(0, 10, 0, 9)]
