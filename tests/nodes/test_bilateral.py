@@ -898,3 +898,17 @@ def test_runs_more_than_2r_background_rows_apart_are_separate_pieces():
     fg = np.zeros((10, 9), bool)
     fg[4, 1] = fg[4, 7] = True
     assert bands.band_layout(fg, 2)[0] == [(0, 10, 0, 9)]
+
+
+def test_sigmas_that_are_not_positive_and_unknown_methods_are_refused():
+    n = np.zeros((4, 5, 3), np.float32)
+    n[..., 2] = 1.0
+    for sc, ss in ((0.0, 0.9), (-1.0, 0.9), (3.0, 0.0), (3.0, -0.5)):
+        with pytest.raises(ValueError) as e:
+            bilateral_filter(n, sc, ss)
+        assert str(e.value) == "sigma_c and sigma_s must be positive"
+    with pytest.raises(ValueError) as e:
+        bilateral_filter(n, 3.0, 0.9, method="exact")
+    assert str(e.value) == "unknown method 'exact'"
+    for method in ("auto", "series", "direct"):  # a flat picture stays flat
+        assert np.array_equal(bilateral_filter(n, 1.0, 0.9, method), n)
