@@ -912,3 +912,63 @@ def test_sigmas_that_are_not_positive_and_unknown_methods_are_refused():
     assert str(e.value) == "unknown method 'exact'"
     for method in ("auto", "series", "direct"):  # a flat picture stays flat
         assert np.array_equal(bilateral_filter(n, 1.0, 0.9, method), n)
+
+
+def test_the_short_series_is_taken_exactly_where_its_predicted_cost_is_lower(monkeypatch):
+    """cost.short_series_pays, by its cost model: the shorter series saves
+    (k_long+2)^2 - (K+2)^2 blurs of 2r+1 taps a pixel, and recomputes the predicted pixels
+    (those flagged at 1/PREDICT_SCALE of the size, times PREDICT_SCALE^2 and PREDICT_MARGIN)
+    with (2r+1)^2 terms each, a term EXACT_OVER_BLUR taps; at most FEW_PIXELS of them. The
+    pass at the reduced size is replaced by one flagging a chosen number of pixels, and the
+    pictures straddle the break-even size."""
+    f, margin = cost.PREDICT_SCALE, cost.PREDICT_MARGIN
+    sigma_c, short, k_long = 9.0, (4, None, 1e-3), 5
+    r = math.ceil(3 * sigma_c)
+    calls = []
+
+    def flags(count):
+        def fake(unit, fg, sc, coeffs, err, progress=None):
+            calls.append((unit.shape, fg.shape, sc))
+            return None, np.arange(count)
+        return fake
+
+    def pays(h, w, count):
+        unit = np.zeros((3, h, w), np.float32)
+        unit[2] = 1.0
+        monkeypatch.setattr(cost, "series_filter", flags(count))
+        return cost.short_series_pays(unit, np.ones((h, w), bool), sigma_c, short, k_long)
+
+    saved_per_pixel = ((k_long + 2) ** 2 - (short[0] + 2) ** 2) * (2 * r + 1)
+    for count in (1, 2):
+        terms = count * f * f * margin * (2 * r + 1) ** 2 * cost.EXACT_OVER_BLUR
+        h = 64
+        w = int(terms / saved_per_pixel / h)  # h w saved_per_pixel <= terms < h (w + 1) ...
+        assert not pays(h, w, count) and pays(h, w + 1, count), count
+        assert calls[-1] == ((3, h // f, (w + 1) // f), (h // f, (w + 1) // f), sigma_c / f)
+    assert pays(64, 64, 0)
+    # however large the picture, at most FEW_PIXELS predicted
+    most = int(cost.FEW_PIXELS / (f * f * margin))
+    assert pays(1024, 1024, most) and not pays(1024, 1024, most + 1)
+
+
+def test_the_short_series_is_not_predicted_from_too_little(monkeypatch):
+    """No prediction (the longer series) on a picture under 16 PREDICT_SCALE pixels a side, a
+    spatial sigma under PREDICT_SCALE, or a foreground that vanishes at the reduced size."""
+    called = []
+    monkeypatch.setattr(cost, "series_filter", lambda *a: called.append(1) or (None, np.zeros(0)))
+    f = cost.PREDICT_SCALE
+    short = (4, None, 1e-3)
+
+    def pays(h, w, sigma_c, fg=None):
+        unit = np.zeros((3, h, w), np.float32)
+        unit[2] = 1.0
+        fg = np.ones((h, w), bool) if fg is None else fg
+        return cost.short_series_pays(unit, fg, sigma_c, short, 5)
+
+    assert not pays(16 * f - 1, 200, 9.0) and not pays(200, 16 * f - 1, 9.0)
+    assert not pays(200, 200, f - 1e-9)
+    assert called == []
+    sparse = np.zeros((64, 64), bool)
+    sparse[::2, ::2] = True  # a quarter of every 4 x 4 block: nothing at a quarter of the size
+    assert not pays(64, 64, 9.0, sparse) and called == []
+    assert pays(16 * f, 16 * f, float(f)) and called == [1]
