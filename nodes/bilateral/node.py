@@ -26,18 +26,21 @@ from .filtering import bilateral_split
 def bilateral_split_node(normals, sigma_c, sigma_s, pre_sigma_c, pre_sigma_s, method, ctx):
     """Split normals into a base layer (bilateral filter) and a detail layer (normals (-) base).
     """
-    passes = 2 if pre_sigma_c > 0 else 1
     h, w = normals.shape[:2]
-    with ctx.progress(passes * _strip_count(h, w, sigma_s, sigma_c), "bilateral filter") as bar:
+    steps = _strip_count(h, w, sigma_s, sigma_c, method)
+    if pre_sigma_c > 0:  # the denoising pass first, with its own sigmas and so its own steps
+        steps += _strip_count(h, w, pre_sigma_s, pre_sigma_c, method)
+    with ctx.progress(steps, "bilateral filter") as bar:
         base, detail = bilateral_split(normals, sigma_c, sigma_s, pre_sigma_c, pre_sigma_s,
                                        method, bar)
     return {"base": base, "detail": detail}
 
 
-def _strip_count(h, w, sigma_s, sigma_c):
+def _strip_count(h, w, sigma_s, sigma_c, method="auto"):
     """Progress steps of one filter pass on an h x w picture: one per parity group and strip
-    (``evaluate.series_steps``), or one for the exact sums."""
+    (``evaluate.series_steps``), or one for the exact sums (the ``direct`` method, or ``auto``
+    past ``MAX_DEGREE``)."""
     k, coeffs, _ = degree_for(sigma_s, sigma_c)
-    if k > MAX_DEGREE:
+    if method == "direct" or (method == "auto" and k > MAX_DEGREE):
         return 1
     return series_steps(h, w, sigma_c, coeffs)

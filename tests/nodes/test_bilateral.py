@@ -972,3 +972,40 @@ def test_the_short_series_is_not_predicted_from_too_little(monkeypatch):
     sparse[::2, ::2] = True  # a quarter of every 4 x 4 block: nothing at a quarter of the size
     assert not pays(64, 64, 9.0, sparse) and called == []
     assert pays(16 * f, 16 * f, float(f)) and called == [1]
+
+
+@pytest.mark.parametrize("pre_sigma_c, pre_sigma_s, pre_steps", [(1.5, 0.9, None),
+                                                                  (1.0, 0.32, 1)])
+def test_the_progress_bar_counts_both_passes_of_a_denoised_split(pre_sigma_c, pre_sigma_s,
+                                                                 pre_steps):
+    """With pre_sigma_c > 0 the node makes two filter passes, the denoising one with its own
+    sigmas (a range sigma past the series' degrees: the direct sums, one step), and the bar
+    ends at its total."""
+    from graph.context import Context
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(64, 80)
+    seen = []
+    ctx = Context(node="split", quiet=True, on_progress=lambda *a: seen.append(a[1:]))
+    bilateral_split_node(n.astype(np.float32), 3.0, 0.9, pre_sigma_c, pre_sigma_s, "auto", ctx)
+    done, total = seen[-1]
+    main = node._strip_count(64, 80, 0.9, 3.0)
+    pre = node._strip_count(64, 80, pre_sigma_s, pre_sigma_c)
+    assert pre == (pre_steps or pre)
+    assert done == total == main + pre
+
+
+@pytest.mark.parametrize("method, sigma_s, direct", [("direct", 0.9, True), ("series", 0.32, False),
+                                                     ("auto", 0.32, True)])
+def test_the_progress_bar_counts_the_steps_of_the_method_asked_for(method, sigma_s, direct):
+    """The direct method is one step whatever the series degree would be; the series method
+    keeps the series (one step a group) even past MAX_DEGREE."""
+    from graph.context import Context
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(40, 48)
+    seen = []
+    ctx = Context(node="split", quiet=True, on_progress=lambda *a: seen.append(a[1:]))
+    bilateral_split_node(n.astype(np.float32), 2.0, sigma_s, 0.0, 0.9, method, ctx)
+    done, total = seen[-1]
+    assert done == total and (total == 1) == direct
