@@ -1009,3 +1009,36 @@ def test_the_progress_bar_counts_the_steps_of_the_method_asked_for(method, sigma
     bilateral_split_node(n.astype(np.float32), 2.0, sigma_s, 0.0, 0.9, method, ctx)
     done, total = seen[-1]
     assert done == total and (total == 1) == direct
+
+
+def test_the_filter_works_on_the_foreground_s_box_grown_by_the_window_radius(monkeypatch):
+    """filtering.bilateral_filter crops to the foreground's bounding box grown by r on every
+    side and clipped to the picture, filters that crop only, and puts it back in place."""
+    crops = []
+    real = filtering._filter
+
+    def spy(unit, fg, *rest):
+        crops.append(fg.copy())
+        return real(unit, fg, *rest)
+
+    monkeypatch.setattr(filtering, "_filter", spy)
+    sigma_c, r = 1.0, 3
+    for (y0, y1, x0, x1) in ((10, 14, 12, 17), (0, 5, 0, 4), (20, 30, 25, 40), (2, 30, 1, 39)):
+        n = np.zeros((30, 40, 3), np.float32)
+        n[y0:y1, x0:x1] = _unit_rows(y1 - y0, x1 - x0)
+        crops.clear()
+        out = bilateral_filter(n, sigma_c, 0.9)
+        (fg,) = crops
+        top, left = max(0, y0 - r), max(0, x0 - r)
+        assert fg.shape == (min(30, y1 + r) - top, min(40, x1 + r) - left)
+        assert fg[y0 - top:y1 - top, x0 - left:x1 - left].all()
+        assert fg.sum() == (y1 - y0) * (x1 - x0)
+        assert angle_deg(out, brute_force(n, sigma_c, 0.9))[y0:y1, x0:x1].max() < 0.1
+        assert np.all(out[~n.any(axis=2)] == 0)
+
+
+def _unit_rows(h, w):
+    """Unit normals tilting across a h x w patch (all foreground)."""
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    v = np.dstack([0.3 * np.sin(xx), 0.2 * np.cos(yy), np.ones((h, w))])
+    return (v / np.linalg.norm(v, axis=2, keepdims=True)).astype(np.float32)
