@@ -1042,3 +1042,31 @@ def _unit_rows(h, w):
     yy, xx = np.mgrid[:h, :w].astype(np.float64)
     v = np.dstack([0.3 * np.sin(xx), 0.2 * np.cos(yy), np.ones((h, w))])
     return (v / np.linalg.norm(v, axis=2, keepdims=True)).astype(np.float32)
+
+
+def test_normalise_result_keeps_the_input_where_the_sums_cancelled():
+    """vectors.normalise_result: each foreground pixel's sum divided by its length; where a
+    sum cancelled to zero (or is not finite) the pixel keeps its own unit normal; background
+    stays zero; written into the given array, returned."""
+    h, w = 3, 4
+    rng = np.random.default_rng(2)
+    unit = rng.normal(size=(3, h, w)).astype(np.float32)
+    unit /= np.linalg.norm(unit, axis=0, keepdims=True)
+    fg = np.ones((h, w), bool)
+    fg[0, 0] = False
+    unit[:, 0, 0] = 0.0
+    acc = (rng.normal(size=(3, h * w)) * 5).astype(np.float32)
+    acc[:, 5] = 0.0          # cancelled
+    acc[:, 7] = np.nan       # not finite
+    acc[:, 0] = 1.0          # background: its sum is ignored
+    res = np.zeros((h, w, 3), np.float32)
+    got = vectors.normalise_result(acc, unit, fg, res)
+    assert got is res
+    flat = acc.T.astype(np.float64)
+    with np.errstate(invalid="ignore"):  # the cancelled and the NaN sums, replaced below
+        want = flat / np.linalg.norm(flat, axis=1, keepdims=True)
+    want[5] = unit[:, 1, 1]
+    want[7] = unit[:, 1, 3]
+    want[0] = 0.0
+    np.testing.assert_allclose(got.reshape(-1, 3), want, rtol=1e-6, atol=1e-7)
+    assert np.array_equal(vectors.normalise_result(acc, unit, fg), got)
