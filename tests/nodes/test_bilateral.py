@@ -1070,3 +1070,25 @@ def test_normalise_result_keeps_the_input_where_the_sums_cancelled():
     want[0] = 0.0
     np.testing.assert_allclose(got.reshape(-1, 3), want, rtol=1e-6, atol=1e-7)
     assert np.array_equal(vectors.normalise_result(acc, unit, fg), got)
+
+
+def test_normals_of_any_length_are_renormalised_first():
+    """The filter takes the directions of its input: normals scaled by any factor per pixel
+    (down to just above FG_EPS) give the result of the unit normals; shorter ones are
+    background, in the output too."""
+    rng = np.random.default_rng(21)
+    n = _unit_rows(14, 16)
+    n[5, 7] = [0.0, 0.8, 0.6]  # an edge to keep
+    scale = np.exp(rng.uniform(np.log(2e-3), np.log(50.0), (14, 16))).astype(np.float32)
+    scaled = n * scale[..., None]
+    for method in ("series", "direct"):
+        want = bilateral_filter(n, 1.5, 0.9, method)
+        got = bilateral_filter(scaled, 1.5, 0.9, method)
+        np.testing.assert_allclose(got, want, atol=2e-6)
+    short = scaled.copy()
+    short[3, 4] = n[3, 4] * 5e-4  # shorter than FG_EPS: background
+    got = bilateral_filter(short, 1.5, 0.9)
+    bg = n.copy()
+    bg[3, 4] = 0.0
+    np.testing.assert_allclose(got, bilateral_filter(bg, 1.5, 0.9), atol=2e-6)
+    assert np.all(got[3, 4] == 0)
