@@ -69,7 +69,9 @@ def h_function(shape, kind="constant", *, value=0.0, angle=0.0, low=0.0, high=1.
         s = np.cos(a) * x[None, :] + np.sin(a) * y[:, None]
         sel = s[mask] if (mask is not None and mask.any()) else s
         lo, hi = float(sel.min()), float(sel.max())
-        t = np.clip((s - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.full((H, W), 0.5)
+        # within 0..1 where it is kept: on the mask (the rest is set to 0 below, and the
+        # masked blur reads the mask only), or everywhere without one
+        t = (s - lo) / (hi - lo) if hi > lo else np.full((H, W), 0.5)
         h = low + (high - low) * t
     elif kind == "dome":
         cx, cy = ((W / 2.0, H / 2.0) if center is None
