@@ -124,3 +124,13 @@ def test_declared_defaults_and_bounds_at_their_edges():
         for v in bad:
             with pytest.raises(ParamError):
                 spec.param(name).check(v)
+
+
+def test_the_node_reports_its_one_step_of_progress():
+    from graph.context import Context
+
+    a, b = _fields()
+    seen = []
+    ctx = Context(node="m", quiet=True, on_progress=lambda *p: seen.append(p))
+    merge_heights_node(a, b, None, "add", [0.5, 0.5], 16 / 60, ctx)
+    assert seen and seen[-1] == ("m", 1, 1)
