@@ -96,3 +96,15 @@ def test_declared_defaults_and_bounds_at_their_edges():
         for v in bad:
             with pytest.raises(ParamError):
                 spec.param(name).check(v)
+
+
+def test_the_node_takes_its_thresholds_over_the_count():
+    """Given thresholds, the node splits at them (the count is for no thresholds only)."""
+    h = np.array([[0, 5], [10, 15]], np.float32)
+    np.testing.assert_array_equal(quantize_node.spec.call(height=h, thresholds=[2.0], count=2),
+                                  [[0, 1], [1, 1]])
+    np.testing.assert_array_equal(quantize_node.spec.call(height=h, thresholds=[], count=4),
+                                  [[0, 1], [2, 3]])
+    mask = np.array([[False, True], [True, True]])
+    np.testing.assert_array_equal(quantize_node.spec.call(height=h, mask=mask, count=2),
+                                  [[0, 0], [1, 1]])  # the range of the foreground: 5..15
