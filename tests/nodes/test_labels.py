@@ -89,7 +89,7 @@ def test_declared_defaults_and_bounds_at_their_edges():
     np.testing.assert_array_equal(run_node("quantize", {"height": h})["labels"], [[0, 0, 1, 1]])
     spec = quantize_node.spec
     for name, ok, bad in (("thresholds", [[-1e12, 1e12], list(range(255))],
-                           [[-1e12 * 1.0001], [1e12 * 1.0001], list(range(256))]),
+                           [[-1e12 - 0.5], [1e12 + 0.5], list(range(256))]),
                           ("count", [1, 255], [0, 256])):
         for v in ok:
             assert spec.param(name).check(v) == v
