@@ -32,14 +32,17 @@ def gaussian(a: np.ndarray, sigma: float, mode: str = "nearest") -> np.ndarray:
 
 def cv_gaussian(a: np.ndarray, sigma: float, border: int) -> np.ndarray:
     """``cv2.GaussianBlur(a, (0, 0), sigma)`` with OpenCV's own kernel size (3 sigma a side for
-    8-bit pictures, 4 sigma otherwise), clipped to twice the picture's longer side plus one."""
+    8-bit pictures, 4 sigma otherwise), clipped to twice the picture's longer side plus one; a
+    copy of ``a`` for a kernel under 3 taps or a sigma that is not finite."""
     import cv2
 
     a = np.asarray(a)
+    if not math.isfinite(sigma):  # no kernel size to round to
+        return a.copy()
     reach = 3.0 if a.dtype == np.uint8 else 4.0
     k = int(round(float(sigma) * reach * 2 + 1)) | 1
     k = min(k, 2 * max(a.shape[0], a.shape[1]) + 1)
-    if not math.isfinite(sigma) or k < 3:
+    if k < 3:
         return a.copy()
     return cv2.GaussianBlur(a, (k, k), sigmaX=float(sigma), sigmaY=float(sigma),
                             borderType=border)

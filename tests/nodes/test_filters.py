@@ -81,3 +81,12 @@ def test_opencv_s_kernel_is_kept_up_to_twice_the_longer_side_plus_one():
     for a, sigma in ((f, 0.05), (u8, 0.05)):
         out = cv_gaussian(a, sigma, cv2.BORDER_REFLECT_101)
         assert np.array_equal(out, a) and not np.shares_memory(out, a)
+
+
+def test_a_sigma_that_is_not_finite_gives_a_copy():
+    import cv2
+
+    a = np.random.default_rng(8).random((9, 11)).astype(np.float32)
+    for sigma in (float("inf"), float("nan")):
+        out = cv_gaussian(a, sigma, cv2.BORDER_REPLICATE)
+        assert np.array_equal(out, a) and not np.shares_memory(out, a)
