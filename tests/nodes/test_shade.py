@@ -116,3 +116,10 @@ def test_kernel_is_the_numpy_formula(shape):
             want = _formula(arg, az, el, e)
             assert got.dtype == np.float32 and got.shape == shape
             assert np.array_equal(got, want, equal_nan=True)
+
+
+def test_only_a_height_field_of_two_axes_is_shaded():
+    for shape in ((5,), (4, 5, 1), (4, 5, 3)):
+        with pytest.raises(ValueError) as e:
+            lambert_shade(np.zeros(shape, np.float32))
+        assert str(e.value) == f"height must be (H, W), got shape {shape}"
