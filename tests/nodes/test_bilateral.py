@@ -850,3 +850,245 @@ def test_past_the_largest_series_degree_the_filter_is_the_direct_sum():
         direct = bilateral_split(n, 3.0, s, method="direct")[0]
         assert np.array_equal(auto, direct) == same
         np.testing.assert_allclose(auto, direct, atol=2e-3)
+
+
+def test_the_node_s_declared_bounds_at_their_edges():
+    """As declared (``relief nodes``): sigma_c in (0, 500], sigma_s in [0.01, 100], pre_sigma_c
+    in [0, 500] (0 = no denoising), pre_sigma_s in [0.01, 100]; the three methods; the
+    paper's defaults."""
+    from graph.errors import ParamError
+
+    spec = bilateral_split_node.spec
+    for name, ok, bad in (("sigma_c", [1e-9, 3.0, 500.0], [0.0, -1.0, 500.0 + 1e-9]),
+                          ("sigma_s", [0.01, 0.9, 100.0], [0.01 - 1e-9, 100.0 + 1e-9]),
+                          ("pre_sigma_c", [0.0, 500.0], [-1e-9, 500.0 + 1e-9]),
+                          ("pre_sigma_s", [0.01, 100.0], [0.01 - 1e-9, 100.0 + 1e-9]),
+                          ("method", ["auto", "series", "direct"], ["exact", ""])):
+        for v in ok:
+            assert spec.param(name).check(v) == v
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)
+    assert {p.name: p.default for p in spec.params} == {
+        "sigma_c": 3.0, "sigma_s": 0.9, "pre_sigma_c": 0.0, "pre_sigma_s": 0.9,
+        "method": "auto"}
+
+
+@pytest.mark.parametrize("cores, threads", [(None, 1), (1, 1), (2, 2), (16, 2)])
+def test_the_filter_runs_on_two_threads_where_there_are_two_cores(cores, threads, monkeypatch):
+    monkeypatch.setattr(schedule.os, "cpu_count", lambda: cores)
+    assert schedule.worker_count() == threads
+
+
+def test_runs_more_than_2r_background_rows_apart_are_separate_pieces():
+    """bands.band_layout: two runs of foreground rows in one band of columns make one piece
+    when at most 2 r background rows lie between them (their halos meet), two beyond; each
+    band of rows spans its foreground's columns grown by r, clipped to the picture."""
+    r = 3
+    for gap, count in ((2 * r - 1, 1), (2 * r, 1), (2 * r + 1, 2), (2 * r + 5, 2)):
+        fg = np.zeros((40, 20), bool)
+        fg[2:5, 6:9] = True
+        fg[5 + gap:8 + gap, 10:12] = True
+        rows, pieces = bands.band_layout(fg, r)
+        if count == 1:
+            assert pieces == [(0, 20, 2, 8 + gap)], gap
+        else:
+            assert pieces == [(0, 20, 2, 5), (0, 20, 5 + gap, 8 + gap)], gap
+        assert rows == [(0, 40, 6 - r, 12 + r)]
+    fg = np.zeros((10, 9), bool)
+    fg[4, 1] = fg[4, 7] = True
+    assert bands.band_layout(fg, 2)[0] == [(0, 10, 0, 9)]
+
+
+def test_sigmas_that_are_not_positive_and_unknown_methods_are_refused():
+    n = np.zeros((4, 5, 3), np.float32)
+    n[..., 2] = 1.0
+    for sc, ss in ((0.0, 0.9), (-1.0, 0.9), (3.0, 0.0), (3.0, -0.5)):
+        with pytest.raises(ValueError) as e:
+            bilateral_filter(n, sc, ss)
+        assert str(e.value) == "sigma_c and sigma_s must be positive"
+    with pytest.raises(ValueError) as e:
+        bilateral_filter(n, 3.0, 0.9, method="exact")
+    assert str(e.value) == "unknown method 'exact'"
+    for method in ("auto", "series", "direct"):  # a flat picture stays flat
+        assert np.array_equal(bilateral_filter(n, 1.0, 0.9, method), n)
+
+
+def test_the_short_series_is_taken_exactly_where_its_predicted_cost_is_lower(monkeypatch):
+    """cost.short_series_pays, by its cost model: the shorter series saves
+    (k_long+2)^2 - (K+2)^2 blurs of 2r+1 taps a pixel, and recomputes the predicted pixels
+    (those flagged at 1/PREDICT_SCALE of the size, times PREDICT_SCALE^2 and PREDICT_MARGIN)
+    with (2r+1)^2 terms each, a term EXACT_OVER_BLUR taps; at most FEW_PIXELS of them. The
+    pass at the reduced size is replaced by one flagging a chosen number of pixels, and the
+    pictures straddle the break-even size."""
+    f, margin = cost.PREDICT_SCALE, cost.PREDICT_MARGIN
+    sigma_c, short, k_long = 9.0, (4, None, 1e-3), 5
+    r = math.ceil(3 * sigma_c)
+    calls = []
+
+    def flags(count):
+        def fake(unit, fg, sc, coeffs, err, progress=None):
+            calls.append((unit.shape, fg.shape, sc))
+            return None, np.arange(count)
+        return fake
+
+    def pays(h, w, count):
+        unit = np.zeros((3, h, w), np.float32)
+        unit[2] = 1.0
+        monkeypatch.setattr(cost, "series_filter", flags(count))
+        return cost.short_series_pays(unit, np.ones((h, w), bool), sigma_c, short, k_long)
+
+    saved_per_pixel = ((k_long + 2) ** 2 - (short[0] + 2) ** 2) * (2 * r + 1)
+    for count in (1, 2):
+        terms = count * f * f * margin * (2 * r + 1) ** 2 * cost.EXACT_OVER_BLUR
+        h = 64
+        w = int(terms / saved_per_pixel / h)  # h w saved_per_pixel <= terms < h (w + 1) ...
+        assert not pays(h, w, count) and pays(h, w + 1, count), count
+        assert calls[-1] == ((3, h // f, (w + 1) // f), (h // f, (w + 1) // f), sigma_c / f)
+    assert pays(64, 64, 0)
+    # however large the picture, at most FEW_PIXELS predicted
+    most = int(cost.FEW_PIXELS / (f * f * margin))
+    assert pays(1024, 1024, most) and not pays(1024, 1024, most + 1)
+
+
+def test_the_short_series_is_not_predicted_from_too_little(monkeypatch):
+    """No prediction (the longer series) on a picture under 16 PREDICT_SCALE pixels a side, a
+    spatial sigma under PREDICT_SCALE, or a foreground that vanishes at the reduced size."""
+    called = []
+    monkeypatch.setattr(cost, "series_filter", lambda *a: called.append(1) or (None, np.zeros(0)))
+    f = cost.PREDICT_SCALE
+    short = (4, None, 1e-3)
+
+    def pays(h, w, sigma_c, fg=None):
+        unit = np.zeros((3, h, w), np.float32)
+        unit[2] = 1.0
+        fg = np.ones((h, w), bool) if fg is None else fg
+        return cost.short_series_pays(unit, fg, sigma_c, short, 5)
+
+    assert not pays(16 * f - 1, 200, 9.0) and not pays(200, 16 * f - 1, 9.0)
+    assert not pays(200, 200, f - 1e-9)
+    assert called == []
+    sparse = np.zeros((64, 64), bool)
+    sparse[::2, ::2] = True  # a quarter of every 4 x 4 block: nothing at a quarter of the size
+    assert not pays(64, 64, 9.0, sparse) and called == []
+    assert pays(16 * f, 16 * f, float(f)) and called == [1]
+
+
+@pytest.mark.parametrize("pre_sigma_c, pre_sigma_s, pre_steps", [(1.5, 0.9, None),
+                                                                  (1.0, 0.32, 1)])
+def test_the_progress_bar_counts_both_passes_of_a_denoised_split(pre_sigma_c, pre_sigma_s,
+                                                                 pre_steps):
+    """With pre_sigma_c > 0 the node makes two filter passes, the denoising one with its own
+    sigmas (a range sigma past the series' degrees: the direct sums, one step), and the bar
+    ends at its total."""
+    from graph.context import Context
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(64, 80)
+    seen = []
+    ctx = Context(node="split", quiet=True, on_progress=lambda *a: seen.append(a[1:]))
+    bilateral_split_node(n.astype(np.float32), 3.0, 0.9, pre_sigma_c, pre_sigma_s, "auto", ctx)
+    done, total = seen[-1]
+    main = node._strip_count(64, 80, 0.9, 3.0)
+    pre = node._strip_count(64, 80, pre_sigma_s, pre_sigma_c)
+    assert pre == (pre_steps or pre)
+    assert done == total == main + pre
+
+
+@pytest.mark.parametrize("method, sigma_s, direct", [("direct", 0.9, True), ("series", 0.32, False),
+                                                     ("auto", 0.32, True)])
+def test_the_progress_bar_counts_the_steps_of_the_method_asked_for(method, sigma_s, direct):
+    """The direct method is one step whatever the series degree would be; the series method
+    keeps the series (one step a group) even past MAX_DEGREE."""
+    from graph.context import Context
+    from tests.helpers import sphere_normals
+
+    n, _ = sphere_normals(40, 48)
+    seen = []
+    ctx = Context(node="split", quiet=True, on_progress=lambda *a: seen.append(a[1:]))
+    bilateral_split_node(n.astype(np.float32), 2.0, sigma_s, 0.0, 0.9, method, ctx)
+    done, total = seen[-1]
+    assert done == total and (total == 1) == direct
+
+
+def test_the_filter_works_on_the_foreground_s_box_grown_by_the_window_radius(monkeypatch):
+    """filtering.bilateral_filter crops to the foreground's bounding box grown by r on every
+    side and clipped to the picture, filters that crop only, and puts it back in place."""
+    crops = []
+    real = filtering._filter
+
+    def spy(unit, fg, *rest):
+        crops.append(fg.copy())
+        return real(unit, fg, *rest)
+
+    monkeypatch.setattr(filtering, "_filter", spy)
+    sigma_c, r = 1.0, 3
+    for (y0, y1, x0, x1) in ((10, 14, 12, 17), (0, 5, 0, 4), (20, 30, 25, 40), (2, 30, 1, 39)):
+        n = np.zeros((30, 40, 3), np.float32)
+        n[y0:y1, x0:x1] = _unit_rows(y1 - y0, x1 - x0)
+        crops.clear()
+        out = bilateral_filter(n, sigma_c, 0.9)
+        (fg,) = crops
+        top, left = max(0, y0 - r), max(0, x0 - r)
+        assert fg.shape == (min(30, y1 + r) - top, min(40, x1 + r) - left)
+        assert fg[y0 - top:y1 - top, x0 - left:x1 - left].all()
+        assert fg.sum() == (y1 - y0) * (x1 - x0)
+        assert angle_deg(out, brute_force(n, sigma_c, 0.9))[y0:y1, x0:x1].max() < 0.1
+        assert np.all(out[~n.any(axis=2)] == 0)
+
+
+def _unit_rows(h, w):
+    """Unit normals tilting across a h x w patch (all foreground)."""
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    v = np.dstack([0.3 * np.sin(xx), 0.2 * np.cos(yy), np.ones((h, w))])
+    return (v / np.linalg.norm(v, axis=2, keepdims=True)).astype(np.float32)
+
+
+def test_normalise_result_keeps_the_input_where_the_sums_cancelled():
+    """vectors.normalise_result: each foreground pixel's sum divided by its length; where a
+    sum cancelled to zero (or is not finite) the pixel keeps its own unit normal; background
+    stays zero; written into the given array, returned."""
+    h, w = 3, 4
+    rng = np.random.default_rng(2)
+    unit = rng.normal(size=(3, h, w)).astype(np.float32)
+    unit /= np.linalg.norm(unit, axis=0, keepdims=True)
+    fg = np.ones((h, w), bool)
+    fg[0, 0] = False
+    unit[:, 0, 0] = 0.0
+    acc = (rng.normal(size=(3, h * w)) * 5).astype(np.float32)
+    acc[:, 5] = 0.0          # cancelled
+    acc[:, 7] = np.nan       # not finite
+    acc[:, 0] = 1.0          # background: its sum is ignored
+    res = np.zeros((h, w, 3), np.float32)
+    got = vectors.normalise_result(acc, unit, fg, res)
+    assert got is res
+    flat = acc.T.astype(np.float64)
+    with np.errstate(invalid="ignore"):  # the cancelled and the NaN sums, replaced below
+        want = flat / np.linalg.norm(flat, axis=1, keepdims=True)
+    want[5] = unit[:, 1, 1]
+    want[7] = unit[:, 1, 3]
+    want[0] = 0.0
+    np.testing.assert_allclose(got.reshape(-1, 3), want, rtol=1e-6, atol=1e-7)
+    assert np.array_equal(vectors.normalise_result(acc, unit, fg), got)
+
+
+def test_normals_of_any_length_are_renormalised_first():
+    """The filter takes the directions of its input: normals scaled by any factor per pixel
+    (down to just above FG_EPS) give the result of the unit normals; shorter ones are
+    background, in the output too."""
+    rng = np.random.default_rng(21)
+    n = _unit_rows(14, 16)
+    n[5, 7] = [0.0, 0.8, 0.6]  # an edge to keep
+    scale = np.exp(rng.uniform(np.log(2e-3), np.log(50.0), (14, 16))).astype(np.float32)
+    scaled = n * scale[..., None]
+    for method in ("series", "direct"):
+        want = bilateral_filter(n, 1.5, 0.9, method)
+        got = bilateral_filter(scaled, 1.5, 0.9, method)
+        np.testing.assert_allclose(got, want, atol=2e-6)
+    short = scaled.copy()
+    short[3, 4] = n[3, 4] * 5e-4  # shorter than FG_EPS: background
+    got = bilateral_filter(short, 1.5, 0.9)
+    bg = n.copy()
+    bg[3, 4] = 0.0
+    np.testing.assert_allclose(got, bilateral_filter(bg, 1.5, 0.9), atol=2e-6)
+    assert np.all(got[3, 4] == 0)
