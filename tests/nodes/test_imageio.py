@@ -137,3 +137,16 @@ def test_probing_a_missing_file_says_it_is_not_found(tmp_path, ext):
     with pytest.raises(InputFileError) as e:
         probe_shape(tmp_path / f"gone{ext}")
     assert "file not found" in str(e.value) and f"gone{ext}" in str(e.value)
+
+
+@pytest.mark.parametrize("ext", [".npy", ".png"])
+def test_a_link_to_a_missing_file_says_it_is_not_found(tmp_path, ext):
+    """A dangling symbolic link exists as a name, but opening it finds nothing."""
+    from graph.errors import InputFileError
+    from nodes.imageio import probe_shape
+
+    link = tmp_path / f"link{ext}"
+    link.symlink_to(tmp_path / f"gone{ext}")
+    with pytest.raises(InputFileError) as e:
+        probe_shape(link)
+    assert str(e.value) == f"link{ext}: file not found"

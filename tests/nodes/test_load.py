@@ -260,3 +260,13 @@ def test_a_sphere_saved_with_green_down_is_told_and_read_back(tmp_path):
     assert (auto["normals"][~auto["mask"]] == 0).all()
     assert np.signbit(auto["normals"][~auto["mask"]]).sum() == 0  # background +0, as decoded
     assert np.abs(wrong["normals"][m, 1] + right["normals"][m, 1]).max() < 1e-4
+
+
+def test_a_mask_of_another_size_is_refused_naming_both_sizes(tmp_path):
+    n, _ = sphere_normals(16, 24)
+    write_normal_png(tmp_path / "n.png", n, bits=16)
+    write_png(tmp_path / "m.png", np.full((5, 7), 255, np.uint8))  # 7 wide, 5 high
+    with pytest.raises(InputFileError) as e:
+        load_normals(str(tmp_path / "n.png"), str(tmp_path / "m.png"), "opengl", CTX)
+    assert e.value.field == "mask"
+    assert "m.png: mask is 7x5 but the map is 24x16" in str(e.value)
