@@ -588,3 +588,61 @@ def test_image_to_normals_ksize_is_refused_while_planning(tmp_path):
     assert_refused(tmp_path, "  i: {type: sample_image, params: {size: 32}}\n"
                    "  n: {type: image_to_normals, in: {image: i}, params: {ksize: 4}}\n",
                    "params.ksize", "one of 1, 3, 5, 7")
+
+
+# ----------------------------------------------------------------------------------------------
+# the sample pictures' rendering, piece by piece
+
+
+def test_shade_is_lambert_plus_blinn_of_the_height_field_y_up():
+    """A plane z = a x + c y (x right, y up: row 0 on top) has n = (-a, -c, 1) / |.| everywhere
+    (the Sobel derivative of a plane is exact inside the border)."""
+    rows, cols = np.mgrid[0:12, 0:14].astype(np.float32)
+    albedo = np.broadcast_to(np.array([0.8, 0.5, 0.2], np.float32), (12, 14, 3))
+    light = np.array([-0.45, 0.55, 0.7])
+    ld = light / np.linalg.norm(light)
+    for a, c in ((0.0, 0.0), (0.3, -0.2), (-0.45 / 0.7, 0.55 / 0.7), (2.0, 1.0)):
+        z = a * cols + c * (-rows)
+        n = np.array([-a, -c, 1.0]) / np.hypot(np.hypot(a, c), 1.0)
+        lam = max(0.0, float(n @ ld))
+        out = photo._shade(z, albedo, ambient=0.2)
+        want = albedo[0, 0] * (0.2 + 0.8 * lam)
+        np.testing.assert_allclose(out[1:-1, 1:-1], np.broadcast_to(want, (10, 12, 3)),
+                                   atol=1e-5, err_msg=str((a, c)))
+        hv = (ld + [0, 0, 1]) / np.linalg.norm(ld + [0, 0, 1])
+        shiny = photo._shade(z, albedo, spec=0.3, shininess=20.0)
+        want = albedo[0, 0] * (0.25 + 0.75 * lam) + 0.3 * max(0.0, float(n @ hv)) ** 20
+        np.testing.assert_allclose(shiny[5, 6], want, atol=1e-5, err_msg=str((a, c)))
+    # the default light comes from the upper left; a missing height is flat ground
+    z = np.where(cols < 7, np.nan, 0.0)
+    np.testing.assert_allclose(photo._shade(z, albedo)[5, 2], photo._shade(0 * z, albedo)[5, 2])
+
+
+def test_blob_is_a_half_ellipsoid_and_layers_are_a_z_buffer():
+    x = np.array([[5.0, 7.0, 5.0, 9.0, 5.0]])
+    y = np.array([[3.0, 3.0, 3.0 + 2 * np.sqrt(0.75), 3.0, 7.0]])
+    b = photo._blob(x, y, 5.0, 3.0, 4.0, 2.0, 6.0)
+    # centre rz; a quarter of rx off: rz sqrt(1 - 1/4); rim and beyond: -inf
+    np.testing.assert_allclose(b[0, :3], [6.0, 6.0 * np.sqrt(0.75), 3.0])
+    assert b[0, 3] == -np.inf and b[0, 4] == -np.inf
+    assert photo._blob(x, y, 5.0, 3.0, 4.0, 2.0)[0, 0] == 1.0
+    h = np.array([[1.0, 5.0, 3.0]])
+    alb = np.zeros((1, 3, 3))
+    h2, a2, on = photo._layer(h, alb, np.array([[2.0, 4.0, 3.0]]), np.ones((1, 3, 3)))
+    assert h2.tolist() == [[2.0, 5.0, 3.0]] and on.tolist() == [[True, False, False]]
+    assert a2[..., 0].tolist() == [[1.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("sigma", [1.0, 3.0])
+def test_noise_is_unit_gaussian_noise_blurred_by_sigma(sigma):
+    """White noise blurred by a Gaussian of sigma s: correlation exp(-d^2 / (4 s^2)) at lag d."""
+    n = photo._noise(np.random.default_rng(1), (300, 300), sigma)
+    assert n.dtype == np.float32 and n.shape == (300, 300)
+    assert abs(float(n.mean())) < 0.2 and float(n.std()) == pytest.approx(1.0, abs=1e-4)
+    for d in (1, 2):
+        corr = np.corrcoef(n[:, :-d].ravel(), n[:, d:].ravel())[0, 1]
+        assert corr == pytest.approx(np.exp(-d * d / (4 * sigma * sigma)), abs=0.04), d
+    fine = photo._noise(np.random.default_rng(1), (200, 200), 0.0)  # at least 0.3 px
+    assert float(fine.std()) == pytest.approx(1.0, abs=1e-4)
+    assert np.corrcoef(fine[:, :-1].ravel(), fine[:, 1:].ravel())[0, 1] < 0.1
+    assert np.isfinite(photo._noise(np.random.default_rng(1), (1, 1), 2.0)).all()  # no spread
