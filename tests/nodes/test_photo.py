@@ -646,3 +646,120 @@ def test_noise_is_unit_gaussian_noise_blurred_by_sigma(sigma):
     assert float(fine.std()) == pytest.approx(1.0, abs=1e-4)
     assert np.corrcoef(fine[:, :-1].ravel(), fine[:, 1:].ravel())[0, 1] < 0.1
     assert np.isfinite(photo._noise(np.random.default_rng(1), (1, 1), 2.0)).all()  # no spread
+
+
+def _span(flags) -> tuple[int, int]:
+    """First and last index of the longest run of True."""
+    best, start, run = (0, -1), None, 0
+    for i, f in enumerate(list(flags) + [False]):
+        if f and start is None:
+            start = i
+        elif not f and start is not None:
+            if i - start > run:
+                best, run = (start, i - 1), i - start
+            start = None
+    return best
+
+
+def _chord(c, r, at, centre_at, radius_at):
+    """Half-width of the ellipse with centre (c, centre_at) and radii (r, radius_at) on the
+    line ``at`` (0 when the line misses it)."""
+    t = 1 - ((at - centre_at) / radius_at) ** 2
+    return r * np.sqrt(t) if t > 0 else 0.0
+
+
+def _check_span(flags, lo, hi, what):
+    a, b = _span(flags)
+    assert abs(a - lo) <= 2 and abs(b + 1 - hi) <= 2, (what, (a, b + 1), (lo, hi))
+
+
+def _order(p, *channels) -> bool:
+    return all(p[i] > p[j] for i, j in zip(channels, channels[1:]))
+
+
+def test_the_portrait_is_a_head_and_shoulders_lit_from_the_upper_left():
+    img = sample_image("portrait", 128)
+    h, w = img.shape[:2]
+    cx = w / 2
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    skin = lambda p: _order(p, 0, 1, 2) and p[0] > 1.2 * p[2]  # noqa: E731
+    for corner in (px(0.03, 0.03), px(0.97, 0.03), px(0.03, 0.6)):
+        assert _order(corner, 2, 1, 0) and corner.max() < 0.45  # a dim blue background
+    assert skin(px(0.5, 0.45))  # the face
+    # the neck: skin 0.12 w either side of the centre, background beyond; its left side, facing
+    # the light, brighter than its right
+    row = img[int(0.66 * h)]
+    _check_span([skin(p) for p in row], cx - 0.12 * w, cx + 0.12 * w, "neck")
+    assert row[int(cx - 0.08 * w)].sum() > 1.1 * row[int(cx + 0.08 * w)].sum()
+    # the head with its ears: 0.255 w either side at the ears' height
+    row = img[int(0.44 * h)]
+    _check_span([skin(p) or p[0] > 0.8 for p in row], cx - 0.255 * w, cx + 0.255 * w, "ears")
+    # the hair on top of the head: brown strands (its colour times 0.6 to 1.2, shaded)
+    hair = img[int(0.2 * h):int(0.3 * h), int(cx - 0.1 * w):int(cx + 0.1 * w)].reshape(-1, 3)
+    assert (hair[:, 0] > hair[:, 1]).all() and (hair[:, 1] > hair[:, 2]).all()
+    assert hair.max() < 0.5 and hair[:, 0].min() > 0.04 and hair[:, 0].std() > 0.02
+    # white eyes with a dark iris, red lips
+    for side in (-1, 1):
+        ex = 0.5 + side * 0.085
+        sclera = px(ex + side * 0.025, 0.415)
+        assert sclera.min() > 0.5 and np.ptp(sclera) < 0.1, side
+        iris = px(ex, 0.415)
+        assert _order(iris, 2, 1, 0) and iris.max() < 0.4, side
+    lips = px(0.5, 0.548)
+    assert lips[0] > 1.6 * lips[1] and abs(lips[1] - lips[2]) < 0.03
+    assert _order(px(0.5, 0.97), 2, 1, 0)  # the clothes
+
+
+def test_the_gourd_is_three_ellipses_on_a_table_with_a_stem_a_leaf_and_a_shadow():
+    img = sample_image("gourd", 128)
+    h, w = img.shape[:2]
+    cx = w / 2
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    assert img.shape == (128, 128, 3)
+    wall, table = px(0.05, 0.1), px(0.05, 0.9)
+    assert _order(wall, 1, 2, 0) and wall.max() < 0.25  # dark green-grey wall
+    assert _order(table, 0, 1, 2) and table[1] < 0.8 * table[0]  # brown wood
+    body = lambda p: _order(p, 0, 1, 2) and p[1] > 0.55 * p[0] and p[2] < 0.5 * p[1]  # noqa
+    for fy in (0.3, 0.43, 0.6, 0.75):  # the outline: the widest of the three ellipses
+        y = int(fy * h)
+        half = max(_chord(cx, 0.25 * w, y, 0.6 * h, 0.23 * h),
+                   _chord(cx, 0.16 * w, y, 0.3 * h, 0.15 * h),
+                   _chord(cx, 0.09 * w, y, 0.43 * h, 0.08 * h))
+        _check_span([body(p) for p in img[y]], cx - half, cx + half, fy)
+    assert body(px(0.5, 0.6)) and px(0.5, 0.6)[0] > 0.5  # a bright yellow skin
+    leaf, stem = px(0.58, 0.13), px(0.51, 0.14)
+    assert leaf[1] > 1.3 * leaf[0] and leaf[1] > 1.3 * leaf[2]
+    assert _order(stem, 0, 1, 2)
+    # the shadow falls to the lower right of the gourd
+    right, left = px(0.77, 0.6).sum(), px(0.23, 0.6).sum()
+    assert right < 0.85 * left
+    assert px(0.97, 0.6).sum() > 0.95 * left  # and fades away from it
+
+
+def test_the_still_life_is_five_fruits_and_a_vase_on_a_cloth():
+    img = sample_image("still_life", 128)
+    h, w = img.shape[:2]
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    assert img.shape == (96, 128, 3)
+    cloth = px(0.05, 0.05)
+    assert _order(cloth, 0, 1, 2) and cloth.min() > 0.45
+    apple, vase, orange, pear, plum = (px(0.25, 0.58), px(0.47, 0.4), px(0.68, 0.66),
+                                       px(0.83, 0.55), px(0.38, 0.75))
+    assert apple[0] > 2.5 * apple[1] and apple[0] > 2.5 * apple[2]
+    assert _order(vase, 2, 1, 0)
+    assert _order(orange, 0, 1, 2) and orange[2] < 0.3 * orange[1]
+    assert _order(pear, 1, 0, 2)
+    assert _order(plum, 0, 2, 1)
+    red = [p[0] > 2.5 * p[1] and p[0] > 2.5 * p[2] for p in img[int(0.58 * h)]]
+    _check_span(red, 0.13 * w, 0.37 * w, "apple")
+    blue = [_order(p, 2, 1, 0) for p in img[:, int(0.47 * w)]]
+    _check_span(blue, 0.02 * h, 0.78 * h, "vase")
+
+
+def test_sample_pictures_carry_a_faint_pixel_noise():
+    """The picture times (1 + 0.015 n), n unit Gaussian noise: neighbouring pixels of the
+    smooth background differ by about 0.015 sqrt(2) in relative terms."""
+    img = sample_image("portrait", 128)
+    patch = img[2:30, 2:20, 2].astype(np.float64)  # background, blue channel
+    rel = np.log(patch[:, 1:] / patch[:, :-1])
+    assert 0.015 < rel.std() < 0.03
