@@ -23,24 +23,6 @@ def pixel_xy(r):
     return np.meshgrid(x, y)
 
 
-@pytest.mark.parametrize("name", SAMPLES)
-def test_samples_are_watertight_and_render(name):
-    import manifold3d
-
-    assert build_manifold(name).status() == manifold3d.Error.NoError
-    mesh = build_sample(name)
-    assert build_sample(name) is mesh  # built once per process
-    assert not mesh.vertices.flags.writeable
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
-    out = sample_node.spec.call(name=name, size=128, **VIEW)
-    assert set(out) == {"normals", "height", "mask"} and out["mask"].shape[1] == 128
-    assert out["mask"].mean() > 0.3
-    n = out["normals"][out["mask"]]
-    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
-    assert (n[:, 2] >= 0).all() and not out["normals"][~out["mask"]].any()
-
-
 def test_torus_matches_its_formula():
     mesh = build_sample("torus")
     r = render_mesh(mesh.vertices, mesh.faces, size=192)
@@ -94,6 +76,47 @@ def test_star_dome_star_stands_on_the_dome():
     assert 0.05 < np.mean(off > 5) < 0.4  # the star's facets, and nothing else
 
 
+def test_scene_is_its_objects_on_a_rounded_plate():
+    """The demo's scene seen from above, in mm: a 110 x 80 plate 4 thick with corners of
+    radius 8, a ball (radius 14, centre 11 above the bottom), a ring (radii 12 and 4.5, its
+    axis at height 6), a cone (radius 11, apex 21 high) and six half-sunk beads (radius 4) on a
+    circle of radius 10; every top surface where its formula puts it."""
+    mesh = build_sample("scene")
+    r = render_mesh(mesh.vertices, mesh.faces, size=192)
+    x, y = pixel_xy(r)
+    z = r.height / r.view.scale + r.view.z0
+    edge = 1.5 / r.view.scale  # within 1.5 px of an outline: left out
+    # the outline: a rounded rectangle
+    qx, qy = np.maximum(np.abs(x) - (55 - 8), 0), np.maximum(np.abs(y) - (40 - 8), 0)
+    outside = np.hypot(qx, qy) - 8
+    assert (r.mask == (outside < 0))[np.abs(outside) > edge].all()
+    near = np.zeros(r.mask.shape, bool)
+    ball = np.hypot(x + 30, y - 12)
+    m = ball < 13
+    assert np.abs(z[m] - (11 + np.sqrt(14 ** 2 - ball[m] ** 2))).max() < 0.05
+    near |= ball < 14 + edge
+    rho = np.hypot(x - 22, y - 16)
+    m = np.abs(rho - 12) < 4
+    assert np.abs(z[m] - (6 + np.sqrt(4.5 ** 2 - (rho[m] - 12) ** 2))).max() < 0.05
+    near |= np.abs(rho - 12) < 4.5 + edge
+    cone = np.hypot(x - 8, y + 18)
+    m = cone < 10
+    assert np.abs(z[m] - (3 + 18 * (1 - cone[m] / 11))).max() < 0.05
+    near |= cone < 11 + edge
+    for k in range(6):
+        bead = np.hypot(x - 38 - 10 * math.cos(k * math.pi / 3),
+                        y + 20 - 10 * math.sin(k * math.pi / 3))
+        m = bead < 3.5
+        assert m.sum() > 20 and np.abs(z[m] - (4 + np.sqrt(16 - bead[m] ** 2))).max() < 0.05, k
+        near |= bead < 4 + edge
+    # the cube: centred at (-28, -18, 8), every corner 9 sqrt(3) from its centre
+    cube = (np.abs(x + 28) < 3) & (np.abs(y + 18) < 3)
+    assert (z[cube] > 8).all() and z[cube].max() < 8 + 9 * math.sqrt(3)
+    near |= np.hypot(x + 28, y + 18) < 9 * math.sqrt(3) + edge
+    plate = r.mask & ~near & (outside < -edge)
+    assert plate.mean() > 0.4 and np.abs(z[plate] - 4).max() < 1e-6
+
+
 def test_write_samples_round_trip(tmp_path):
     paths = write_samples(tmp_path / "a", names=("torus", "scene"))
     again = write_samples(tmp_path / "b", names=("torus", "scene"))
@@ -117,3 +140,22 @@ def test_sample_renders_a_mesh_file_given_as_path(tmp_path):
     torus = sample_node.spec.call(name="torus", size=96, **VIEW)
     assert (fromfile["mask"] == torus["mask"]).all()
     assert not (fromfile["mask"] == built["mask"]).all()
+
+
+# last: each scene is built first (and once, build_sample keeps it) by the test of its shape
+@pytest.mark.parametrize("name", SAMPLES)
+def test_samples_are_watertight_and_render(name):
+    import manifold3d
+
+    assert build_manifold(name).status() == manifold3d.Error.NoError
+    mesh = build_sample(name)
+    assert build_sample(name) is mesh  # built once per process
+    assert not mesh.vertices.flags.writeable
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
+    out = sample_node.spec.call(name=name, size=128, **VIEW)
+    assert set(out) == {"normals", "height", "mask"} and out["mask"].shape[1] == 128
+    assert out["mask"].mean() > 0.3
+    n = out["normals"][out["mask"]]
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
+    assert (n[:, 2] >= 0).all() and not out["normals"][~out["mask"]].any()
