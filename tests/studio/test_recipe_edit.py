@@ -167,3 +167,89 @@ def test_a_node_added_last_and_in_a_flow_nodes_mapping():
     assert new == ("version: 1\nnodes: {a: {type: sample}, m: {type: load_mask, params: "
                    "{path: m.png}}, b: {type: shade, in: {height: a, mask: m}}}\n")
     assert edit_nodes(new, _entries(flow)) == flow
+
+
+def test_values_that_cannot_be_written_are_refused():
+    for bad in (float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="only finite numbers"):
+            format_value(bad)
+    with pytest.raises(ValueError, match="cannot write a set value"):
+        format_value({1, 2})
+    assert format_value((1, "a b", None)) == "[1, a b, null]"
+    assert format_value(" padded") == '" padded"' and format_value("1.5") == '"1.5"'
+    assert format_value(2.0) == "2.0" and format_value(1e20) == "1.0e+20"
+
+
+@pytest.mark.parametrize("text,why", [("- a\n- b\n", "not a mapping"),
+                                      ("version: 1\n", "no nodes mapping"),
+                                      ("nodes: [a, b]\n", "no nodes mapping")])
+def test_a_recipe_that_is_no_mapping_of_nodes_is_refused(text, why):
+    with pytest.raises(ValueError, match=why):
+        edit_values(text, {("a", "x"): 1})
+    with pytest.raises(ValueError, match=why):
+        edit_nodes(text, {})
+
+
+def test_params_written_where_params_is_null_or_missing_or_not_a_mapping():
+    text = "nodes:\n  a:\n    type: blur\n    params: ~\n  b:\n    type: blur\n"
+    new = edit_values(text, {("a", "sigma"): 2.0, ("b", "sigma"): 3.0})
+    assert new == ("nodes:\n  a:\n    type: blur\n    params: {sigma: 2.0}\n  b:\n"
+                   "    type: blur\n    params: {sigma: 3.0}\n")
+    # the last line without its newline, and a node whose last item is a block mapping
+    text = "nodes:\n  a:\n    type: blur\n    params:\n      sigma: 1.0"
+    assert edit_values(text, {("a", "truncate"): 4.0}) == text + "\n      truncate: 4.0\n"
+    text = "nodes:\n  a:\n    type: blur\n    in:\n      image: b\n  b: {type: sample}\n"
+    assert edit_values(text, {("a", "sigma"): 1.5}) == (
+        "nodes:\n  a:\n    type: blur\n    in:\n      image: b\n    params: {sigma: 1.5}\n"
+        "  b: {type: sample}\n")
+    with pytest.raises(ValueError, match="node 'a': params is not a mapping"):
+        edit_values("nodes:\n  a: {type: blur, params: [1]}\n", {("a", "sigma"): 1.0})
+    with pytest.raises(ValueError, match="node 'a' is not a mapping"):
+        edit_nodes("nodes:\n  a: 3\n", _entries("nodes:\n  a: {type: blur}\n"))
+
+
+def test_inputs_written_into_every_form_of_a_node():
+    from graph.recipe import NodeEntry
+
+    def entry(nid, t, ins):
+        return NodeEntry(nid, t, ins, {})
+
+    # `in:` with nothing after it, and `in: {}`
+    text = "nodes:\n  a:\n    type: blur\n    in:\n  b:\n    type: blur\n    in: {}\n"
+    new = edit_nodes(text, {"a": entry("a", "blur", {"image": "b"}),
+                            "b": entry("b", "blur", {"image": "a"})})
+    assert new == ("nodes:\n  a:\n    type: blur\n    in: {image: b}\n  b:\n    type: blur\n"
+                   "    in: {image: a}\n")
+    # a flow node: `in` after its type; a node not starting with its type: `in` at its end
+    text = "nodes:\n  a: {type: blur, params: {sigma: 1}}\n  b:\n    params: {x: 1}\n" \
+           "    type: blur\n"
+    new = edit_nodes(text, {"a": entry("a", "blur", {"image": "b"}),
+                            "b": entry("b", "blur", {"image": "a"})})
+    assert new == ("nodes:\n  a: {type: blur, in: {image: b}, params: {sigma: 1}}\n  b:\n"
+                   "    params: {x: 1}\n    type: blur\n    in: {image: a}\n")
+    # a block `in` gains an item at its end; a flow `in` loses its first item
+    text = "nodes:\n  a:\n    type: merge\n    in:\n      x: b\n  b: {type: m, in: {p: a, q: a}}\n"
+    new = edit_nodes(text, {"a": entry("a", "merge", {"x": "b", "y": "b.mask"}),
+                            "b": entry("b", "m", {"q": "a"})})
+    assert new == ("nodes:\n  a:\n    type: merge\n    in:\n      x: b\n      y: b.mask\n"
+                   "  b: {type: m, in: {q: a}}\n")
+    back = edit_nodes(new, _entries(text))  # and back: the lost item added at the end
+    assert back == text.replace("{p: a, q: a}", "{q: a, p: a}")
+
+
+def test_nodes_added_in_a_flow_mapping_last_and_after_comments():
+    from graph.recipe import NodeEntry
+
+    flow = "nodes: {a: {type: sample}}\n"
+    live = {**_entries(flow), "z": NodeEntry("z", "blur", {"image": "a"}, {"sigma": 2.0})}
+    assert edit_nodes(flow, live) == ("nodes: {a: {type: sample}, z: {type: blur, in: "
+                                      "{image: a}, params: {sigma: 2.0}}}\n")
+    text = "nodes:\n  a: {type: sample}\n  # the blur\n  # of a\n  b: {type: blur}\n"
+    live = _with(_entries(text), m=("before", "b", _loader("m", "m.png")))
+    assert edit_nodes(text, live) == ("nodes:\n  a: {type: sample}\n  m: {type: load_mask, "
+                                      "params: {path: m.png}}\n  # the blur\n  # of a\n"
+                                      "  b: {type: blur}\n")
+    text = "nodes:\n  a:\n    type: sample"  # no final newline
+    live = {**_entries(text), "b": _loader("b", "b.png")}
+    assert edit_nodes(text, live) == text + "\n  b:\n    type: load_mask\n    params: {path: " \
+                                            "b.png}\n"
