@@ -727,3 +727,204 @@ def test_an_event_stream_is_counted_only_while_it_runs(studio):
         assert studio.streams == 0
 
     asyncio.run(main())
+
+
+# -- the rest of the routes: static files, faults, caches, a real server -----------------------
+
+def test_static_files_are_served_by_name_with_their_type(client):
+    from studio.server import STATIC
+
+    for name, kind in (("app.js", "text/javascript"), ("style.css", "text/css")):
+        r = client.get(f"/static/{name}")
+        assert r.status_code == 200 and r.headers["content-type"].startswith(kind)
+        assert r.content == (STATIC / name).read_bytes()
+        assert r.headers["cache-control"] == "no-store"
+    for name in ("index.html", "missing.js", "three", ".x.js"):
+        body = _one_line_error(client.get(f"/static/{name}"), 404)
+        assert "no such file" in body["error"]
+
+
+def test_a_fault_inside_the_server_is_a_500_with_one_line(studio, monkeypatch):
+    from starlette.testclient import TestClient
+
+    from studio import previews
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom\n  and more")
+
+    monkeypatch.setattr(previews, "picture", broken)
+    with TestClient(studio.app, base_url="http://testserver", raise_server_exceptions=False,
+                    headers={"X-Relief-Token": studio.token}) as client:
+        body = _one_line_error(client.get("/api/preview?node=look"), 500)
+        assert body["error"] == "internal error: RuntimeError: boom and more"
+        assert client.get("/api/status").status_code == 200  # and it keeps serving
+
+
+def test_previews_kept_are_the_last_64(client, studio):
+    for i in range(66):
+        assert client.get(f"/api/preview?node=look&azimuth={i}").status_code == 200
+    assert len(studio._png) == 64
+    assert sorted(k[2] for k in studio._png) == [float(i) for i in range(2, 66)]
+    again = client.get("/api/preview?node=look&azimuth=65")
+    assert again.content == studio._png[next(k for k in studio._png if k[2] == 65.0)]
+
+
+def test_meshes_kept_for_the_3d_view_are_the_most_recently_used(client, studio, monkeypatch):
+    import studio.server as server
+    from studio import previews
+
+    made = []
+    real = previews.glb_answer
+
+    def counted(mesh):
+        made.append(len(mesh.faces))
+        return real(mesh)
+
+    monkeypatch.setattr(previews, "glb_answer", counted)
+    monkeypatch.setattr(previews, "DISPLAY_SAMPLES", 32)  # display copies of the 96 px scene
+    monkeypatch.setattr(server, "GLB_KEPT", 2)
+    a = client.get("/api/mesh?node=relief&after=0")  # a height's display copy
+    assert "x-relief-display" in a.headers and len(made) == 1
+    b = client.get("/api/mesh?node=solid&after=0")  # the mesh node's display copy
+    assert "x-relief-display" in b.headers and len(made) == 2
+    assert client.get("/api/mesh?node=relief&after=0").content == a.content
+    assert len(made) == 2  # kept, and now the most recent
+    client.get("/api/mesh?node=relief&after=0&exact=1")  # a third: the oldest (b's) goes
+    assert len(made) == 3 and len(studio._glb) == 2
+    assert client.get("/api/mesh?node=solid&after=0").content == b.content
+    assert len(made) == 4  # made again
+    monkeypatch.setattr(server, "GLB_BYTES", 1)  # over the byte budget: only the newest stays
+    client.get("/api/mesh?node=solid&after=0&exact=1")
+    assert len(studio._glb) == 1
+
+
+def test_a_masked_solid_s_display_copy_and_heights_in_mm(tmp_path, monkeypatch):
+    from studio import previews
+    from tests.studio.conftest import client_of, close_studio, open_studio
+
+    recipe = _variant(tmp_path, "in: {height: relief}\n    params: {width_mm: 40",
+                      "in: {height: relief, mask: scene.mask}\n    params: {crop: mask, "
+                      "width_mm: 40")
+    monkeypatch.setattr(previews, "DISPLAY_SAMPLES", 32)
+    st = open_studio(recipe, tmp_path)
+    try:
+        with client_of(st) as c:
+            r = c.get("/api/mesh?node=solid&after=0")
+            assert r.status_code == 200 and r.headers["x-relief-display"] == \
+                "simplified to 1.2 mm"  # 40 mm / 96 px * 3
+            s = st.session
+            h = s.result("relief").values["height"]
+            mask = s.result("scene").values["mask"]
+            params = dict(next(x for x in s.snapshot().plan.steps if x.id == "solid").params)
+            want, facts = previews.glb_answer(previews.relief_solid(h, mask, params, 3))
+            assert r.content == want and r.headers["x-relief-triangles"] == \
+                facts["X-Relief-Triangles"]
+            v = c.get("/api/values?node=relief&after=0")
+            assert v.status_code == 200
+            assert json.loads(v.headers["x-relief-mm"]) == {"node": "solid",
+                                                            "px_mm": 40 / h.shape[1]}
+            data = np.frombuffer(v.content, "<f4")
+            assert data.size == 2 * h.size
+            zmm, _ = previews.height_mm(h, mask, params)
+            np.testing.assert_array_equal(data[h.size:].reshape(h.shape), zmm)
+            assert np.isnan(data[h.size:].reshape(h.shape)[~mask]).all()
+            _one_line_error(c.get("/api/values?node=relief&after=x"), 400)
+            _one_line_error(c.get("/api/values?node=nope"), 404)
+    finally:
+        close_studio(st)
+
+
+def test_painted_pictures_as_data_urls_and_for_a_loader_node(tmp_path):
+    from tests.studio.conftest import client_of, close_studio, open_studio
+
+    recipe = _variant(tmp_path, "  body:\n    type: edit_region\n    in: {normals: split.base, "
+                      "mask: scene.mask}",
+                      "  painted:\n    type: load_mask\n    params: {path: old.png}\n"
+                      "  body:\n    type: edit_region\n    in: {normals: split.base, "
+                      "mask: painted}")
+    Image.fromarray(np.full((72, 96), 255, np.uint8)).save(recipe.parent / "old.png")
+    st = open_studio(recipe, tmp_path)
+    try:
+        with client_of(st) as c:
+            png = _painted(96, 72, (0, 0, 40, 72))
+            body = _one_line_error(c.post("/api/mask", json={"name": "x.png"}), 400)
+            assert "needs 'png'" in body["error"]
+            r = c.post("/api/mask", json={"name": "new.png", "node": "painted",
+                                          "png": "data:image/png;base64," + png})
+            assert r.status_code == 200, r.text
+            assert r.json() == {"saved": "new.png", "path": str(recipe.parent / "new.png"),
+                                "node": "painted", "added": False, "change": 1}
+            assert st.session.value("painted", "path") == str(recipe.parent / "new.png")
+            mask = st.session.result("painted", 1).values["mask"]
+            assert mask[:, :40].all() and not mask[:, 40:].any()
+    finally:
+        close_studio(st)
+
+
+def test_painted_pictures_with_no_pixels_or_damaged_data_are_refused(tmp_path):
+    import struct
+    import zlib
+
+    from graph.errors import SettingError
+    from studio.server import _write_mask, png_size
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    def png(w, h, idat):
+        return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+                + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+
+    assert png_size(png(7, 3, b"")) == (7, 3)
+    good = png(2, 2, zlib.compress(b"\x00\xff\x00" + b"\x00\x00\xff"))
+    _write_mask(tmp_path / "ok.png", good, 100)
+    assert np.asarray(Image.open(tmp_path / "ok.png")).tolist() == [[255, 0], [0, 255]]
+    for raw, words in ((png(0, 5, b""), "has no pixels"),
+                       (png(4, 4, b"not zlib data at all"), "damaged or truncated"),
+                       (png(4, 4, zlib.compress(b"\x00\x01")), "damaged or truncated"),
+                       (b"\x89PNG\r\n\x1a\n" + b"\x00" * 20, "no PNG header")):
+        with pytest.raises(SettingError) as e:
+            _write_mask(tmp_path / "m.png", raw, 1000)
+        assert words in str(e.value) and e.value.field == "png"
+    assert not (tmp_path / "m.png").exists()
+
+
+def test_an_export_that_fails_is_a_422_and_a_broken_preset_is_left_out(client, studio, recipe,
+                                                                       tmp_path):
+    (recipe.parent / "presets").mkdir()
+    (recipe.parent / "presets" / "broken.yaml").write_text("params: [unclosed\n")
+    names = [p["name"] for p in client.get("/api/presets").json()["presets"]]
+    assert "broken" not in names and "hybrid" in names
+    assert client.post("/api/export").status_code == 200
+    (tmp_path / "out" / "height.npy").unlink()  # exported, then gone
+    _one_line_error(client.get("/api/file?name=height.npy"), 404)
+    studio.session.max_pixels = 500  # the scene's 96 x 72 picture is over it
+    body = _one_line_error(client.post("/api/export"), 422)
+    assert "500" in body["error"]
+
+
+def test_a_real_server_on_a_socket_answers_and_stops(studio):
+    import threading
+    import urllib.request
+
+    from studio.server import bind_socket, serve, start_in_thread
+
+    sock = bind_socket("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    assert sock.get_inheritable()
+    studio.hosts, studio.port = {"127.0.0.1"}, port
+    stop = start_in_thread(studio, sock, stop_after=60)
+    try:
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/api/status",
+                                     headers={"X-Relief-Token": studio.token})
+        with urllib.request.urlopen(req, timeout=30) as resp:
+            assert resp.status == 200 and "nodes" in json.loads(resp.read())
+    finally:
+        stop()
+    assert studio.closing
+    assert not any(t.name.startswith("uvicorn") for t in threading.enumerate())
+    studio.closing = False
+    sock = bind_socket("127.0.0.1", 0)
+    server = serve(studio, sock, stop_after=0.3)  # returns once stopped
+    assert server.should_exit and studio.closing
