@@ -1,5 +1,8 @@
 """The install step's warm-up runs every shipped recipe and its own at a small size: all of
-them must stay valid, or their kernels would be compiled at a user's first run instead."""
+them must stay valid, or their kernels would be compiled at a user's first run instead.
+
+The list of kernels (nodes/kernel_list.py) is checked as the warm-up reads and records it, and
+the compilation ahead with fake workers and fake recording runs (nothing is compiled)."""
 
 from __future__ import annotations
 
@@ -73,3 +76,278 @@ def test_the_solve_s_row_bands_are_warmed(monkeypatch):
     assert all(args[2].shape[0] > 0 for args in calls["_gs0_forward"])  # its separators
     assert any(len(args[8]) > 0 for args in calls["_gs9_bands"])  # a level in bands, with
     # separators (the one-band levels run in the same kernel, without a parallel launch)
+
+
+# -- the list, its recording and the compilation ahead (without compiling anything) -----------
+
+def test_entries_are_a_recipes_list_or_the_union_of_its_node_types():
+    from nodes import kernel_list
+
+    def listed(picks):
+        out = {}
+        for i in picks:
+            name, sig, seconds = kernel_list.ENTRIES[i]
+            out.setdefault(name, {})[sig] = seconds
+        return out
+
+    assert warm.entries() == listed(range(len(kernel_list.ENTRIES)))
+    assert warm.entries("demo") == listed(kernel_list.RECIPES["demo"])
+    types = sorted(kernel_list.TYPES)[:2]
+    union = sorted(set(kernel_list.TYPES[types[0]]) | set(kernel_list.TYPES[types[1]]))
+    assert warm.entries("not listed", types) == listed(union)
+    assert warm.entries(None, types) == listed(union)
+    assert warm.entries("not listed", ["no such type"]) == {}
+
+
+def test_missing_is_what_the_cache_lacks_of_real_kernels_and_signatures(monkeypatch):
+    from nodes import jit, kernel_list
+
+    name, sig, _ = kernel_list.ENTRIES[0]
+    cached = set()
+    monkeypatch.setattr(jit, "is_cached", lambda k, s: (k.name, jit.signature_text(s)) in cached)
+    wanted = {name: {sig: 1.5, "not a signature (": 2.0}, "nodes.nowhere.kernel": {sig: 3.0}}
+    assert warm.missing(wanted) == {name: {sig: 1.5}}
+    cached.add((name, sig))
+    assert warm.missing(wanted) == {}
+
+
+def test_a_worker_answers_one_line_per_job(monkeypatch, capsys):
+    import io
+
+    from nodes import kernel_list
+
+    name = kernel_list.ENTRIES[0][0]
+    monkeypatch.setattr("sys.stdin", io.StringIO(f"nodes.nowhere.k\tint64\n{name}\tint64 (\n"))
+    assert warm._worker() == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    seconds, who, status = lines[0].split("\t")
+    assert float(seconds) >= 0 and who == "nodes.nowhere.k"
+    assert status == "failed (LookupError: no kernel nodes.nowhere.k)"
+    seconds, who, status = lines[1].split("\t")
+    assert who == name and status.startswith("failed (ValueError: not a signature")
+
+
+FAKE_WORKER = r"""
+import os, sys
+for line in sys.stdin:
+    name, *sigs = line.rstrip("\n").split("\t")
+    if name == "die":
+        sys.exit(3)
+    env = os.environ["RELIEF_PRECOMPILE"] + os.environ["RELIEF_BACKGROUND_COMPILE"]
+    ok = "ok" if name.startswith("good") and env == "00" else "failed (no)"
+    print(f"{len(sigs)}.250\t{name}\t{ok}", flush=True)
+"""
+
+
+def test_compile_ahead_hands_the_longest_jobs_out_first_and_counts_failures(monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    started = []
+    real = subprocess.Popen
+
+    def fake(cmd, **kwargs):
+        assert cmd == [sys.executable, "-m", "nodes.warm", "--worker"]
+        assert kwargs["env"]["PYTHONPATH"].split(os.pathsep)[0] == str(warm.ROOT)
+        started.append(kwargs.get("preexec_fn"))
+        return real([sys.executable, "-c", FAKE_WORKER], **kwargs)
+
+    monkeypatch.setattr(subprocess, "Popen", fake)
+    monkeypatch.setenv("PYTHONPATH", "elsewhere")
+    said = []
+    wanted = {"good.a": {"s1": 1.0}, "bad.b": {"s1": 5.0, "s2": 1.0}, "good.c": {"s1": 2.0}}
+    assert warm.compile_ahead(wanted, jobs=1, say=said.append) == 1
+    assert said == ["warm: bad.b: failed (no), 2.2 s", "warm: good.c: ok, 1.2 s",
+                    "warm: good.a: ok, 1.2 s"]  # the longest first, seconds to one decimal
+    assert started == [None]
+    # as many workers as jobs at most; a worker that dies loses its job, counted as failed
+    started.clear()
+    assert warm.compile_ahead({"die": {"s": 9.0}, "good.x": {"s": 1.0}}, jobs=8) == 1
+    assert len(started) == 2
+    assert warm.compile_ahead({}, jobs=4) == 0 and len(started) == 2  # nothing: no worker
+
+
+def test_warm_list_compiles_what_is_missing_twice_at_most(monkeypatch, tmp_path):
+    calls, marked = [], []
+    left = [{"k": {"s": 1.0}}, {"k": {"s": 1.0}}, {}]
+    monkeypatch.setattr(warm, "entries", lambda name, types: {"k": {"s": 1.0, "t": 2.0}})
+    monkeypatch.setattr(warm, "missing", lambda wanted: left.pop(0) if left else {})
+    monkeypatch.setattr(warm, "compile_ahead", lambda todo, jobs, say=None: calls.append(todo)
+                        or 7)
+    monkeypatch.setattr(warm, "_mark_complete", lambda: marked.append(1))
+    assert warm.warm_list() == 7 and len(calls) == 2 and marked == [1]
+    left[:] = [{}]
+    calls.clear()
+    assert warm.warm_list(["demo"]) == 0 and calls == [] and marked == [1]  # named: not marked
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("version: 1\nname: mine\nnodes:\n  a: {type: sample}\n"
+                      "  b: {type: shade, in: {height: a.height}}\n")
+    assert warm._recipe_name(str(recipe)) == ("mine", {"sample", "shade"})
+    assert warm._recipe_name("demo") == ("demo", set())
+    assert warm._recipe_name(str(tmp_path / "gone.yaml")) == (str(tmp_path / "gone.yaml"), set())
+
+
+def test_the_record_runs_every_job_and_writes_the_list(monkeypatch, tmp_path):
+    import hashlib
+    import json
+    import pathlib
+    import subprocess
+    import types as pytypes
+
+    (tmp_path / "graphs").mkdir()
+    (tmp_path / "nodes").mkdir()
+    for name in ("b", "a"):
+        (tmp_path / "graphs" / f"{name}.yaml").write_text("")
+    monkeypatch.setattr(warm, "ROOT", tmp_path)
+    seen = []
+    steps = {  # job -> (recipe, steps): kernel k1 met twice, at 0.5 s and 1.25 s
+        "a.yaml:small": ("ra", [["sample", [["k1", "int64", 0.5]]]]),
+        "a.yaml:full": ("ra", [["sample", [["k1", "int64", 1.25], ["k2", "float64", 0.1]]]]),
+        "b.yaml:small": ("rb", [["shade", [["k3", "bool", 0.0]]]]),
+        "b.yaml:full": ("rb", []),
+        "warm.yaml:small": ("warm", [["solve", [["k2", "float64", 0.3]]]]),
+        "exact:bilateral_split": (None, [["bilateral_split", [["k4", "int32", 2.0]]]]),
+        "banded:solve": (None, [["solve", [["k5", "int64", 0.2]]]]),
+    }
+
+    def run(cmd, **kwargs):
+        assert cmd[1:4] == ["-m", "nodes.warm", "--record-one"] and kwargs["cwd"] == tmp_path
+        assert kwargs["env"]["RELIEF_PRECOMPILE"] == "0"
+        job = cmd[4]
+        seen.append(job)
+        kind, arg, size = job.split(":", 2)
+        key = f"{pathlib.Path(arg).name}:{size}" if kind == "recipe" else f"{arg}:{size}"
+        recipe, st = steps[key]
+        out = "noise\n" + "RECORD" + json.dumps({"recipe": recipe, "steps": st}) + "\n"
+        return pytypes.SimpleNamespace(returncode=0, stdout=out, stderr="")
+
+    monkeypatch.setattr(subprocess, "run", run)
+    assert warm._record() == 0
+    g = tmp_path / "graphs"
+    assert seen[:4] == [f"recipe:{g / 'a.yaml'}:small", f"recipe:{g / 'a.yaml'}:full",
+                        f"recipe:{g / 'b.yaml'}:small", f"recipe:{g / 'b.yaml'}:full"]
+    assert seen[4].startswith("recipe:") and seen[4].endswith("warm.yaml:small")
+    assert seen[5:] == ["call:exact:bilateral_split", "call:banded:solve"]
+    text = (tmp_path / "nodes" / "kernel_list.py").read_text()
+    listed = {}
+    exec(compile(text, "kernel_list.py", "exec"), listed)
+    assert listed["ENTRIES"] == [("k1", "int64", 1.25), ("k2", "float64", 0.3),
+                                 ("k3", "bool", 0.0), ("k4", "int32", 2.0), ("k5", "int64", 0.2)]
+    assert listed["RECIPES"] == {"ra": [0, 1], "rb": [2], "warm": [1]}
+    assert listed["TYPES"] == {"bilateral_split": [3], "sample": [0, 1], "shade": [2],
+                               "solve": [1, 4]}
+    body = json.dumps([listed["ENTRIES"], listed["RECIPES"], listed["TYPES"]], sort_keys=True)
+    assert listed["DIGEST"] == hashlib.sha256(body.encode()).hexdigest()[:16]
+    assert listed["__doc__"].startswith("The numba kernel signatures")
+
+    def failing(cmd, **kwargs):
+        if cmd[4].endswith("b.yaml:full"):
+            return pytypes.SimpleNamespace(returncode=1, stdout="", stderr="boom")
+        return run(cmd, **kwargs)
+
+    monkeypatch.setattr(subprocess, "run", failing)  # a job that fails stops the record,
+    (tmp_path / "nodes" / "kernel_list.py").write_text("old")  # and the list is left as it was
+    assert warm._record() == 1
+    assert (tmp_path / "nodes" / "kernel_list.py").read_text() == "old"
+
+
+def test_the_completion_marker_holds_the_stamp(monkeypatch, tmp_path):
+    marker = tmp_path / "numba" / "relief-kernels-complete.txt"
+    monkeypatch.setattr(warm, "_marker", lambda: marker)
+    assert not warm._complete()
+    warm._mark_complete()
+    assert marker.read_text() == warm._stamp() and warm._complete()
+    assert list(marker.parent.iterdir()) == [marker]  # no temporary file left
+    marker.write_text(warm._stamp() + "x")
+    assert not warm._complete()
+    stamp = warm._stamp().splitlines()
+    assert "nodes/warm.py:" in "\n".join(stamp) and len(stamp) > 3
+    monkeypatch.setattr(warm, "_marker", lambda: None)
+    warm._mark_complete()
+    assert not warm._complete() and warm._lock_path() is None
+
+
+def test_a_run_compiles_what_it_needs_before_its_first_step(monkeypatch):
+    import types as pytypes
+
+    from nodes import kernel_list
+
+    calls = []
+    monkeypatch.setattr(warm, "missing", lambda wanted: calls.append(("missing", wanted))
+                        or {"k": {"s": 1.0}})
+    monkeypatch.setattr(warm, "compile_ahead", lambda todo: calls.append(("compile", todo)))
+    monkeypatch.setattr(warm, "_stop_background", lambda: calls.append(("stop",)))
+    monkeypatch.setattr(warm, "_background_later", lambda: calls.append(("later",)))
+    complete = [False]
+    monkeypatch.setattr(warm, "_complete", lambda: complete[0])
+    kind = sorted(kernel_list.TYPES)[0]
+    step = pytypes.SimpleNamespace(spec=pytypes.SimpleNamespace(type=kind))
+    plan = pytypes.SimpleNamespace(recipe=pytypes.SimpleNamespace(name="demo"))
+    monkeypatch.setenv(warm.PRECOMPILE_ENV, "1")
+    warm.prepare_kernels(plan, [step])
+    assert calls == [("missing", warm.entries("demo")), ("stop",),
+                     ("compile", {"k": {"s": 1.0}}), ("later",)]
+    calls.clear()
+    plan.recipe.name = "not listed"
+    warm.prepare_kernels(plan, [step])
+    assert calls[0] == ("missing", warm.entries(None, {kind}))
+    calls.clear()
+    complete[0] = True
+    warm.prepare_kernels(plan, [step])
+    assert calls == []
+    complete[0] = False
+    other = pytypes.SimpleNamespace(spec=pytypes.SimpleNamespace(type="no kernels here"))
+    warm.prepare_kernels(plan, [other])
+    assert calls == []
+    monkeypatch.setenv(warm.PRECOMPILE_ENV, "0")
+    warm.prepare_kernels(plan, [step])
+    assert calls == []
+
+
+def test_the_background_compilation_starts_detached_and_is_stopped_by_its_lock(monkeypatch,
+                                                                               tmp_path):
+    import fcntl
+    import signal
+    import subprocess
+    import sys
+
+    got = []
+    monkeypatch.setattr(subprocess, "Popen", lambda cmd, **kw: got.append((cmd, kw)))
+    monkeypatch.delenv("PYTHONPATH", raising=False)
+    warm._spawn_background()
+    (cmd, kw), = got
+    assert cmd == [sys.executable, "-m", "nodes.warm", "--background"]
+    assert kw["start_new_session"] and kw["env"]["PYTHONPATH"] == str(warm.ROOT)
+    assert kw["env"][warm.PRECOMPILE_ENV] == "0" and kw["env"][warm.BACKGROUND_ENV] == "0"
+    lock = tmp_path / "relief-kernels.lock"
+    monkeypatch.setattr(warm, "_lock_path", lambda: lock)
+    killed = []
+    monkeypatch.setattr("os.kill", lambda pid, sig: killed.append((pid, sig)))
+    warm._stop_background()  # no lock file: nothing
+    lock.write_text("4242")
+    warm._stop_background()  # nobody holds it: nothing
+    with open(lock, "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        warm._stop_background()
+        lock.write_text("")
+        warm._stop_background()  # held, but no process named
+    assert killed == [(4242, signal.SIGTERM)]
+
+
+def test_main_dispatches_its_modes(monkeypatch):
+    seen = []
+    for mode in ("_worker", "_background", "_record"):
+        monkeypatch.setattr(warm, mode, lambda mode=mode: seen.append(mode) or 5)
+    monkeypatch.setattr(warm, "_record_one", lambda job: seen.append(job) or 6)
+    assert warm.main(["--worker"]) == 5 and warm.main(["--background"]) == 5
+    assert warm.main(["--record"]) == 5 and warm.main(["--record-one", "j"]) == 6
+    assert seen == ["_worker", "_background", "_record", "j"]
+    monkeypatch.setattr(warm, "_stop_background", lambda: seen.append("stop"))
+    monkeypatch.setattr(warm, "warm_list", lambda recipes, jobs, say: seen.append(
+        (recipes, jobs)) or 2)
+    monkeypatch.setattr(warm, "warm", lambda: seen.append("48"))
+    assert warm.main(["demo", "--jobs", "3"]) == 0
+    assert seen[-2:] == ["stop", (["demo"], 3)]
+    assert warm.main(["--recipes-at-48"]) == 0 and seen[-1] == "48"
