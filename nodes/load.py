@@ -288,9 +288,11 @@ def load_height(path, scale, key, nodata, ctx):
         mask &= z != nodata
     if not mask.any():
         ctx.warn(f"{_name(path)}: no valid height value")
-    z *= scale  # in place, and the background set to 0: no whole-map temporaries
-    np.copyto(z, 0.0, where=~mask)
-    if not np.isfinite(z).all():
+    with np.errstate(over="ignore"):  # heights beyond float32's range: refused just below
+        z *= scale  # in place, and the background set to 0: no whole-map temporaries
+        np.copyto(z, 0.0, where=~mask)
+        height = z.astype(np.float32)
+    if not np.isfinite(height).all():
         raise InputFileError(f"{_name(path)}: heights overflow after scaling", field="scale")
-    return {"height": z.astype(np.float32), "mask": mask}
+    return {"height": height, "mask": mask}
 

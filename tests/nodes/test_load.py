@@ -270,3 +270,89 @@ def test_a_mask_of_another_size_is_refused_naming_both_sizes(tmp_path):
         load_normals(str(tmp_path / "n.png"), str(tmp_path / "m.png"), "opengl", CTX)
     assert e.value.field == "mask"
     assert "m.png: mask is 7x5 but the map is 24x16" in str(e.value)
+
+
+def test_what_the_loaders_refuse_or_warn_about(tmp_path):
+    np.save(tmp_path / "flat.npy", np.ones((4, 5), np.float32))
+    with pytest.raises(InputFileError) as e:
+        load_normals(str(tmp_path / "flat.npy"), None, "opengl", CTX)
+    assert e.value.field == "path"
+    assert e.value.message == "flat.npy: a normal map needs 3 channels (RGB), got 1"
+    with pytest.raises(InputFileError, match="needs 3 channels \\(RGB\\), got 2"):
+        decode_normals(np.zeros((2, 2, 2), np.float32))
+    ctx = Context(quiet=True)
+    np.save(tmp_path / "zero.npy", np.zeros((4, 5, 3), np.float32))
+    out = load_normals(str(tmp_path / "zero.npy"), None, "opengl", ctx)
+    assert not out["mask"].any() and ctx.warnings == ["zero.npy: no foreground pixel"]
+    for arr, words in ((np.zeros((3, 3, 5)), "an image has 1 to 4 channels, got 5"),
+                       (np.zeros((3, 3, 2, 2)), "expected a 2-D image, got shape (3, 3, 2, 2)"),
+                       (np.full((3, 3), np.nan), "the image holds non-finite values")):
+        np.save(tmp_path / "i.npy", arr)
+        with pytest.raises(InputFileError) as e:
+            load_image(str(tmp_path / "i.npy"), False, CTX)
+        assert e.value.field == "path" and e.value.message == f"i.npy: {words}"
+    np.save(tmp_path / "f.npy", np.array([[0.0, 1.5]]))
+    with pytest.raises(InputFileError, match="holds whole numbers"):
+        load_labels(str(tmp_path / "f.npy"), CTX)
+    for loader in (lambda p: load_image(p, False, CTX), lambda p: load_mask(p, 0.5, False, CTX),
+                   lambda p: load_labels(p, CTX)):
+        with pytest.raises(InputFileError) as e:
+            loader(str(tmp_path / "gone.png"))
+        assert e.value.field == "path" and "file not found" in e.value.message
+
+
+def test_grey_with_alpha_and_rgba_label_maps(tmp_path):
+    ga = np.zeros((2, 3, 2), np.uint8)
+    ga[..., 0] = [[0, 51, 255], [102, 0, 0]]
+    ga[..., 1] = 255
+    np.save(tmp_path / "ga.npy", ga)
+    img = load_image(str(tmp_path / "ga.npy"), False, CTX)
+    assert img.shape == (2, 3, 3) and (img == (ga[..., :1] / 255.0).astype(np.float32)).all()
+    rgb = np.zeros((2, 2, 3), np.uint8)
+    rgb[0, 0] = [255, 0, 0]
+    write_png(tmp_path / "c.png", rgb)
+    grey = load_image(str(tmp_path / "c.png"), True, CTX)
+    assert grey.shape == (2, 2) and grey[0, 0] == pytest.approx(0.299) and grey[1, 1] == 0
+    rgba = np.zeros((1, 3, 4), np.uint8)
+    rgba[0, 1] = [9, 9, 9, 255]
+    rgba[0, 2] = [9, 9, 9, 0]  # the same colour, another alpha: the same label
+    write_png(tmp_path / "l.png", rgba)
+    assert load_labels(str(tmp_path / "l.png"), CTX).tolist() == [[0, 1, 1]]
+
+
+def test_height_maps_of_one_channel_only_and_their_warnings(tmp_path):
+    ctx = Context(quiet=True)
+    np.save(tmp_path / "one.npy", np.arange(6.0).reshape(2, 3, 1))
+    out = load_height(str(tmp_path / "one.npy"), 2.0, None, None, ctx)
+    assert out["height"].tolist() == [[0, 2, 4], [6, 8, 10]] and out["mask"].all()
+    for arr, words in ((np.zeros((2, 3, 3)), "a height map has one channel, got 3"),
+                       (np.zeros((2, 3, 1, 2)), "a height map has one channel, got 4 "
+                                                "dimensions")):
+        np.save(tmp_path / "h.npy", arr)
+        with pytest.raises(InputFileError) as e:
+            load_height(str(tmp_path / "h.npy"), 1.0, None, None, ctx)
+        assert e.value.field == "path" and e.value.message == f"h.npy: {words}"
+    write_png(tmp_path / "h8.png", np.array([[0, 255]], np.uint8))
+    assert load_height(str(tmp_path / "h8.png"), 1.0, None, None, ctx)["height"].tolist() == \
+        [[0, 255]]
+    np.save(tmp_path / "nan.npy", np.full((2, 2), np.nan))
+    none = load_height(str(tmp_path / "nan.npy"), 1.0, None, None, ctx)
+    assert not none["mask"].any() and (none["height"] == 0).all()
+    assert ctx.warnings == ["h8.png: an 8-bit height map has only 256 levels (terraces); "
+                            "prefer 16-bit PNG, TIFF or EXR", "nan.npy: no valid height value"]
+    np.save(tmp_path / "z.npy", np.array([[0.0, 5.0], [7.0, 5.0]]))
+    out = load_height(str(tmp_path / "z.npy"), 1.0, None, 5.0, ctx)
+    assert out["mask"].tolist() == [[True, False], [True, False]]
+    assert out["height"].tolist() == [[0, 0], [7, 0]]
+
+
+def test_heights_beyond_float32_after_scaling_are_refused(tmp_path):
+    np.save(tmp_path / "big.npy", np.full((2, 2), 3e38, np.float32))
+    assert np.isfinite(load_height(str(tmp_path / "big.npy"), 1.0, None, None, CTX)["height"]).all()
+    for scale in (10.0, -10.0):
+        with pytest.raises(InputFileError) as e:
+            load_height(str(tmp_path / "big.npy"), scale, None, None, CTX)
+        assert e.value.field == "scale" and "heights overflow after scaling" in e.value.message
+    np.save(tmp_path / "huge.npy", np.full((2, 2), 1e300))
+    with pytest.raises(InputFileError, match="overflow"):
+        load_height(str(tmp_path / "huge.npy"), 1e10, None, None, CTX)
