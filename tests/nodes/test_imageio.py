@@ -150,3 +150,109 @@ def test_a_link_to_a_missing_file_says_it_is_not_found(tmp_path, ext):
     with pytest.raises(InputFileError) as e:
         probe_shape(link)
     assert str(e.value) == f"link{ext}: file not found"
+
+
+def _refused(path, words, read=None):
+    from graph.errors import InputFileError
+    from nodes.imageio import read_raster
+
+    with pytest.raises(InputFileError) as e:
+        (read or (lambda p: read_raster(p, 10 ** 9)))(path)
+    assert str(e.value).startswith(f"{path.name}: ") and words in str(e.value), str(e.value)
+
+
+def test_files_that_are_no_map_are_refused_by_name(tmp_path):
+    from nodes.imageio import read_exr, read_npy, read_npz, write_png
+
+    np.save(tmp_path / "line.npy", np.arange(5.0))
+    _refused(tmp_path / "line.npy", "expected a 2-D map, got an array of shape (5,)")
+    np.save(tmp_path / "empty.npy", np.zeros((0, 3)))
+    _refused(tmp_path / "empty.npy", "the array is empty (shape (0, 3))")
+    np.save(tmp_path / "complex.npy", np.ones((2, 2), complex))
+    _refused(tmp_path / "complex.npy", "expected a numeric array, got dtype complex128")
+    np.save(tmp_path / "objects.npy", np.array([[None, 1]], dtype=object), allow_pickle=True)
+    _refused(tmp_path / "objects.npy", "not a plain numeric array (", read_npy)
+    _refused(tmp_path / "gone.npy", "not a readable NPY file (", read_npy)
+    (tmp_path / "junk.png").write_bytes(b"not a picture at all")
+    _refused(tmp_path / "junk.png", "not a readable .png file (")
+    np.savez(tmp_path / "two.npz", a=np.zeros((2, 2)), b=np.ones((3, 3)))
+    _refused(tmp_path / "two.npz", "an NPZ archive holds several arrays; use load_height")
+    (tmp_path / "junk.npz").write_bytes(b"PK not a zip")
+    _refused(tmp_path / "junk.npz", "not a readable NPZ file (", lambda p: read_npz(p, None))
+    (tmp_path / "junk.exr").write_bytes(b"v/1\x01 not an exr")
+    _refused(tmp_path / "junk.exr", "not a readable EXR file (", read_exr)
+    from PIL import Image
+
+    Image.fromarray(np.zeros((3, 4), np.uint8)).save(tmp_path / "a.gif")
+    _refused(tmp_path / "a.gif", "unsupported file type '.gif'")
+    write_png(tmp_path / "cut.png", np.zeros((8, 8), np.uint8))
+    data = (tmp_path / "cut.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[:-6])
+    _refused(tmp_path / "cut.png", "the file is truncated")
+    cv2.imwrite(str(tmp_path / "cut.jpg"), np.zeros((8, 8), np.uint8))
+    data = (tmp_path / "cut.jpg").read_bytes()
+    assert data.endswith(b"\xff\xd9")
+    (tmp_path / "cut.jpg").write_bytes(data[:-2])
+    _refused(tmp_path / "cut.jpg", "the file is truncated")
+    (tmp_path / "bad.png").write_bytes((tmp_path / "cut.png").read_bytes()[:33]  # its header
+                                       + b"\x00\x00\x00\x04IDATjunk\x00\x00\x00\x00"
+                                       + b"\x00\x00\x00\x00IEND\xaeB`\x82")
+    _refused(tmp_path / "bad.png", "not a readable .png image (")
+
+
+def test_the_decoders_own_pixel_ceiling_is_said_whatever_the_limit(tmp_path, monkeypatch):
+    import nodes.imageio as imageio
+
+    imageio.write_png(tmp_path / "p.png", np.zeros((4, 5), np.uint8))
+    monkeypatch.setattr(imageio, "OPENCV_MAX_PIXELS", 19)
+    _refused(tmp_path / "p.png", "5 x 4 = 20 pixels is more than the image decoder accepts "
+             "(19, whatever --max-pixels says)")
+    monkeypatch.setattr(imageio, "OPENCV_MAX_PIXELS", 20)
+    assert imageio.read_raster(tmp_path / "p.png", 20).shape == (4, 5)
+    _refused(tmp_path / "p.png", "5 x 4 = 20 pixels exceeds the limit of 19 (raise it with "
+             "--max-pixels)", lambda p: imageio.read_raster(p, 19))
+
+
+def test_grey_scale_and_channel_order():
+    from nodes.imageio import encode_png, full_scale, grey, to_unit
+
+    rgb = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255]]], np.uint8)
+    np.testing.assert_allclose(grey(rgb), [[0.299 * 255, 0.587 * 255, 0.114 * 255]], rtol=1e-6)
+    assert grey(rgb).dtype == np.float32
+    two = np.dstack([np.full((2, 2), 7.0), np.full((2, 2), 9.0)])
+    assert (grey(two) == 7.0).all() and (grey(two[:, :, :1]) == 7.0).all()
+    g = grey(rgb.astype(np.float64), np.float32)
+    assert g.dtype == np.float32 and g.flags.c_contiguous
+    assert grey(np.ones((2, 3)), np.float32).dtype == np.float32
+    assert full_scale(np.zeros(1, bool)) == 1.0 and full_scale(np.zeros(1, np.uint16)) == 65535
+    assert full_scale(np.zeros(1, np.float32)) is None
+    assert to_unit(np.array([True, False])).tolist() == [1.0, 0.0]
+    import io
+
+    from PIL import Image
+
+    rgba = np.array([[[10, 20, 30, 40], [50, 60, 70, 0]]], np.uint8)
+    back = np.asarray(Image.open(io.BytesIO(encode_png(rgba))))
+    assert (back == rgba).all()
+
+
+def test_exception_text_is_cut_to_its_first_line():
+    from nodes.imageio import _short
+
+    assert _short(ValueError("  first\nsecond")) == "first"
+    assert _short(ValueError("x" * 200)) == "x" * 160
+    assert _short(KeyError()) == "KeyError"
+
+
+def test_labels_out_of_png_range_and_grey_images_in_exr(tmp_path):
+    with pytest.raises(ValueError, match="outside 0..65535"):
+        _write("labels", "png", np.array([[-1, 2]], np.int32), tmp_path / "l.png")
+    with pytest.raises(ValueError, match="outside 0..65535"):
+        _write("labels", "png", np.array([[65536]], np.int32), tmp_path / "l.png")
+    p = _write("labels", "png", np.array([[0, 255]], np.int32), tmp_path / "l8.png")
+    assert cv2.imread(str(p), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+    img = np.linspace(0, 1, 12, dtype=np.float32).reshape(3, 4)
+    p = _write("image", "exr", img, tmp_path / "g.exr")
+    with OpenEXR.File(str(p), separate_channels=True) as f:
+        assert list(f.channels()) == ["Y"]
+    np.testing.assert_array_equal(read_exr(p), img)
