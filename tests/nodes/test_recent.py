@@ -42,3 +42,15 @@ def test_a_value_exactly_the_budget_is_kept_and_clear_forgets_all():
     assert r.get("b") is None and r.get("c") is None and r.take("c") is None
     r.put("d", 4, 10)  # usable again after a clear
     assert r.get("d") == 4
+
+
+def test_a_default_memo_keeps_the_last_two_values_of_at_most_256_mib():
+    r = Recent()
+    assert (r.size, r.max_bytes) == (2, 256 << 20)
+    r.put("a", 1, 256 << 20)
+    assert r.get("a") == 1
+    r.put("b", 2, (256 << 20) + 1)  # over the budget alone: not kept
+    assert r.get("b") is None and r.get("a") == 1
+    for k in "cde":
+        r.put(k, k, 1)
+    assert [r.get(k) for k in "acde"] == [None, None, "d", "e"]
