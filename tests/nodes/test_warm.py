@@ -6,6 +6,9 @@ the compilation ahead with fake workers and fake recording runs (nothing is comp
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
+
 from graph.registry import default_registry
 from graph.plan import prepare
 from nodes import warm
@@ -351,3 +354,64 @@ def test_main_dispatches_its_modes(monkeypatch):
     assert warm.main(["demo", "--jobs", "3"]) == 0
     assert seen[-2:] == ["stop", (["demo"], 3)]
     assert warm.main(["--recipes-at-48"]) == 0 and seen[-1] == "48"
+
+
+# -- the lazy kernels the list names (nodes/jit.py) ---------------------------------------------
+
+def test_lazy_kernels_keep_their_function_and_options_until_called(monkeypatch):
+    from nodes import jit
+
+    monkeypatch.setattr(jit, "KERNELS", list(jit.KERNELS))
+
+    def twice(x):
+        """Two times x."""
+        return 2 * x
+
+    bare = jit.njit(twice)
+    assert isinstance(bare, jit.LazyKernel) and bare.options == {} and bare.py_func is twice
+    assert bare.__name__ == "twice" and bare.__doc__ == "Two times x."
+    assert bare.name == f"{__name__}.{twice.__qualname__}" and jit.KERNELS[-1] is bare
+    opts = jit.njit(cache=False, fastmath=True)(twice)
+    assert opts.options == {"cache": False, "fastmath": True} and jit.signatures(opts) == []
+    assert list(jit.prange(1, 7, 2)) == [1, 3, 5]  # a plain range outside a kernel
+    # a compiled kernel (a stand-in for numba's dispatcher: no compilation here)
+    compiled = []
+
+    class Dispatcher:
+        overloads = {("int64",): "code"}
+        signatures = [("int64",)]
+
+        def compile(self, sig):
+            compiled.append(sig)
+
+        def __call__(self, *args):
+            return 2 * args[0]
+
+    bare._compiled, bare._ready = Dispatcher(), True
+    jit.compile_signature(bare, ["float32"])
+    assert compiled == [("float32",)] and jit.signatures(bare) == [("int64",)]
+    assert jit.is_cached(bare, ["int64"])  # compiled in this process
+    assert not jit.is_cached(bare, ["float32"])  # no cache index to read: cannot tell
+    assert bare(21) == 42
+    assert jit.threads() >= 1
+
+
+def test_kernels_are_found_by_name_and_signatures_read_back():
+    from numba.core import types
+
+    from nodes import jit
+
+    k = jit.kernel("nodes.blur.pass_rows")
+    assert isinstance(k, jit.LazyKernel) and k.name == "nodes.blur.pass_rows"
+    assert jit.kernel("nodes.blur.no_such_kernel") is None
+    assert jit.kernel("nodes.no_such_module.kernel") is None
+    sig = (types.int64, types.Array(types.float32, 2, "C", readonly=True))
+    text = jit.signature_text(sig)
+    assert text == "int64, Array(float32, 2, 'C', True, aligned=True)"
+    assert jit.parse_signature(text) == sig
+    for bad in ("int64 +", "3", "__import__('os')", "int64, 'x'"):
+        with pytest.raises(ValueError, match="not a signature"):
+            jit.parse_signature(bad)
+    a = np.zeros(3)
+    view = jit.readonly(a)
+    assert not view.flags.writeable and a.flags.writeable and view.base is a
