@@ -142,6 +142,28 @@ def test_sample_renders_a_mesh_file_given_as_path(tmp_path):
     assert not (fromfile["mask"] == built["mask"]).all()
 
 
+def test_up_auto_is_y_for_the_built_in_scenes_and_the_files_rule_for_a_file(tmp_path):
+    """The built-in scenes face the viewer; a file with up: auto is turned as find_up says
+    (the star on its dome stands on a flat base at -z: up is z)."""
+    from nodes.render_mesh import find_up
+
+    view = {**VIEW, "size": 48}
+    auto = {**view, "up": "auto"}
+    for name in ("star_dome", "torus"):
+        built = sample_node.spec.call(name=name, **auto)
+        want = sample_node.spec.call(name=name, **view)
+        assert (built["normals"] == want["normals"]).all(), name
+    (obj,) = write_samples(tmp_path, names=("star_dome",))
+    v, f = load_mesh(obj)
+    assert find_up(v, f, obj) == "z"
+    fromfile = sample_node.spec.call(name="golf", path=str(obj), **auto)
+    upright = sample_node.spec.call(name="golf", path=str(obj), **{**view, "up": "z"})
+    assert (fromfile["normals"] == upright["normals"]).all()
+    above = sample_node.spec.call(name="golf", path=str(obj), **view)["mask"]
+    assert above.shape[0] == above.shape[1]  # a round dome seen from above
+    assert fromfile["mask"].shape[0] < fromfile["mask"].shape[1]  # from the side: 80 x 47 mm
+
+
 # last: each scene is built first (and once, build_sample keeps it) by the test of its shape
 @pytest.mark.parametrize("name", SAMPLES)
 def test_samples_are_watertight_and_render(name):
