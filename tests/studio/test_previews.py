@@ -29,6 +29,16 @@ def _cube(size=(2.0, 3.0, 4.0)) -> Mesh:
 
 
 # -- pictures --------------------------------------------------------------------------------
+def test_the_background_is_the_grey_the_page_shows_for_no_value():
+    import re
+
+    from studio.server import STATIC
+
+    js = (STATIC / "measure.js").read_text()
+    grey = re.search(r"Number\.isFinite\(x\) \?.*: \[(\d+), (\d+), (\d+)\];", js)
+    assert grey and [int(c) for c in grey.groups()] == BG
+
+
 def test_normals_picture_is_half_plus_half_n_on_a_dark_background():
     n = np.array([[[0, 0, 1], [1, 0, 0], [-1, 0, 0], [0, -1, 0]],
                   [[0, 0, 0], [0.4, 0, 0], [0.5, 0, 0], [0.6, 0, 0]]], np.float32)
