@@ -136,6 +136,9 @@ def test_large_pictures_are_every_kth_pixel_of_the_full_one():
     assert small.shape == (13, 25, 3) and (small == full[::4, ::4]).all()
     assert (picture("image", img, longest=50) == full[::2, ::2]).all()
     assert (picture("image", img, longest=100) == full).all()  # fits: as it is
+    tiny = np.full((2, 2, 3), 0.5, np.float32)  # the sides count, not the channels
+    assert picture("image", tiny, longest=2).shape == (2, 2, 3)
+    assert picture("image", tiny, longest=1).shape == (1, 1, 3)
     n = np.zeros((50, 100, 3), np.float32)
     n[..., 2] = 1
     n[:, ::3] = 0
