@@ -763,3 +763,58 @@ def test_sample_pictures_carry_a_faint_pixel_noise():
     patch = img[2:30, 2:20, 2].astype(np.float64)  # background, blue channel
     rel = np.log(patch[:, 1:] / patch[:, :-1])
     assert 0.015 < rel.std() < 0.03
+
+
+@pytest.mark.parametrize("name", SAMPLE_IMAGES)
+def test_sample_image_node_holds_the_picture_to_the_pixel_limit(name):
+    """The node counts the pixels of the picture it would make: exactly at the limit it is
+    made, one pixel over it is refused naming the field."""
+    img = sample_image(name, 20)
+    pixels = img.shape[0] * img.shape[1]
+    made = photo.sample_image_node(name, 20, Context(quiet=True, max_pixels=pixels))
+    np.testing.assert_array_equal(made, img)
+    with pytest.raises(InputDataError) as e:
+        photo.sample_image_node(name, 20, Context(quiet=True, max_pixels=pixels - 1))
+    assert e.value.field == "size"
+    assert f"a {name} picture 20 px wide has {pixels} pixels, over the limit of {pixels - 1}" \
+        in str(e.value)
+
+
+def test_edge_map_gradient_points_up_the_edge_map_y_up_scaled_to_one():
+    lines = np.zeros((20, 30), bool)
+    lines[:, 10] = True  # a vertical stroke
+    g, scale = photo.edge_map_gradient(lines, edge_blur=0.0)
+    assert g.shape == (20, 30, 2) and g.dtype == np.float32 and scale == 2.0  # slope 1/2
+    assert (g[:, 9, 0] == 1).all() and (g[:, 11, 0] == -1).all() and (g[..., 1] == 0).all()
+    assert np.abs(g[:, 13:, 0]).max() == 0
+    flat = np.zeros((20, 30), bool)
+    flat[12, :] = True  # a horizontal stroke: up (toward row 0) is +y
+    g, _ = photo.edge_map_gradient(flat, edge_blur=0.0)
+    assert (g[11, :, 1] == -1).all() and (g[13, :, 1] == 1).all() and (g[..., 0] == 0).all()
+    # blurred, then resampled so that the longer side has work_size px
+    big = np.zeros((40, 60), bool)
+    big[10:30, 20:40] = True
+    g, scale = photo.edge_map_gradient(big, edge_blur=2.0, work_size=30)
+    assert g.shape == (20, 30, 2) and np.sqrt((g ** 2).sum(-1)).max() == pytest.approx(1.0)
+    assert scale > 0
+    assert photo.edge_map_gradient(big, 2.0, work_size=60)[0].shape == (40, 60, 2)
+    for nothing in (np.zeros((5, 6), bool), np.ones((1, 9), bool)):
+        g, scale = photo.edge_map_gradient(nothing, edge_blur=0.0)
+        assert scale == 0.0 and not g.any() and g.shape == nothing.shape + (2,)
+
+
+def test_enclosed_areas_are_those_no_4_connected_path_leaves():
+    ring = np.zeros((9, 9), bool)
+    ring[2, 2:7] = ring[6, 2:7] = ring[2:7, 2] = ring[2:7, 6] = True
+    inside = photo.enclosed(ring)
+    assert inside[3:6, 3:6].all() and inside[ring].all() and not inside[0].any()
+    assert inside.sum() == 25
+    opened = ring.copy()
+    opened[4, 6] = False
+    assert (photo.enclosed(opened) == opened).all()
+    diamond = np.zeros((7, 7), bool)  # an 8-connected stroke closes its middle
+    for i, j in ((1, 3), (2, 2), (3, 1), (4, 2), (5, 3), (4, 4), (3, 5), (2, 4)):
+        diamond[i, j] = True
+    assert photo.enclosed(diamond)[3, 3] and photo.enclosed(diamond).sum() == 8 + 5  # + inside
+    with pytest.raises(ValueError, match="region must be 'all' or 'inside', got 'some'"):
+        sketch_to_base(ring, iterations=0, region="some")
