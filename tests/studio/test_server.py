@@ -928,3 +928,33 @@ def test_a_real_server_on_a_socket_answers_and_stops(studio):
     sock = bind_socket("127.0.0.1", 0)
     server = serve(studio, sock, stop_after=0.3)  # returns once stopped
     assert server.should_exit and studio.closing
+
+
+def test_a_result_that_fails_or_takes_too_long_gets_its_own_status(client, studio, monkeypatch):
+    import concurrent.futures
+
+    import studio.server as server
+    from graph.errors import InputDataError
+
+    def failing(exc):
+        def request(nid, after=0):
+            fut = concurrent.futures.Future()
+            fut.set_exception(exc)
+            return fut
+        return request
+
+    monkeypatch.setattr(studio.session, "request", failing(RuntimeError("kaput\nhere")))
+    body = _one_line_error(client.get("/api/preview?node=look"), 500)
+    assert body["error"] == "internal error: RuntimeError: kaput here"
+    monkeypatch.setattr(studio.session, "request",
+                        failing(InputDataError("no good", node="look", field="height")))
+    body = _one_line_error(client.get("/api/values?node=relief"), 422)
+    assert body["error"] == "node 'look': height: no good" and body["node"] == "look"
+    monkeypatch.setattr(studio.session, "request", lambda nid, after=0:
+                        concurrent.futures.Future())  # never done
+    monkeypatch.setattr(server, "PREVIEW_TIMEOUT", 0.05)
+    body = _one_line_error(client.get("/api/preview?node=look"), 504)
+    assert body["error"] == "the preview of 'look' took longer than 0.05 s"
+    monkeypatch.undo()
+    r = client.get("/api/mesh?node=solid&port=mesh&exact=1")  # the port named
+    assert r.status_code == 200 and r.content == client.get("/api/mesh?node=solid&exact=1").content
