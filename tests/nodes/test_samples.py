@@ -164,6 +164,33 @@ def test_up_auto_is_y_for_the_built_in_scenes_and_the_files_rule_for_a_file(tmp_
     assert fromfile["mask"].shape[0] < fromfile["mask"].shape[1]  # from the side: 80 x 47 mm
 
 
+def test_the_dimples_sit_on_a_golden_angle_spiral():
+    """n points at heights z_k = 1 - (2k + 1) / n, each turned by the golden angle
+    pi (3 - sqrt 5) from the one before: unit vectors, about evenly spread."""
+    from nodes.samples import _fibonacci_sphere
+
+    p = _fibonacci_sphere(50)
+    assert p.shape == (50, 3)
+    np.testing.assert_allclose(np.linalg.norm(p, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(p[:, 2], 1 - (2 * np.arange(50) + 1) / 50, atol=1e-12)
+    turn = np.diff(np.unwrap(np.arctan2(p[:, 1], p[:, 0])))
+    np.testing.assert_allclose(np.mod(turn, 2 * math.pi), math.pi * (3 - math.sqrt(5)) % (
+        2 * math.pi), atol=1e-9)
+    assert abs(p[:, 0].sum()) < 1.0 and abs(p[:, 1].sum()) < 1.0
+
+
+def test_the_star_is_ten_points_alternately_27_and_11_from_the_centre():
+    from nodes.samples import _star_polygon
+
+    star = _star_polygon(27.0, 11.0)
+    assert star.shape == (10, 2)
+    np.testing.assert_allclose(np.hypot(star[:, 0], star[:, 1]), [27.0, 11.0] * 5)
+    np.testing.assert_allclose(star[0], [0.0, 27.0], atol=1e-12)  # a tip straight up
+    ang = np.degrees(np.arctan2(star[:, 1], star[:, 0]))
+    np.testing.assert_allclose(np.mod(np.diff(ang), 360), 36.0)
+    assert len(_star_polygon(2.0, 1.0, points=3)) == 6
+
+
 # last: each scene is built first (and once, build_sample keeps it) by the test of its shape
 @pytest.mark.parametrize("name", SAMPLES)
 def test_samples_are_watertight_and_render(name):
