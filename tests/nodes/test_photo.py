@@ -686,6 +686,8 @@ def test_the_portrait_is_a_head_and_shoulders_lit_from_the_upper_left():
     for corner in (px(0.03, 0.03), px(0.97, 0.03), px(0.03, 0.6)):
         assert _order(corner, 2, 1, 0) and corner.max() < 0.45  # a dim blue background
     assert skin(px(0.5, 0.45))  # the face
+    # the nose stands out of it: lit on its left side, in its own shadow on the right
+    assert px(0.48, 0.47).sum() > 1.5 * px(0.52, 0.47).sum()
     # the neck: skin 0.12 w either side of the centre, background beyond; its left side, facing
     # the light, brighter than its right
     row = img[int(0.66 * h)]
