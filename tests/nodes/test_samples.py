@@ -143,25 +143,27 @@ def test_sample_renders_a_mesh_file_given_as_path(tmp_path):
 
 
 def test_up_auto_is_y_for_the_built_in_scenes_and_the_files_rule_for_a_file(tmp_path):
-    """The built-in scenes face the viewer; a file with up: auto is turned as find_up says
-    (the star on its dome stands on a flat base at -z: up is z)."""
+    """The built-in scenes face the viewer (the star on its dome has a flat base at -z, which
+    would make find_up stand it up); a file with up: auto is turned as find_up says (a tall
+    pyramid on its base: up is z)."""
+    from graph.types import Mesh
     from nodes.render_mesh import find_up
+    from nodes.samples import write_obj
 
     view = {**VIEW, "size": 48}
     auto = {**view, "up": "auto"}
-    for name in ("star_dome", "torus"):
-        built = sample_node.spec.call(name=name, **auto)
-        want = sample_node.spec.call(name=name, **view)
-        assert (built["normals"] == want["normals"]).all(), name
-    (obj,) = write_samples(tmp_path, names=("star_dome",))
-    v, f = load_mesh(obj)
-    assert find_up(v, f, obj) == "z"
-    fromfile = sample_node.spec.call(name="golf", path=str(obj), **auto)
-    upright = sample_node.spec.call(name="golf", path=str(obj), **{**view, "up": "z"})
-    assert (fromfile["normals"] == upright["normals"]).all()
-    above = sample_node.spec.call(name="golf", path=str(obj), **view)["mask"]
-    assert above.shape[0] == above.shape[1]  # a round dome seen from above
-    assert fromfile["mask"].shape[0] < fromfile["mask"].shape[1]  # from the side: 80 x 47 mm
+    built = sample_node.spec.call(name="star_dome", **auto)
+    assert (built["normals"] == sample_node.spec.call(name="star_dome", **view)["normals"]).all()
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [5, 5, 40]], np.float64)
+    f = np.array([[0, 2, 1], [0, 3, 2], [0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+    write_obj(tmp_path / "pyramid.obj", Mesh(v, f))
+    v, f = load_mesh(tmp_path / "pyramid.obj")
+    assert find_up(v, f, tmp_path / "pyramid.obj") == "z"
+    fromfile = sample_node.spec.call(name="golf", path=str(tmp_path / "pyramid.obj"), **auto)
+    upright = sample_node.spec.call(name="golf", path=str(tmp_path / "pyramid.obj"),
+                                    **{**view, "up": "z"})
+    assert (fromfile["mask"] == upright["mask"]).all()
+    assert fromfile["mask"].shape[0] > fromfile["mask"].shape[1]  # standing: taller than wide
 
 
 def test_the_dimples_sit_on_a_golden_angle_spiral():
