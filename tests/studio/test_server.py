@@ -905,7 +905,6 @@ def test_an_export_that_fails_is_a_422_and_a_broken_preset_is_left_out(client, s
 
 
 def test_a_real_server_on_a_socket_answers_and_stops(studio):
-    import threading
     import urllib.request
 
     from studio.server import bind_socket, serve, start_in_thread
@@ -923,7 +922,8 @@ def test_a_real_server_on_a_socket_answers_and_stops(studio):
     finally:
         stop()
     assert studio.closing
-    assert not any(t.name.startswith("uvicorn") for t in threading.enumerate())
+    with pytest.raises(OSError):  # stopped: nothing listens there any more
+        urllib.request.urlopen(req, timeout=5)
     studio.closing = False
     sock = bind_socket("127.0.0.1", 0)
     server = serve(studio, sock, stop_after=0.3)  # returns once stopped
