@@ -761,12 +761,14 @@ def test_a_fault_inside_the_server_is_a_500_with_one_line(studio, monkeypatch):
 
 
 def test_previews_kept_are_the_last_64(client, studio):
-    for i in range(66):
-        assert client.get(f"/api/preview?node=look&azimuth={i}").status_code == 200
-    assert len(studio._png) == 64
-    assert sorted(k[2] for k in studio._png) == [float(i) for i in range(2, 66)]
-    again = client.get("/api/preview?node=look&azimuth=65")
-    assert again.content == studio._png[next(k for k in studio._png if k[2] == 65.0)]
+    with studio._png_lock:
+        studio._png.update({("older", i): b"png" for i in range(63)})
+    first = client.get("/api/preview?node=scene&port=mask&azimuth=10")
+    assert len(studio._png) == 64 and ("older", 0) in studio._png  # 64: all kept
+    assert client.get("/api/preview?node=scene&port=mask&azimuth=20").status_code == 200
+    assert len(studio._png) == 64 and ("older", 0) not in studio._png  # the oldest went
+    assert ("older", 1) in studio._png and [k[2] for k in list(studio._png)[-2:]] == [10.0, 20.0]
+    assert client.get("/api/preview?node=scene&port=mask&azimuth=10").content == first.content
 
 
 def test_meshes_kept_for_the_3d_view_are_the_most_recently_used(client, studio, monkeypatch):
