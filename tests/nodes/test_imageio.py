@@ -256,3 +256,23 @@ def test_labels_out_of_png_range_and_grey_images_in_exr(tmp_path):
     with OpenEXR.File(str(p), separate_channels=True) as f:
         assert list(f.channels()) == ["Y"]
     np.testing.assert_array_equal(read_exr(p), img)
+
+
+def test_a_huge_picture_is_measured_from_its_header_not_refused_as_a_bomb(tmp_path):
+    """Pillow refuses headers of more than about 179 million pixels by itself: the project
+    applies its own limit, with its own message."""
+    import struct
+    import zlib
+
+    from nodes.imageio import check_pixels, probe_shape
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    (tmp_path / "huge.png").write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 20000, 15000, 8, 0, 0, 0, 0))
+        + chunk(b"IEND", b""))
+    assert probe_shape(tmp_path / "huge.png") == (15000, 20000)
+    _refused(tmp_path / "huge.png", "20000 x 15000 = 300000000 pixels exceeds the limit of "
+             "1000000", lambda p: check_pixels(p, 1_000_000))

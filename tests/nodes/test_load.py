@@ -285,6 +285,7 @@ def test_what_the_loaders_refuse_or_warn_about(tmp_path):
     out = load_normals(str(tmp_path / "zero.npy"), None, "opengl", ctx)
     assert not out["mask"].any() and ctx.warnings == ["zero.npy: no foreground pixel"]
     for arr, words in ((np.zeros((3, 3, 5)), "an image has 1 to 4 channels, got 5"),
+                       (np.zeros((3, 3, 0)), "an image has 1 to 4 channels, got 0"),
                        (np.zeros((3, 3, 2, 2)), "expected a 2-D image, got shape (3, 3, 2, 2)"),
                        (np.full((3, 3), np.nan), "the image holds non-finite values")):
         np.save(tmp_path / "i.npy", arr)

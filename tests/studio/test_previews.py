@@ -81,8 +81,8 @@ def test_labels_get_one_colour_each_and_label_zero_the_background():
     # label i: full saturation and value at hue i * golden ratio (mod 1), in 40..240
     for i, (r, c) in ((1, (0, 1)), (2, (0, 2)), (3, (0, 3))):
         hue = (i * (np.sqrt(5) - 1) / 2) % 1.0
-        want = np.array(colorsys.hsv_to_rgb(hue, 1.0, 1.0)) * 200 + 40
-        assert np.abs(rgb[r, c].astype(float) - want).max() <= 1, i
+        want = np.floor(np.array(colorsys.hsv_to_rgb(hue, 1.0, 1.0)) * 200 + 40)
+        assert rgb[r, c].tolist() == want.tolist(), i
     colours = {tuple(rgb[0, c]) for c in range(4)}
     assert len(colours) == 4
     # a map of background only, and an empty one

@@ -253,3 +253,20 @@ def test_nodes_added_in_a_flow_mapping_last_and_after_comments():
     live = {**_entries(text), "b": _loader("b", "b.png")}
     assert edit_nodes(text, live) == text + "\n  b:\n    type: load_mask\n    params: {path: " \
                                             "b.png}\n"
+
+
+def test_a_flow_input_mapping_that_loses_one_item_and_gains_another():
+    from graph.recipe import NodeEntry
+
+    text = "nodes:\n  b: {type: merge, in: {p: a, q: 'a'}}\n  a: {type: sample}\n"
+    new = edit_nodes(text, {"b": NodeEntry("b", "merge", {"q": "a", "r": "a.mask"}, {}),
+                            "a": NodeEntry("a", "sample", {}, {})})
+    assert new == "nodes:\n  b: {type: merge, in: {q: 'a', r: a.mask}}\n  a: {type: sample}\n"
+
+
+def test_a_node_added_before_one_goes_above_its_comments_at_any_indentation():
+    text = "nodes:\n  a: {type: sample}\n# about b, at the margin\n  # and indented\n" \
+           "  b: {type: blur}\n"
+    live = _with(_entries(text), m=("before", "b", _loader("m", "m.png")))
+    assert edit_nodes(text, live) == text.replace(
+        "# about b", "  m: {type: load_mask, params: {path: m.png}}\n# about b")

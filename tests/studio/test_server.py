@@ -960,3 +960,10 @@ def test_a_result_that_fails_or_takes_too_long_gets_its_own_status(client, studi
     monkeypatch.undo()
     r = client.get("/api/mesh?node=solid&port=mesh&exact=1")  # the port named
     assert r.status_code == 200 and r.content == client.get("/api/mesh?node=solid&exact=1").content
+
+
+def test_a_number_that_is_none_is_quoted_to_20_characters(client):
+    body = _one_line_error(client.get("/api/preview?node=look&azimuth=" + "abcdefghij" * 3), 400)
+    assert body["error"] == "?azimuth= must be a number, got 'abcdefghijabcdefghij'"
+    body = _one_line_error(client.get("/api/preview?node=look&elevation=91"), 400)
+    assert body["error"] == "?elevation= must be between 0 and 90"
