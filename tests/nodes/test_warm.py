@@ -6,6 +6,8 @@ the compilation ahead with fake workers and fake recording runs (nothing is comp
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -144,7 +146,6 @@ for line in sys.stdin:
 
 
 def test_compile_ahead_hands_the_longest_jobs_out_first_and_counts_failures(monkeypatch):
-    import os
     import subprocess
     import sys
 
@@ -192,10 +193,11 @@ def test_warm_list_compiles_what_is_missing_twice_at_most(monkeypatch, tmp_path)
     assert warm._recipe_name(str(tmp_path / "gone.yaml")) == (str(tmp_path / "gone.yaml"), set())
 
 
-def test_the_record_runs_every_job_and_writes_the_list(monkeypatch, tmp_path):
+def test_the_record_runs_every_job_and_writes_the_list(monkeypatch, tmp_path, capsys):
     import hashlib
     import json
     import pathlib
+    import re
     import subprocess
     import types as pytypes
 
@@ -228,6 +230,9 @@ def test_the_record_runs_every_job_and_writes_the_list(monkeypatch, tmp_path):
 
     monkeypatch.setattr(subprocess, "run", run)
     assert warm._record() == 0
+    said = capsys.readouterr().err.splitlines()
+    assert len(said) == 7 and all(re.fullmatch(r"record: \S+: \d+\.\d s", ln) for ln in said)
+    assert said[-1].startswith("record: call:banded:solve: ")
     g = tmp_path / "graphs"
     assert seen[:4] == [f"recipe:{g / 'a.yaml'}:small", f"recipe:{g / 'a.yaml'}:full",
                         f"recipe:{g / 'b.yaml'}:small", f"recipe:{g / 'b.yaml'}:full"]
@@ -254,6 +259,8 @@ def test_the_record_runs_every_job_and_writes_the_list(monkeypatch, tmp_path):
     (tmp_path / "nodes" / "kernel_list.py").write_text("old")  # and the list is left as it was
     assert warm._record() == 1
     assert (tmp_path / "nodes" / "kernel_list.py").read_text() == "old"
+    assert capsys.readouterr().err.splitlines()[-2:] == [
+        f"record: recipe:{g / 'b.yaml'}:full: failed", "boom"]
 
 
 def test_the_completion_marker_holds_the_stamp(monkeypatch, tmp_path):
@@ -415,3 +422,50 @@ def test_kernels_are_found_by_name_and_signatures_read_back():
     a = np.zeros(3)
     view = jit.readonly(a)
     assert not view.flags.writeable and a.flags.writeable and view.base is a
+
+
+def test_the_exact_sums_check_that_they_reach_the_compiled_form(monkeypatch):
+    """Every pixel of the 48 px picture has a window of 2 ceil(3 sigma_c) + 1 = 19 px a side:
+    the sums are taken in compiled form only past FEW_TERMS terms, which the warm-up checks."""
+    import math
+
+    from nodes import bilateral
+
+    terms = warm.SIZE ** 2 * (2 * math.ceil(3 * 3.0) + 1) ** 2
+    calls = []
+    monkeypatch.setattr(bilateral, "bilateral_filter", lambda *a, **k: calls.append((a, k)))
+    monkeypatch.setattr(bilateral, "FEW_TERMS", terms - 1)
+    warm._exact_sums()
+    (args, kw), = calls
+    assert args[0].shape == (warm.SIZE, warm.SIZE, 3) and args[0].dtype == np.float32
+    assert (args[0][..., 2] == 1).all() and args[1:] == (3.0, 0.9) and kw == {"method": "direct"}
+    monkeypatch.setattr(bilateral, "FEW_TERMS", terms)
+    with pytest.raises(AssertionError):
+        warm._exact_sums()
+
+
+def test_the_background_compilation_takes_the_lock_compiles_and_marks(monkeypatch, tmp_path):
+    from nodes import jit
+
+    lock = tmp_path / "numba" / "relief-kernels.lock"
+    monkeypatch.setattr(warm, "_lock_path", lambda: lock)
+    niced, compiled, marked = [], [], []
+    monkeypatch.setattr("os.nice", niced.append)
+    left = [{"k1": {"s1": 1.0}, "k2": {"s2": 5.0, "s3": 1.0}}, {}]
+    monkeypatch.setattr(warm, "missing", lambda wanted: left.pop(0))
+    monkeypatch.setattr(jit, "kernel", lambda name: name)
+    monkeypatch.setattr(jit, "parse_signature", lambda text: text)
+
+    def compile_signature(k, sig):
+        compiled.append((k, sig))
+        if sig == "s3":
+            raise RuntimeError("left to its first call")
+
+    monkeypatch.setattr(jit, "compile_signature", compile_signature)
+    monkeypatch.setattr(warm, "_mark_complete", lambda: marked.append(1))
+    assert warm._background() == 0
+    assert lock.read_text() == str(os.getpid()) and niced == [19]
+    assert compiled == [("k2", "s2"), ("k2", "s3"), ("k1", "s1")]  # the longest first
+    assert marked == [1]
+    monkeypatch.setattr(warm, "_lock_path", lambda: None)
+    assert warm._background() == 0 and niced == [19]
