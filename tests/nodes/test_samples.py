@@ -61,6 +61,24 @@ def test_golf_ball_has_dimples():
     n_sphere = np.stack([x[m], y[m], z_sphere], axis=1) / radius
     tilt = np.degrees(np.arccos(np.clip(np.sum(n_sphere * r.normals[m], axis=1), -1, 1)))
     assert np.percentile(tilt, 90) > 5
+    # Every vertex: on the sphere, or on the cap of its nearest dimple (footprint radius a =
+    # 0.47 of the closest centres' distance, depth 0.16 a), which meets the sphere at its rim.
+    from scipy.spatial import cKDTree
+
+    from nodes.samples import _fibonacci_sphere
+
+    centres = _fibonacci_sphere(336)
+    v = mesh.vertices
+    rv = np.linalg.norm(v, axis=1)
+    dist, _ = cKDTree(centres).query(v / rv[:, None])
+    t = 2 * radius * np.arcsin(dist / 2)  # arc length to the nearest centre
+    spacing = radius * cKDTree(centres).query(centres, k=2)[0][:, 1].min()  # straight, in mm
+    a = 0.47 * spacing
+    depth = 0.16 * a
+    rho = (a * a + depth * depth) / (2 * depth)  # the cap's sphere: through the rim and bottom
+    cap = np.where(t < a, np.sqrt(np.maximum(rho * rho - t * t, 0)) - (rho - depth), 0.0)
+    assert np.abs((radius - rv) - cap).max() < 1e-6 * radius
+    assert (t < a).mean() > 0.5 and cap.max() == pytest.approx(depth, rel=0.05)
 
 
 def test_star_dome_star_stands_on_the_dome():
