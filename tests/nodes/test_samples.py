@@ -23,8 +23,7 @@ def pixel_xy(r):
     return np.meshgrid(x, y)
 
 
-def test_torus_matches_its_formula():
-    mesh = build_sample("torus")
+def _torus_shape(mesh):
     r = render_mesh(mesh.vertices, mesh.faces, size=192)
     big, small = 30.0, 12.0
     x, y = pixel_xy(r)
@@ -43,8 +42,7 @@ def test_torus_matches_its_formula():
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
 
 
-def test_golf_ball_has_dimples():
-    mesh = build_sample("golf")
+def _golf_shape(mesh):
     r = render_mesh(mesh.vertices, mesh.faces, size=256)
     radius = 21.335
     x, y = pixel_xy(r)
@@ -81,8 +79,7 @@ def test_golf_ball_has_dimples():
     assert (t < a).mean() > 0.5 and cap.max() == pytest.approx(depth, rel=0.05)
 
 
-def test_star_dome_star_stands_on_the_dome():
-    mesh = build_sample("star_dome")
+def _star_dome_shape(mesh):
     r = render_mesh(mesh.vertices, mesh.faces, size=192)
     x, y = pixel_xy(r)
     rho = np.hypot(x, y)
@@ -94,12 +91,11 @@ def test_star_dome_star_stands_on_the_dome():
     assert 0.05 < np.mean(off > 5) < 0.4  # the star's facets, and nothing else
 
 
-def test_scene_is_its_objects_on_a_rounded_plate():
+def _scene_shape(mesh):
     """The demo's scene seen from above, in mm: a 110 x 80 plate 4 thick with corners of
     radius 8, a ball (radius 14, centre 11 above the bottom), a ring (radii 12 and 4.5, its
     axis at height 6), a cone (radius 11, apex 21 high) and six half-sunk beads (radius 4) on a
     circle of radius 10; every top surface where its formula puts it."""
-    mesh = build_sample("scene")
     r = render_mesh(mesh.vertices, mesh.faces, size=192)
     x, y = pixel_xy(r)
     z = r.height / r.view.scale + r.view.z0
@@ -211,15 +207,26 @@ def test_the_star_is_ten_points_alternately_27_and_11_from_the_centre():
     assert len(_star_polygon(2.0, 1.0, points=3)) == 6
 
 
-# last: each scene is built first (and once, build_sample keeps it) by the test of its shape
+SHAPES = {"torus": _torus_shape, "golf": _golf_shape, "star_dome": _star_dome_shape,
+          "scene": _scene_shape}
+
+
 @pytest.mark.parametrize("name", SAMPLES)
-def test_samples_are_watertight_and_render(name):
+def test_samples_are_watertight_have_their_shapes_and_render(name):
+    """Each sample is built afresh here (so that its builder runs in this test, whichever test
+    made the process's kept copy), is the copy build_sample keeps, is watertight, has the
+    shape its formulas give (the checks above) and renders."""
     import manifold3d
 
-    assert build_manifold(name).status() == manifold3d.Error.NoError
+    solid = build_manifold(name)
+    assert solid.status() == manifold3d.Error.NoError
     mesh = build_sample(name)
     assert build_sample(name) is mesh  # built once per process
+    fresh = solid.to_mesh64()
+    assert (np.asarray(fresh.vert_properties)[:, :3] == mesh.vertices).all()
+    assert (np.asarray(fresh.tri_verts) == mesh.faces).all()
     assert not mesh.vertices.flags.writeable
+    SHAPES[name](mesh)
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
     out = sample_node.spec.call(name=name, size=128, **VIEW)
