@@ -54,3 +54,14 @@ def test_a_default_memo_keeps_the_last_two_values_of_at_most_256_mib():
     for k in "cde":
         r.put(k, k, 1)
     assert [r.get(k) for k in "acde"] == [None, None, "d", "e"]
+
+
+def test_putting_a_key_again_makes_it_the_most_recent_or_drops_it():
+    r = Recent(2, max_bytes=100)
+    r.put("a", 1, 10)
+    r.put("b", 2, 10)
+    r.put("a", 3, 10)  # again: now the most recent, with its new value
+    r.put("c", 4, 10)  # the oldest is b
+    assert r.get("b") is None and r.get("a") == 3 and r.get("c") == 4
+    r.put("a", 5, 101)  # too large to keep: the old value goes too
+    assert r.get("a") is None and r.get("c") == 4
