@@ -357,3 +357,11 @@ def test_heights_beyond_float32_after_scaling_are_refused(tmp_path):
     np.save(tmp_path / "huge.npy", np.full((2, 2), 1e300))
     with pytest.raises(InputFileError, match="overflow"):
         load_height(str(tmp_path / "huge.npy"), 1e10, None, None, CTX)
+
+
+@pytest.mark.parametrize("loader", ["load_normals", "load_image", "load_mask", "load_labels",
+                                    "load_height"])
+def test_a_loader_without_a_file_is_refused_while_planning(tmp_path, loader):
+    from tests.nodes._plan import assert_refused
+
+    assert_refused(tmp_path, f"  x: {{type: {loader}}}\n", "path")
