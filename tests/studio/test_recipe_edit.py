@@ -270,3 +270,14 @@ def test_a_node_added_before_one_goes_above_its_comments_at_any_indentation():
     live = _with(_entries(text), m=("before", "b", _loader("m", "m.png")))
     assert edit_nodes(text, live) == text.replace(
         "# about b", "  m: {type: load_mask, params: {path: m.png}}\n# about b")
+
+
+def test_a_param_added_after_a_block_scalar_and_the_first_node_of_a_flow_mapping_removed():
+    text = "nodes:\n  a:\n    type: t\n    params:\n      note: |\n        hello\n  b: {type: s}\n"
+    assert edit_values(text, {("a", "x"): 1}) == text.replace("hello\n", "hello\n      x: 1\n")
+    flow = "nodes: {a: {type: sample}, b: {type: shade}, c: {type: blur}}\n"
+    live = _entries(flow)
+    del live["a"]
+    assert edit_nodes(flow, live) == "nodes: {b: {type: shade}, c: {type: blur}}\n"
+    del live["c"]
+    assert edit_nodes(flow, live) == "nodes: {b: {type: shade}}\n"
