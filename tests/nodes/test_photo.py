@@ -752,6 +752,11 @@ def test_the_still_life_is_five_fruits_and_a_vase_on_a_cloth():
     assert _order(orange, 0, 1, 2) and orange[2] < 0.3 * orange[1]
     assert _order(pear, 1, 0, 2)
     assert _order(plum, 0, 2, 1)
+    # their hues: the albedo's channel ratios (shading scales all channels alike)
+    assert 1.1 < vase[2] / vase[1] < 1.6 and 1.2 < vase[1] / vase[0] < 1.8  # 0.3 0.45 0.6
+    assert 0.55 < orange[1] / orange[0] < 0.8  # 0.9 0.6 0.1
+    assert 0.55 < pear[0] / pear[1] < 0.85  # 0.4 0.6 0.2
+    assert 0.5 < plum[2] / plum[0] < 0.8  # 0.55 0.1 0.35
     red = [p[0] > 2.5 * p[1] and p[0] > 2.5 * p[2] for p in img[int(0.58 * h)]]
     _check_span(red, 0.13 * w, 0.37 * w, "apple")
     blue = [_order(p, 2, 1, 0) for p in img[:, int(0.47 * w)]]
