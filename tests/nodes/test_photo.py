@@ -588,3 +588,240 @@ def test_image_to_normals_ksize_is_refused_while_planning(tmp_path):
     assert_refused(tmp_path, "  i: {type: sample_image, params: {size: 32}}\n"
                    "  n: {type: image_to_normals, in: {image: i}, params: {ksize: 4}}\n",
                    "params.ksize", "one of 1, 3, 5, 7")
+
+
+# ----------------------------------------------------------------------------------------------
+# the sample pictures' rendering, piece by piece
+
+
+def test_shade_is_lambert_plus_blinn_of_the_height_field_y_up():
+    """A plane z = a x + c y (x right, y up: row 0 on top) has n = (-a, -c, 1) / |.| everywhere
+    (the Sobel derivative of a plane is exact inside the border)."""
+    rows, cols = np.mgrid[0:12, 0:14].astype(np.float32)
+    albedo = np.broadcast_to(np.array([0.8, 0.5, 0.2], np.float32), (12, 14, 3))
+    light = np.array([-0.45, 0.55, 0.7])
+    ld = light / np.linalg.norm(light)
+    for a, c in ((0.0, 0.0), (0.3, -0.2), (-0.45 / 0.7, 0.55 / 0.7), (2.0, 1.0)):
+        z = a * cols + c * (-rows)
+        n = np.array([-a, -c, 1.0]) / np.hypot(np.hypot(a, c), 1.0)
+        lam = max(0.0, float(n @ ld))
+        out = photo._shade(z, albedo, ambient=0.2)
+        want = albedo[0, 0] * (0.2 + 0.8 * lam)
+        np.testing.assert_allclose(out[1:-1, 1:-1], np.broadcast_to(want, (10, 12, 3)),
+                                   atol=1e-5, err_msg=str((a, c)))
+        hv = (ld + [0, 0, 1]) / np.linalg.norm(ld + [0, 0, 1])
+        shiny = photo._shade(z, albedo, spec=0.3, shininess=20.0)
+        want = albedo[0, 0] * (0.25 + 0.75 * lam) + 0.3 * max(0.0, float(n @ hv)) ** 20
+        np.testing.assert_allclose(shiny[5, 6], want, atol=1e-5, err_msg=str((a, c)))
+    # the default light comes from the upper left; a missing height is flat ground
+    z = np.where(cols < 7, np.nan, 0.0)
+    np.testing.assert_allclose(photo._shade(z, albedo)[5, 2], photo._shade(0 * z, albedo)[5, 2])
+
+
+def test_blob_is_a_half_ellipsoid_and_layers_are_a_z_buffer():
+    x = np.array([[5.0, 7.0, 5.0, 9.0, 5.0]])
+    y = np.array([[3.0, 3.0, 3.0 + 2 * np.sqrt(0.75), 3.0, 7.0]])
+    b = photo._blob(x, y, 5.0, 3.0, 4.0, 2.0, 6.0)
+    # centre rz; a quarter of rx off: rz sqrt(1 - 1/4); rim and beyond: -inf
+    np.testing.assert_allclose(b[0, :3], [6.0, 6.0 * np.sqrt(0.75), 3.0])
+    assert b[0, 3] == -np.inf and b[0, 4] == -np.inf
+    assert photo._blob(x, y, 5.0, 3.0, 4.0, 2.0)[0, 0] == 1.0
+    h = np.array([[1.0, 5.0, 3.0]])
+    alb = np.zeros((1, 3, 3))
+    h2, a2, on = photo._layer(h, alb, np.array([[2.0, 4.0, 3.0]]), np.ones((1, 3, 3)))
+    assert h2.tolist() == [[2.0, 5.0, 3.0]] and on.tolist() == [[True, False, False]]
+    assert a2[..., 0].tolist() == [[1.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("sigma", [1.0, 3.0])
+def test_noise_is_unit_gaussian_noise_blurred_by_sigma(sigma):
+    """White noise blurred by a Gaussian of sigma s: correlation exp(-d^2 / (4 s^2)) at lag d."""
+    n = photo._noise(np.random.default_rng(1), (300, 300), sigma)
+    assert n.dtype == np.float32 and n.shape == (300, 300)
+    assert abs(float(n.mean())) < 0.2 and float(n.std()) == pytest.approx(1.0, abs=1e-4)
+    for d in (1, 2):
+        corr = np.corrcoef(n[:, :-d].ravel(), n[:, d:].ravel())[0, 1]
+        assert corr == pytest.approx(np.exp(-d * d / (4 * sigma * sigma)), abs=0.04), d
+    fine = photo._noise(np.random.default_rng(1), (200, 200), 0.0)  # at least 0.3 px
+    assert float(fine.std()) == pytest.approx(1.0, abs=1e-4)
+    assert np.corrcoef(fine[:, :-1].ravel(), fine[:, 1:].ravel())[0, 1] < 0.1
+    assert np.isfinite(photo._noise(np.random.default_rng(1), (1, 1), 2.0)).all()  # no spread
+
+
+def _span(flags) -> tuple[int, int]:
+    """First and last index of the longest run of True."""
+    best, start, run = (0, -1), None, 0
+    for i, f in enumerate(list(flags) + [False]):
+        if f and start is None:
+            start = i
+        elif not f and start is not None:
+            if i - start > run:
+                best, run = (start, i - 1), i - start
+            start = None
+    return best
+
+
+def _chord(c, r, at, centre_at, radius_at):
+    """Half-width of the ellipse with centre (c, centre_at) and radii (r, radius_at) on the
+    line ``at`` (0 when the line misses it)."""
+    t = 1 - ((at - centre_at) / radius_at) ** 2
+    return r * np.sqrt(t) if t > 0 else 0.0
+
+
+def _check_span(flags, lo, hi, what):
+    a, b = _span(flags)
+    assert abs(a - lo) <= 2 and abs(b + 1 - hi) <= 2, (what, (a, b + 1), (lo, hi))
+
+
+def _order(p, *channels) -> bool:
+    return all(p[i] > p[j] for i, j in zip(channels, channels[1:]))
+
+
+def test_the_portrait_is_a_head_and_shoulders_lit_from_the_upper_left():
+    img = sample_image("portrait", 128)
+    h, w = img.shape[:2]
+    cx = w / 2
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    skin = lambda p: _order(p, 0, 1, 2) and p[0] > 1.2 * p[2]  # noqa: E731
+    for corner in (px(0.03, 0.03), px(0.97, 0.03), px(0.03, 0.6)):
+        assert _order(corner, 2, 1, 0) and corner.max() < 0.45  # a dim blue background
+    assert skin(px(0.5, 0.45))  # the face
+    # the nose stands out of it: lit on its left side, in its own shadow on the right
+    assert px(0.48, 0.47).sum() > 1.5 * px(0.52, 0.47).sum()
+    # the neck: skin 0.12 w either side of the centre, background beyond; its left side, facing
+    # the light, brighter than its right
+    row = img[int(0.66 * h)]
+    _check_span([skin(p) for p in row], cx - 0.12 * w, cx + 0.12 * w, "neck")
+    assert row[int(cx - 0.08 * w)].sum() > 1.1 * row[int(cx + 0.08 * w)].sum()
+    # the head with its ears: 0.255 w either side at the ears' height
+    row = img[int(0.44 * h)]
+    _check_span([skin(p) or p[0] > 0.8 for p in row], cx - 0.255 * w, cx + 0.255 * w, "ears")
+    # the hair on top of the head: brown strands (its colour times 0.6 to 1.2, shaded)
+    hair = img[int(0.2 * h):int(0.3 * h), int(cx - 0.1 * w):int(cx + 0.1 * w)].reshape(-1, 3)
+    assert (hair[:, 0] > hair[:, 1]).all() and (hair[:, 1] > hair[:, 2]).all()
+    assert hair.max() < 0.5 and hair[:, 0].min() > 0.04 and hair[:, 0].std() > 0.02
+    # white eyes with a dark iris, red lips
+    for side in (-1, 1):
+        ex = 0.5 + side * 0.085
+        sclera = px(ex + side * 0.025, 0.415)
+        assert sclera.min() > 0.5 and np.ptp(sclera) < 0.1, side
+        iris = px(ex, 0.415)
+        assert _order(iris, 2, 1, 0) and iris.max() < 0.4, side
+    lips = px(0.5, 0.548)
+    assert lips[0] > 1.6 * lips[1] and abs(lips[1] - lips[2]) < 0.03
+    assert _order(px(0.5, 0.97), 2, 1, 0)  # the clothes
+
+
+def test_the_gourd_is_three_ellipses_on_a_table_with_a_stem_a_leaf_and_a_shadow():
+    img = sample_image("gourd", 128)
+    h, w = img.shape[:2]
+    cx = w / 2
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    assert img.shape == (128, 128, 3)
+    wall, table = px(0.05, 0.1), px(0.05, 0.9)
+    assert _order(wall, 1, 2, 0) and wall.max() < 0.25  # dark green-grey wall
+    assert _order(table, 0, 1, 2) and table[1] < 0.8 * table[0]  # brown wood
+    body = lambda p: _order(p, 0, 1, 2) and p[1] > 0.55 * p[0] and p[2] < 0.5 * p[1]  # noqa
+    for fy in (0.3, 0.43, 0.6, 0.75):  # the outline: the widest of the three ellipses
+        y = int(fy * h)
+        half = max(_chord(cx, 0.25 * w, y, 0.6 * h, 0.23 * h),
+                   _chord(cx, 0.16 * w, y, 0.3 * h, 0.15 * h),
+                   _chord(cx, 0.09 * w, y, 0.43 * h, 0.08 * h))
+        _check_span([body(p) for p in img[y]], cx - half, cx + half, fy)
+    assert body(px(0.5, 0.6)) and px(0.5, 0.6)[0] > 0.5  # a bright yellow skin
+    leaf, stem = px(0.58, 0.13), px(0.51, 0.14)
+    assert leaf[1] > 1.3 * leaf[0] and leaf[1] > 1.3 * leaf[2]
+    assert _order(stem, 0, 1, 2)
+    # the shadow falls to the lower right of the gourd
+    right, left = px(0.77, 0.6).sum(), px(0.23, 0.6).sum()
+    assert right < 0.85 * left
+    assert px(0.97, 0.6).sum() > 0.95 * left  # and fades away from it
+
+
+def test_the_still_life_is_five_fruits_and_a_vase_on_a_cloth():
+    img = sample_image("still_life", 128)
+    h, w = img.shape[:2]
+    px = lambda fx, fy: img[int(fy * h), int(fx * w)]  # noqa: E731
+    assert img.shape == (96, 128, 3)
+    cloth = px(0.05, 0.05)
+    assert _order(cloth, 0, 1, 2) and cloth.min() > 0.45
+    apple, vase, orange, pear, plum = (px(0.25, 0.58), px(0.47, 0.4), px(0.68, 0.66),
+                                       px(0.83, 0.55), px(0.38, 0.75))
+    assert apple[0] > 2.5 * apple[1] and apple[0] > 2.5 * apple[2]
+    assert _order(vase, 2, 1, 0)
+    assert _order(orange, 0, 1, 2) and orange[2] < 0.3 * orange[1]
+    assert _order(pear, 1, 0, 2)
+    assert _order(plum, 0, 2, 1)
+    # their hues: the albedo's channel ratios (shading scales all channels alike)
+    assert 1.1 < vase[2] / vase[1] < 1.6 and 1.2 < vase[1] / vase[0] < 1.8  # 0.3 0.45 0.6
+    assert 0.55 < orange[1] / orange[0] < 0.8  # 0.9 0.6 0.1
+    assert 0.55 < pear[0] / pear[1] < 0.85  # 0.4 0.6 0.2
+    assert 0.5 < plum[2] / plum[0] < 0.8  # 0.55 0.1 0.35
+    red = [p[0] > 2.5 * p[1] and p[0] > 2.5 * p[2] for p in img[int(0.58 * h)]]
+    _check_span(red, 0.13 * w, 0.37 * w, "apple")
+    blue = [_order(p, 2, 1, 0) for p in img[:, int(0.47 * w)]]
+    _check_span(blue, 0.02 * h, 0.78 * h, "vase")
+
+
+def test_sample_pictures_carry_a_faint_pixel_noise():
+    """The picture times (1 + 0.015 n), n unit Gaussian noise: neighbouring pixels of the
+    smooth background differ by about 0.015 sqrt(2) in relative terms."""
+    img = sample_image("portrait", 128)
+    patch = img[2:30, 2:20, 2].astype(np.float64)  # background, blue channel
+    rel = np.log(patch[:, 1:] / patch[:, :-1])
+    assert 0.015 < rel.std() < 0.03
+
+
+@pytest.mark.parametrize("name", SAMPLE_IMAGES)
+def test_sample_image_node_holds_the_picture_to_the_pixel_limit(name):
+    """The node counts the pixels of the picture it would make: exactly at the limit it is
+    made, one pixel over it is refused naming the field."""
+    img = sample_image(name, 20)
+    pixels = img.shape[0] * img.shape[1]
+    made = photo.sample_image_node(name, 20, Context(quiet=True, max_pixels=pixels))
+    np.testing.assert_array_equal(made, img)
+    with pytest.raises(InputDataError) as e:
+        photo.sample_image_node(name, 20, Context(quiet=True, max_pixels=pixels - 1))
+    assert e.value.field == "size"
+    assert f"a {name} picture 20 px wide has {pixels} pixels, over the limit of {pixels - 1}" \
+        in str(e.value)
+
+
+def test_edge_map_gradient_points_up_the_edge_map_y_up_scaled_to_one():
+    lines = np.zeros((20, 30), bool)
+    lines[:, 10] = True  # a vertical stroke
+    g, scale = photo.edge_map_gradient(lines, edge_blur=0.0)
+    assert g.shape == (20, 30, 2) and g.dtype == np.float32 and scale == 2.0  # slope 1/2
+    assert (g[:, 9, 0] == 1).all() and (g[:, 11, 0] == -1).all() and (g[..., 1] == 0).all()
+    assert np.abs(g[:, 13:, 0]).max() == 0
+    flat = np.zeros((20, 30), bool)
+    flat[12, :] = True  # a horizontal stroke: up (toward row 0) is +y
+    g, _ = photo.edge_map_gradient(flat, edge_blur=0.0)
+    assert (g[11, :, 1] == -1).all() and (g[13, :, 1] == 1).all() and (g[..., 0] == 0).all()
+    # blurred, then resampled so that the longer side has work_size px
+    big = np.zeros((40, 60), bool)
+    big[10:30, 20:40] = True
+    g, scale = photo.edge_map_gradient(big, edge_blur=2.0, work_size=30)
+    assert g.shape == (20, 30, 2) and np.sqrt((g ** 2).sum(-1)).max() == pytest.approx(1.0)
+    assert scale > 0
+    assert photo.edge_map_gradient(big, 2.0, work_size=60)[0].shape == (40, 60, 2)
+    for nothing in (np.zeros((5, 6), bool), np.ones((1, 9), bool)):
+        g, scale = photo.edge_map_gradient(nothing, edge_blur=0.0)
+        assert scale == 0.0 and not g.any() and g.shape == nothing.shape + (2,)
+
+
+def test_enclosed_areas_are_those_no_4_connected_path_leaves():
+    ring = np.zeros((9, 9), bool)
+    ring[2, 2:7] = ring[6, 2:7] = ring[2:7, 2] = ring[2:7, 6] = True
+    inside = photo.enclosed(ring)
+    assert inside[3:6, 3:6].all() and inside[ring].all() and not inside[0].any()
+    assert inside.sum() == 25
+    opened = ring.copy()
+    opened[4, 6] = False
+    assert (photo.enclosed(opened) == opened).all()
+    diamond = np.zeros((7, 7), bool)  # an 8-connected stroke closes its middle
+    for i, j in ((1, 3), (2, 2), (3, 1), (4, 2), (5, 3), (4, 4), (3, 5), (2, 4)):
+        diamond[i, j] = True
+    assert photo.enclosed(diamond)[3, 3] and photo.enclosed(diamond).sum() == 8 + 5  # + inside
+    with pytest.raises(ValueError, match="region must be 'all' or 'inside', got 'some'"):
+        sketch_to_base(ring, iterations=0, region="some")
