@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
+import sys
 import threading
 
 import pytest
 
-from graph.context import Cancelled, Context, _Watched
+from graph.context import DEFAULT_MAX_PIXELS, Cancelled, Context, _Watched, null_context
 
 
 class _Bar:
@@ -48,3 +50,104 @@ def test_a_quiet_context_without_watchers_hands_out_a_silent_bar():
     assert not isinstance(bar, _Watched)
     with bar as b:
         b.update(3)  # draws nothing, raises nothing
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("node, desc, label", [("relief", "solve", "relief: solve"),
+                                               ("relief", "", "relief"), (None, "solve", "solve")])
+def test_on_a_terminal_a_bar_is_drawn_labelled_by_node_and_task_and_wiped_when_done(
+        monkeypatch, node, desc, label):
+    from tqdm import tqdm
+
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    bar = Context(node=node).progress(7, desc)
+    assert isinstance(bar, tqdm) and bar.total == 7 and bar.desc == label
+    assert bar.fp is term or getattr(bar.fp, "_wrapped", None) is term  # drawn on stderr
+    assert bar.leave is False and bar.dynamic_ncols  # wiped at the end, as wide as the terminal
+    with bar as b:
+        b.update(7)
+    assert label in term.getvalue()
+
+
+def test_a_quiet_run_or_a_stderr_that_is_no_terminal_draws_no_bar(monkeypatch):
+    from tqdm import tqdm
+
+    monkeypatch.setattr(sys, "stderr", _Terminal())
+    assert not isinstance(Context(quiet=True).progress(3), tqdm)
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert not isinstance(Context().progress(3), tqdm)
+
+
+def test_a_bar_is_watched_when_the_run_can_be_cancelled_even_with_no_one_watching_progress():
+    cancel = threading.Event()
+    bar = Context(quiet=True, cancel=cancel).progress(4)
+    assert isinstance(bar, _Watched)
+    bar.update()
+    cancel.set()
+    with pytest.raises(Cancelled):
+        bar.update()
+    assert bar.done == 2
+
+
+def test_a_watched_bar_counts_from_zero_and_draws_each_update():
+    seen = []
+    ctx = Context(quiet=True, on_progress=lambda *a: seen.append(a))
+    inner = _Bar()
+    watched = _Watched(inner, ctx, 10)
+    assert watched.done == 0
+    watched.update(4)
+    assert inner.updates == [4] and seen == [(None, 4, 10)]
+
+
+def test_cancelling_names_the_node_or_the_run():
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(Cancelled, match="^relief$"):
+        Context(node="relief", cancel=cancel).check_cancelled()
+    with pytest.raises(Cancelled, match="^run$"):
+        Context(cancel=cancel).check_cancelled()
+    Context(cancel=threading.Event()).check_cancelled()  # not set: goes on
+    Context().check_cancelled()
+
+
+def test_a_warning_names_its_node_is_kept_and_seen_by_the_watcher():
+    heard = []
+    ctx = Context(on_warning=heard.append)
+    ctx.warn("plain")
+    node = ctx.for_node("relief")
+    node.warn("too dark")
+    assert heard == ["plain", "node 'relief': too dark"]
+    assert ctx.warnings == heard and node.warnings is ctx.warnings  # one list for the run
+    Context().warn("nobody listens")  # no watcher: only kept
+
+
+def test_a_node_context_keeps_the_runs_settings_but_not_its_files_read(tmp_path):
+    cancel, watch = threading.Event(), (lambda *a: None)
+    ctx = Context(quiet=True, max_pixels=99, cancel=cancel, on_progress=watch)
+    ctx.read_file(tmp_path / "a.bin")
+    node = ctx.for_node("n")
+    assert (node.node, node.quiet, node.max_pixels) == ("n", True, 99)
+    assert node.cancel is cancel and node.on_progress is watch
+    assert node.files_read == []
+
+
+def test_a_side_file_read_is_recorded_once_by_absolute_path_and_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ctx = Context()
+    ctx.read_file("tex/a.png")
+    ctx.read_file(tmp_path / "tex" / "a.png")  # the same file again
+    ctx.read_file("b.bin", name="buffers/b.bin")
+    assert ctx.files_read == [
+        {"path": str(tmp_path / "tex" / "a.png"), "name": "a.png"},
+        {"path": str(tmp_path / "b.bin"), "name": "buffers/b.bin"}]
+
+
+def test_the_null_context_is_quiet_and_unwatched():
+    ctx = null_context()
+    assert isinstance(ctx, Context) and ctx.quiet and ctx.node is None
+    assert ctx.max_pixels == DEFAULT_MAX_PIXELS

@@ -1,6 +1,7 @@
 """graph.runtime: glibc keeps freed blocks for reuse when a command starts."""
 
 import ctypes
+import os
 import subprocess
 import sys
 import textwrap
@@ -103,3 +104,89 @@ def test_without_glibc_nothing_is_set_and_it_says_false(monkeypatch, libc):
     assert runtime.keep_freed_memory() is False
     assert runtime.keep_freed_memory() is False  # decided once
     assert calls == []
+
+
+class _Glibc:
+    """A C library that takes mallopt's settings, or refuses them (returns 0) once it has
+    taken ``refuse`` of them."""
+
+    def __init__(self, refuse=None):
+        self.calls, self.refuse = [], refuse
+        self.mallopt = _Function(self._mallopt)  # a C function: argtypes and restype are set
+
+    def gnu_get_libc_version(self):
+        return b"2.36"
+
+    def _mallopt(self, param, value):
+        self.calls.append((param, value))
+        return 0 if self.refuse is not None and len(self.calls) > self.refuse else 1
+
+
+class _Function:
+    def __init__(self, call):
+        self.call = call
+
+    def __call__(self, *args):
+        return self.call(*args)
+
+
+def _fresh(monkeypatch, glibc, platform="linux"):
+    monkeypatch.setattr(runtime, "_applied", None)
+    monkeypatch.setenv("RELIEF_KEEP_MEMORY", "1")
+    monkeypatch.setattr(runtime, "_no_huge_pages", lambda: None)
+    monkeypatch.setattr(runtime.sys, "platform", platform)
+    monkeypatch.setattr(runtime.ctypes, "CDLL", lambda name: glibc)
+    return glibc
+
+
+def test_glibc_is_asked_for_a_32_mib_mmap_threshold_and_a_2_gib_trim_threshold(monkeypatch):
+    glibc = _fresh(monkeypatch, _Glibc())
+    assert runtime.keep_freed_memory() is True
+    # malloc.h: M_MMAP_THRESHOLD is -3, M_TRIM_THRESHOLD is -1
+    assert glibc.calls == [(-3, 32 * 1024 * 1024), (-1, 2**31 - 1)]
+    assert glibc.mallopt.argtypes == [ctypes.c_int, ctypes.c_int]
+    assert glibc.mallopt.restype is ctypes.c_int
+    assert runtime.keep_freed_memory() is True and len(glibc.calls) == 2  # once
+
+
+@pytest.mark.parametrize("refuse", [0, 1])
+def test_a_setting_glibc_refuses_makes_it_say_false(monkeypatch, refuse):
+    glibc = _fresh(monkeypatch, _Glibc(refuse=refuse))
+    assert runtime.keep_freed_memory() is False
+    assert runtime.keep_freed_memory() is False
+
+
+def test_off_the_linux_kernel_glibc_is_not_asked(monkeypatch):
+    glibc = _fresh(monkeypatch, _Glibc(), platform="darwin")
+    assert runtime.keep_freed_memory() is False and glibc.calls == []
+
+
+def test_relief_keep_memory_0_leaves_everything_as_it_was(monkeypatch):
+    glibc = _fresh(monkeypatch, _Glibc())
+    advised = []
+    monkeypatch.setattr(runtime, "_no_huge_pages", lambda: advised.append(1))
+    monkeypatch.setenv("RELIEF_KEEP_MEMORY", "0")
+    assert runtime.keep_freed_memory() is False
+    assert runtime.keep_freed_memory() is False  # decided once, the same way
+    assert glibc.calls == [] and advised == []
+
+
+def test_numpy_already_loaded_is_told_to_stop_asking_for_huge_pages():
+    from numpy._core.multiarray import _set_madvise_hugepage
+
+    before = _set_madvise_hugepage(True)
+    try:
+        runtime._no_huge_pages()
+        assert _set_madvise_hugepage(before) is False
+    finally:
+        _set_madvise_hugepage(before)
+
+
+def test_numpy_not_yet_loaded_reads_the_switch_from_the_environment(monkeypatch):
+    monkeypatch.delitem(sys.modules, "numpy")
+    monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE", raising=False)
+    runtime._no_huge_pages()
+    assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "0"
+    monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")  # the user's own choice is kept
+    runtime._no_huge_pages()
+    assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "1"

@@ -105,3 +105,89 @@ def test_many_texts_together_are_bounded(tmp_path):
         resolve(load_recipe(path), default_registry())
     fewer = _quoting(tmp_path, 1000, per, captions - 1)
     resolve(load_recipe(fewer), default_registry())  # just within: accepted
+
+
+# -- in process: the quoting and the bounds, character by character --------------------------
+def _expand(values, kinds=None):
+    kinds = kinds or {nid: {p: "str" for p in ps} for nid, ps in values.items()}
+    expand_references(values, kinds, file="r.yaml")
+    return values
+
+
+@pytest.mark.parametrize("value, text", [(True, "true"), (False, "false"), (2.5, "2.5"),
+                                         (1e-7, "1e-07"), (3.0, "3"), (7, "7"), (None, "none"),
+                                         ([1, 2.5, True], "[1, 2.5, true]"), ((), "[]"),
+                                         ("word", "word")])
+def test_each_kind_of_value_is_quoted_as_a_recipe_writes_it(value, text):
+    values = _expand({"a": {"v": value}, "c": {"t": "<${a.v}>"}},
+                     {"a": {"v": "other"}, "c": {"t": "str"}})
+    assert values["c"]["t"] == f"<{text}>"
+    assert values["a"]["v"] == value  # not a text param: left as it is
+
+
+def test_only_text_params_holding_a_reference_are_expanded():
+    values = {"a": {"n": 3, "t": "${a.n} and ${a.n}", "u": "${a.n}", "w": "$ {a.n}"}}
+    _expand(values, {"a": {"n": "int", "t": "str", "u": "path", "w": "str"}})
+    assert values["a"] == {"n": 3, "t": "3 and 3", "u": "${a.n}", "w": "$ {a.n}"}
+    values = {"a": {"t": 5}}  # a text param's value that is no text (refused elsewhere)
+    _expand(values, {"a": {"t": "str"}})
+    assert values == {"a": {"t": 5}}
+
+
+def test_a_reference_to_an_unknown_node_or_param_names_itself_and_its_place():
+    for ref in ("${nope.t}", "${a.nope}"):
+        with pytest.raises(ParamError) as e:
+            _expand({"a": {"t": "x"}, "c": {"t": f"say {ref}"}})
+        assert e.value.message == f"{ref} names no param of a node of the recipe"
+        assert (e.value.node, e.value.field, e.value.file) == ("c", "params.t", "r.yaml")
+
+
+def test_a_long_unknown_reference_is_quoted_in_part():
+    ref = "${a." + "p" * 100 + "}"
+    with pytest.raises(ParamError) as e:
+        _expand({"a": {"t": "x"}, "c": {"t": ref}})
+    assert e.value.message == f"{ref[:60]} names no param of a node of the recipe"
+
+
+@pytest.mark.parametrize("before, after", [(0, 0), (3, 0), (0, 3), (2, 5)])
+def test_a_text_of_exactly_the_bound_is_taken_and_one_more_character_is_refused(before, after):
+    quoted = "q" * (TEXT_CHARS - before - after)
+    text = "b" * before + "${a.t}" + "e" * after
+    values = _expand({"a": {"t": quoted}, "c": {"t": text}})
+    assert values["c"]["t"] == "b" * before + quoted + "e" * after
+    for longer in (text + "!", "!" + text):
+        with pytest.raises(ParamError) as e:
+            _expand({"a": {"t": quoted}, "c": {"t": longer}})
+        assert e.value.message == f"the text expands past {TEXT_CHARS} characters"
+        assert (e.value.node, e.value.field) == ("c", "params.t")
+
+
+def test_the_recipes_texts_together_are_bounded_to_the_character():
+    quoted = "q" * (TEXT_CHARS - 6)
+    n = TOTAL_CHARS // TEXT_CHARS  # n texts of exactly TEXT_CHARS characters fill the bound
+    values = {"a": {"t": quoted}, "b": {"t": "y"}}
+    values.update({f"c{i}": {"t": "${a.t}123456"} for i in range(n)})
+    _expand(values)
+    assert all(len(values[f"c{i}"]["t"]) == TEXT_CHARS for i in range(n))
+    values = {"a": {"t": quoted}, "b": {"t": "y"}}
+    values.update({f"c{i}": {"t": "${a.t}123456"} for i in range(n)})
+    values["z"] = {"t": "${b.t}"}  # one character more
+    with pytest.raises(ParamError) as e:
+        _expand(values)
+    assert e.value.message == (f"the recipe's expanded texts pass {TOTAL_CHARS} characters "
+                               "together")
+    assert (e.value.node, e.value.field) == ("z", "params.t")
+
+
+def test_texts_without_references_do_not_count_toward_the_recipes_bound():
+    n = TOTAL_CHARS // TEXT_CHARS
+    values = {f"p{i}": {"t": "p" * TEXT_CHARS} for i in range(n + 2)}  # plain: never expanded
+    values["c"] = {"t": "${p0.t}"}
+    _expand(values)
+    assert values["c"]["t"] == "p" * TEXT_CHARS
+
+
+def test_a_text_quoted_many_times_is_quoted_once_from_the_values_before_expansion():
+    values = {"a": {"t": "${b.t}!"}, "b": {"t": "x"}, "c": {"t": "${a.t}${a.t}${b.t}"}}
+    _expand(values)
+    assert values == {"a": {"t": "x!"}, "b": {"t": "x"}, "c": {"t": "${b.t}!${b.t}!x"}}
