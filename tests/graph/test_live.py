@@ -390,3 +390,95 @@ def test_snapshot_changed_params_and_save(recipe, registry, tmp_path):
         assert s.value("flat", "path") == str(tmp_path / "g.npy") and s.value("held", "k") == 2
     finally:
         s.close()
+
+
+# -- in process: the session's small parts ------------------------------------------------------
+from concurrent.futures import Future  # noqa: E402
+
+from graph import live  # noqa: E402
+from graph.execute import NodeFailed  # noqa: E402
+from graph.recipe import NodeEntry  # noqa: E402
+
+
+def _e(nid, **inputs):
+    return NodeEntry(id=nid, type="t", inputs=dict(inputs), params={})
+
+
+def test_error_info_of_a_users_mistake_an_internal_fault_and_anything_else():
+    e = ParamError("too big", file="r.yaml", line=3, node="a", field="params.k")
+    assert live.error_info(e) == {"error": str(e), "kind": "ParamError", "node": "a",
+                                  "field": "params.k", "line": 3}
+    f = NodeFailed("b", ValueError("boom"))
+    assert live.error_info(f) == {"error": "internal error: node 'b' failed: ValueError: boom",
+                                  "kind": "NodeFailed", "node": "b", "field": None, "line": None}
+    assert live.error_info(KeyError("k")) == {"error": "internal error: KeyError: 'k'",
+                                              "kind": "KeyError", "node": None, "field": None,
+                                              "line": None}
+
+
+def test_a_node_state_is_plain_data():
+    st = live.NodeState(state="running", seconds=1.5, done=2, total=4, change=3)
+    assert st.as_dict() == {"state": "running", "seconds": 1.5, "done": 2, "total": 4,
+                            "change": 3, "error": None}
+    assert live.NodeState().as_dict()["state"] == "idle"
+
+
+@pytest.mark.parametrize("item, label", [
+    (("param", "a", "k", 1, 2.5), "a.k = 2.5"),
+    (("param", "a", "t", "x", "y" * 40), "a.t = " + "y" * 40),
+    (("param", "a", "t", "x", "y" * 41), "a.t = " + "y" * 37 + "..."),
+    (("param", "a", "v", None, [1, 2]), "a.v = [1, 2]"),
+    (("param", "a", "v", None, None), "a.v = null"),
+    (("nodes", {"n": None, "m": None}, {"n": "E", "m": "F"}), "add n, m"),
+    (("nodes", {"n": "E"}, {"n": None}), "remove n"),
+    (("nodes", {"n": "E", "m": "F"}, {"n": "E2", "m": "F2"}), "rewire n, m"),
+    (("nodes", {"n": "E", "m": None}, {"n": None, "m": "F"}), "add m"),
+    (("group", [1, 2, 3], None), "3 changes"),
+    (("group", [1, 2], "preset soft"), "preset soft"),
+])
+def test_each_undo_step_has_a_short_label(item, label):
+    assert live._label(item) == label
+
+
+def test_waiters_on_a_removed_node_are_told_so_once():
+    done, waiting = Future(), Future()
+    done.set_result("old")
+    live._gone("n", [(0, done), (1, waiting)], "r.yaml")
+    assert done.result() == "old"
+    err = waiting.exception()
+    assert isinstance(err, OverrideError)
+    assert (err.message, err.node, err.field, err.file) == (
+        "node 'n' was removed from the recipe", "n", "node", "r.yaml")
+
+
+def test_place_replaces_removes_and_puts_a_new_node_before_its_first_reader():
+    a, b, c = _e("a"), _e("b", x="a"), _e("c", x="b.out")
+    nodes = {"a": a, "b": b, "c": c}
+    assert list(live._place(nodes, {"b": None})) == ["a", "c"]
+    b2 = _e("b", x="n")
+    got = live._place(nodes, {"n": _e("n"), "b": b2})
+    assert list(got) == ["a", "n", "b", "c"] and got["b"] is b2
+    got = live._place(nodes, {"n": _e("n"), "c": _e("c", x="n.port")})
+    assert list(got) == ["a", "b", "n", "c"]  # "n.port" reads n
+    assert list(live._place(nodes, {"z": _e("z")})) == ["a", "b", "c", "z"]  # no reader: last
+    assert list(live._place(nodes, {"z": None})) == ["a", "b", "c"]  # nothing to remove
+    got = live._place(nodes, {"p": _e("p"), "q": _e("q", x="p"), "a": _e("a", x="q")})
+    assert list(got) == ["q", "a", "b", "c", "p"]  # p: no reader among the nodes yet
+    assert nodes == {"a": a, "b": b, "c": c}  # the old ones are left as they were
+
+
+def test_a_fresh_id_is_the_base_or_the_first_free_number_after_it():
+    assert live._fresh_id("relief_height", {"a"}, "load") == "relief_height"
+    assert live._fresh_id("relief_height", {"relief_height"}, "load") == "relief_height_2"
+    taken = {"r_h", "r_h_2", "r_h_3"}
+    assert live._fresh_id("r_h", taken, "load") == "r_h_4"
+    assert live._fresh_id("Bad-Id", set(), "load") == "load"  # not an id: the fallback
+    assert live._fresh_id("Bad-Id", {"load"}, "load") == "load_2"
+    long = "n" * 80
+    assert live._fresh_id(long, set(), "load") == "n" * 60
+
+
+def test_yaml_text_gives_text_as_it_is_and_other_values_as_json():
+    assert live._yaml_text("a b") == "a b"
+    assert live._yaml_text(1.5) == "1.5" and live._yaml_text(True) == "true"
+    assert live._yaml_text([1, "x"]) == '[1, "x"]' and live._yaml_text(None) == "null"

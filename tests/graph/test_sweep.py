@@ -4,9 +4,12 @@ and the local pool and Dask LocalCluster giving the bytes of sequential `relief 
 from __future__ import annotations
 
 import json
+import pathlib
+import types
 
 import pytest
 
+import graph.sweep as sweep
 from graph.errors import OverrideError
 from graph.sweep import expand, parse_grid, parse_over, split_top
 from tests.helpers import digests, files_in, run_cli, write_recipe
@@ -426,3 +429,309 @@ def test_the_same_param_on_two_axes_is_refused():
     assert "relief.lambda is given twice" in str(e.value) and e.value.field == "--grid"
     with pytest.raises(OverrideError):
         expand([])
+
+
+# -- in process: parsing, naming, counting, the index ------------------------------------------
+
+
+@pytest.mark.parametrize("text, parts", [
+    ("1,2,3", ["1", "2", "3"]),
+    ("[[1,2],[3]],4", ["[[1,2],[3]]", "4"]),
+    ("{a: [1,2]},{b: 3}", ["{a: [1,2]}", "{b: 3}"]),
+    ("'a],b',c", ["'a],b'", "c"]),  # a bracket or a comma in quotes is text
+    ('"x,[y",z', ['"x,[y"', "z"]),
+    ("'it\"s',1", ["'it\"s'", "1"]),  # the other quote inside a quoted text
+    ("", [""]), ("1,", ["1", ""]), (",", ["", ""]),
+])
+def test_split_top_splits_on_commas_outside_brackets_and_quotes_keeping_every_character(
+        text, parts):
+    assert sweep.split_top(text) == parts
+    assert ",".join(parts) == text
+
+
+@pytest.mark.parametrize("flag, parse", [("--grid", sweep.parse_grid),
+                                         ("--over", sweep.parse_over)])
+@pytest.mark.parametrize("text", ["relief.lambda", "lambda=1", "a.b.c=1", "Relief.x=1",
+                                  "relief.=1", "1a.x=1", ".x=1"])
+def test_a_malformed_left_side_names_the_flag_and_the_form(flag, parse, text):
+    with pytest.raises(OverrideError) as e:
+        parse(text)
+    assert e.value.message == f"{flag} {text!r}: expected ID.PARAM=..."
+    assert e.value.field == flag
+
+
+def test_a_long_malformed_override_is_quoted_in_part():
+    text = "x" * 200
+    with pytest.raises(OverrideError) as e:
+        sweep.parse_grid(text)
+    assert e.value.message == f"--grid {text[:80]!r}: expected ID.PARAM=..."
+
+
+def test_grid_values_are_yaml_labelled_by_their_text_around_a_spaced_name():
+    axis = sweep.parse_grid(" relief.lambda = 0.5, true ,[1, 2], 'a,b', off")
+    assert (axis.node, axis.param, axis.kind, axis.name) == ("relief", "lambda", "grid",
+                                                             "relief.lambda")
+    assert axis.values == [0.5, True, [1, 2], "a,b", False]
+    assert axis.labels == ["0.5", "true", "[1, 2]", "'a,b'", "off"]
+
+
+@pytest.mark.parametrize("text", ["a.b=", "a.b=  ", "a.b=1,,2", "a.b=1, ", "a.b=,1"])
+def test_an_empty_grid_value_is_refused(text):
+    with pytest.raises(OverrideError) as e:
+        sweep.parse_grid(text)
+    assert e.value.message == (f"--grid {text!r}: an empty value (values are separated by "
+                               "commas outside brackets)")
+    assert e.value.field == "--grid"
+
+
+def test_a_grid_value_that_is_not_yaml_says_which():
+    with pytest.raises(OverrideError) as e:
+        sweep.parse_grid("a.b=1,[2")
+    assert e.value.message.startswith("--grid a.b: value '[2' is not valid YAML (")
+    assert e.value.field == "--grid"
+
+
+def test_over_takes_files_sorted_as_absolute_paths_labelled_by_their_stems(tmp_path,
+                                                                           monkeypatch):
+    for name in ("b.png", "a.png", "c.txt"):
+        (tmp_path / name).write_text("")
+    axis = sweep.parse_over("src.path=*.png", cwd=tmp_path)
+    assert (axis.node, axis.param, axis.kind) == ("src", "path", "over")
+    assert axis.values == [str(tmp_path / "a.png"), str(tmp_path / "b.png")]
+    assert axis.labels == ["a", "b"]
+    assert sweep.parse_over(f"src.path= {tmp_path}/c.* ", cwd=pathlib.Path("/")).values == \
+        [str(tmp_path / "c.txt")]  # an absolute pattern: cwd does not matter
+    monkeypatch.chdir(tmp_path)
+    assert sweep.parse_over("src.path=a.*").values == [str(tmp_path / "a.png")]
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert sweep.parse_over("src.path=~/b.png", cwd=pathlib.Path("/")).values == \
+        [str(tmp_path / "b.png")]
+
+
+def test_over_without_a_match_or_past_its_bounds_is_refused(tmp_path, monkeypatch):
+    with pytest.raises(OverrideError) as e:
+        sweep.parse_over("src.path=none/*.png", cwd=tmp_path)
+    assert e.value.message == "--over src.path: no file matches 'none/*.png'"
+    assert e.value.field == "--over"
+
+    def too_large(pattern):
+        raise sweep.GlobTooLarge("over 100 folders")
+
+    monkeypatch.setattr(sweep, "bounded_glob", too_large)
+    with pytest.raises(OverrideError) as e:
+        sweep.parse_over("src.path=**/*.png", cwd=tmp_path)
+    assert e.value.message == ("--over src.path: the pattern '**/*.png' is too large (over 100 "
+                               "folders); name a smaller folder or a narrower pattern")
+    assert e.value.field == "--over"
+
+
+@pytest.mark.parametrize("text, clean", [
+    ("lambda=0.5", "lambda=0.5"), ("source=[0, 0, 64, 64]", "source=0,0,64,64"),
+    ("t={a: 'x y'}", "t=a-xy"), ("a/b\\c", "a-b-c"), ("a/-/b", "a-b"),
+    ("-a-", "a"), ("..hidden", "hidden"), ("///", "x"), ("", "x"), ("x" * 100, "x" * 60),
+    ("a+b,c=d_e", "a+b,c=d_e"), ("caf\u00e9", "caf"),
+])
+def test_a_folder_name_keeps_safe_characters_only(text, clean):
+    assert sweep._clean(text) == clean
+
+
+def test_case_folders_that_differ_only_in_case_or_are_an_index_file_are_numbered(tmp_path):
+    for name in ("A.png", "a.txt", "index.json.png", "index.csv.obj"):
+        (tmp_path / name).write_text("")
+    cases = sweep.expand([sweep.parse_over("src.path=*", cwd=tmp_path)])
+    assert [c.folder for c in cases] == ["A", "a-2", "index.csv-2", "index.json-2"]
+    grid = sweep.expand([sweep.parse_grid("n.t=X,x,'x',X")])
+    assert [c.folder for c in grid] == ["t=X", "t=x-2", "t=x-3", "t=X-4"]
+
+
+def test_cases_number_from_one_with_their_coordinates_labels_and_params():
+    cases = sweep.expand([sweep.parse_grid("a.x=1,2"), sweep.parse_grid("b.y=u,v,w")])
+    assert [c.index for c in cases] == [1, 2, 3, 4, 5, 6]
+    assert [c.coords for c in cases] == [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]
+    assert cases[4].labels == ("2", "v") and cases[4].params == {"a.x": 2, "b.y": "v"}
+    assert cases[4].folder == "x=2_y=v"
+
+
+def test_a_job_describes_its_case_with_plain_absolute_values(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    case = sweep.Case(3, "x=1", {"n.x": 1}, (0,), ("1",))
+    job = sweep.job_for(case, recipe="r.yaml", out="o", presets=("p",), sets=("a.b=2",),
+                        cache_dir="c", max_pixels=99)
+    assert job == {"index": 3, "folder": "x=1", "recipe": str(tmp_path / "r.yaml"),
+                   "out": str(tmp_path / "o" / "x=1"), "presets": ["p"], "sets": ["a.b=2"],
+                   "params": {"n.x": 1}, "cache_dir": str(tmp_path / "c"), "max_pixels": 99,
+                   "cwd": str(tmp_path)}
+    json.dumps(job)
+    bare = sweep.job_for(case, recipe="r.yaml", out="o", cwd="/elsewhere")
+    assert bare["cache_dir"] is None and bare["cwd"] == "/elsewhere"
+    assert bare["presets"] == [] and bare["sets"] == [] and bare["max_pixels"] is None
+
+
+def test_a_cases_own_params_come_after_the_sweeps_sets():
+    got = sweep.case_overrides(["a.x=1", "b.y=2"], {"a.x": 5})
+    assert [(o.node, o.param, o.value) for o in got] == [("a", "x", 1), ("b", "y", 2),
+                                                         ("a", "x", 5)]
+    assert sweep.case_overrides((), {}) == []
+
+
+def test_a_case_whose_worker_kept_dying_is_an_internal_failure():
+    lost = sweep._lost({"index": 1}, "signal 9")
+    assert lost["status"] == "failed" and lost["error_kind"] == "internal"
+    assert lost["error"] == "the worker running this case died (signal 9) 3 times"
+    assert sweep.MAX_RETRIES == 2  # run again at most twice: three tries in all
+    assert (lost["outputs"], lost["nodes"], lost["computed"], lost["cached"],
+            lost["seconds"], lost["warnings"]) == ({}, {}, 0, 0, 0.0, [])
+
+
+@pytest.mark.parametrize("text, why", [
+    ("udp://h:1", "use local, dask or tcp://HOST:PORT"),
+    ("tcp://h", "a host and a port from 1 to 65535, and nothing else, are needed; use local, "
+                "dask or tcp://HOST:PORT"),
+    ("tcp://h:1/x", "a host and a port"), ("tcp://h:1?q", "a host and a port"),
+    ("tcp://h:1#f", "a host and a port"), ("tcp://u@h:1", "a host and a port"),
+    ("tcp://:1", "a host and a port"), ("tcp://h:0", "a host and a port"),
+    ("tcp://h:99999", "out of range"),
+])
+def test_a_scheduler_address_refused_says_why(text, why):
+    from graph.errors import SettingError
+
+    with pytest.raises(SettingError) as e:
+        sweep.parse_scheduler(text)
+    assert e.value.message.startswith(f"--scheduler {text!r}: ") and why in e.value.message
+    assert e.value.message.endswith("use local, dask or tcp://HOST:PORT")
+    assert e.value.field == "--scheduler"
+    assert sweep.parse_scheduler("") == "local" and sweep.parse_scheduler("tcp://h:1/") == \
+        "tcp://h:1/"
+
+
+def test_available_memory_is_memavailable_in_bytes(monkeypatch):
+    import io as _io
+
+    meminfo = "MemTotal:  8000 kB\nMemFree:  100 kB\nMemAvailable:   2048 kB\n"
+    monkeypatch.setattr(sweep, "open", lambda path: _io.StringIO(meminfo), raising=False)
+    assert sweep.available_memory() == 2048 * 1024
+    monkeypatch.setattr(sweep, "open", lambda path: _io.StringIO("MemTotal: 1 kB\n"),
+                        raising=False)
+    assert sweep.available_memory() is None
+    monkeypatch.setattr(sweep, "open", lambda path: _io.StringIO("MemAvailable: lots\n"),
+                        raising=False)
+    assert sweep.available_memory() is None
+
+    def missing(path):
+        raise FileNotFoundError(path)
+
+    monkeypatch.setattr(sweep, "open", missing, raising=False)
+    assert sweep.available_memory() is None
+
+
+def test_worker_count_says_which_limit_it_met(monkeypatch):
+    said = []
+    monkeypatch.setattr(sweep, "available_memory", lambda: 3 * sweep.WORKER_BYTES + 5)
+    assert sweep.WORKER_BYTES == 512 << 20 and sweep.MAX_WORKERS == 64
+    assert sweep.worker_count(10, 100, warn=said.append) == 3
+    assert said == ["--jobs 10: 3 workers started (1.5 GiB of memory free, 512 MiB a worker)"]
+    said.clear()
+    assert sweep.worker_count(10, 2, warn=said.append) == 2
+    assert said == ["--jobs 10: 2 workers started (2 cases)"]
+    said.clear()
+    monkeypatch.setattr(sweep, "available_memory", lambda: None)
+    assert sweep.worker_count(100, 1000, warn=said.append) == 64
+    assert said == ["--jobs 100: 64 workers started (the most one sweep starts)"]
+    said.clear()
+    assert sweep.worker_count(3, 3, warn=said.append) == 3 and said == []  # as many as cases
+    assert sweep.worker_count(4, 0, warn=said.append) == 1  # no case: still one worker
+    said.clear()
+    monkeypatch.setattr(sweep.os, "cpu_count", lambda: 6)
+    assert sweep.worker_count(None, 100, warn=said.append) == 6
+    assert sweep.worker_count(None, 2, warn=said.append) == 2
+    assert said == []  # fewer than the cores, but none were asked for: nothing said
+    monkeypatch.setattr(sweep.os, "cpu_count", lambda: None)
+    assert sweep.worker_count(None, 100) == 1
+
+
+def test_run_inline_hands_on_each_job_with_its_record(monkeypatch):
+    monkeypatch.setattr(sweep, "run_case", lambda job: {"ran": job["index"]})
+    got = []
+    sweep.run_inline([{"index": 1}, {"index": 2}], lambda job, rec: got.append((job, rec)))
+    assert got == [({"index": 1}, {"ran": 1}), ({"index": 2}, {"ran": 2})]
+
+
+def test_an_index_entry_fills_what_a_record_lacks():
+    case = sweep.Case(2, "x=1", {"n.x": 1}, (0,), ("1",))
+    assert sweep.entry(case, {"status": "failed"}) == {
+        "case": 2, "folder": "x=1", "params": {"n.x": 1}, "status": "failed", "seconds": 0.0,
+        "outputs": {}, "error": None, "error_kind": None, "computed": 0, "cached": 0,
+        "nodes": {}}
+    rec = {"status": "ok", "seconds": 1.5, "outputs": {"a.png": "x=1/a.png"}, "error": None,
+           "error_kind": None, "computed": 2, "cached": 1,
+           "nodes": {"a": {"status": "computed", "key": "k"}, "b": {"status": "cached"}}}
+    e = sweep.entry(case, rec)
+    assert e["nodes"] == {"a": "computed", "b": "cached"} and e["seconds"] == 1.5
+    assert (e["computed"], e["cached"], e["outputs"]) == (2, 1, {"a.png": "x=1/a.png"})
+
+
+def test_the_index_lists_the_cases_in_order_as_json_and_csv(tmp_path):
+    entries = [{"case": 2, "folder": "x=2", "params": {"n.x": 2, "n.s": "a b"},
+                "status": "failed", "seconds": 0.5, "outputs": {}, "error": "it, broke",
+                "error_kind": "user", "computed": 0, "cached": 1, "nodes": {}},
+               {"case": 1, "folder": "x=1", "params": {"n.x": 1, "n.s": "a"}, "status": "ok",
+                "seconds": 1.25, "outputs": {"a.png": "x=1/a.png", "b.npy": "x=1/b.npy"},
+                "error": None, "error_kind": None, "computed": 3, "cached": 0, "nodes": {}}]
+    out = tmp_path / "deep" / "o"
+    sweep.write_index(out, entries, {"recipe": "r.yaml", "axes": [{"path": pathlib.Path("p")}]})
+    text = (out / "index.json").read_text()
+    doc = json.loads(text)
+    assert text == json.dumps(doc, indent=2) + "\n"
+    assert [c["case"] for c in doc["cases"]] == [1, 2] and doc["recipe"] == "r.yaml"
+    assert doc["axes"] == [{"path": "p"}]  # paths as text
+    import csv as _csv
+
+    rows = list(_csv.reader((out / "index.csv").read_text().splitlines()))
+    assert rows == [["case", "folder", "params", "status", "seconds", "outputs", "error",
+                     "computed"],
+                    ["1", "x=1", 'n.x=1; n.s="a"', "ok", "1.25", "x=1/a.png; x=1/b.npy", "",
+                     "3"],
+                    ["2", "x=2", 'n.x=2; n.s="a b"', "failed", "0.5", "", "it, broke", "0"]]
+    assert "\r" not in (out / "index.csv").read_text()
+    assert sorted(p.name for p in out.iterdir()) == sorted(sweep.INDEX_FILES)
+
+
+def test_the_axes_of_an_earlier_index_are_read_back_only_from_a_sweeps_index(tmp_path):
+    path = tmp_path / "index.json"
+    assert sweep._index_axes(path) is None
+    for doc, axes in [({"axes": [{"name": "a.x"}]}, [{"name": "a.x"}]), ({"axes": []}, []),
+                      ([1], None), ({"axes": {"a": 1}}, None), ({"axes": [1]}, None),
+                      ({"cases": []}, None)]:
+        path.write_text(json.dumps(doc))
+        assert sweep._index_axes(path) == axes
+    path.write_text("{not json")
+    assert sweep._index_axes(path) is None
+    path.unlink()
+    path.mkdir()
+    assert sweep._index_axes(path) is None
+
+
+class _Sized(type(pathlib.Path())):
+    """A path whose file claims ``size`` bytes."""
+
+    size = 0
+
+    def stat(self, **kw):
+        return types.SimpleNamespace(st_mode=super().stat(**kw).st_mode, st_size=self.size)
+
+
+def test_an_index_past_64_mib_is_not_read(tmp_path):
+    path = _Sized(tmp_path / "index.json")
+    path.write_text(json.dumps({"axes": [{"name": "a.x"}]}))
+    path.size = 64 << 20
+    assert sweep._index_axes(path) == [{"name": "a.x"}]
+    path.size = (64 << 20) + 1
+    assert sweep._index_axes(path) is None
+
+
+@pytest.mark.parametrize("kinds, code", [((), 0), ((None,), 0), (("user",), 2),
+                                         (("user", "internal"), 1), (("internal",), 1)])
+def test_a_sweeps_exit_code_is_its_worst_failure(kinds, code):
+    entries = [{"status": "ok", "error_kind": None}]
+    entries += [{"status": "failed" if k else "ok", "error_kind": k} for k in kinds]
+    assert sweep.SweepSummary(entries).exit_code == code
