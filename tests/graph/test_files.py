@@ -192,3 +192,107 @@ def test_a_system_error_is_said_in_its_own_words_or_as_its_text(tmp_path):
     assert str(plain).endswith("the writer gave up")
     disk = _writing(tmp_path / "x.stl", OSError(errno.ENOSPC, "No space left on device"))
     assert str(disk).endswith("no space left on the device")
+
+
+def test_a_path_that_is_no_utf8_or_holds_a_nul_byte_is_refused(tmp_path):
+    from graph.errors import SettingError
+    from graph.files import check_path_text
+
+    bad = os.fsdecode(bytes(tmp_path) + b"/caf\xe9.png")  # Latin-1 bytes: no UTF-8
+    with pytest.raises(SettingError) as e:
+        check_path_text(bad, "--out")
+    assert e.value.message == (f"the path {bad[:80]!a} is not valid UTF-8 (some file formats "
+                               "cannot be written to it)")
+    assert e.value.field == "--out"
+    with pytest.raises(SettingError) as e:
+        check_path_text(str(tmp_path / "a\0b"), "--report")
+    assert e.value.message == "the path contains a NUL byte" and e.value.field == "--report"
+
+
+def test_a_path_of_exactly_4000_bytes_is_taken():
+    from graph.errors import SettingError
+    from graph.files import check_path_text
+
+    names = ["d" * 99] * 39  # 39 x 100 bytes with their slashes
+    path = "/" + "/".join(names)
+    path += "/" + "e" * (4000 - len(path) - 1)
+    assert len(path) == 4000
+    check_path_text(path, "--out")
+    with pytest.raises(SettingError, match="longer than 4000 bytes"):
+        check_path_text(path + "e", "--out")
+
+
+def test_a_temporary_name_is_hidden_beside_the_file_and_keeps_its_extension(tmp_path):
+    from graph.files import tmp_name
+
+    a, b = tmp_name(tmp_path / "out.tar.png"), tmp_name(tmp_path / "out.tar.png")
+    assert a != b and a.parent == tmp_path
+    assert a.name.startswith(f".out.tar.tmp-{os.getpid()}-") and a.suffix == ".png"
+    assert len(a.name) == len(f".out.tar.tmp-{os.getpid()}-") + 8 + len(".png")
+
+
+def test_kind_of_a_socket_and_of_a_path_that_cannot_be_looked_at(tmp_path):
+    import socket
+
+    from graph.files import kind_of, special_kind
+
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.bind(str(tmp_path / "s"))
+        assert kind_of(tmp_path / "s") == "socket" == special_kind(tmp_path / "s")
+    finally:
+        sock.close()
+    assert kind_of("a\0b") == "path that cannot be read"
+    (tmp_path / "f").write_text("x")
+    assert special_kind(tmp_path / "f") is None and special_kind(tmp_path / "none") is None
+    assert special_kind(tmp_path) == "folder"
+
+
+def test_bounded_glob_of_no_pattern_a_folder_or_an_absent_file_is_empty(tmp_path):
+    from graph.files import bounded_glob
+
+    _tree(tmp_path)
+    assert bounded_glob("") == []
+    assert bounded_glob(str(tmp_path) + os.sep) == []
+    assert bounded_glob(str(tmp_path / "a" / "absent.npy")) == []
+    assert bounded_glob(str(tmp_path / "a")) == []  # a folder, not a file
+    assert bounded_glob(str(tmp_path / "a" / "y.npy")) == [str(tmp_path / "a" / "y.npy")]
+    assert bounded_glob(str(tmp_path / "**" / "**" / "z.npy")) == [
+        str(tmp_path / "a" / "b" / "z.npy")]  # found once, however many ways
+
+
+def test_bounded_glob_checks_the_clock_every_1024_entries(tmp_path, monkeypatch):
+    from graph import files
+    from graph.files import GlobTooLarge, bounded_glob
+
+    for i in range(1023):
+        (tmp_path / f"g{i}").write_bytes(b"")
+    assert bounded_glob(str(tmp_path / "*.txt"), seconds=0) == []  # never looked at the clock
+    (tmp_path / "g1023").write_bytes(b"")
+    with pytest.raises(GlobTooLarge) as e:
+        bounded_glob(str(tmp_path / "*.txt"), seconds=0)
+    assert str(e.value) == "it takes more than 0 s"
+    import types
+
+    for ticks, late in (([0.0, 2.0], False), ([0.0, 2.5], True)):  # started, then at 1024
+        clock = iter(ticks)
+        monkeypatch.setattr(files, "time", types.SimpleNamespace(monotonic=lambda: next(clock)))
+        if late:
+            with pytest.raises(GlobTooLarge, match=r"^it takes more than 2 s$"):
+                bounded_glob(str(tmp_path / "*.txt"), seconds=2)
+        else:  # exactly the time allowed: goes on
+            assert bounded_glob(str(tmp_path / "*.txt"), seconds=2) == []
+    assert files.GLOB_SECONDS == 10.0 and files.GLOB_MATCHES == 10_000
+    assert files.GLOB_ENTRIES == 200_000
+
+
+def test_bounded_glob_takes_exactly_its_bounds(tmp_path):
+    from graph.files import GlobTooLarge, bounded_glob
+
+    for i in range(5):
+        (tmp_path / f"f{i}.npy").write_bytes(b"1")
+    assert len(bounded_glob(str(tmp_path / "*.npy"), entries=5)) == 5
+    with pytest.raises(GlobTooLarge, match=r"^it looks at more than 4 folder entries$"):
+        bounded_glob(str(tmp_path / "*.npy"), entries=4)
+    with pytest.raises(GlobTooLarge, match=r"^it matches more than 4 files$"):
+        bounded_glob(str(tmp_path / "*.npy"), matches=4)

@@ -96,6 +96,7 @@ def test_the_defaults_of_a_store_with_only_get_and_put(tmp_path):
     assert s.get_side_files("ab" * 32) is None  # nothing was recorded
     assert s.flush() is True and s.flush(timeout=0.01) is True
     assert s.pause_writes() is None and s.resume_writes(0.5) is None
+    assert s.memory() == {"bytes": 0, "hits": 0, "misses": 0}  # holds nothing in memory
     func = _double.spec.func
     assert s.code_fingerprint(func) == keys.code_fingerprint(func)
     assert s.code_fingerprint(func) == DiskStore(tmp_path / "c").code_fingerprint(func)
