@@ -278,3 +278,103 @@ def test_a_failing_extra_leaves_no_output_and_no_extra(tmp_path):
         assert words in str(err.value)
         assert not (out / "a.npy").exists() and not (tmp_path / "e1.txt").exists()
         assert _no_temp_files(tmp_path)
+
+
+def _dead_pid():
+    """A process id no process has (the largest ids are handed out last)."""
+    for pid in range(4_194_303, 4_000_000, -1):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return pid
+        except OSError:
+            continue
+    pytest.skip("no free process id found")
+
+
+def test_stale_temporaries_of_dead_runs_are_removed_and_nothing_else(tmp_path):
+    dead, me = _dead_pid(), os.getpid()
+    final = tmp_path / "a.npy"
+    names = {f".a.tmp-{dead}-0123abcd.npy": False,  # a killed run's: removed
+             f".a.tmp-{me}-0123abcd.npy": True,  # this run's own
+             f".a.tmp-1-0123abcd.npy": True,  # a run still alive (pid 1 always is)
+             f".a.tmp-{dead}-0123abcd.png": True,  # another output's extension
+             f".a.tmp-{dead}-0123ABCD.npy": True,  # not a name tmp_name gives
+             f".a.tmp-{dead}-0123abc.npy": True,
+             f".a.tmp-{dead}-0123abcd.npy.x": True,
+             f".b.tmp-{dead}-0123abcd.npy": True,  # another output's
+             f".a.tmp-x{dead}-0123abcd.npy": True,
+             "a.npy": True}
+    for name in names:
+        (tmp_path / name).write_text("x")
+    out_mod.remove_stale_temporaries(final)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(n for n, k in names.items() if k)
+    out_mod.remove_stale_temporaries(tmp_path / "none" / "a.npy")  # no folder: nothing to do
+
+
+def test_a_process_is_alive_unless_the_system_says_there_is_none(monkeypatch):
+    assert out_mod._pid_alive(os.getpid()) is True
+    assert out_mod._pid_alive(_dead_pid()) is False
+
+    def denied(pid, sig):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(out_mod.os, "kill", denied)
+    assert out_mod._pid_alive(12345) is True  # another user's process: alive
+
+
+def test_a_disk_is_full_below_64_kib_free(monkeypatch):
+    import shutil
+    import types
+
+    for free, full in ((65535, True), (65536, False), (0, True)):
+        monkeypatch.setattr(shutil, "disk_usage", lambda f, free=free: types.SimpleNamespace(
+            free=free, total=1 << 30, used=0))
+        assert out_mod._disk_full(pathlib.Path("/")) is full
+
+    def gone(folder):
+        raise FileNotFoundError(folder)
+
+    monkeypatch.setattr(shutil, "disk_usage", gone)
+    assert out_mod._disk_full(pathlib.Path("/none")) is False
+
+
+def test_a_writer_failing_for_a_reason_of_the_system_is_one_line(tmp_path, monkeypatch):
+    import errno
+
+    def denied(path, value, meta):
+        raise PermissionError(errno.EACCES, "Permission denied", path)
+
+    monkeypatch.setattr(out_mod, "_disk_full", lambda folder: False)
+    with pytest.raises(OutputError) as err:
+        write_outputs(_plans("a.npy", writer=Writer("height", "npy", denied, "")), _values(1),
+                      tmp_path / "out", {}, _keys(1))
+    assert err.value.message == f"cannot write {tmp_path / 'out' / 'a.npy'}: Permission denied"
+    assert err.value.field == "--out" and _no_temp_files(tmp_path)
+    full = out_mod._writing(tmp_path / "x", OSError(errno.ENOSPC, "No space"))
+    assert full.message == f"cannot write {tmp_path / 'x'}: no space left on the device"
+    plain = out_mod._writing(tmp_path / "x", ValueError("odd"))
+    assert plain.message == f"cannot write {tmp_path / 'x'}: odd"
+
+
+def test_an_unchanged_output_is_kept_with_its_recorded_digest(tmp_path):
+    out = tmp_path / "out"
+    plans = _plans("a.npy", "b.npy")
+    first = write_outputs(plans, _values(2), out, {}, _keys(2))
+    keys = _keys(2)
+    keys["node1"] = "new"
+    second = write_outputs(plans, _values(2, 2.0), out, {}, keys)
+    assert second["a.npy"] == dict(first["a.npy"], kept=True)
+    assert second["b.npy"]["sha256"] == sha256_file(out / "b.npy") != first["b.npy"]["sha256"]
+    index = json.loads((out / INDEX).read_text())
+    assert index["b.npy"]["sha256"] == second["b.npy"]["sha256"]
+    assert index["a.npy"]["sha256"] == first["a.npy"]["sha256"]
+
+
+def test_a_stale_temporary_of_the_index_is_swept(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = out / f"..relief-outputs.tmp-{_dead_pid()}-0123abcd.json"
+    stale.write_text("{}")
+    write_outputs(_plans("a.npy"), _values(1), out, {}, _keys(1))
+    assert not stale.exists() and (out / INDEX).is_file()
