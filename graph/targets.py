@@ -96,6 +96,14 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
         for o in plan.outputs:
             final = out_dir / o.name
             field = f"outputs.{clip(o.name, 80)}"
+            # a file among its folders first: what stands at the output itself cannot be
+            # looked at then
+            for parent in final.parents:
+                if parent == out_dir:
+                    break
+                if parent.exists() and not parent.is_dir():
+                    raise OutputError(f"cannot write {clip(final)}: {clip(parent)} is a file",
+                                      field=field, file=plan.recipe.file)
             if final.is_dir():
                 raise OutputError(f"output path {clip(final)} is a folder", field=field,
                                   file=plan.recipe.file)
@@ -103,12 +111,6 @@ def check_targets(plan, out_dir, *, report=None, sheet=None, inputs=None):
             if kind:
                 raise OutputError(f"output path {clip(final)} is a {kind}; it is never "
                                   "replaced", field=field, file=plan.recipe.file)
-            for parent in final.parents:
-                if parent == out_dir:
-                    break
-                if parent.exists() and not parent.is_dir():
-                    raise OutputError(f"cannot write {clip(final)}: {clip(parent)} is a file",
-                                      field=field, file=plan.recipe.file)
             for inp in inputs:
                 if _same(final, inp):
                     raise OutputError(f"output {clip(final)} is an input of this run "
