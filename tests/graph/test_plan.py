@@ -246,3 +246,142 @@ def test_build_plan_checks_input_files_unless_told_not_to(tmp_path):
     with pytest.raises(InputFileError):
         build_plan(recipe, resolved, reg)  # n.png is absent
     assert build_plan(recipe, resolved, reg, check_files=False).skipped == ["unused"]
+
+
+# -- nodes declared here: a plan-time check, a probe, references by default port ------------------
+import numpy as np  # noqa: E402
+
+from graph.errors import ParamError, UserError  # noqa: E402
+from graph.node import In, Int, Out, Path, declare  # noqa: E402
+from graph.plan import prepare  # noqa: E402
+from graph.registry import Registry  # noqa: E402
+
+
+def _check_pair(params, connected):
+    if params["lo"] > params["hi"]:
+        raise ParamError("lo must not pass hi", field="lo")
+    if params["lo"] < 0 and "b" not in connected:
+        raise ParamError("a negative lo needs b", field="b")
+
+
+def _probe(path, max_pixels):
+    if max_pixels < 100:
+        raise UserError(f"too many pixels for {max_pixels}")
+
+
+@declare("_pair", version="1", inputs=[In("a", "height"), In("b", "height", optional=True)],
+         outputs=[Out("height", "height"), Out("mask", "mask")],
+         params=[Int("lo", 0, "low"), Int("hi", 1, "high")], check=_check_pair)
+def _pair(a, b, lo, hi, ctx):
+    return {"height": a, "mask": a > 0}
+
+
+@declare("_file", version="1", outputs=[Out("height", "height")],
+         params=[Path("path", "a file", probe=_probe)])
+def _file(path, ctx):
+    return np.load(path)
+
+
+def _reg():
+    base = default_registry()
+    return Registry(list(base.specs.values()) + [_pair.spec, _file.spec],
+                    list(base.writers.values()))
+
+
+def _mine(tmp_path, nodes, outputs="", **kw):
+    text = "version: 1\nnodes:\n" + nodes + ("outputs:\n" + outputs if outputs else "")
+    return prepare(write_recipe(tmp_path, text), _reg(), **kw)
+
+
+SRC = "  s: {type: _file, params: {path: h.npy}}\n"
+
+
+def test_a_plan_time_check_refuses_at_the_params_line_naming_its_place(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    with pytest.raises(ParamError) as e:
+        _mine(tmp_path, SRC + "  p:\n    type: _pair\n    in: {a: s}\n    params:\n"
+                              "      hi: 1\n      lo: 5\n")
+    assert (e.value.field, e.value.node, e.value.line) == ("params.lo", "p", 9)
+    assert e.value.message == "lo must not pass hi" and e.value.file.endswith("recipe.yaml")
+    with pytest.raises(ParamError) as e:
+        _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: s}, params: {lo: -1}}\n")
+    assert (e.value.field, e.value.line) == ("in.b", 4)  # no line of its own: the node's
+    plan = _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: s, b: s}, params: {lo: -1}}\n")
+    assert [s.id for s in plan.steps] == ["s", "p"]
+
+
+def test_a_probe_checks_an_input_files_header_only_with_a_pixel_limit(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    _mine(tmp_path, SRC)  # no limit: not probed
+    _mine(tmp_path, SRC, max_pixels=100)
+    with pytest.raises(UserError) as e:
+        _mine(tmp_path, "  s:\n    type: _file\n    params:\n      path: h.npy\n",
+              max_pixels=99)
+    assert e.value.message == "too many pixels for 99"
+    assert (e.value.node, e.value.field, e.value.line) == ("s", "params.path", 6)
+    _mine(tmp_path, SRC, max_pixels=99, check_files=False)  # files not checked: not probed
+
+
+def test_a_reference_without_a_port_means_the_first_output(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    plan = _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: s}}\n"
+                                 "  q: {type: _pair, in: {a: p, b: p.height}}\n",
+                 "  q.npy: q\n  m.png: p.mask\n")
+    q = next(st for st in plan.steps if st.id == "q")
+    assert q.inputs == {"a": Source("p", "height"), "b": Source("p", "height")}
+    assert [(o.name, o.source, o.type) for o in plan.outputs] == [
+        ("q.npy", Source("q", "height"), "height"), ("m.png", Source("p", "mask"), "mask")]
+
+
+def test_a_reference_to_no_node_suggests_the_nearest_one(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    with pytest.raises(DanglingReferenceError) as e:
+        _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: ss}}\n")
+    assert e.value.message == "reference 'ss' names no node (did you mean 's'?)"
+    assert (e.value.node, e.value.field, e.value.line) == ("p", "in.a", 4)
+    with pytest.raises(DanglingReferenceError) as e:
+        _mine(tmp_path, SRC, "  a.npy: nothing\n")
+    assert e.value.message == "reference 'nothing' names no node"
+    assert (e.value.node, e.value.field, e.value.line) == (None, "outputs.a.npy", 5)
+
+
+def test_without_outputs_every_node_is_a_step(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    plan = _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: s}}\n  z: {type: _file, "
+                                 "params: {path: h.npy}}\n")
+    assert [s.id for s in plan.steps] == ["s", "p", "z"] and plan.skipped == []
+    assert plan.wiring == {"s": {}, "p": {"a": Source("s", "height")}, "z": {}}
+    plan = _mine(tmp_path, SRC + "  p: {type: _pair, in: {a: s}}\n  z: {type: _file, "
+                                 "params: {path: h.npy}}\n", "  z.npy: z\n")
+    assert [s.id for s in plan.steps] == ["z"] and plan.skipped == ["s", "p"]
+    assert plan.wiring["p"] == {"a": Source("s", "height")}  # skipped ones wired too
+    assert set(plan.graph.edges) == {("s", "p")}
+
+
+@pytest.mark.parametrize("name, says", [
+    ('"a\\0b.npy"', "an output name contains a NUL byte"),
+    ("'" + "n" * 201 + ".npy'", "is longer than 200 bytes"),
+    ("'d/" + "\u00e9" * 99 + "xyz.npy'", "is longer than 200 bytes"),
+    (".relief-outputs.json", ".relief-outputs.json is the output folder's record of what it "
+                             "holds; name the output otherwise"),
+])
+def test_output_names_the_folder_cannot_hold(tmp_path, name, says):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    with pytest.raises(OutputError) as e:
+        _mine(tmp_path, SRC, f"  {name}: s\n")
+    assert says in e.value.message and e.value.line == 5
+    if "\\0" in name:
+        assert e.value.field == "outputs.a\\0b.npy"
+
+
+def test_an_output_name_of_exactly_200_bytes_a_part_is_taken(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    name = "n" * 196 + ".npy"
+    plan = _mine(tmp_path, SRC, f"  d/{name}: s\n")
+    assert plan.outputs[0].name == f"d/{name}"
+
+
+def test_output_extensions_are_read_without_case(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((2, 2), np.float32))
+    plan = _mine(tmp_path, SRC, "  A.NPY: s\n")
+    assert plan.outputs[0].writer.ext == "npy" and plan.outputs[0].name == "A.NPY"
