@@ -3,6 +3,8 @@ kept intermediate values, errors raised or returned."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -157,3 +159,133 @@ def test_huge_integers_for_numeric_params_are_user_errors(capsys):
     for sets in (["--set", "relief.lambda=1" + "0" * 400], ["--set", "scene.size=1" + "0" * 400]):
         code, _, err = run_cli(["validate", demo, *sets], capsys)
         assert code == 2 and "401 digits" in err and len(err) < 300, err
+
+
+# -- in process, with small nodes declared here ---------------------------------------------------
+from graph.cache import NullStore  # noqa: E402
+from graph.errors import UserError  # noqa: E402
+from graph.execute import NodeFailed  # noqa: E402
+from graph.node import In, Out, declare  # noqa: E402
+from graph.registry import Registry, default_registry  # noqa: E402
+
+
+@declare("_a_src", version="1", outputs=[Out("height", "height"), Out("mask", "mask")])
+def _a_src(ctx):
+    ctx.warn("from the node")
+    return {"height": np.full((2, 2), 3.0, np.float32), "mask": np.ones((2, 2), bool)}
+
+
+@declare("_a_inc", version="1", inputs=[In("height", "height")],
+         outputs=[Out("height", "height")])
+def _a_inc(height, ctx):
+    return height + 1
+
+
+@declare("_a_boom", version="1", inputs=[In("height", "height")],
+         outputs=[Out("height", "height")])
+def _a_boom(height, ctx):
+    raise ZeroDivisionError("boom")
+
+
+def _small(tmp_path):
+    reg = Registry(list(default_registry().specs.values())
+                   + [_a_src.spec, _a_inc.spec, _a_boom.spec],
+                   list(default_registry().writers.values()))
+    recipe = write_recipe(tmp_path, """
+        version: 1
+        nodes:
+          s: {type: _a_src}
+          a: {type: _a_inc, in: {height: s}}
+          b: {type: _a_inc, in: {height: a}}
+          idle: {type: _a_inc, in: {height: s}}
+        outputs:
+          b.npy: b
+        """, name="small.yaml")
+    return recipe, reg
+
+
+def test_a_result_finds_an_output_a_kept_value_or_a_nodes_first_output(tmp_path):
+    recipe, reg = _small(tmp_path)
+    res = api.run(recipe, registry=reg, store=NullStore(), keep=["a", "s.mask"])
+    assert res.ok and res.error is None and res.computed == 3 and res.count("skipped") == 1
+    assert float(res["b.npy"][0, 0]) == 5.0 and res["b.npy"] is res["b.height"]
+    assert float(res["a.height"][0, 0]) == 4.0 and float(res["a"][0, 0]) == 4.0
+    assert res["s.mask"].dtype == bool
+    assert set(res.values) == {"a.height", "s.mask", "b.height"}
+    assert res.files == {} and res.plan is not None
+    for missing in ("s", "idle", "nothing", "s.height"):
+        with pytest.raises(KeyError) as e:
+            res[missing]
+        assert "is neither an output nor a kept value; outputs: b.npy (keep=[...] keeps " \
+               "others)" in str(e.value)
+
+
+def test_keep_all_keeps_every_port_of_every_node_run(tmp_path):
+    recipe, reg = _small(tmp_path)
+    res = api.run(recipe, registry=reg, store=NullStore(), keep="all")
+    assert set(res.values) == {"s.height", "s.mask", "a.height", "b.height"}
+    assert float(res["s"][0, 0]) == 3.0  # a node's first output
+    plain = api.run(recipe, registry=reg, store=NullStore())
+    assert set(plain.values) == {"b.height"}
+    none = api.run(recipe, registry=reg, store=NullStore(), keep=None)
+    assert set(none.values) == {"b.height"}
+
+
+@pytest.mark.parametrize("keep, says, node", [
+    (["idle"], "keep: 'idle' names no node that this run computes", None),
+    (["nothing.height"], "keep: 'nothing.height' names no node that this run computes", None),
+    (["a.mask"], "keep: node 'a' has no output 'mask'", "a"),
+])
+def test_keep_naming_what_the_run_does_not_make_is_refused(tmp_path, keep, says, node):
+    recipe, reg = _small(tmp_path)
+    with pytest.raises(UserError) as e:
+        api.run(recipe, registry=reg, store=NullStore(), keep=keep)
+    assert e.value.message == says and e.value.field == "keep" and e.value.node == node
+    assert e.value.file == str(recipe)
+
+
+def test_a_run_with_an_output_folder_names_its_files_and_hears_its_warnings(tmp_path):
+    recipe, reg = _small(tmp_path)
+    heard, done, started = [], [], []
+    res = api.run(recipe, registry=reg, cache_dir=tmp_path / "c", out=tmp_path / "o",
+                  on_warning=heard.append, on_start=lambda s: started.append(s.id),
+                  on_done=lambda s, r, v: done.append(s.id), report_path=tmp_path / "r.json")
+    assert res.files == {"b.npy": str(tmp_path / "o" / "b.npy")}
+    assert heard == ["node 's': from the node"] and res.report["warnings"] == heard
+    assert started == done == ["s", "a", "b"]
+    assert json.loads((tmp_path / "r.json").read_text())["ok"] is True
+    again = api.run(recipe, registry=reg, cache_dir=tmp_path / "c")
+    assert again.count("cached") == 3 and again.computed == 0
+    assert float(again["b.npy"][1, 1]) == 5.0
+
+
+def test_a_report_alone_is_checked_before_the_run(tmp_path):
+    recipe, reg = _small(tmp_path)
+    with pytest.raises(UserError, match="is an input of this run"):
+        api.run(recipe, registry=reg, store=NullStore(), report_path=recipe)
+    api.run(recipe, registry=reg, store=NullStore(), report_path=tmp_path / "r.json")
+    assert json.loads((tmp_path / "r.json").read_text())["ok"] is True
+
+
+def test_a_failed_run_is_raised_or_handed_back_with_what_ran_before(tmp_path):
+    recipe, reg = _small(tmp_path)
+    text = recipe.read_text().replace("b: {type: _a_inc", "b: {type: _a_boom")
+    recipe.write_text(text)
+    with pytest.raises(NodeFailed) as e:
+        api.run(recipe, registry=reg, store=NullStore())
+    assert e.value.node == "b"
+    res = api.run(recipe, registry=reg, store=NullStore(), check=False, keep=["a"],
+                  out=tmp_path / "o")
+    assert not res.ok and isinstance(res.error, NodeFailed) and res.error.node == "b"
+    assert res.outputs == {} and res.files == {} and list(res.values) == ["a.height"]
+    assert res.report["ok"] is False and res.report["error"]["node"] == "b"
+    assert not (tmp_path / "o" / "b.npy").exists()
+
+
+def test_the_api_hands_on_the_planners_and_the_mesh_type():
+    from graph.params import overrides as ov
+    from graph.plan import prepare as prep
+    from graph.types import Mesh as M
+
+    assert api.prepare is prep and api.overrides is ov and api.Mesh is M
+    assert set(api.__all__) == {"run", "prepare", "overrides", "Result", "Mesh"}
