@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from graph.cache import DiskStore, MemoryStore, Store
 from graph.cache.memory import value_bytes
@@ -226,3 +227,160 @@ def test_memory_reports_what_is_held_and_the_plain_stores_hold_nothing(tmp_path)
     mem.get("d" * 32, PORTS)
     assert mem.memory() == {"bytes": value_bytes(v), "hits": 1, "misses": 1}
     assert value_bytes(v) >= 16 * 16 * 4
+
+
+# -- the layer's bookkeeping, one rule at a time -------------------------------------------------
+class _Plain(Store):
+    """A wrapped store that records what is asked of it."""
+
+    enabled = True
+    root = "somewhere"
+
+    def __init__(self):
+        self.stored, self.calls = {}, []
+
+    def get(self, key, ports):
+        self.calls.append(("get", key))
+        return self.stored.get(key)
+
+    def put(self, key, ports, values):
+        self.calls.append(("put", key))
+        self.stored[key] = dict(values)
+
+    def has(self, key, ports):
+        self.calls.append(("has", key))
+        return key in self.stored
+
+    def map_sizes(self, key, ports):
+        return [(7, 9)] if key in self.stored else []
+
+    def get_side_files(self, key):
+        return [{"path": "/p", "name": key}]
+
+    def put_side_files(self, key, files):
+        self.calls.append(("side", key, files))
+
+    def code_fingerprint(self, func):
+        return "fp-" + func.__name__
+
+
+def test_value_bytes_counts_arrays_meshes_and_texts():
+    m = Mesh(np.zeros((2, 3)), np.zeros((1, 3), np.int64))
+    values = {"a": np.zeros((4, 4), np.float32), "m": m, "t": "G0 X1\n", "n": None}
+    assert value_bytes(values) == 64 + 2 * 3 * 8 + 1 * 3 * 8 + 6
+    assert value_bytes({}) == 0
+
+
+def test_the_layer_speaks_for_its_store(tmp_path):
+    inner = _Plain()
+    mem = MemoryStore(inner)
+    assert mem.enabled is True and mem.root == "somewhere"
+    assert mem.code_fingerprint(test_the_layer_speaks_for_its_store).startswith("fp-test_")
+    assert mem.get_side_files("k") == [{"path": "/p", "name": "k"}]
+    mem.put_side_files("k", [1])
+    assert inner.calls == [("side", "k", [1])]
+    assert mem.max_bytes == 1 << 30 and mem.memory() == {"bytes": 0, "hits": 0, "misses": 0}
+    with pytest.raises(ValueError, match="max_bytes must be >= 0"):
+        MemoryStore(inner, max_bytes=-1)
+    assert MemoryStore(inner, max_bytes=0).max_bytes == 0
+
+
+def test_a_held_entry_is_told_and_sized_from_memory_else_from_the_store():
+    inner = _Plain()
+    mem = MemoryStore(inner, max_bytes=1 << 20)
+    mem.put("k", {"height": "height", "mask": "mask"},
+            {"height": freeze(np.zeros((3, 5), np.float32)), "mask": freeze(np.ones((3, 5), bool))})
+    inner.calls.clear()
+    assert mem.has("k", {"height": "height"}) is True and inner.calls == []
+    assert mem.map_sizes("k", {"height": "height", "mask": "mask"}) == [(3, 5), (3, 5)]
+    inner.stored["o"] = _val(2)
+    assert mem.has("o", PORTS) is True and inner.calls == [("has", "o")]
+    assert mem.map_sizes("o", PORTS) == [(7, 9)]  # not held: the store's answer
+    assert mem.has("none", PORTS) is False and mem.map_sizes("none", PORTS) == []
+
+
+def test_an_entry_held_without_a_port_asked_for_is_looked_up_in_the_store():
+    inner = _Plain()
+    mem = MemoryStore(inner, max_bytes=1 << 20)
+    mem.put("k", PORTS, _val(2))
+    inner.calls.clear()
+    ports = {"height": "height", "mask": "mask"}
+    assert mem.has("k", ports) is True and inner.calls == [("has", "k")]  # the store has it
+    assert mem.map_sizes("k", ports) == [(7, 9)]
+    got = mem.get("k", ports)
+    assert ("get", "k") in inner.calls and mem.misses == 1 and mem.hits == 0
+    assert set(got) == {"height"}  # what the store holds
+
+
+def test_a_hit_hands_out_only_the_ports_asked_for_and_counts():
+    mem = MemoryStore(_Plain(), max_bytes=1 << 20)
+    v = {"height": freeze(np.zeros((2, 2), np.float32)), "mask": freeze(np.ones((2, 2), bool))}
+    mem.put("k", {"height": "height", "mask": "mask"}, v)
+    got = mem.get("k", {"mask": "mask"})
+    assert list(got) == ["mask"] and got["mask"] is v["mask"]
+    assert mem.memory() == {"bytes": value_bytes(v), "hits": 1, "misses": 0}
+    assert mem.get("none", PORTS) is None and mem.misses == 1
+
+
+def test_putting_a_key_again_counts_its_bytes_once():
+    mem = MemoryStore(_Plain(), max_bytes=1 << 20)
+    mem.put("k", PORTS, _val(4))
+    mem.put("k", PORTS, _val(8))
+    assert mem.bytes == value_bytes(_val(8))
+    mem.clear()
+    assert mem.bytes == 0 and "k" not in mem
+
+
+def test_an_entry_of_exactly_the_budget_is_held_and_the_rest_let_go():
+    one = value_bytes(_val(4))
+    mem = MemoryStore(_Plain(), max_bytes=2 * one)
+    mem.put("a", PORTS, _val(4))
+    mem.put("b", PORTS, _val(4))
+    assert mem.bytes == 2 * one and "a" in mem and "b" in mem  # exactly full: both held
+    big = {"height": freeze(np.zeros((2 * 4, 4), np.float32))}
+    assert value_bytes(big) == 2 * one
+    mem.put("c", PORTS, big)
+    assert "c" in mem and "a" not in mem and "b" not in mem and mem.bytes == 2 * one
+
+
+def test_a_write_that_fails_behind_does_not_stop_the_writer():
+    class Failing(_Plain):
+        def put(self, key, ports, values):
+            if key == "bad":
+                raise OSError("disk gone")
+            super().put(key, ports, values)
+
+    inner = Failing()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    mem.put("bad", PORTS, _val(2))
+    mem.put("good", PORTS, _val(2))
+    assert mem.flush(timeout=30) is True
+    assert "good" in inner.stored and "bad" not in inner.stored and mem.pending == 0
+    mem.close()
+    mem.put("late", PORTS, _val(2))  # stopped: written by the caller
+    assert "late" in inner.stored
+
+
+def test_pauses_nest_and_a_resume_never_counts_below_none():
+    import time
+
+    inner = _CountingStore()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    mem.pause_writes()
+    mem.pause_writes()
+    mem.resume_writes()
+    mem.put("a", PORTS, _val(2))
+    time.sleep(0.1)
+    assert inner.order == []  # still paused once
+    mem.resume_writes(-5)  # a negative delay: none
+    mem.resume_writes()  # one too many: no harm
+    deadline = time.monotonic() + 10
+    while inner.order != ["a"] and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert inner.order == ["a"]
+    mem.pause_writes()
+    mem.put("b", PORTS, _val(2))
+    time.sleep(0.1)
+    assert inner.order == ["a"]  # the extra resume did not leave it unpaused
+    mem.close()
+    assert inner.order == ["a", "b"]
