@@ -208,3 +208,176 @@ def test_memo_is_reused_across_processes_until_a_source_file_changes(pkg, tmp_pa
     _edit(root / "ops.py", "return helper(x) + 1", "return helper(x) + 40")
     clear_fingerprints()
     assert FingerprintMemo(tmp_path / "memo")(ops.a_node) != first
+
+
+# -- the parts of a key ----------------------------------------------------------------------------
+import ast  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+
+from graph.cache.keys import canonical_json, file_digest  # noqa: E402
+from graph.node import Param  # noqa: E402
+
+
+def test_canonical_json_is_the_same_for_equal_values_and_tells_floats_from_ints():
+    assert canonical_json({"b": 1, "a": [1.5, (2, 3)]}) == '{"a":[{"f":"1.5"},[2,3]],"b":1}'
+    assert canonical_json({"a": 1, "b": 2}) == canonical_json({"b": 2, "a": 1})
+    assert canonical_json(1.0) == '{"f":"1.0"}' != canonical_json(1)
+    assert canonical_json({2: "x", 10: "y"}) == '{"10":"y","2":"x"}'
+    assert canonical_json({"z": {"y": 0.1, "x": None}}) == '{"z":{"x":null,"y":{"f":"0.1"}}}'
+    assert canonical_json([True, "s"]) == '[true,"s"]'
+
+
+def test_a_files_digest_is_of_its_bytes_and_follows_a_change(tmp_path):
+    p = tmp_path / "f.bin"
+    p.write_bytes(b"one")
+    assert file_digest(p) == hashlib.sha256(b"one").hexdigest() == file_digest(str(p))
+    p.write_bytes(b"three")
+    assert file_digest(p) == hashlib.sha256(b"three").hexdigest()
+    st = p.stat()
+    p.write_bytes(b"THREE")  # the same size: the time tells
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert file_digest(p) == hashlib.sha256(b"THREE").hexdigest()
+    q = tmp_path / "g.bin"
+    q.write_bytes(b"THREE")
+    os.utime(q, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    os.replace(q, p)  # another file (inode) in its place, same size and time
+    assert file_digest(p) == hashlib.sha256(b"THREE").hexdigest()
+
+
+def test_relative_imports_resolve_from_the_right_package(tmp_path):
+    assert keys._package_of("a.b.c", tmp_path / "c.py") == "a.b"
+    assert keys._package_of("a.b", tmp_path / "__init__.py") == "a.b"
+    assert keys._package_of("top", tmp_path / "top.py") == ""
+    assert keys._absolute("a.b", 1, "c") == "a.b.c"
+    assert keys._absolute("a.b", 2, "c") == "a.c"
+    assert keys._absolute("a.b.d", 3, None) == "a"
+    assert keys._absolute("", 1, "x") == "x"
+    assert keys._absolute("a.b", 1, None) == "a.b"
+
+
+def test_import_bindings_name_what_each_import_binds():
+    tree = ast.parse(textwrap.dedent("""
+        import numpy as np
+        import os.path
+        import json
+        from . import ops
+        from .kern import kernel as k, other
+        from ..up import thing
+        from pkg.abs import name
+        from .star import *
+        """))
+    assert keys._bindings(tree.body, "p.q") == {
+        "np": ("numpy", None), "os": ("os", None), "json": ("json", None),
+        "ops": ("p.q", "ops"), "k": ("p.q.kern", "kernel"), "other": ("p.q.kern", "other"),
+        "thing": ("p.up", "thing"), "name": ("pkg.abs", "name")}
+
+
+def test_definitions_are_found_inside_if_and_try_blocks():
+    tree = ast.parse(textwrap.dedent("""
+        A = 1
+        if A:
+            B = 2
+        else:
+            def c(): pass
+        try:
+            D: int = 3
+        except ImportError:
+            E = 4
+        else:
+            F = 5
+        finally:
+            G = 6
+        class H: pass
+        I, (J, K) = 1, (2, 3)
+        L += 1
+        M.attr = 2
+        """))
+    names = [n for node in keys._top_statements(tree.body) for n in keys._bound_names(node)]
+    assert names == ["A", "B", "c", "D", "F", "G", "E", "H", "I", "J", "K", "L", "M"]
+
+
+def _kspec(version="1", params=(), type_="t"):
+    return NodeSpec(type=type_, func=_kspec, inputs=(), outputs=(Out("h", "height"),),
+                    params=tuple(params), version=version, doc="")
+
+
+def test_a_node_key_changes_with_each_thing_that_made_the_result_and_nothing_else(tmp_path):
+    f = tmp_path / "h.npy"
+    f.write_bytes(b"data")
+    params = [Param("k", "float", 1.0), Param("path", "path", None)]
+    base = node_key(_kspec(params=params), {"k": 1.0, "path": str(f)}, {"a": "x/h", "b": "y/h"},
+                    code="c")
+    assert len(base) == 64
+    assert node_key(_kspec(params=params), {"k": 1.0, "path": str(f)},
+                    {"b": "y/h", "a": "x/h"}, code="c") == base  # the inputs' order: no matter
+    changed = [node_key(_kspec(version="2", params=params), {"k": 1.0, "path": str(f)},
+                        {"a": "x/h", "b": "y/h"}, code="c"),
+               node_key(_kspec(params=params, type_="u"), {"k": 1.0, "path": str(f)},
+                        {"a": "x/h", "b": "y/h"}, code="c"),
+               node_key(_kspec(params=params), {"k": 1.0, "path": str(f)},
+                        {"a": "x/h", "b": "y/h"}, code="d"),
+               node_key(_kspec(params=params), {"k": 2.0, "path": str(f)},
+                        {"a": "x/h", "b": "y/h"}, code="c"),
+               node_key(_kspec(params=params), {"k": 1, "path": str(f)},
+                        {"a": "x/h", "b": "y/h"}, code="c"),
+               node_key(_kspec(params=params), {"k": 1.0, "path": str(f)},
+                        {"a": "x/h", "b": "z/h"}, code="c"),
+               node_key(_kspec(params=params), {"k": 1.0, "path": str(f)}, {"a": "x/h"},
+                        code="c"),
+               node_key(_kspec(params=params), {"k": 1.0, "path": None},
+                        {"a": "x/h", "b": "y/h"}, code="c")]
+    assert len(set(changed + [base])) == len(changed) + 1
+    g = tmp_path / "elsewhere.npy"
+    g.write_bytes(b"data")  # the same bytes under another name: the same key
+    assert node_key(_kspec(params=params), {"k": 1.0, "path": str(g)},
+                    {"a": "x/h", "b": "y/h"}, code="c") == base
+    doc = {"scheme": keys.KEY_SCHEME, "type": "t", "version": "1", "code": "c",
+           "params": {"k": 1.0, "path": {"file_sha256": hashlib.sha256(b"data").hexdigest()}},
+           "inputs": {"a": "x/h", "b": "y/h"}}
+    assert base == hashlib.sha256(canonical_json(doc).encode()).hexdigest()
+    assert node_key(_kspec(), {}, {}) == node_key(_kspec(), {}, {},
+                                                 code=keys.code_fingerprint(_kspec))
+
+
+def test_a_memo_outside_a_package_or_in_an_unwritable_folder_still_fingerprints(pkg, tmp_path):
+    name, root = pkg
+    ops = importlib.import_module(f"{name}.ops")
+    want = function_fingerprint(f"{name}.ops", "a_node")
+    (tmp_path / "file").write_text("x")
+    assert FingerprintMemo(tmp_path / "file" / "memo")(ops.a_node) == want  # cannot write
+    top = tmp_path / f"single_{uuid.uuid4().hex[:6]}.py"
+    top.write_text("def f(x):\n    return x\n")
+    mod = importlib.import_module(top.stem)
+    try:
+        memo = FingerprintMemo(tmp_path / "m2")
+        assert memo(mod.f) == function_fingerprint(top.stem, "f")
+        assert not (tmp_path / "m2").exists()  # a lone module: nothing remembered
+    finally:
+        del sys.modules[top.stem]
+
+
+@pytest.mark.parametrize("stored", ['{"signature": "other", "fingerprints": {}}',
+                                    "not json", "[1, 2]", "SIG-LIST", "SIG-BADFP"])
+def test_a_memo_of_another_state_of_the_package_is_not_trusted(pkg, tmp_path, stored):
+    name, root = pkg
+    ops = importlib.import_module(f"{name}.ops")
+    want = function_fingerprint(f"{name}.ops", "a_node")
+    memo = FingerprintMemo(tmp_path / "memo")
+    assert memo(ops.a_node) == want
+    (path,) = list((tmp_path / "memo").iterdir())
+    good = json.loads(path.read_text())
+    if stored == "SIG-LIST":
+        stored = json.dumps({"signature": good["signature"], "fingerprints": ["x"]})
+    elif stored == "SIG-BADFP":
+        stored = json.dumps({"signature": good["signature"],
+                             "fingerprints": {f"{name}.ops:a_node": 7}})
+    elif stored.startswith('{"signature": "other"'):
+        stored = json.dumps({"signature": "other",
+                             "fingerprints": {f"{name}.ops:a_node": "forged"}})
+    path.write_text(stored)
+    assert FingerprintMemo(tmp_path / "memo")(ops.a_node) == want
+    good_forged = dict(good, fingerprints={f"{name}.ops:a_node": "forged"})
+    path.write_text(json.dumps(good_forged))
+    assert FingerprintMemo(tmp_path / "memo")(ops.a_node) == "forged"  # trusted: same files
