@@ -85,21 +85,23 @@ _MANIFEST_BYTES = 1 << 20  # a manifest names a few files; anything bigger is da
 
 
 def _read_bounded(path: pathlib.Path, size) -> bytes:
-    """At most ``size + 1`` bytes of a regular file (a manifest cannot make us read a device)."""
+    """At most ``size + 1`` bytes of a regular file (a manifest cannot make us read a device,
+    nor wait on a FIFO: it is opened without blocking, then refused)."""
     import stat
 
     try:
-        with open(path, "rb") as fh:
-            st = os.fstat(fh.fileno())
-            if not stat.S_ISREG(st.st_mode):
-                raise DamagedEntry(f"{path.name} is not a regular file")
-            # never more than the file holds: a manifest claiming 2**40 - 1 bytes must not
-            # make read() allocate them
-            return fh.read(min(int(size), st.st_size) + 1)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise DamagedEntry(f"file {path.name} is missing") from None
-    except IsADirectoryError:
-        raise DamagedEntry(f"{path.name} is a folder") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):  # before fdopen, which refuses a folder with its own error
+        os.close(fd)
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise DamagedEntry(f"{path.name} is {kind}")
+    with os.fdopen(fd, "rb") as fh:
+        # never more than the file holds: a manifest claiming 2**40 - 1 bytes must not make
+        # read() allocate them
+        return fh.read(min(int(size), st.st_size) + 1)
 
 
 def _read_manifest(folder: pathlib.Path) -> dict:
