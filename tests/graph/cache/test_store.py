@@ -361,3 +361,117 @@ def test_an_entry_that_is_a_dangling_link_is_removed(store, tmp_path):
     assert not link.exists() and link.is_symlink()
     assert store.remove(KEY) is True
     assert not link.is_symlink()
+
+
+# -- telling a hit unread, stray files, opening a store ----------------------------------------------
+def test_has_tells_a_whole_entry_from_its_manifest_and_file_sizes(store):
+    assert store.has(KEY, PORTS) is False
+    store.put(KEY, PORTS, _values())
+    folder = store.path_of(KEY)
+    os.utime(folder / "manifest.json", (1, 1))
+    assert store.has(KEY, PORTS) is True and store.has(KEY, {"mask": "mask"}) is True
+    assert (folder / "manifest.json").stat().st_mtime > 1  # told: marked as just used
+    assert store.has(KEY, {"mask": "labels"}) is False  # another type than stored
+    assert store.has(KEY, {"other": "mask"}) is False
+    data = (folder / "mask.npy").read_bytes()
+    (folder / "mask.npy").write_bytes(data + b"x")  # a size other than listed
+    assert store.has(KEY, PORTS) is False
+    (folder / "mask.npy").unlink()
+    os.mkfifo(folder / "mask.npy")  # not a regular file
+    assert store.has(KEY, PORTS) is False
+    assert store.warnings == []  # has() only tells; get() reports and repairs
+
+
+def test_an_array_file_that_is_no_regular_file_is_damage(store):
+    store.put(KEY, PORTS, _values())
+    folder = store.path_of(KEY)
+    (folder / "mask.npy").unlink()
+    os.mkfifo(folder / "mask.npy")
+    assert store.get(KEY, PORTS) is None
+    assert "mask.npy is not a regular file" in store.warnings[0]
+
+
+def test_an_entry_removed_while_being_read_is_a_quiet_miss(store, monkeypatch):
+    import shutil
+
+    store.put(KEY, PORTS, _values())
+    real = store_mod._read_manifest
+
+    def vanish(folder):
+        shutil.rmtree(folder)  # another process pruned it
+        return real(folder)
+
+    monkeypatch.setattr(store_mod, "_read_manifest", vanish)
+    assert store.get(KEY, PORTS) is None and store.warnings == []
+
+
+def test_an_output_of_several_arrays_names_a_file_per_part(store):
+    mesh = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    store.put(KEY, {"m": "mesh", "t": "table"},
+              {"m": mesh, "t": __import__("graph.types", fromlist=["Table"]).Table(("a",), ())})
+    names = sorted(p.name for p in store.path_of(KEY).iterdir())
+    assert names == ["m.faces.npy", "m.vertices.npy", "manifest.json", "t.json.npy"]
+    manifest = json.loads((store.path_of(KEY) / "manifest.json").read_text())
+    assert manifest["scheme"] == KEY_SCHEME and manifest["key"] == KEY
+    assert manifest["outputs"]["m"]["type"] == "mesh"
+    assert manifest["outputs"]["m"]["arrays"]["faces"]["file"] == "m.faces.npy"
+    assert manifest["outputs"]["m"]["arrays"]["faces"]["bytes"] == (
+        store.path_of(KEY) / "m.faces.npy").stat().st_size
+
+
+@pytest.mark.parametrize("where", ["tmp", "entries", "shard", "entry"])
+def test_a_stray_file_where_the_store_needs_a_folder_is_removed_once(store, where):
+    store.root.mkdir(parents=True)
+    path = {"tmp": store.tmp, "entries": store.entries, "shard": store.path_of(KEY).parent,
+            "entry": store.path_of(KEY)}[where]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("in the way")
+    store.put(KEY, PORTS, _values())
+    assert store.warnings == [f"removed the file {path} that stood where the cache keeps a "
+                              "folder"]
+    assert store.get(KEY, PORTS) is not None
+
+
+def test_a_link_where_the_store_needs_a_folder_is_removed(store, tmp_path):
+    store.root.mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    store.tmp.symlink_to(tmp_path / "elsewhere")
+    store.put(KEY, PORTS, _values())
+    assert len(store.warnings) == 1 and list((tmp_path / "elsewhere").iterdir()) == []
+    assert store.get(KEY, PORTS) is not None and not store.tmp.is_symlink()
+
+
+def test_open_store_gives_none_a_folder_or_refuses(tmp_path, monkeypatch):
+    from graph.errors import SettingError
+
+    assert isinstance(store_mod.open_store(tmp_path, no_cache=True), NullStore)
+    s = store_mod.open_store(tmp_path / "c")
+    assert isinstance(s, DiskStore) and s.root == tmp_path / "c"
+    monkeypatch.setenv("RELIEF_CACHE_DIR", str(tmp_path / "env"))
+    assert store_mod.open_store().root == tmp_path / "env"
+    assert store_mod.open_store("").root == tmp_path / "env"
+    heard = []
+    s = store_mod.open_store(tmp_path / "w", warn=heard.append)
+    s.warn("x")
+    assert heard == ["x"]
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(SettingError) as e:
+        store_mod.open_store(tmp_path / "f")
+    assert e.value.message == f"the cache folder {tmp_path / 'f'} is a file"
+    assert e.value.field == "--cache-dir"
+    with pytest.raises(SettingError) as e:
+        store_mod.open_store(5)
+    assert e.value.message == "the cache folder must be a path, not int"
+    with pytest.raises(SettingError, match="NUL"):
+        store_mod.open_store(str(tmp_path / "a\0b"))
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert store_mod.open_store("~/c").root == tmp_path / "home" / "c"
+
+
+def test_a_disk_store_root_is_expanded_and_keeps_its_layout(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    s = DiskStore("~/cache")
+    assert s.root == tmp_path / "cache" and s.tmp == tmp_path / "cache" / "tmp"
+    assert s.entries == tmp_path / "cache" / f"v{KEY_SCHEME}"
+    assert s.path_of(KEY) == s.entries / KEY[:2] / KEY
+    s.warn("nobody listens")  # the default: no error
