@@ -482,3 +482,262 @@ def test_yaml_text_gives_text_as_it_is_and_other_values_as_json():
     assert live._yaml_text("a b") == "a b"
     assert live._yaml_text(1.5) == "1.5" and live._yaml_text(True) == "true"
     assert live._yaml_text([1, "x"]) == '[1, "x"]' and live._yaml_text(None) == "null"
+
+
+# -- a session's views and refusals ------------------------------------------------------------------
+def test_names_a_session_refuses_say_what_the_command_line_says(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        with pytest.raises(OverrideError) as e:
+            s.set("hled", "k", 2.0)
+        assert e.value.message == "no node 'hled' in the recipe (did you mean 'held'?)"
+        assert (e.value.node, e.value.field) == ("hled", "--set hled.k=2.0")
+        with pytest.raises(OverrideError) as e:
+            s.check_name("held", "kk")
+        assert e.value.message == "node type '_hold' has no param 'kk' (did you mean 'k'?)"
+        assert (e.value.node, e.value.field) == ("held", "--set held.kk")
+        with pytest.raises(OverrideError) as e:
+            s.check_name(5, "k")
+        assert e.value.message == "no node '5' in the recipe"
+        with pytest.raises(OverrideError) as e:
+            s.check_name("held", 5)
+        assert e.value.message.startswith("node type '_hold' has no param '5'")
+        deep = 1
+        for _ in range(200):
+            deep = [deep]
+        with pytest.raises(OverrideError, match="nested more than"):
+            s.set("held", "k", deep)
+        assert s.change == 0
+        assert s.check_name("held", "k").name == "k"
+    finally:
+        s.close()
+
+
+def test_requests_for_no_node_or_a_change_not_made_are_refused(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        with pytest.raises(OverrideError) as e:
+            s.request("lok")
+        assert e.value.message == "no node 'lok' in the recipe (did you mean 'look'?)"
+        assert e.value.field == "node"
+        with pytest.raises(OverrideError) as e:
+            s.request("look", 3)
+        assert e.value.message == "change 3 has not been made (the last is 0)"
+        assert e.value.field == "after"
+        with pytest.raises(OverrideError) as e:
+            s.goto(-1)
+        assert e.value.message == "there is no step -1 in the history (0 to 0)"
+        assert e.value.field == "steps"
+        with pytest.raises(OverrideError):
+            s.goto("1")
+        assert s.goto(0) is None
+    finally:
+        s.close()
+
+
+def test_the_status_lists_the_changes_the_history_and_the_nodes(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path, sets=["held.k=2"])
+    try:
+        v0 = s.status()["version"]
+        s.set("held", "k", 3.0)
+        s.set("look", "azimuth", 10.0)
+        st = s.status()
+        assert st["change"] == 2 and st["version"] > v0
+        assert st["changed"] == [{"node": "held", "param": "k"},
+                                 {"node": "look", "param": "azimuth"}]
+        assert st["undo"] == 2 and st["redo"] == 0 and st["startup"] == ["held.k=2"]
+        assert st["history"] == {"done": ["held.k = 3.0", "look.azimuth = 10.0"], "undone": []}
+        s.undo()
+        st = s.status()
+        assert st["undo"] == 1 and st["redo"] == 1
+        assert st["history"]["undone"] == ["look.azimuth = 10.0"] == s.history()["undone"]
+        assert set(st["nodes"]) == {"flat", "held", "look", "other"}
+        assert st["nodes"]["look"]["state"] == "idle" and st["running"] is None
+        assert st["queued"] == [] and st["blocked"] == {} and st["warnings"] == []
+        assert set(st["memory"]) == {"bytes", "hits", "misses"} and st["time"] > 0
+        assert s.startup_sets() == ["held.k=2"]
+        assert s.value("held", "k") == 3.0 and s.source("held", "k") == "--set"
+        assert s.source("other", "azimuth") == "default"  # never changed
+    finally:
+        s.close()
+
+
+def test_warnings_are_kept_once_each_and_only_the_last_fifty(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        v = s.version
+        s.warn("a")
+        s.warn("a")
+        assert s.status()["warnings"] == ["a"] and s.version == v + 1
+        for i in range(60):
+            s.warn(f"w{i}")
+        assert s.status()["warnings"] == [f"w{i}" for i in range(10, 60)]
+    finally:
+        s.close()
+
+
+def test_a_failed_node_blocks_its_descendants_and_is_shown_with_its_error(recipe, registry,
+                                                                         tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        np.save(tmp_path / "h.npy", np.zeros((2, 2, 2, 2), np.float32))  # the loader refuses it
+        with pytest.raises(UserError):
+            s.result("look", 0, timeout=60)
+        st = s.status()
+        assert st["nodes"]["flat"]["state"] == "failed"
+        assert st["nodes"]["flat"]["error"]["node"] == "flat"
+        assert st["blocked"] == {"held": "flat", "look": "flat", "other": "flat"}
+        assert st["nodes"]["look"]["state"] == "idle"  # shown blocked, not queued
+    finally:
+        s.close()
+
+
+def test_the_lineage_follows_what_a_node_depends_on(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        look, other, held = s.lineage("look"), s.lineage("other"), s.lineage("held")
+        assert len(look) == 32 and look != other and s.lineage("nope") == ""
+        s.set("held", "k", 2.0)
+        assert s.lineage("look") != look and s.lineage("held") != held
+        assert s.lineage("other") == other  # not downstream of held
+        s.set("held", "k", 1.0)
+        assert s.lineage("look") == look  # the same params: the same lineage
+    finally:
+        s.close()
+
+
+def test_references_list_where_a_nodes_outputs_are_used(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        assert s.references("flat") == ["held.in.height", "other.in.height"]
+        assert s.references("held") == ["look.in.height"]
+        assert s.references("look") == ["outputs.look.png"]
+        assert s.references("other") == []
+        assert s.entry("held").type == "_hold" and s.entry("nope") is None
+    finally:
+        s.close()
+
+
+def test_a_relative_path_set_live_is_read_from_the_recipes_folder(recipe, registry, tmp_path):
+    np.save(tmp_path / "h2.npy", np.zeros((8, 8), np.float32))
+    s = _session(recipe, registry, tmp_path)
+    try:
+        s.set("flat", "path", "h2.npy")
+        assert s.value("flat", "path") == str(tmp_path / "h2.npy")
+        assert s.changed_params() == {("flat", "path"): "h2.npy"}  # as a recipe holds it
+        s.set("flat", "path", str(tmp_path / "h.npy"))
+        assert s.changed_params() == {("flat", "path"): "h.npy"}
+        outside = tmp_path.parent / f"{tmp_path.name}-out.npy"
+        np.save(outside, np.zeros((8, 8), np.float32))
+        try:
+            s.set("flat", "path", str(outside))
+            assert s.changed_params() == {("flat", "path"): str(outside)}
+        finally:
+            outside.unlink()
+    finally:
+        s.close()
+
+
+def test_start_up_sets_count_as_changes_unless_left_out(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path, sets=["held.k=2"])
+    try:
+        s.set("look", "azimuth", 5.0)
+        assert s.changed_params() == {("held", "k"): 2.0, ("look", "azimuth"): 5.0}
+        assert s.changed_params(startup=False) == {("look", "azimuth"): 5.0}
+    finally:
+        s.close()
+
+
+def test_several_values_are_one_step_and_a_refused_one_takes_back_the_rest(recipe, registry,
+                                                                           tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        assert s.set_many([]) is None and s.history()["done"] == []
+        n = s.set_many([("held", "k", 2.0), ("look", "azimuth", 30.0)], label="preset warm")
+        assert n == 2 and s.history()["done"] == ["preset warm"]
+        n = s.set_many([("held", "k", 3.0)], label="one")
+        assert s.history()["done"] == ["preset warm", "one"]
+        s.undo()
+        assert s.value("held", "k") == 2.0
+        s.undo()
+        assert (s.value("held", "k"), s.value("look", "azimuth")) != (2.0, 30.0)
+        s.redo()
+        before = (s.value("held", "k"), s.value("look", "azimuth"))
+        with pytest.raises(ParamError):
+            s.set_many([("held", "k", 4.0), ("look", "azimuth", 5.0), ("held", "k", 99)])
+        assert (s.value("held", "k"), s.value("look", "azimuth")) == before
+        assert s.history()["done"] == ["preset warm"]
+        n = s.set_many([("held", "k", 5.0), ("held", "k", 6.0)])
+        assert s.history()["done"] == ["preset warm", "held.k = 6.0"]
+    finally:
+        s.close()
+
+
+def test_work_submitted_runs_between_previews_and_hands_back_its_result_or_error(
+        recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        assert s.submit(lambda: 42).result(30) == 42
+
+        def boom():
+            raise KeyError("x")
+
+        with pytest.raises(KeyError):
+            s.submit(boom).result(30)
+    finally:
+        s.close()
+
+
+def test_closing_cancels_what_still_waits(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    s.set("held", "hold", True)
+    STARTED.clear()
+    running = s.request("look", s.change)
+    assert STARTED.wait(30)
+    waiting = s.request("other", s.change)
+    s.close()
+    assert waiting.cancelled() or waiting.done()
+    assert running.done() or running.cancelled()
+
+
+def test_removing_a_node_tells_those_waiting_for_it(recipe, registry, tmp_path):
+    s = _session(recipe, registry, tmp_path)
+    try:
+        s.set("held", "hold", True)
+        STARTED.clear()
+        fut = s.request("look", s.change)
+        assert STARTED.wait(30)
+        look = s.entry("look")
+        import dataclasses
+
+        s.restructure({"look": None})
+        err = fut.exception(30)
+        assert isinstance(err, OverrideError)
+        assert err.message == "node 'look' was removed from the recipe"
+        assert "look" not in s.status()["nodes"]
+        s.undo()
+        assert s.entry("look") == look and "look" in s.status()["nodes"]
+        assert dataclasses.is_dataclass(look)
+    finally:
+        s.close()
+
+
+def test_wire_reader_names_a_fresh_node_when_the_reader_is_shared(recipe, registry, tmp_path):
+    np.save(tmp_path / "h2.npy", np.zeros((8, 8), np.float32))
+    s = _session(recipe, registry, tmp_path)
+    try:
+        with pytest.raises(OverrideError) as e:
+            s.wire_reader("hled", "height", "load_height", "path", "h2.npy")
+        assert e.value.message == "no node 'hled' in the recipe (did you mean 'held'?)"
+        w = s.wire_reader("held", "height", "load_height", "path", "h2.npy")
+        # flat also feeds other: a new reader, not a change to flat
+        assert (w.node, w.added, w.replaced) == ("held_height", True, "flat")
+        assert s.entry("held").inputs["height"] == "held_height"
+        again = s.wire_reader("held", "height", "load_height", "path", str(tmp_path / "h.npy"))
+        assert (again.node, again.added) == ("held_height", False)  # its own reader: reused
+        other = s.wire_reader("held", "height", "load_height", "path", "h2.npy",
+                              reuse=lambda params: False)
+        assert (other.node, other.added, other.replaced) == ("held_height_2", True,
+                                                             "held_height")
+    finally:
+        s.close()
