@@ -112,11 +112,14 @@ class InflightStore(Store):
         path = self.marker(key)
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError:  # a file where the markers go, say: it never holds a claim
+            return True  # no marker possible here: compute without one
+        try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
             return False
         except OSError:
-            return True  # no marker possible here: compute without one
+            return True
         with os.fdopen(fd, "w") as fh:
             json.dump({"host": self.host, "pid": os.getpid(), "time": time.time()}, fh)
         self.claims.add(key)
