@@ -289,3 +289,41 @@ def test_the_api_hands_on_the_planners_and_the_mesh_type():
 
     assert api.prepare is prep and api.overrides is ov and api.Mesh is M
     assert set(api.__all__) == {"run", "prepare", "overrides", "Result", "Mesh"}
+
+
+def test_a_result_made_without_a_plan_looks_up_outputs_and_values_only():
+    r = api.Result(report={"nodes": {"a": {"status": "cached"}}}, outputs={"o.npy": 1},
+                   values={"a.height": 2})
+    assert r["o.npy"] == 1 and r["a.height"] == 2 and r.ok and r.count("cached") == 1
+    with pytest.raises(KeyError, match="'a' is neither an output nor a kept value; outputs: "
+                                       "o.npy"):
+        r["a"]
+    with pytest.raises(KeyError, match="outputs: none"):
+        api.Result(report={"nodes": {}})["x"]
+
+
+@declare("_a_bar", version="1", outputs=[Out("height", "height")])
+def _a_bar(ctx):
+    with ctx.progress(3, "work") as bar:
+        bar.update(3)
+    return np.zeros((1, 1), np.float32)
+
+
+def test_a_run_draws_no_progress_bar_unless_asked(tmp_path, monkeypatch):
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    reg = Registry(list(default_registry().specs.values()) + [_a_bar.spec],
+                   list(default_registry().writers.values()))
+    recipe = write_recipe(tmp_path, "version: 1\nnodes:\n  b: {type: _a_bar}\n"
+                          "outputs:\n  b.npy: b\n", name="bar.yaml")
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    api.run(recipe, registry=reg, store=NullStore())
+    assert term.getvalue() == ""  # quiet by default
+    api.run(recipe, registry=reg, store=NullStore(), quiet=False)
+    assert "b: work" in term.getvalue()

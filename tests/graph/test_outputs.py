@@ -378,3 +378,23 @@ def test_a_stale_temporary_of_the_index_is_swept(tmp_path):
     stale.write_text("{}")
     write_outputs(_plans("a.npy"), _values(1), out, {}, _keys(1))
     assert not stale.exists() and (out / INDEX).is_file()
+
+
+def test_a_rename_that_fails_midway_is_one_line_naming_its_file(tmp_path, monkeypatch):
+    import errno
+
+    out = tmp_path / "out"
+    real = os.replace
+    moved = []
+
+    def replace(src, dst):
+        if moved:
+            raise OSError(errno.EIO, "Input/output error")
+        moved.append(dst)
+        return real(src, dst)
+
+    monkeypatch.setattr(out_mod.os, "replace", replace)
+    with pytest.raises(OutputError) as err:
+        write_outputs(_plans("a.npy", "b.npy"), _values(2), out, {}, _keys(2))
+    assert err.value.message == f"cannot write {out / 'b.npy'}: Input/output error"
+    assert _no_temp_files(out)
