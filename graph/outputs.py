@@ -180,8 +180,7 @@ def write_outputs(outputs: list[OutputPlan], values: dict, out_dir, meta: dict,
             fresh[o.name] = {"identity": identities[o.name], "sha256": digests[o.name],
                              "size": st.st_size, "mtime_ns": st.st_mtime_ns}
         remove_stale_temporaries(out_dir / INDEX)
-        if fresh or any(index.get(n) != e for n, e in kept.items()):
-            index.update(kept)
+        if fresh:  # a kept output's record is the index's own: nothing new to say of it
             index.update(fresh)
             _write_index(out_dir, index)
         return report
