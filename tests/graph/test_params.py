@@ -383,3 +383,43 @@ def test_preset_warning_says_how_much_applies(tmp_path):
         "preset 'none' sets compose, solve, which this recipe does not use (nothing here "
         "applies)",
         "preset 'part' sets solve, which this recipe does not use (only part of it applies)"]
+
+
+def test_a_long_unknown_node_in_a_set_is_quoted_in_part(tmp_path):
+    from graph.errors import quote
+
+    recipe = load_recipe(_setup(tmp_path, True))
+    text = "n" * 60 + ".sigma_c=1"
+    with pytest.raises(OverrideError) as e:
+        resolve(recipe, default_registry(), sets=[text])
+    assert e.value.message == f"no node '{'n' * 40}' in the recipe"
+    assert e.value.node == "n" * 40 and e.value.field == f"--set {quote(text)}"
+    with pytest.raises(OverrideError) as e:
+        resolve(recipe, default_registry(), sets=["splitt.sigma_c=1"])
+    assert e.value.message == "no node 'splitt' in the recipe (did you mean 'split'?)"
+
+
+def test_parse_set_reads_the_value_as_yaml_or_none(tmp_path):
+    ov = parse_set(" split.sigma_c = [1, 2]")
+    assert (ov.node, ov.param, ov.value, ov.text) == ("split", "sigma_c", [1, 2],
+                                                      " split.sigma_c = [1, 2]")
+    assert parse_set("split.sigma_c=").value is None
+    assert parse_set("split.sigma_c=  ").value is None
+    with pytest.raises(OverrideError) as e:
+        parse_set("split.sigma_c=[1")
+    assert e.value.message.startswith("the value is not valid YAML (")
+    assert e.value.field == "--set 'split.sigma_c=[1'"
+    for bad in ("split", "split.a.b=1", "Split.a=1", "split.=1"):
+        with pytest.raises(OverrideError) as e:
+            parse_set(bad)
+        assert e.value.message == "expected ID.PARAM=VALUE"
+
+
+def test_nesting_counts_levels_of_lists_and_mappings():
+    from graph.params import nesting
+
+    assert nesting(1) == 0 and nesting("abc") == 0 and nesting([]) == 1
+    assert nesting([1, [2, (3,)]]) == 3 and nesting({"a": {"b": [1]}}) == 3
+    shared = [1]
+    assert nesting([shared, [shared]]) == 3  # reached deeper the second time: counted so
+    assert nesting([[[[1]]]], limit=2) == 3  # stops past the limit

@@ -90,6 +90,12 @@ def test_a_table_goes_to_json_and_back_unchanged():
     assert Table.from_json(json.loads(json.dumps(doc))) == t
 
 
+def test_the_documented_table_bounds():
+    # docs/conventions.md: a table holds at most 100 000 cells; the run report copies one of
+    # at most 2 000 cells
+    assert MAX_TABLE_CELLS == 100_000 and REPORT_TABLE_CELLS == 2_000
+
+
 def test_the_report_copies_a_table_up_to_its_size_limit():
     report = TYPES["table"].report
     at = Table(("a", "b"), [(1, 2)] * (REPORT_TABLE_CELLS // 2))
@@ -233,3 +239,12 @@ def test_freeze_makes_arrays_and_meshes_read_only_in_place():
     assert not m.vertices.flags.writeable and not m.faces.flags.writeable
     t = Table(("a",), ())
     assert freeze(t) is t and freeze("G0\n") == "G0\n"
+
+
+def test_meshes_tables_and_types_are_frozen_values():
+    import dataclasses
+
+    m, t = Mesh(TRI, [[0, 1, 2]]), Table(("a",), ((1,),))
+    for obj, field in ((m, "vertices"), (t, "rows"), (TYPES["height"], "is_map")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(obj, field, None)
