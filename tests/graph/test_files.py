@@ -296,3 +296,10 @@ def test_bounded_glob_takes_exactly_its_bounds(tmp_path):
         bounded_glob(str(tmp_path / "*.npy"), entries=4)
     with pytest.raises(GlobTooLarge, match=r"^it matches more than 4 files$"):
         bounded_glob(str(tmp_path / "*.npy"), matches=4)
+
+
+def test_the_folders_of_a_file_are_made_however_deep(tmp_path):
+    final = tmp_path / "a" / "b" / "c" / "f.txt"
+    with atomic_path(final) as tmp:
+        tmp.write_text("deep")
+    assert final.read_text() == "deep"
