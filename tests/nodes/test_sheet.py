@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from nodes.mesh import build_solid
-from nodes.sheet import contact_sheet, thumbnail_rgb
+from nodes.sheet import contact_sheet, contact_table, thumbnail_rgb
 
 
 def _cell(img, k, cols, thumb, rows=None):
@@ -87,3 +87,223 @@ def test_empty_and_odd_values():
     img = contact_sheet([("nan", "height", z), ("flat", "height", np.zeros((8, 8), np.float32))],
                         thumb=32)
     assert img.ndim == 3
+
+
+# ------------------------------------------------------------------------- the look of each type
+
+def _lit_rows_cols(img, thresh=60):
+    ys, xs = np.nonzero(img.max(axis=2) > thresh)
+    return ys, xs
+
+
+def test_a_gradient_is_drawn_as_the_normals_it_stands_for():
+    rng = np.random.default_rng(3)
+    g = rng.normal(size=(6, 7, 2)) * 2
+    g[0, 0] = (0.0, 0.0)
+    g[0, 1] = (1.0, 0.0)
+    rgb = thumbnail_rgb("gradient", g)
+    n = np.dstack([-g[..., 0], -g[..., 1], np.ones((6, 7))])
+    n /= np.sqrt((n ** 2).sum(axis=2))[..., None]
+    want = np.floor((n + 1.0) / 2.0 * 255.0 + 0.5).astype(np.uint8)
+    np.testing.assert_array_equal(rgb, want)
+    assert tuple(rgb[0, 0]) == (128, 128, 255)
+    np.testing.assert_array_equal(rgb, thumbnail_rgb("normals", n))
+
+
+def test_images_are_clipped_and_grey_is_repeated():
+    a = np.array([[-0.3, 0.0, 0.5, 1.0, 1.7, np.nan]], np.float32)
+    rgb = thumbnail_rgb("image", a)
+    assert rgb.shape == (1, 6, 3) and rgb.dtype == np.uint8
+    np.testing.assert_array_equal(rgb[0, :, 0], [0, 0, 128, 255, 255, 0])
+    assert np.array_equal(rgb[..., 0], rgb[..., 2])
+    rgba = np.zeros((2, 2, 4), np.float32)
+    rgba[..., 0], rgba[..., 3] = 1.0, 0.5
+    assert thumbnail_rgb("image", rgba).shape == (2, 2, 3)
+    assert tuple(thumbnail_rgb("image", rgba)[0, 0]) == (255, 0, 0)
+    m = thumbnail_rgb("mask", np.array([[True, False]]))
+    assert tuple(m[0, 0]) == (255, 255, 255) and tuple(m[0, 1]) == (0, 0, 0)
+
+
+def test_a_height_is_brighter_where_it_is_higher_on_a_plane():
+    """On a plane the shading is even, so the normalised height alone orders the pixels; a
+    flat or non-finite height is an even grey; an unknown type has no picture."""
+    z = np.tile(np.arange(40, dtype=np.float32) * 0.05, (20, 1))
+    rgb = thumbnail_rgb("height", z).astype(int)
+    assert np.all(np.diff(rgb[10, 2:-2, 0]) >= 0) and rgb[10, -3, 0] - rgb[10, 2, 0] > 80
+    flat = thumbnail_rgb("height", np.zeros((5, 5), np.float32))
+    nan = thumbnail_rgb("height", np.full((5, 5), np.nan, np.float32))
+    assert len(np.unique(flat)) == 1 and np.array_equal(flat, nan) and 0 < flat[0, 0, 0] < 255
+    assert thumbnail_rgb("table", z) is None
+
+
+def test_labels_get_one_distinct_colour_each_and_the_background_dark_grey():
+    lab = np.repeat(np.arange(8, dtype=np.int32)[None], 3, axis=0)
+    lab[2, 0] = -4  # below the range: drawn as the background
+    rgb = thumbnail_rgb("labels", lab)
+    assert rgb.shape == (3, 8, 3) and rgb.dtype == np.uint8
+    assert tuple(rgb[0, 0]) == (40, 40, 40) and tuple(rgb[2, 0]) == (40, 40, 40)
+    colours = {tuple(rgb[0, k]) for k in range(8)}
+    assert len(colours) == 8 and np.array_equal(rgb[0], rgb[1])
+    assert all(max(c) > 150 for c in list(colours - {(40, 40, 40)}))  # bright, saturated hues
+
+
+def test_meshes_are_drawn_from_above_and_flat_or_empty_ones_are_skipped():
+    from types import SimpleNamespace
+
+    def mesh(v, f):
+        return SimpleNamespace(vertices=np.array(v, float), faces=np.array(f, np.int64))
+
+    top = mesh([[0, 0, 2], [10, 0, 2], [10, 5, 2], [0, 5, 2]], [[0, 1, 2], [0, 2, 3]])
+    rgb = thumbnail_rgb("mesh", top)
+    assert rgb.shape == (128, 256, 3)  # x across, y up, the longer side 256 px
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) == 1 and rgb.max() > 60  # a lit top
+    assert thumbnail_rgb("mesh", mesh(np.zeros((0, 3)), np.zeros((0, 3)))) is None
+    assert thumbnail_rgb("mesh", mesh(top.vertices, np.zeros((0, 3)))) is None
+    line = mesh([[0, 0, 0], [0, 0, 1], [0, 0, 2]], [[0, 1, 2]])
+    assert thumbnail_rgb("mesh", line) is None  # no extent seen from above
+
+
+# ----------------------------------------------------------------------------- the sheet
+
+def test_thumbnails_keep_their_aspect_centred_on_a_grey_cell():
+    """A wide picture fills the cell's width and is centred vertically on the cell grey (24);
+    a small one is enlarged without blending its pixels."""
+    wide = np.zeros((20, 40), bool)
+    wide[:, 20:] = True
+    img = contact_sheet([("w", "mask", wide)], thumb=64)
+    cell, _ = _cell(img, 0, 1, 64)
+    assert np.all(cell[:16] == 24) and np.all(cell[48:] == 24)
+    assert np.all(cell[16:48, :32] == 0) and np.all(cell[16:48, 32:] == 255)
+    checker = np.array([[True, False], [False, True]])
+    cell, _ = _cell(contact_sheet([("c", "mask", checker)], thumb=64), 0, 1, 64)
+    assert np.all(cell[:32, :32] == 255) and np.all(cell[:32, 32:] == 0)
+    assert np.all(cell[32:, :32] == 0) and np.all(cell[32:, 32:] == 255)
+
+
+def test_a_note_replaces_the_type_name_and_odd_items_are_skipped():
+    m = np.ones((10, 10), bool)
+    plain = contact_sheet([("a", "mask", m)], thumb=64)
+    noted = contact_sheet([("a", "mask", m, "a note")], thumb=64)
+    assert plain.shape == noted.shape and not np.array_equal(plain, noted)
+    assert np.array_equal(plain[:64 + 2], noted[:64 + 2])
+    skipped = contact_sheet([("a", "mask", m), ("bad", "normals", np.zeros(5)),
+                             ("none", "height", None)], thumb=64)
+    assert np.array_equal(skipped, plain)
+    assert contact_sheet([("a", "mask", m)], thumb=4).shape == contact_sheet(
+        [("a", "mask", m)], thumb=16).shape  # 16 px at the least
+
+
+def test_nothing_to_show_is_written_across_the_middle_of_an_empty_sheet():
+    for thumb in (64, 256):
+        img = contact_sheet([("what", "unknown", 1)], thumb=thumb)
+        assert img.shape[1] == thumb and thumb < img.shape[0] < 1.5 * thumb
+        ys, xs = _lit_rows_cols(img)
+        assert len(ys) > 20
+        assert thumb // 2 - thumb // 8 <= ys.min() and ys.max() <= thumb // 2 + thumb // 16
+        assert xs.min() >= 4 and xs.max() < thumb - 4
+        assert img.max() <= 200  # in grey
+
+
+def test_a_label_that_fits_is_written_in_full_and_a_long_one_stays_in_its_cell():
+    m = np.ones((10, 10), bool)
+    for thumb in (64, 256):
+        a = contact_sheet([("height", "mask", m)], thumb=thumb)
+        b = contact_sheet([("heighx", "mask", m)], thumb=thumb)
+        assert not np.array_equal(a, b)  # the last letter is drawn
+        a = contact_table([[("height", "mask", m)]], thumb=thumb)
+        b = contact_table([[("heighx", "mask", m)]], thumb=thumb)
+        assert not np.array_equal(a, b)
+    img = contact_sheet([("x" * 80, "mask", m), ("b", "mask", m)], columns=2, thumb=64)
+    _, band = _cell(img, 0, 2, 64)
+    assert band.max() > 150
+    gap = 2
+    assert not img[64 + gap:, 64 + gap:64 + 2 * gap].any()  # nothing drawn in the gap
+
+
+# ----------------------------------------------------------------------------- the table
+
+def _table_band(img, thumb, rows, extra=0):
+    gap = max(2, thumb // 32)
+    band = (img.shape[0] - (rows + 1) * gap - extra) / rows - thumb
+    return band, gap
+
+
+def test_table_layout_cells_and_empty_cells():
+    """Rows of cells of one size, the widest row setting the width; a cell's picture is the
+    sheet's thumbnail of the same item; an empty cell is left black."""
+    m = np.zeros((12, 12), bool)
+    m[3:9, 2:10] = True
+    z = np.tile(np.arange(12, dtype=np.float32), (12, 1))
+    cells = [[("a", "mask", m), None, ("c", "height", z)], [("d", "mask", ~m)]]
+    thumb = 64
+    img = contact_table(cells, thumb=thumb)
+    assert img.dtype == np.uint8 and img.ndim == 3
+    band, gap = _table_band(img, thumb, 2)
+    assert img.shape[1] == 3 * thumb + 4 * gap
+    assert band == int(band) and 8 < band < thumb / 2
+    band = int(band)
+    sheet = contact_sheet([("a", "mask", m), ("c", "height", z)], columns=2, thumb=thumb)
+    cell_a = img[gap:gap + thumb, gap:gap + thumb]
+    cell_c = img[gap:gap + thumb, 3 * gap + 2 * thumb:3 * gap + 3 * thumb]
+    np.testing.assert_array_equal(cell_a, sheet[gap:gap + thumb, gap:gap + thumb])
+    np.testing.assert_array_equal(cell_c,
+                                  sheet[gap:gap + thumb, 2 * gap + thumb:2 * gap + 2 * thumb])
+    assert not img[:, 2 * gap + thumb:2 * gap + 2 * thumb].any()  # the empty cell
+    y = 2 * gap + thumb + band
+    sheet = contact_sheet([("d", "mask", ~m)], thumb=thumb)
+    np.testing.assert_array_equal(img[y:y + thumb, gap:gap + thumb],
+                                  sheet[gap:gap + thumb, gap:gap + thumb])
+    assert img[y + thumb:y + thumb + band, gap:gap + thumb].max() > 150  # its label
+    assert not img[y:, 2 * gap + thumb:].any()  # the second row is one cell long
+
+
+def test_failed_and_undrawable_cells_say_so_in_red():
+    thumb = 64
+    img = contact_table([[("one", None, None), ("two", "unknown", 3), ("three", "mask", None)]],
+                        thumb=thumb)
+    band, gap = _table_band(img, thumb, 1)
+    cells = [img[gap:gap + thumb, gap + c * (thumb + gap):gap + c * (thumb + gap) + thumb]
+             for c in range(3)]
+    for cell in cells:
+        red = (cell[..., 0] > 150) & (cell[..., 1] < 140)
+        assert red.any() and (cell == 24).all(axis=2).mean() > 0.8  # on the cell grey
+        ys = np.nonzero(red)[0]
+        assert thumb // 4 < ys.mean() < 3 * thumb // 4  # across the middle
+    assert not np.array_equal(cells[0], cells[1])  # "failed" and "not drawable"
+    assert np.array_equal(cells[1], cells[2])
+
+
+def test_table_title_column_and_row_labels():
+    """A title adds a band on top, column labels another; row labels a margin at the left,
+    as wide as the widest label (at most two thumbnails); all of them are written."""
+    m = np.ones((8, 8), bool)
+    cells = [[("a", "mask", m), ("b", "mask", m)], [("c", "mask", m), ("d", "mask", m)]]
+    thumb = 64
+    plain = contact_table(cells, thumb=thumb)
+    band, gap = _table_band(plain, thumb, 2)
+    band = int(band)
+    titled = contact_table(cells, thumb=thumb, title="a title")
+    assert titled.shape == (plain.shape[0] + band, plain.shape[1], 3)
+    assert titled[:band].max() > 150 and np.array_equal(titled[band:], plain)
+    cols = contact_table(cells, col_labels=["left", "right"], thumb=thumb)
+    assert cols.shape == titled.shape and np.array_equal(cols[band:], plain)
+    yellow = (cols[:band, ..., 0] > 150) & (cols[:band, ..., 2] < 110)
+    assert yellow[:, :gap + thumb].any() and yellow[:, 2 * gap + thumb:].any()
+    both = contact_table(cells, col_labels=["l", "r"], thumb=thumb, title="t")
+    assert both.shape[0] == plain.shape[0] + 2 * band
+    rows = contact_table(cells, row_labels=["first", "second"], thumb=thumb)
+    left = rows.shape[1] - plain.shape[1]
+    assert 2 * gap < left < thumb
+    assert np.array_equal(rows[:, left:], plain)
+    lit = rows[:, :left].max(axis=2) > 150
+    ys = np.nonzero(lit)[0]
+    assert lit[:gap + thumb].any() and lit[2 * gap + thumb + band:].any()
+    assert ys.min() > thumb // 4  # written beside the middle of its row
+    long = contact_table(cells, row_labels=["x" * 100, "y"], thumb=thumb)
+    assert long.shape[1] - plain.shape[1] == 2 * thumb
+
+
+def test_an_empty_table_is_a_small_black_picture():
+    img = contact_table([])
+    assert img.dtype == np.uint8 and img.ndim == 3 and not img.any()
+    assert contact_table([[None, None]], thumb=32).shape[1] == 2 * 32 + 3 * 2
