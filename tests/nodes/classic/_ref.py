@@ -79,3 +79,18 @@ def ref_screened(g, fg, h=None, lam=0.0, boundary="zero"):
     z = np.zeros((H, W))
     z[fg] = sla.spsolve(A, b)
     return z
+
+
+def assert_defaults_are_the_nodes(func, node, names):
+    """The plain function's keyword defaults are its node's declared defaults (``names``: the
+    function's argument -> the node's param), so that a call from Python without them does
+    what a recipe without them does."""
+    import inspect
+
+    params = inspect.signature(func).parameters
+    for arg, name in names.items():
+        want = node.spec.param(name).default
+        got = params[arg].default
+        if isinstance(want, list):
+            got, want = list(got), list(want)
+        assert got == want, (func.__name__, arg, got, want)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nodes.classic.cignoni import compress
+from nodes.classic.cignoni import compress, compress_depth_node
+from tests.nodes.classic._ref import assert_defaults_are_the_nodes
 
 
 def _ref(z, fg, ratio, mode):
@@ -79,3 +80,22 @@ def test_the_node_compresses_its_foreground_and_refuses_what_is_not_finite():
     bad[5, 7] = np.nan
     with pytest.raises(InputDataError):
         compress_depth_node(bad, fg, "linear", 0.25, null_context())
+
+
+def test_the_function_defaults_are_the_nodes():
+    assert_defaults_are_the_nodes(compress, compress_depth_node, {"ratio": "ratio", "mode": "mode"})
+
+
+@pytest.mark.parametrize("mode", ["linear", "perspective"])
+def test_a_flat_foreground_becomes_zero_and_a_shallow_one_is_compressed(mode):
+    """No range: all zero (and finite, also in perspective, where D would be 0); a range below
+    one pixel is compressed like any other."""
+    fg = np.ones((4, 5), bool)
+    fg[0] = False
+    flat = np.where(fg, 3.0, 9.0)
+    out = compress(flat, fg, 0.3, mode)
+    assert out.dtype == np.float32 and np.all(out == 0)
+    z = np.linspace(0.0, 0.5, 20).reshape(4, 5)
+    got = compress(z, None, 0.3, mode)
+    np.testing.assert_allclose(got, _ref(z, np.ones((4, 5), bool), 0.3, mode), atol=1e-7)
+    assert got.max() == pytest.approx(0.15)

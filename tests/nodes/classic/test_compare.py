@@ -45,3 +45,54 @@ def test_one_column_stacks_the_images_and_too_many_columns_make_one_row():
     a = np.zeros((10, 12), np.float32)
     assert tiled([a] * 4, columns=1, gap=2).shape == (4 * 10 + 5 * 2, 12 + 2 * 2, 3)
     assert tiled([a] * 3, columns=7, gap=2).shape == (10 + 2 * 2, 3 * 12 + 4 * 2, 3)
+
+
+def _ink_rows(a):
+    return np.nonzero((a > 0.5).any(axis=(1, 2)))[0]
+
+
+@pytest.mark.parametrize("H,W,line", [(60, 80, 12), (200, 150, 16), (1000, 120, 40)])
+def test_caption_lines_have_rows_of_their_own(H, W, line):
+    """One text row per line of the caption, a twelfth of the picture's height (12 to 40 px),
+    at most six; each line is written inside its own row, white on black, in [0, 1]."""
+    img = np.zeros((H, W), np.float32)
+    for n in (1, 3, 6, 8):
+        out = captioned(img, "\n".join(["WH"] * n))
+        assert out.dtype == np.float32 and out.shape == (H + min(n, 6) * line + 4, W, 3)
+        assert out.min() >= 0.0 and 0.5 < out.max() <= 1.0
+    for k in range(3):
+        band = captioned(img, "\n" * k + "WH")[H:]
+        rows = _ink_rows(band)
+        assert len(rows) >= 4
+        assert 2 + k * line <= rows.min() and rows.max() < 2 + (k + 1) * line
+
+
+def test_a_long_caption_line_is_made_smaller_until_it_fits_the_width():
+    img = np.zeros((120, 90), np.float32)
+    short = captioned(img, "ab")[120:]
+    long = captioned(img, "a caption line far too long for it")[120:]
+    for band in (short, long):
+        cols = np.nonzero((band > 0.5).any(axis=(0, 2)))[0]
+        assert 2 <= cols.min() and cols.max() <= 90 - 3
+    assert _ink_rows(long).size < _ink_rows(short).size  # smaller letters
+    assert captioned(img, "caf\u00e9").shape == captioned(img, "cafe").shape  # not ascii: "?"
+
+
+def test_the_caption_and_tile_nodes():
+    from graph.errors import ParamError
+    from nodes.classic.compare import caption_node, tile_images_node
+
+    img = np.full((30, 40), 0.25, np.float32)
+    np.testing.assert_array_equal(caption_node.spec.call(image=img, text="a b"),
+                                  captioned(img, "a b"))
+    long = "x" * 400
+    np.testing.assert_array_equal(caption_node.spec.call(image=img, text=long + "yyyy"),
+                                  captioned(img, long))  # at most 400 characters
+    a, b = np.zeros((10, 12), np.float32), np.ones((8, 9, 3), np.float32)
+    got = tile_images_node.spec.call(a=a, c=b, e=a, columns=2, gap=3)
+    np.testing.assert_array_equal(got, tiled([a, b, a], 2, 3))  # in port order, gaps skipped
+    np.testing.assert_array_equal(tile_images_node.spec.call(l=b, b=a), tiled([a, b], 0, 4))
+    with pytest.raises(ParamError) as e:
+        tile_images_node.spec.check({}, set())
+    assert e.value.field == "in"
+    tile_images_node.spec.check({}, {"a"})

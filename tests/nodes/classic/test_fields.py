@@ -186,3 +186,19 @@ def test_a_gradient_with_non_finite_values_on_the_foreground_is_refused():
     assert e.value.field == "gradient"
     mask[0, 0] = False  # off the foreground it does not matter
     assert check_gradient(g, mask).sum() == 29
+
+
+def test_a_blur_of_no_width_only_masks():
+    from nodes.classic.fields import masked_blur
+
+    rng = np.random.default_rng(4)
+    fg = rng.random((6, 7)) > 0.4
+    v2 = rng.normal(size=(6, 7)).astype(np.float32)
+    v3 = rng.normal(size=(6, 7, 2))
+    for sigma in (0.0, -1.0):
+        got2, got3 = masked_blur(v2, fg, sigma), masked_blur(v3, fg, sigma)
+        assert got2.dtype == np.float32 and got3.dtype == np.float64
+        np.testing.assert_array_equal(got2, np.where(fg, v2, 0))
+        np.testing.assert_array_equal(got3, np.where(fg[..., None], v3, 0))
+    ints = masked_blur(np.arange(42).reshape(6, 7), fg, 0.0)
+    assert ints.dtype == np.float64

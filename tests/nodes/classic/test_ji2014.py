@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nodes.classic.ji2014 import depth_normal
+from nodes.classic.ji2014 import depth_normal, depth_normal_relief_node
 from tests.helpers import sphere_normals
-from tests.nodes.classic._ref import ref_blur, ref_screened
+from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur, ref_screened
 
 
 def _inputs():
@@ -53,3 +53,12 @@ def test_lambda_ties_the_relief_to_the_base():
     far = [np.abs(depth_normal(z, n, fg, lam, "II", 0.2, 1.5, 0.2) - base)[fg].mean()
            for lam in (0.1, 1.0, 10.0)]
     assert far[0] > far[1] > far[2]
+
+
+def test_the_function_defaults_are_the_nodes_and_the_papers():
+    """lambda 1 and scheme II: the setting the seed paper quotes for its comparison."""
+    assert_defaults_are_the_nodes(depth_normal, depth_normal_relief_node,
+                                  {"lam": "lambda", "scheme": "scheme", "ratio": "ratio",
+                                   "sigma": "sigma", "nz_min": "nz_min"})
+    spec = depth_normal_relief_node.spec
+    assert spec.param("lambda").default == 1.0 and spec.param("scheme").default == "II"

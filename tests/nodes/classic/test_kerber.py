@@ -10,9 +10,9 @@ import pytest
 
 from nodes.classic.cignoni import compress
 from nodes.classic.fields import height_gradient, masked_blur, rescale
-from nodes.classic.kerber import unsharp
+from nodes.classic.kerber import unsharp, unsharp_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import ref_blur
+from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur
 
 
 @pytest.mark.parametrize("threshold,sigma,boost", [(2.0, 1.0, 3.0), (100.0, 1.5, 0.5)])
@@ -56,3 +56,8 @@ def test_more_fine_detail_than_linear_compression_at_the_same_depth():
     kerber = rescale(screened_poisson(g, fg, None, 0.0, "zero"), fg, depth)
     assert np.ptp(kerber[fg]) == pytest.approx(np.ptp(linear[fg]))
     assert _fine_energy(kerber, fg) > 1.2 * _fine_energy(linear, fg)
+
+
+def test_the_function_defaults_are_the_nodes():
+    assert_defaults_are_the_nodes(unsharp, unsharp_gradient_node,
+                                  {"threshold": "threshold", "sigma": "sigma", "boost": "boost"})

@@ -96,3 +96,62 @@ def test_flattened_relief_keeps_less_detail():
     a = _row(metrics(rescale(full, fg, 10.0), ref, fg, "unflattened"))
     b = _row(metrics(rescale(flat, fg, 10.0), ref, fg, "flattened"))
     assert a["detail_kept"] > b["detail_kept"] + 0.1
+
+
+def test_pixels_without_a_reference_normal_are_left_out():
+    """Zero normals in the reference are background: the row is that of the smaller mask."""
+    n, fg = sphere_normals(40, 48)
+    yy, xx = np.mgrid[0:40, 0:48].astype(float)
+    z = np.where(fg, 0.3 * np.sin(xx / 2.0) + 0.02 * xx * yy, 0.0)
+    holed = n.copy()
+    holed[15:22, 18:30] = 0.0
+    inner = fg & (np.abs(holed).sum(-1) > 0)
+    assert inner.sum() < fg.sum()
+    got = _row(metrics(z, holed, fg, "h"))
+    want = _row(metrics(z, holed, inner, "h"))
+    assert got == want
+    assert got != _row(metrics(z, n, fg, "h"))
+
+
+def test_the_node_takes_a_height_or_normals_and_refuses_anything_else():
+    from graph.errors import InputDataError
+    from nodes.classic.metrics import relief_metrics_node
+
+    z, fg = _bumpy(20, 24)
+    z = z.astype(np.float32)
+    n, _ = sphere_normals(20, 24)
+    row = _row(relief_metrics_node.spec.call(height=z, reference=z, mask=fg, label="m" * 300))
+    assert row["method"] == "m" * 200 and row["compression"] == pytest.approx(1.0)
+    assert _row(metrics(z, z, fg, "m" * 200)) == row
+    row = _row(relief_metrics_node.spec.call(height=z, reference=n.astype(np.float32)))
+    assert row["compression"] is None
+    for bad in (np.zeros((20, 24, 4), np.float32), np.zeros((20, 24), np.int32),
+                np.zeros((20, 24, 3), np.uint8), np.zeros(20, np.float32)):
+        with pytest.raises(InputDataError) as e:
+            relief_metrics_node.spec.call(height=z, reference=bad)
+        assert e.value.field == "reference" and "height field or a normal image" in str(e.value)
+    for h, ref in ((np.where(fg, np.nan, z), z), (z, np.where(fg, np.inf, z))):
+        with pytest.raises(InputDataError) as e:
+            relief_metrics_node.spec.call(height=h, reference=ref, mask=fg)
+        assert e.value.field == "height" and "non-finite" in str(e.value)
+    relief_metrics_node.spec.call(height=np.where(fg, z, np.nan), reference=z, mask=fg)
+    with pytest.raises(InputDataError) as e:
+        metrics(z, np.zeros((20, 24, 3)), fg)
+    assert e.value.field == "mask" and "share no foreground" in str(e.value)
+
+
+def test_join_tables_keeps_the_port_order_and_names_the_odd_table():
+    from graph.errors import InputDataError, ParamError
+    from graph.types import Table
+    from nodes.classic.metrics import join_tables_node
+
+    t = [Table(("m", "x"), ((k, float(i)),)) for i, k in enumerate("pqr")]
+    got = join_tables_node.spec.call(l=t[0], b=t[1], a=t[2])
+    assert got.columns == ("m", "x") and got.rows == (("r", 2.0), ("q", 1.0), ("p", 0.0))
+    with pytest.raises(InputDataError) as e:
+        join_tables_node.spec.call(a=t[0], d=Table(("m", "y"), (("s", 1.0),)))
+    assert e.value.field == "in.d" and "table columns differ (m, y)" in str(e.value)
+    with pytest.raises(ParamError) as e:
+        join_tables_node.spec.check({}, set())
+    assert e.value.field == "in"
+    join_tables_node.spec.check({}, {"a"})

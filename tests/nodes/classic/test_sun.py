@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from nodes.classic.fields import inner_slopes
-from nodes.classic.sun import equalize
+from nodes.classic.sun import equalize, equalize_height_node
+from tests.nodes.classic._ref import assert_defaults_are_the_nodes
 
 
 def _spline(t):
@@ -153,3 +154,11 @@ def test_shipped_settings_are_accepted_at_large_sizes():
         assert work_seconds((side, side), 1000, 32, 2, 16) <= work_limit(pixels)
     assert work_limit(100) == work_limit(512 * 512) == 30.0
     assert work_limit(1024 * 1024) == 120.0
+
+
+def test_the_function_defaults_are_the_nodes_and_the_papers():
+    """B 10000, m0 32, n 4, l 16, K 1: the paper's setting, as the seed paper quotes it."""
+    names = {"bins": "bins", "window": "window", "levels": "levels", "sub": "sub", "clip": "clip"}
+    assert_defaults_are_the_nodes(equalize, equalize_height_node, names)
+    spec = equalize_height_node.spec
+    assert [spec.param(n).default for n in names] == [10000, 32, 4, 16, 1.0]

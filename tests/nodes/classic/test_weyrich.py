@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from nodes.classic.fields import height_gradient
-from nodes.classic.weyrich import attenuate
+from nodes.classic.weyrich import attenuate, attenuate_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import ref_blur
+from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur
 
 
 def _ref_single(g, fg, a, tau):
@@ -69,3 +69,8 @@ def test_steps_at_occluding_contours_are_bounded_by_tau():
                             np.abs(np.diff(zr, axis=1)).ravel()])
     assert np.abs(np.diff(z, axis=1)).max() > 50  # the input jumps far more than tau
     assert steps.max() <= tau
+
+
+def test_the_function_defaults_are_the_nodes():
+    assert_defaults_are_the_nodes(attenuate, attenuate_gradient_node,
+                                  {"a": "a", "threshold": "threshold", "bands": "bands"})
