@@ -66,8 +66,7 @@ def unsharp(gradient, mask=None, threshold=5.0, sigma=4.0, boost=3.0):
     g, fg, mag = gradient_parts(gradient, mask)
     g = np.where((fg & (mag <= threshold))[..., None], g, 0.0)
     coarse = masked_blur(g, fg, sigma)
-    out = coarse + boost * (g - coarse)
-    out[~fg] = 0.0
+    out = coarse + boost * (g - coarse)  # 0 on the background, where g and C are 0
     return out.astype(np.float32, copy=False)
 
 

@@ -61,3 +61,13 @@ def test_more_fine_detail_than_linear_compression_at_the_same_depth():
 def test_the_function_defaults_are_the_nodes():
     assert_defaults_are_the_nodes(unsharp, unsharp_gradient_node,
                                   {"threshold": "threshold", "sigma": "sigma", "boost": "boost"})
+
+
+def test_a_slope_at_the_threshold_is_kept():
+    """Only slopes above the threshold are outliers: (3, 4) has |g| = 5, kept at threshold 5."""
+    g = np.zeros((5, 5, 2))
+    g[2, 2] = (3.0, 4.0)
+    g[0, 0] = (3.0, 4.0001)
+    out = unsharp(g, None, threshold=5.0, sigma=1.0, boost=1.0)
+    np.testing.assert_allclose(out[2, 2], (3.0, 4.0))
+    assert not out[0, 0].any()

@@ -74,3 +74,19 @@ def test_steps_at_occluding_contours_are_bounded_by_tau():
 def test_the_function_defaults_are_the_nodes():
     assert_defaults_are_the_nodes(attenuate, attenuate_gradient_node,
                                   {"a": "a", "threshold": "threshold", "bands": "bands"})
+
+
+def test_a_slope_at_tau_is_kept_and_the_background_is_zero_whatever_it_holds():
+    g = np.zeros((5, 6, 2))
+    g[2, 2] = (3.0, 4.0)
+    g[0, 0] = (3.0, 4.0001)
+    fg = np.ones((5, 6), bool)
+    fg[:, 5] = False
+    g[:, 5] = np.nan  # the background is not read
+    for bands in ((), (1.0, 2.0)):
+        out = attenuate(g, fg, a=2.0, threshold=5.0, bands=bands)
+        assert np.all(out[:, 5] == 0)
+        if not bands:
+            np.testing.assert_allclose(out[2, 2], np.array([0.6, 0.8]) * np.log1p(10.0) / 2.0,
+                                       rtol=1e-6)
+            assert not out[0, 0].any()
