@@ -127,9 +127,10 @@ def test_images_are_clipped_and_grey_is_repeated():
 def test_a_height_is_brighter_where_it_is_higher_on_a_plane():
     """On a plane the shading is even, so the normalised height alone orders the pixels; a
     flat or non-finite height is an even grey; an unknown type has no picture."""
-    z = np.tile(np.arange(40, dtype=np.float32) * 0.05, (20, 1))
+    z = 5.0 + np.tile(np.arange(40, dtype=np.float32) * 0.05, (20, 1))
     rgb = thumbnail_rgb("height", z).astype(int)
     assert np.all(np.diff(rgb[10, 2:-2, 0]) >= 0) and rgb[10, -3, 0] - rgb[10, 2, 0] > 80
+    assert rgb[10, 2:-2, 0].max() < 250  # the normalised height spans [0, 1], not more
     flat = thumbnail_rgb("height", np.zeros((5, 5), np.float32))
     nan = thumbnail_rgb("height", np.full((5, 5), np.nan, np.float32))
     assert len(np.unique(flat)) == 1 and np.array_equal(flat, nan) and 0 < flat[0, 0, 0] < 255
@@ -293,6 +294,11 @@ def test_table_title_column_and_row_labels():
     assert both.shape[0] == plain.shape[0] + 2 * band
     rows = contact_table(cells, row_labels=["first", "second"], thumb=thumb)
     left = rows.shape[1] - plain.shape[1]
+    both = contact_table(cells, row_labels=["first", "second"], col_labels=["l", "r"],
+                         thumb=thumb)
+    yellow = (both[:band, ..., 0] > 150) & (both[:band, ..., 2] < 110)
+    xs = np.nonzero(yellow.any(axis=0))[0]
+    assert xs.min() >= left + gap  # above the first column, right of the row labels
     assert 2 * gap < left < thumb
     assert np.array_equal(rows[:, left:], plain)
     lit = rows[:, :left].max(axis=2) > 150
@@ -307,3 +313,21 @@ def test_an_empty_table_is_a_small_black_picture():
     img = contact_table([])
     assert img.dtype == np.uint8 and img.ndim == 3 and not img.any()
     assert contact_table([[None, None]], thumb=32).shape[1] == 2 * 32 + 3 * 2
+
+
+def test_the_two_lines_under_a_thumbnail_stay_in_its_band():
+    """The label and the type name (or note) both fit in the band under the thumbnail: nothing
+    is drawn over the next row's thumbnail or in the gaps."""
+    black = np.zeros((10, 10), bool)
+    for thumb in (64, 256):
+        img = contact_sheet([("Agy", "mask", black, "Agy note"), ("Agy", "mask", black)],
+                            columns=1, thumb=thumb)
+        gap = max(2, thumb // 32)
+        ch = (img.shape[0] - 3 * gap) // 2
+        band = ch - thumb
+        for r in range(2):
+            y = gap + r * (ch + gap)
+            assert not img[y:y + thumb].any()  # the black thumbnail, untouched
+            lines = img[y + thumb:y + ch].max(axis=2)
+            assert lines[:band // 2].max() > 200 and lines[band // 2:].max() > 100  # two lines
+            assert not img[y + ch:y + ch + gap].any()

@@ -155,3 +155,17 @@ def test_join_tables_keeps_the_port_order_and_names_the_odd_table():
         join_tables_node.spec.check({}, set())
     assert e.value.field == "in"
     join_tables_node.spec.check({}, {"a"})
+
+
+def test_no_detail_gives_no_correlation():
+    """A flat relief has no high-pass: detail_kept is None (not a NaN), for either side."""
+    from nodes.classic.metrics import detail_correlation, relief_normals
+
+    yy, xx = np.mgrid[0:16, 0:18].astype(float)
+    fg = np.ones((16, 18), bool)
+    plane = relief_normals(np.full((16, 18), 2.0), fg)
+    bumpy = relief_normals(np.sin(xx) * np.cos(yy / 2), fg)
+    assert detail_correlation(plane, bumpy, fg) is None
+    assert detail_correlation(bumpy, plane, fg) is None
+    assert detail_correlation(bumpy, bumpy, fg) == pytest.approx(1.0)
+    assert _row(metrics(np.zeros((16, 18)), 0.3 * xx, fg))["detail_kept"] is None
