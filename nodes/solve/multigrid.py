@@ -666,6 +666,7 @@ class Multigrid:
         """The memory the hierarchy holds (its arrays and those it refers to)."""
         total = self.segs.nbytes + self.coarse_L.nbytes + sum(a.nbytes for a in self.work)
         total += self.part.nbytes + self.sep.nbytes + self.chunks.nbytes
+        total += sum(a.nbytes for a in self.coarse_ij)
         for lev in self.levels:
             for name in _Level.__slots__:
                 a = getattr(lev, name, None)
