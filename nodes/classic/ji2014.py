@@ -80,7 +80,6 @@ def depth_normal(height, normals, mask=None, lam=1.0, scheme="II", ratio=0.1, si
     base = ratio * masked_blur(np.where(fg, z - lo, 0.0), fg, sigma)
     nz = np.maximum(n[..., 2], nz_min)
     gn = np.stack([-n[..., 0] / nz, -n[..., 1] / nz], axis=-1)
-    gn[~fg] = 0.0
     detail = gn - masked_blur(gn, fg, sigma)
     if scheme == "II":
         g = height_gradient(base, fg).astype(np.float64) + detail

@@ -96,7 +96,6 @@ def assemble_padded(gradient, fg, h, lam, boundary):
     na, ma = _padded_size(H), _padded_size(W)
     act = ghost(na, ma, np.uint8)
     diag = ghost(na, ma)
-    diag[...] = 1.0
     b = ghost(na, ma)
     g = np.asarray(gradient)
     if g.dtype not in (np.float32, np.float64):

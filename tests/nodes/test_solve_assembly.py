@@ -130,3 +130,20 @@ def test_the_grid_is_padded_to_odd_sizes_with_inactive_pixels(H, W):
         assert got == (size + 1 if size > 3 and size % 2 == 0 else size)
     assert np.array_equal(act[1:H + 1, 1:W + 1] > 0, mask)
     assert act.sum() == H * W and not b[act == 0].any()
+
+
+def test_h_is_read_in_the_gradients_precision():
+    """h of any dtype enters as the gradient's dtype (one compiled assembly a dtype): with a
+    float32 gradient, a float64 h gives exactly the system of its float32 rounding."""
+    rng = np.random.default_rng(25)
+    g = rng.normal(size=(7, 8, 2)).astype(np.float32)
+    h = rng.normal(size=(7, 8)) * 100
+    mask = rng.random((7, 8)) < 0.7
+    b64, d64, _ = system_rhs(g, mask, h, 0.9, "free")
+    b32, d32, _ = system_rhs(g, mask, h.astype(np.float32), 0.9, "free")
+    assert np.array_equal(b64, b32) and np.array_equal(d64, d32)
+    g64 = g.astype(np.float64)
+    b, _, _ = system_rhs(g64, mask, h.astype(np.float32), 0.9, "free")
+    bx, _, _ = system_rhs(g64, mask, h.astype(np.float32).astype(np.float64), 0.9, "free")
+    assert np.array_equal(b, bx)
+    assert not np.array_equal(b, system_rhs(g64, mask, h, 0.9, "free")[0])  # not rounded
