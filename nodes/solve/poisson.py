@@ -92,7 +92,8 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
             pre = Deflated(mg, act, diag, lam2) if (boundary == "free" and lam2 > 0) else mg
         mg = pre.mg if isinstance(pre, Deflated) else pre
         x, hist = pcg(mg.segs, mg.chunks, diag, b, pre, tol, maxiter, progress, work=mg.work)
-        extra = pre.lab.nbytes + pre.r1.nbytes if isinstance(pre, Deflated) else 0
+        extra = (pre.lab.nbytes + pre.r1.nbytes + pre.coef.nbytes
+                 if isinstance(pre, Deflated) else 0)
         _HIERARCHIES.put(key, pre, mg.nbytes() + extra)
         info["iterations"] = len(hist)
         info["levels"] = len(mg.levels)

@@ -593,3 +593,21 @@ def test_node_refuses_a_mask_or_h_of_another_size():
         with pytest.raises(InputDataError) as e:
             solve_node.spec.call(gradient=g, **kw)
         assert e.value.field == field and "9 x 8" in str(e.value)
+
+
+def test_node_names_both_sizes_when_they_differ_and_bounds_its_params():
+    from graph.errors import ParamError
+
+    g = np.zeros((8, 9, 2), np.float32)
+    with pytest.raises(InputDataError) as e:
+        solve_node.spec.call(gradient=g, mask=np.ones((6, 7), bool))
+    assert "mask is 7 x 6, the gradient 9 x 8" in str(e.value)
+    spec = solve_node.spec
+    for name, ok, bad in (("lambda", (0.0, 1e6), (-1e-9, 1e6 + 1e-3)),
+                          ("tol", (1e-300, 0.999), (0.0, 1.0)),
+                          ("maxiter", (1, 100_000), (0, 100_001))):
+        for v in ok:
+            spec.param(name).check(v)
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)

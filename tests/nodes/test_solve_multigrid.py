@@ -140,20 +140,23 @@ def _arrays(obj, seen):
 
 
 def test_the_hierarchy_counts_every_array_it_holds():
-    from nodes.solve import screened_poisson
-    from nodes.solve import poisson
+    """The kept hierarchy's memory, as the budget of the kept ones counts it, is that of every
+    array it holds (the deflation's too), each once."""
+    from nodes.solve import poisson, screened_poisson
 
     yy, xx = np.mgrid[0:70, 0:64]
     mask = (xx - 32) ** 2 + (yy - 35) ** 2 < 30 ** 2
+    g = np.random.default_rng(5).normal(size=(70, 64, 2))
     for boundary, lam in (("zero", 0.0), ("free", 0.3)):
         poisson._HIERARCHIES.clear()
-        screened_poisson(np.random.default_rng(5).normal(size=(70, 64, 2)), mask, None, lam,
-                         boundary)
-        pre = poisson._HIERARCHIES.take((poisson.digest(mask), boundary, lam * lam))
-        mg = pre.mg if hasattr(pre, "mg") else pre
+        screened_poisson(g, mask, None, lam, boundary)
+        key = (poisson.digest(mask), boundary, lam * lam)
+        pre, recorded = poisson._HIERARCHIES._items[key]
+        mg = pre.mg if lam > 0 else pre
         assert len(mg.work) == 4 and len(mg.levels) >= 3
         seen = {}
-        _arrays(mg.levels, seen)
-        _arrays([mg.segs, mg.part, mg.sep, mg.chunks, mg.work, mg.coarse_L, mg.coarse_ij], seen)
-        assert mg.nbytes() == sum(a.nbytes for a in seen.values())
+        _arrays(pre, seen)
+        assert recorded == sum(a.nbytes for a in seen.values())
+        assert mg.nbytes() == recorded - (pre.lab.nbytes + pre.r1.nbytes + pre.coef.nbytes
+                                          if lam > 0 else 0)
     poisson._HIERARCHIES.clear()

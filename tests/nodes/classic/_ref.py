@@ -94,3 +94,36 @@ def assert_defaults_are_the_nodes(func, node, names):
         if isinstance(want, list):
             got, want = list(got), list(want)
         assert got == want, (func.__name__, arg, got, want)
+
+
+def assert_bounds_are_the_records(node):
+    """Every bound of the node's number params holds exactly where the node vocabulary
+    (tests/nodes/vocabulary.json, as docs/nodes.md states it) puts it: a bound itself is
+    accepted or refused as its operator says, and so is the nearest value beyond it."""
+    import json
+    import pathlib
+
+    import pytest
+
+    from graph.errors import ParamError
+
+    record = json.loads((pathlib.Path(__file__).parents[1] / "vocabulary.json").read_text())
+    for name, kind, _, text in record[node.spec.type]["params"]:
+        if kind not in ("float", "int", "list") or not text:
+            continue
+        param = node.spec.param(name)
+        item = param.item if kind == "list" else kind
+        for bit in text.split(", "):
+            op, bound = bit.split(" ")
+            bound = float(bound)
+            up = op in ("<=", "<")
+            step = 1 if item == "int" else max(abs(bound), 1.0) * 1e-9
+            beyond = bound + step if up else bound - step
+            for value, ok in ((bound, "=" in op), (beyond, False)):
+                value = int(value) if item == "int" else value
+                given = [value] if kind == "list" else value
+                if ok:
+                    param.check(given)
+                else:
+                    with pytest.raises(ParamError):
+                        param.check(given)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nodes.classic.cignoni import compress, compress_depth_node
-from tests.nodes.classic._ref import assert_defaults_are_the_nodes
+from tests.nodes.classic._ref import assert_bounds_are_the_records, assert_defaults_are_the_nodes
 
 
 def _ref(z, fg, ratio, mode):
@@ -99,3 +99,7 @@ def test_a_flat_foreground_becomes_zero_and_a_shallow_one_is_compressed(mode):
     got = compress(z, None, 0.3, mode)
     np.testing.assert_allclose(got, _ref(z, np.ones((4, 5), bool), 0.3, mode), atol=1e-7)
     assert got.max() == pytest.approx(0.15)
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(compress_depth_node)

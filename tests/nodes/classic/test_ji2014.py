@@ -8,7 +8,8 @@ import pytest
 
 from nodes.classic.ji2014 import depth_normal, depth_normal_relief_node
 from tests.helpers import sphere_normals
-from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur, ref_screened
+from tests.nodes.classic._ref import (assert_bounds_are_the_records,
+                                      assert_defaults_are_the_nodes, ref_blur, ref_screened)
 
 
 def _inputs():
@@ -62,3 +63,7 @@ def test_the_function_defaults_are_the_nodes_and_the_papers():
                                    "sigma": "sigma", "nz_min": "nz_min"})
     spec = depth_normal_relief_node.spec
     assert spec.param("lambda").default == 1.0 and spec.param("scheme").default == "II"
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(depth_normal_relief_node)

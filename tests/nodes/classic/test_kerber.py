@@ -12,7 +12,8 @@ from nodes.classic.cignoni import compress
 from nodes.classic.fields import height_gradient, masked_blur, rescale
 from nodes.classic.kerber import unsharp, unsharp_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur
+from tests.nodes.classic._ref import (assert_bounds_are_the_records,
+                                      assert_defaults_are_the_nodes, ref_blur)
 
 
 @pytest.mark.parametrize("threshold,sigma,boost", [(2.0, 1.0, 3.0), (100.0, 1.5, 0.5)])
@@ -71,3 +72,7 @@ def test_a_slope_at_the_threshold_is_kept():
     out = unsharp(g, None, threshold=5.0, sigma=1.0, boost=1.0)
     np.testing.assert_allclose(out[2, 2], (3.0, 4.0))
     assert not out[0, 0].any()
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(unsharp_gradient_node)

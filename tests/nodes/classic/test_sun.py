@@ -7,7 +7,7 @@ import pytest
 
 from nodes.classic.fields import inner_slopes
 from nodes.classic.sun import equalize, equalize_height_node
-from tests.nodes.classic._ref import assert_defaults_are_the_nodes
+from tests.nodes.classic._ref import assert_bounds_are_the_records, assert_defaults_are_the_nodes
 
 
 def _spline(t):
@@ -102,14 +102,18 @@ def _work_elements(shape, bins, window, levels, sub):
     from nodes.classic.sun import _centres
 
     windows = elements = 0
+    reach = (3 * sub) // 2
     for k in range(levels):
         half = (window << k) // 2
         for yc in _centres(H, sub):
             for xc in _centres(W, sub):
                 rows = min(H, yc + half + 1) - max(0, yc - half)
                 cols = min(W, xc + half + 1) - max(0, xc - half)
+                # the blend: weights, weighted mapping and weight sum over the centre's reach
+                blend = ((min(H, yc + reach + 1) - max(0, yc - reach))
+                         * (min(W, xc + reach + 1) - max(0, xc - reach)))
                 windows += 1
-                elements += rows * cols + 2 * bins
+                elements += rows * cols + 2 * bins + 3 * blend
     return windows, elements
 
 
@@ -119,7 +123,8 @@ def test_work_estimate_covers_every_window(shape, args):
     from nodes.classic.sun import ELEMENT_SECONDS, WINDOW_SECONDS, work_seconds
 
     windows, elements = _work_elements(shape, *args)
-    # the estimate counts every window and at least every pixel and bin each one touches
+    # the estimate counts every window and at least every pixel and bin each one touches,
+    # and the pixels of its blend
     assert work_seconds(shape, *args) >= windows * WINDOW_SECONDS + elements * ELEMENT_SECONDS
 
 
@@ -162,3 +167,7 @@ def test_the_function_defaults_are_the_nodes_and_the_papers():
     assert_defaults_are_the_nodes(equalize, equalize_height_node, names)
     spec = equalize_height_node.spec
     assert [spec.param(n).default for n in names] == [10000, 32, 4, 16, 1.0]
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(equalize_height_node)

@@ -11,7 +11,8 @@ import pytest
 from nodes.classic.fields import height_gradient
 from nodes.classic.weyrich import attenuate, attenuate_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import assert_defaults_are_the_nodes, ref_blur
+from tests.nodes.classic._ref import (assert_bounds_are_the_records,
+                                      assert_defaults_are_the_nodes, ref_blur)
 
 
 def _ref_single(g, fg, a, tau):
@@ -90,3 +91,7 @@ def test_a_slope_at_tau_is_kept_and_the_background_is_zero_whatever_it_holds():
             np.testing.assert_allclose(out[2, 2], np.array([0.6, 0.8]) * np.log1p(10.0) / 2.0,
                                        rtol=1e-6)
             assert not out[0, 0].any()
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(attenuate_gradient_node)
