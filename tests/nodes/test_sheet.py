@@ -331,3 +331,36 @@ def test_the_two_lines_under_a_thumbnail_stay_in_its_band():
             lines = img[y + thumb:y + ch].max(axis=2)
             assert lines[:band // 2].max() > 200 and lines[band // 2:].max() > 100  # two lines
             assert not img[y + ch:y + ch + gap].any()
+
+
+def test_a_label_too_wide_is_cut_to_its_longest_beginning_that_fits_with_a_tilde():
+    import cv2
+
+    from nodes.sheet import _text
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for text, width in (("a label far too long for its cell", 90), ("short", 90),
+                        ("caf\u00e9 au lait", 60), ("wide", 12)):
+        shown = text.encode("ascii", "replace").decode()
+        if cv2.getTextSize(shown, font, 0.4, 1)[0][0] > width:
+            fits = [k for k in range(len(shown) - 1)
+                    if cv2.getTextSize(shown[:k] + "~", font, 0.4, 1)[0][0] <= width]
+            k = max(fits, default=0)
+            shown = shown[:k] + "~" if k > 0 else ""
+        got = np.zeros((20, 120, 3), np.uint8)
+        _text(got, text, 3, 14, width, 0.4, (255, 255, 255))
+        want = np.zeros_like(got)
+        cv2.putText(want, shown, (3, 14), font, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        assert np.array_equal(got, want), (text, shown)
+
+
+def test_columns_are_as_asked_but_never_more_than_the_items():
+    m = np.ones((8, 8), bool)
+    items = [(str(k), "mask", m) for k in range(3)]
+    gap = 2
+    for columns, cols in ((1, 1), (2, 2), (3, 3), (10, 3), (0, 2), (None, 2)):
+        img = contact_sheet(items, columns=columns, thumb=32)
+        assert img.shape[1] == cols * 32 + (cols + 1) * gap, columns
+        rows = -(-3 // cols)
+        band = (img.shape[0] - (rows + 1) * gap) / rows - 32
+        assert band == int(band) and band > 8

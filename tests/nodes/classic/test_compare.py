@@ -54,7 +54,8 @@ def _ink_rows(a):
 @pytest.mark.parametrize("H,W,line", [(60, 80, 12), (200, 150, 16), (1000, 120, 40)])
 def test_caption_lines_have_rows_of_their_own(H, W, line):
     """One text row per line of the caption, a twelfth of the picture's height (12 to 40 px),
-    at most six; each line is written inside its own row, white on black, in [0, 1]."""
+    at most six; each line is written across the middle of its own row, white on black, in
+    [0, 1]."""
     img = np.zeros((H, W), np.float32)
     for n in (1, 3, 6, 8):
         out = captioned(img, "\n".join(["WH"] * n))
@@ -65,6 +66,8 @@ def test_caption_lines_have_rows_of_their_own(H, W, line):
         rows = _ink_rows(band)
         assert len(rows) >= 4
         assert 2 + k * line <= rows.min() and rows.max() < 2 + (k + 1) * line
+        # capitals, with no descender: about centred in the row
+        assert abs((rows.min() + rows.max() + 1) / 2 - (2 + (k + 0.5) * line)) <= line / 8
 
 
 def test_a_long_caption_line_is_made_smaller_until_it_fits_the_width():
