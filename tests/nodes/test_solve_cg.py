@@ -288,3 +288,27 @@ def test_the_v_cycle_makes_conjugate_gradients_converge_in_a_few_iterations(shap
     screened_poisson(g, mask, h, lam, boundary, tol=1e-8, info=info)
     assert info["levels"] >= 3
     assert info["residual"] <= 1e-8 and info["iterations"] <= 9, info
+
+
+def test_the_node_warns_exactly_when_the_residual_exceeds_ten_times_tol():
+    """The warning threshold is max(10 tol, 1e-5): a stop just above 10 tol warns, just below
+    does not; far below tol but under 1e-5 does not either."""
+    mask = _border_mask(24, 25, 19)
+    g = np.random.default_rng(20).normal(size=(24, 25, 2)).astype(np.float32)
+    info = {}
+    screened_poisson(g, mask, None, 0.0, "zero", tol=1e-300, maxiter=2, info=info)
+    r = info["residual"]
+    assert r > 1e-4
+    for tol, warned in ((r / 10 * (1 - 1e-6), True), (r / 10 * (1 + 1e-6), False)):
+        ctx = Context(quiet=True)
+        solve_node.spec.call(gradient=g, mask=mask, tol=tol, maxiter=2, ctx=ctx)
+        assert len(ctx.warnings) == warned, (tol, r)
+    for maxiter in range(3, 12):
+        info = {}
+        screened_poisson(g, mask, None, 0.0, "zero", tol=1e-300, maxiter=maxiter, info=info)
+        if info["residual"] < 1e-5:
+            break
+    assert 1e-7 < info["residual"] < 1e-5
+    ctx = Context(quiet=True)
+    solve_node.spec.call(gradient=g, mask=mask, tol=1e-300, maxiter=maxiter, ctx=ctx)
+    assert ctx.warnings == []
