@@ -202,3 +202,34 @@ def test_a_blur_of_no_width_only_masks():
         np.testing.assert_array_equal(got3, np.where(fg[..., None], v3, 0))
     ints = masked_blur(np.arange(42).reshape(6, 7), fg, 0.0)
     assert ints.dtype == np.float64
+
+
+def test_the_height_nodes_and_what_they_refuse():
+    from graph.errors import InputDataError
+    from nodes.classic.fields import (gradient_parts, height_to_gradient_node,
+                                      rescale_height_node)
+
+    rng = np.random.default_rng(6)
+    z = (rng.random((7, 9)) * 10).astype(np.float32)
+    fg = rng.random((7, 9)) > 0.3
+    np.testing.assert_array_equal(height_to_gradient_node.spec.call(height=z, mask=fg),
+                                  height_gradient(z, fg))
+    np.testing.assert_array_equal(height_to_gradient_node.spec.call(height=z),
+                                  height_gradient(z))
+    np.testing.assert_array_equal(rescale_height_node.spec.call(height=z, mask=fg, depth=3.0),
+                                  rescale(z, fg, 3.0))
+    assert rescale_height_node.spec.call(height=z).max() == pytest.approx(20.0)  # the default
+    for node in (height_to_gradient_node, rescale_height_node):
+        with pytest.raises(InputDataError) as e:
+            node.spec.call(height=z, mask=np.zeros((7, 9), bool))
+        assert e.value.field == "mask" and "no foreground" in str(e.value)
+        bad = np.where(fg, z, np.nan)
+        node.spec.call(height=bad, mask=fg)  # the background is not read
+        bad[fg.nonzero()[0][0], fg.nonzero()[1][0]] = np.inf
+        with pytest.raises(InputDataError) as e:
+            node.spec.call(height=bad, mask=fg)
+        assert e.value.field == "height" and "non-finite" in str(e.value)
+    g32, fg32, mag = gradient_parts(np.ones((3, 4, 2), np.float32) * np.float32([3, 4]), None)
+    assert g32.dtype == np.float32 and fg32.all() and np.allclose(mag, 5.0)
+    g64, _, _ = gradient_parts(np.ones((3, 4, 2), np.int32), None)
+    assert g64.dtype == np.float64
