@@ -171,3 +171,26 @@ def test_the_function_defaults_are_the_nodes_and_the_papers():
 
 def test_the_params_are_bounded_as_recorded():
     assert_bounds_are_the_records(equalize_height_node)
+
+
+def test_empty_windows_a_flat_foreground_and_the_progress():
+    """Windows over the background alone are skipped (the loops agree on a mask with a wide
+    empty part); a flat foreground is 0; the progress is told once per scale."""
+    rng = np.random.default_rng(9)
+    yy, xx = np.mgrid[0:14, 0:20].astype(float)
+    z = 5 * np.cos(xx / 2) + yy + rng.normal(size=(14, 20))
+    fg = np.zeros((14, 20), bool)
+    fg[2:12, 1:8] = True
+    fg[5, 17] = True
+
+    class Count:
+        n = 0
+
+        def update(self, k=1):
+            Count.n += k
+
+    got = equalize(z, fg, 12, 4, 3, 3, 1.5, progress=Count())
+    np.testing.assert_allclose(got, _ref(z, fg, 12, 4, 3, 3, 1.5), atol=1e-4)
+    assert Count.n == 3 and got.dtype == np.float32
+    flat = equalize(np.where(fg, 2.0, 9.0), fg, 12, 4, 2, 3, 1.0)
+    assert flat.dtype == np.float32 and not flat.any()
