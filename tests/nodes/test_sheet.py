@@ -214,11 +214,13 @@ def test_a_label_that_fits_is_written_in_full_and_a_long_one_stays_in_its_cell()
         a = contact_table([[("height", "mask", m)]], thumb=thumb)
         b = contact_table([[("heighx", "mask", m)]], thumb=thumb)
         assert not np.array_equal(a, b)
-    img = contact_sheet([("x" * 80, "mask", m), ("b", "mask", m)], columns=2, thumb=64)
-    _, band = _cell(img, 0, 2, 64)
-    assert band.max() > 150
-    gap = 2
-    assert not img[64 + gap:, 64 + gap:64 + 2 * gap].any()  # nothing drawn in the gap
+    for item in (("x" * 80, "mask", m), ("b", "mask", m, "x" * 80)):
+        img = contact_sheet([item, ("b", "mask", m)], columns=2, thumb=64)
+        _, band = _cell(img, 0, 2, 64)
+        assert band.max() > 150
+        gap = 2
+        assert not img[64 + gap:, 64 + gap:64 + 2 * gap].any()  # nothing drawn in the gap
+        assert not img[64 + gap:, 64:64 + gap].any()  # nor at the cell's edge
 
 
 # ----------------------------------------------------------------------------- the table

@@ -169,3 +169,20 @@ def test_no_detail_gives_no_correlation():
     assert detail_correlation(bumpy, plane, fg) is None
     assert detail_correlation(bumpy, bumpy, fg) == pytest.approx(1.0)
     assert _row(metrics(np.zeros((16, 18)), 0.3 * xx, fg))["detail_kept"] is None
+
+
+def test_detail_is_what_a_gaussian_of_two_pixels_removes_and_any_range_divides_the_step():
+    """docs/classic.md: hp(n) = n minus its 2 px Gaussian; the silhouette step is divided by
+    the relief's range, however small."""
+    from nodes.classic.metrics import detail_correlation, relief_normals
+
+    z, fg = _bumpy()
+    ref = 0.5 * z + 2.0 * np.cos(np.arange(z.shape[1]) / 3.0)[None, :] * fg
+    row = _row(metrics(z, ref, fg))
+    want = detail_correlation(relief_normals(z, fg), relief_normals(ref, fg), fg, sigma=2.0)
+    assert row["detail_kept"] == pytest.approx(want, rel=1e-12)
+    other = detail_correlation(relief_normals(z, fg), relief_normals(ref, fg), fg, sigma=3.0)
+    assert abs(other - want) > 1e-3
+    box = np.zeros((8, 8))
+    box[2:6, 2:6] = 0.25
+    assert silhouette_step(box, box > 0, 0.5) == pytest.approx(0.5)

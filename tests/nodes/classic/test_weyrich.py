@@ -86,11 +86,12 @@ def test_a_slope_at_tau_is_kept_and_the_background_is_zero_whatever_it_holds():
     g[:, 5] = np.nan  # the background is not read
     for bands in ((), (1.0, 2.0)):
         out = attenuate(g, fg, a=2.0, threshold=5.0, bands=bands)
-        assert np.all(out[:, 5] == 0)
+        assert np.all(out[:, 5] == 0) and np.all(np.isfinite(out))
         if not bands:
             np.testing.assert_allclose(out[2, 2], np.array([0.6, 0.8]) * np.log1p(10.0) / 2.0,
                                        rtol=1e-6)
             assert not out[0, 0].any()
+            assert not out[3:].any()  # zero slopes stay zero
 
 
 def test_the_params_are_bounded_as_recorded():
