@@ -366,3 +366,67 @@ def test_columns_are_as_asked_but_never_more_than_the_items():
         rows = -(-3 // cols)
         band = (img.shape[0] - (rows + 1) * gap) / rows - 32
         assert band == int(band) and band > 8
+
+
+def _mesh(v, f):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(vertices=np.array(v, float), faces=np.array(f, np.int64))
+
+
+def test_a_mesh_top_view_covers_its_faces_pixel_for_pixel_in_any_units():
+    """A triangle seen from above: a pixel is drawn where its centre lies in the triangle,
+    black elsewhere; the picture does not depend on the mesh's units; no finite extent, no
+    picture."""
+    tri = _mesh([[0, 0, 1], [10, 0, 1], [10, 5, 3]], [[0, 1, 2]])
+    rgb = thumbnail_rgb("mesh", tri)
+    assert rgb.shape == (128, 256, 3)
+    s = 10.0 / 256
+    yc = 5.0 - (np.arange(128)[:, None] + 0.5) * s  # y up: row 0 at the top
+    xc = (np.arange(256)[None, :] + 0.5) * s
+    inside = yc < xc / 2
+    edge = np.abs(yc - xc / 2) < 0.6 * s
+    drawn = rgb.max(axis=2) > 0
+    assert np.array_equal(drawn[~edge], inside[~edge])
+    big = _mesh(tri.vertices * 25.4, tri.faces)
+    np.testing.assert_array_equal(thumbnail_rgb("mesh", big), rgb)
+    bad = _mesh([[0, 0, 0], [np.nan, 0, 0], [1, 1, 0]], [[0, 1, 2]])
+    assert thumbnail_rgb("mesh", bad) is None
+
+
+def test_thumbnails_of_thin_and_large_pictures():
+    """A one-row picture stays one row high (centred); a picture larger than the cell is
+    averaged down (a one-pixel checker becomes an even grey), not sampled."""
+    row = np.ones((1, 200), bool)
+    cell, _ = _cell(contact_sheet([("r", "mask", row)], thumb=64), 0, 1, 64)
+    lit = np.nonzero((cell == 255).all(axis=(1, 2)))[0]
+    assert list(lit) == [31]
+    assert np.all(cell[:31] == 24) and np.all(cell[32:] == 24)
+    checker = (np.add.outer(np.arange(128), np.arange(128)) % 2).astype(bool)
+    cell, _ = _cell(contact_sheet([("c", "mask", checker)], thumb=64), 0, 1, 64)
+    assert np.all(np.abs(cell.astype(int) - 128) <= 1)
+
+
+def test_label_bands_are_sized_for_the_thumbnail():
+    """Labels scale with the thumbnail, but not below a legible size: the band under a
+    thumbnail (two lines in a sheet, one in a table) stays a small part of a large cell."""
+    m = np.ones((8, 8), bool)
+    for thumb in (32, 64, 256):
+        gap = max(2, thumb // 32)
+        sheet = contact_sheet([("a", "mask", m)], thumb=thumb)
+        band = sheet.shape[0] - 2 * gap - thumb
+        table = contact_table([[("a", "mask", m)]], thumb=thumb)
+        tband = table.shape[0] - 2 * gap - thumb
+        assert 20 < band < 48 and 12 < tband < 32 and tband < band, (thumb, band, tband)
+
+
+def test_label_colours_walk_the_hues_by_the_golden_ratio():
+    import cv2
+
+    lab = np.arange(1, 9, dtype=np.int32)[None]
+    rgb = thumbnail_rgb("labels", np.concatenate([np.zeros((1, 1), np.int32), lab], axis=1))
+    hsv = cv2.cvtColor(rgb[:, 1:].astype(np.uint8), cv2.COLOR_RGB2HSV)[0].astype(float)
+    want = (np.arange(1, 9) * 0.6180339887) % 1.0 * 180.0
+    dh = np.abs(hsv[:, 0] - want)
+    assert np.all(np.minimum(dh, 180 - dh) <= 3), (hsv[:, 0], want)
+    assert np.all(np.abs(hsv[:, 1] - 200) <= 4) and np.all(np.abs(hsv[:, 2] - 230) <= 2)
