@@ -88,9 +88,11 @@ def test_the_caption_and_tile_nodes():
     img = np.full((30, 40), 0.25, np.float32)
     np.testing.assert_array_equal(caption_node.spec.call(image=img, text="a b"),
                                   captioned(img, "a b"))
-    long = "x" * 400
-    np.testing.assert_array_equal(caption_node.spec.call(image=img, text=long + "yyyy"),
-                                  captioned(img, long))  # at most 400 characters
+    wide = np.zeros((40, 4000), np.float32)  # wide enough to show all 400 characters
+    long = "x" * 399 + "W"
+    got = caption_node.spec.call(image=wide, text=long + "yyyy")
+    np.testing.assert_array_equal(got, captioned(wide, long))  # at most 400 characters
+    assert not np.array_equal(got, captioned(wide, long[:-1]))
     a, b = np.zeros((10, 12), np.float32), np.ones((8, 9, 3), np.float32)
     got = tile_images_node.spec.call(a=a, c=b, e=a, columns=2, gap=3)
     np.testing.assert_array_equal(got, tiled([a, b, a], 2, 3))  # in port order, gaps skipped
