@@ -611,3 +611,19 @@ def test_node_names_both_sizes_when_they_differ_and_bounds_its_params():
         for v in bad:
             with pytest.raises(ParamError):
                 spec.param(name).check(v)
+
+
+def test_node_reads_h_only_when_lambda_weighs_it():
+    """At lambda 0 h is not part of the energy: non-finite values in it are no error and the
+    result is that of no h; off the foreground they never matter."""
+    rng = np.random.default_rng(12)
+    g = rng.normal(size=(9, 10, 2)).astype(np.float32)
+    h = np.zeros((9, 10), np.float32)
+    h[4, 4] = np.nan
+    mask = np.ones((9, 10), bool)
+    mask[0, 0] = False
+    out = solve_node.spec.call(gradient=g, h=h, mask=mask, lambda_=0.0)
+    assert np.array_equal(out, solve_node.spec.call(gradient=g, mask=mask))
+    h[4, 4] = 0.0
+    h[0, 0] = np.inf
+    solve_node.spec.call(gradient=g, h=h, mask=mask, lambda_=0.5)
