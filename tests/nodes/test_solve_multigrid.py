@@ -160,3 +160,42 @@ def test_the_hierarchy_counts_every_array_it_holds():
         assert mg.nbytes() == recorded - (pre.lab.nbytes + pre.r1.nbytes + pre.coef.nbytes
                                           if lam > 0 else 0)
     poisson._HIERARCHIES.clear()
+
+
+THIN = {"wide": (3, 230), "tall": (230, 3), "both": (41, 37)}
+
+
+@pytest.mark.parametrize("shape", sorted(THIN))
+def test_restriction_and_interpolation_are_transposes_written_from_their_definition(shape):
+    """The restriction is P^T and the coarse correction P, with P the bilinear interpolation
+    (also along one axis only, on grids too thin to coarsen along the other); and the coarse
+    operators of such grids are P^T A P too."""
+    from nodes.solve.multigrid import _prolong_bands, _restrict_bands
+
+    H, W = THIN[shape]
+    rng = np.random.default_rng(6)
+    mask = rng.random((H, W)) < 0.85
+    mg, act, diag = _hierarchy(mask, 0.2, "zero")
+    assert len(mg.levels) >= 2
+    lev, nxt = mg.levels[0], mg.levels[1]
+    assert (lev.cy, lev.cx) == {"wide": (False, True), "tall": (True, False),
+                                "both": (True, True)}[shape]
+    on, con = act > 0, nxt.act > 0
+    P = _interpolation(on, nxt.act.shape, lev.cy, lev.cx)
+    r = np.where(on, rng.normal(size=act.shape), 0.0)
+    bc = np.full(nxt.act.shape, 7.0)
+    _restrict_bands(nxt.act, r, bc, lev.cy, lev.cx, nxt.rows)
+    want = (P.T @ r[on]).reshape(nxt.act.shape)
+    np.testing.assert_allclose(bc[con], want[con], rtol=0, atol=1e-12)
+    assert np.all(bc[1:-1, 1:-1][~con[1:-1, 1:-1]] == 0)
+    xc = np.where(con, rng.normal(size=con.shape), 0.0)
+    x = np.where(on, 1.5, 0.0)
+    _prolong_bands(act, xc, x, lev.cy, lev.cx, lev.rows)
+    np.testing.assert_allclose(x[on], 1.5 + P @ xc.ravel(), rtol=0, atol=1e-12)
+    assert np.all(x[~on] == 0)
+    A = system_matrix(on[1:-1, 1:-1], 0.2, "zero")
+    G = (P.T @ A @ P).toarray()
+    d = np.diag(G)
+    assert np.array_equal(con.ravel(), d > 1e-12)
+    np.testing.assert_allclose(_level_matrix(nxt).toarray(), G[np.ix_(con.ravel(), con.ravel())],
+                               rtol=0, atol=1e-5 * d.max())
