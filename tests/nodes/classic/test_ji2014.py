@@ -67,3 +67,36 @@ def test_the_function_defaults_are_the_nodes_and_the_papers():
 
 def test_the_params_are_bounded_as_recorded():
     assert_bounds_are_the_records(depth_normal_relief_node)
+
+
+def test_the_foreground_is_the_mask_where_the_normals_are_not_zero():
+    """Pixels outside the mask, or with zero normals, are left out: the relief is that of the
+    inputs restricted to the rest, 0 elsewhere."""
+    z, n, fg = _inputs()
+    mask = fg.copy()
+    mask[:, :6] = False  # the mask cuts the normals' support
+    holed = n.copy()
+    holed[8:11, 9:13] = 0.0  # zero normals inside the mask
+    inner = mask & (np.abs(holed).sum(-1) > 0)
+    for scheme in ("I", "II"):
+        got = depth_normal(z, holed, mask, 1.0, scheme, 0.2, 1.5, 0.2)
+        want = depth_normal(np.where(inner, z, 0.0), np.where(inner[..., None], holed, 0.0),
+                            inner, 1.0, scheme, 0.2, 1.5, 0.2)
+        np.testing.assert_array_equal(got, want)
+        assert not got[~inner].any() and got[inner].any()
+    assert not depth_normal(z, np.zeros_like(n), fg).any()
+
+
+def test_the_node_refuses_non_finite_normals_on_the_foreground_only():
+    from graph.errors import InputDataError
+
+    z, n, fg = _inputs()
+    got = depth_normal_relief_node.spec.call(height=z, normals=n, mask=fg, sigma=1.5)
+    np.testing.assert_array_equal(got, depth_normal(z, n, fg, 1.0, "II", 0.1, 1.5, 0.2))
+    bad = n.copy()
+    bad[~fg] = np.nan
+    depth_normal_relief_node.spec.call(height=z, normals=bad, mask=fg)
+    bad[fg.nonzero()[0][0], fg.nonzero()[1][0], 2] = np.inf
+    with pytest.raises(InputDataError) as e:
+        depth_normal_relief_node.spec.call(height=z, normals=bad, mask=fg)
+    assert e.value.field == "normals" and "non-finite" in str(e.value)
