@@ -76,3 +76,19 @@ def test_a_slope_at_the_threshold_is_kept():
 
 def test_the_params_are_bounded_as_recorded():
     assert_bounds_are_the_records(unsharp_gradient_node)
+
+
+def test_the_node_unsharpens_its_foreground_and_refuses_non_finite_slopes():
+    from graph.errors import InputDataError
+
+    rng = np.random.default_rng(8)
+    g = rng.normal(size=(7, 8, 2)).astype(np.float32) * 3
+    fg = rng.random((7, 8)) > 0.3
+    got = unsharp_gradient_node.spec.call(gradient=g, mask=fg, sigma=1.5, boost=2.0)
+    np.testing.assert_array_equal(got, unsharp(g, fg, 5.0, 1.5, 2.0))
+    np.testing.assert_array_equal(unsharp_gradient_node.spec.call(gradient=g), unsharp(g))
+    bad = g.copy()
+    bad[fg.nonzero()[0][0], fg.nonzero()[1][0], 1] = np.inf
+    with pytest.raises(InputDataError) as e:
+        unsharp_gradient_node.spec.call(gradient=bad, mask=fg)
+    assert e.value.field == "gradient"

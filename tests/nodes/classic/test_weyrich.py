@@ -96,3 +96,19 @@ def test_a_slope_at_tau_is_kept_and_the_background_is_zero_whatever_it_holds():
 
 def test_the_params_are_bounded_as_recorded():
     assert_bounds_are_the_records(attenuate_gradient_node)
+
+
+def test_the_node_attenuates_its_foreground_and_refuses_non_finite_slopes():
+    from graph.errors import InputDataError
+
+    rng = np.random.default_rng(8)
+    g = rng.normal(size=(7, 8, 2)).astype(np.float32) * 3
+    fg = rng.random((7, 8)) > 0.3
+    got = attenuate_gradient_node.spec.call(gradient=g, mask=fg, a=2.0, bands=[1.0, 1.5])
+    np.testing.assert_array_equal(got, attenuate(g, fg, 2.0, 5.0, [1.0, 1.5]))
+    np.testing.assert_array_equal(attenuate_gradient_node.spec.call(gradient=g), attenuate(g))
+    bad = g.copy()
+    bad[fg.nonzero()[0][0], fg.nonzero()[1][0], 0] = np.nan
+    with pytest.raises(InputDataError) as e:
+        attenuate_gradient_node.spec.call(gradient=bad, mask=fg)
+    assert e.value.field == "gradient"
