@@ -593,3 +593,37 @@ def test_node_refuses_a_mask_or_h_of_another_size():
         with pytest.raises(InputDataError) as e:
             solve_node.spec.call(gradient=g, **kw)
         assert e.value.field == field and "9 x 8" in str(e.value)
+
+
+def test_node_names_both_sizes_when_they_differ_and_bounds_its_params():
+    from graph.errors import ParamError
+
+    g = np.zeros((8, 9, 2), np.float32)
+    with pytest.raises(InputDataError) as e:
+        solve_node.spec.call(gradient=g, mask=np.ones((6, 7), bool))
+    assert "mask is 7 x 6, the gradient 9 x 8" in str(e.value)
+    spec = solve_node.spec
+    for name, ok, bad in (("lambda", (0.0, 1e6), (-1e-9, 1e6 + 1e-3)),
+                          ("tol", (1e-300, 0.999), (0.0, 1.0)),
+                          ("maxiter", (1, 100_000), (0, 100_001))):
+        for v in ok:
+            spec.param(name).check(v)
+        for v in bad:
+            with pytest.raises(ParamError):
+                spec.param(name).check(v)
+
+
+def test_node_reads_h_only_when_lambda_weighs_it():
+    """At lambda 0 h is not part of the energy: non-finite values in it are no error and the
+    result is that of no h; off the foreground they never matter."""
+    rng = np.random.default_rng(12)
+    g = rng.normal(size=(9, 10, 2)).astype(np.float32)
+    h = np.zeros((9, 10), np.float32)
+    h[4, 4] = np.nan
+    mask = np.ones((9, 10), bool)
+    mask[0, 0] = False
+    out = solve_node.spec.call(gradient=g, h=h, mask=mask, lambda_=0.0)
+    assert np.array_equal(out, solve_node.spec.call(gradient=g, mask=mask))
+    h[4, 4] = 0.0
+    h[0, 0] = np.inf
+    solve_node.spec.call(gradient=g, h=h, mask=mask, lambda_=0.5)

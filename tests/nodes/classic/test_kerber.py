@@ -10,9 +10,10 @@ import pytest
 
 from nodes.classic.cignoni import compress
 from nodes.classic.fields import height_gradient, masked_blur, rescale
-from nodes.classic.kerber import unsharp
+from nodes.classic.kerber import unsharp, unsharp_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import ref_blur
+from tests.nodes.classic._ref import (assert_bounds_are_the_records,
+                                      assert_defaults_are_the_nodes, ref_blur)
 
 
 @pytest.mark.parametrize("threshold,sigma,boost", [(2.0, 1.0, 3.0), (100.0, 1.5, 0.5)])
@@ -56,3 +57,38 @@ def test_more_fine_detail_than_linear_compression_at_the_same_depth():
     kerber = rescale(screened_poisson(g, fg, None, 0.0, "zero"), fg, depth)
     assert np.ptp(kerber[fg]) == pytest.approx(np.ptp(linear[fg]))
     assert _fine_energy(kerber, fg) > 1.2 * _fine_energy(linear, fg)
+
+
+def test_the_function_defaults_are_the_nodes():
+    assert_defaults_are_the_nodes(unsharp, unsharp_gradient_node,
+                                  {"threshold": "threshold", "sigma": "sigma", "boost": "boost"})
+
+
+def test_a_slope_at_the_threshold_is_kept():
+    """Only slopes above the threshold are outliers: (3, 4) has |g| = 5, kept at threshold 5."""
+    g = np.zeros((5, 5, 2))
+    g[2, 2] = (3.0, 4.0)
+    g[0, 0] = (3.0, 4.0001)
+    out = unsharp(g, None, threshold=5.0, sigma=1.0, boost=1.0)
+    np.testing.assert_allclose(out[2, 2], (3.0, 4.0))
+    assert not out[0, 0].any()
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(unsharp_gradient_node)
+
+
+def test_the_node_unsharpens_its_foreground_and_refuses_non_finite_slopes():
+    from graph.errors import InputDataError
+
+    rng = np.random.default_rng(8)
+    g = rng.normal(size=(7, 8, 2)).astype(np.float32) * 3
+    fg = rng.random((7, 8)) > 0.3
+    got = unsharp_gradient_node.spec.call(gradient=g, mask=fg, sigma=1.5, boost=2.0)
+    np.testing.assert_array_equal(got, unsharp(g, fg, 5.0, 1.5, 2.0))
+    np.testing.assert_array_equal(unsharp_gradient_node.spec.call(gradient=g), unsharp(g))
+    bad = g.copy()
+    bad[fg.nonzero()[0][0], fg.nonzero()[1][0], 1] = np.inf
+    with pytest.raises(InputDataError) as e:
+        unsharp_gradient_node.spec.call(gradient=bad, mask=fg)
+    assert e.value.field == "gradient"

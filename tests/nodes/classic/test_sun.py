@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from nodes.classic.fields import inner_slopes
-from nodes.classic.sun import equalize
+from nodes.classic.sun import equalize, equalize_height_node
+from tests.nodes.classic._ref import assert_bounds_are_the_records, assert_defaults_are_the_nodes
 
 
 def _spline(t):
@@ -101,14 +102,18 @@ def _work_elements(shape, bins, window, levels, sub):
     from nodes.classic.sun import _centres
 
     windows = elements = 0
+    reach = (3 * sub) // 2
     for k in range(levels):
         half = (window << k) // 2
         for yc in _centres(H, sub):
             for xc in _centres(W, sub):
                 rows = min(H, yc + half + 1) - max(0, yc - half)
                 cols = min(W, xc + half + 1) - max(0, xc - half)
+                # the blend: weights, weighted mapping and weight sum over the centre's reach
+                blend = ((min(H, yc + reach + 1) - max(0, yc - reach))
+                         * (min(W, xc + reach + 1) - max(0, xc - reach)))
                 windows += 1
-                elements += rows * cols + 2 * bins
+                elements += rows * cols + 2 * bins + 3 * blend
     return windows, elements
 
 
@@ -118,7 +123,8 @@ def test_work_estimate_covers_every_window(shape, args):
     from nodes.classic.sun import ELEMENT_SECONDS, WINDOW_SECONDS, work_seconds
 
     windows, elements = _work_elements(shape, *args)
-    # the estimate counts every window and at least every pixel and bin each one touches
+    # the estimate counts every window and at least every pixel and bin each one touches,
+    # and the pixels of its blend
     assert work_seconds(shape, *args) >= windows * WINDOW_SECONDS + elements * ELEMENT_SECONDS
 
 
@@ -153,3 +159,38 @@ def test_shipped_settings_are_accepted_at_large_sizes():
         assert work_seconds((side, side), 1000, 32, 2, 16) <= work_limit(pixels)
     assert work_limit(100) == work_limit(512 * 512) == 30.0
     assert work_limit(1024 * 1024) == 120.0
+
+
+def test_the_function_defaults_are_the_nodes_and_the_papers():
+    """B 10000, m0 32, n 4, l 16, K 1: the paper's setting, as the seed paper quotes it."""
+    names = {"bins": "bins", "window": "window", "levels": "levels", "sub": "sub", "clip": "clip"}
+    assert_defaults_are_the_nodes(equalize, equalize_height_node, names)
+    spec = equalize_height_node.spec
+    assert [spec.param(n).default for n in names] == [10000, 32, 4, 16, 1.0]
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(equalize_height_node)
+
+
+def test_empty_windows_a_flat_foreground_and_the_progress():
+    """Windows over the background alone are skipped (the loops agree on a mask with a wide
+    empty part); a flat foreground is 0; the progress is told once per scale."""
+    rng = np.random.default_rng(9)
+    yy, xx = np.mgrid[0:14, 0:20].astype(float)
+    z = 5 * np.cos(xx / 2) + yy + rng.normal(size=(14, 20))
+    fg = np.zeros((14, 20), bool)
+    fg[2:12, 1:8] = True
+    fg[5, 17] = True
+
+    class Count:
+        n = 0
+
+        def update(self, k=1):
+            Count.n += k
+
+    got = equalize(z, fg, 12, 4, 3, 3, 1.5, progress=Count())
+    np.testing.assert_allclose(got, _ref(z, fg, 12, 4, 3, 3, 1.5), atol=1e-4)
+    assert Count.n == 3 and got.dtype == np.float32
+    flat = equalize(np.where(fg, 2.0, 9.0), fg, 12, 4, 2, 3, 1.0)
+    assert flat.dtype == np.float32 and not flat.any()

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from nodes.classic.fields import height_gradient
-from nodes.classic.weyrich import attenuate
+from nodes.classic.weyrich import attenuate, attenuate_gradient_node
 from nodes.solve import screened_poisson
-from tests.nodes.classic._ref import ref_blur
+from tests.nodes.classic._ref import (assert_bounds_are_the_records,
+                                      assert_defaults_are_the_nodes, ref_blur)
 
 
 def _ref_single(g, fg, a, tau):
@@ -69,3 +70,45 @@ def test_steps_at_occluding_contours_are_bounded_by_tau():
                             np.abs(np.diff(zr, axis=1)).ravel()])
     assert np.abs(np.diff(z, axis=1)).max() > 50  # the input jumps far more than tau
     assert steps.max() <= tau
+
+
+def test_the_function_defaults_are_the_nodes():
+    assert_defaults_are_the_nodes(attenuate, attenuate_gradient_node,
+                                  {"a": "a", "threshold": "threshold", "bands": "bands"})
+
+
+def test_a_slope_at_tau_is_kept_and_the_background_is_zero_whatever_it_holds():
+    g = np.zeros((5, 6, 2))
+    g[2, 2] = (3.0, 4.0)
+    g[0, 0] = (3.0, 4.0001)
+    fg = np.ones((5, 6), bool)
+    fg[:, 5] = False
+    g[:, 5] = np.nan  # the background is not read
+    for bands in ((), (1.0, 2.0)):
+        out = attenuate(g, fg, a=2.0, threshold=5.0, bands=bands)
+        assert np.all(out[:, 5] == 0) and np.all(np.isfinite(out))
+        if not bands:
+            np.testing.assert_allclose(out[2, 2], np.array([0.6, 0.8]) * np.log1p(10.0) / 2.0,
+                                       rtol=1e-6)
+            assert not out[0, 0].any()
+            assert not out[3:].any()  # zero slopes stay zero
+
+
+def test_the_params_are_bounded_as_recorded():
+    assert_bounds_are_the_records(attenuate_gradient_node)
+
+
+def test_the_node_attenuates_its_foreground_and_refuses_non_finite_slopes():
+    from graph.errors import InputDataError
+
+    rng = np.random.default_rng(8)
+    g = rng.normal(size=(7, 8, 2)).astype(np.float32) * 3
+    fg = rng.random((7, 8)) > 0.3
+    got = attenuate_gradient_node.spec.call(gradient=g, mask=fg, a=2.0, bands=[1.0, 1.5])
+    np.testing.assert_array_equal(got, attenuate(g, fg, 2.0, 5.0, [1.0, 1.5]))
+    np.testing.assert_array_equal(attenuate_gradient_node.spec.call(gradient=g), attenuate(g))
+    bad = g.copy()
+    bad[fg.nonzero()[0][0], fg.nonzero()[1][0], 0] = np.nan
+    with pytest.raises(InputDataError) as e:
+        attenuate_gradient_node.spec.call(gradient=bad, mask=fg)
+    assert e.value.field == "gradient"
