@@ -261,7 +261,7 @@ def compile_ahead(wanted: dict[str, dict[str, float]], jobs: int | None = None,
             return True
 
         busy = sum(give(p) for p in procs)
-        while busy:
+        while busy > 0:
             for key, _ in sel.select():
                 p = key.data
                 line = p.stdout.readline()
@@ -275,7 +275,8 @@ def compile_ahead(wanted: dict[str, dict[str, float]], jobs: int | None = None,
                     failed += 1
                 if say:
                     say(f"warm: {name}: {status}, {float(seconds):.1f} s")
-                if not give(p):
+                if not give(p):  # done: it ends once its input is closed
+                    sel.unregister(p.stdout)
                     busy -= 1
     finally:
         for p in procs:

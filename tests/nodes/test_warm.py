@@ -139,6 +139,9 @@ for line in sys.stdin:
     name, *sigs = line.rstrip("\n").split("\t")
     if name == "die":
         sys.exit(3)
+    if name.endswith("slow"):
+        import time
+        time.sleep(0.5)
     env = os.environ["RELIEF_PRECOMPILE"] + os.environ["RELIEF_BACKGROUND_COMPILE"]
     ok = "ok" if name.startswith("good") and env == "00" else "failed (no)"
     print(f"{len(sigs)}.250\t{name}\t{ok}", flush=True)
@@ -171,6 +174,12 @@ def test_compile_ahead_hands_the_longest_jobs_out_first_and_counts_failures(monk
     assert warm.compile_ahead({"die": {"s": 9.0}, "good.x": {"s": 1.0}}, jobs=8) == 1
     assert len(started) == 2
     assert warm.compile_ahead({}, jobs=4) == 0 and len(started) == 2  # nothing: no worker
+    # a worker that ends after its last job (its input closed) has not died: the others'
+    # answers are still read
+    said.clear()
+    assert warm.compile_ahead({"good.slow": {"s": 9.0}, "good.b": {"s": 1.0}}, jobs=2,
+                              say=said.append) == 0
+    assert sorted(said) == ["warm: good.b: ok, 1.2 s", "warm: good.slow: ok, 1.2 s"]
 
 
 def test_warm_list_compiles_what_is_missing_twice_at_most(monkeypatch, tmp_path):
