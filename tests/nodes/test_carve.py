@@ -145,6 +145,55 @@ def test_the_smallest_ball_leaves_the_tolerance_and_a_slightly_larger_one_more()
     assert (closing(t, 0.01, Tool("ball", lo * (1 + 2 * PRECISION))) - t32).max() > tol
 
 
+def test_the_ball_search_doubles_from_two_pixels_then_halves_the_bracket(monkeypatch):
+    """The search of the module's docstring: whole closings of balls 2, 4, 8... pixels wide
+    until one leaves too much, then closings at the points the last failing ball left too much
+    at only, each of the ball halfway between the last that passed and the last that failed."""
+    from nodes.carve import reach
+
+    s, tol = 0.02, 0.05
+    t, _ = groove(width_px=61, rows=20, spacing=s, half_mm=0.6)
+    t32 = t.astype(np.float32)
+    tried = []  # (diameter, the points looked at or None for all, where it left too much)
+
+    def whole(surface, spacing, tool):
+        cut = closing(surface, spacing, tool)
+        tried.append((tool.diameter_mm, None, (cut - t32) > tol))
+        return cut
+
+    def some(surface, where, spacing, tool):
+        cut = closing_at(surface, where, spacing, tool)
+        tried.append((tool.diameter_mm, where.copy(), where & ((cut - t32) > tol)))
+        return cut
+
+    monkeypatch.setattr(reach, "closing", whole)
+    monkeypatch.setattr(reach, "closing_at", some)
+    lo, hi = ball_bracket(t, np.ones(t.shape, bool), s, tol)
+    first = [d for d, where, _ in tried if where is None]
+    assert first == [2 * s * 2 ** k for k in range(len(first))] and len(first) == 4
+    passed, failed, bad = first[-2], first[-1], tried[len(first) - 1][2]
+    assert not tried[len(first) - 2][2].any() and bad.any()
+    for d, where, left in tried[len(first):]:
+        assert where is not None and np.array_equal(where, bad)  # the last failure's points
+        assert failed - passed > PRECISION * failed  # halved only while wider than that
+        assert d == 0.5 * (passed + failed)
+        if left.any():
+            failed, bad = d, left
+        else:
+            passed = d
+    assert (lo, hi) == (passed, failed) and hi - lo <= PRECISION * hi
+    # a relief every ball finishes: the doublings up to the largest ball tried
+    tried.clear()
+    plane = np.full((20, 30), 3.0)
+    t32 = plane.astype(np.float32)
+    assert ball_bracket(plane, np.ones(plane.shape, bool), 0.5, tol) == (10.0, None)
+    assert [d for d, _, _ in tried] == [1.0, 2.0, 4.0, 8.0, 10.0]
+    # no foreground: the largest ball, and no closing at all
+    tried.clear()
+    assert ball_bracket(plane, np.zeros(plane.shape, bool), 0.5, tol) == (10.0, None)
+    assert tried == []
+
+
 # -- the node ---------------------------------------------------------------------------------
 
 def test_the_node_maps_heights_as_the_mesh_node_and_reports_one_row():
@@ -499,6 +548,24 @@ def test_roughing_keeps_the_allowance_and_steps_down():
     depth = rough.points[plunges - 1, 2] - rough.points[plunges, 2]
     assert np.all(depth[1:] <= 1.2 + 1e-9)  # after the first, each level steps down at most
     assert rough.moves[0] == RAPID
+
+
+def test_roughing_with_nothing_to_clear_is_an_empty_path():
+    """Every point within the allowance of the stock's top: no level, no point and no move
+    (a path's points and moves always go together)."""
+    from nodes.carve.toolpath import roughing
+
+    target = np.full((12, 16), 4.0)
+    target[5, 6] = 3.8
+    surface = relief_surface(target, 0.5)
+    empty = roughing(surface, 3.0, stepdown_mm=1.0, allowance_mm=0.4, top_mm=4.0)
+    assert empty.points.shape == (0, 3) and empty.moves.shape == (0,)
+    assert (empty.passes, empty.levels, empty.name) == (0, 0, "roughing")
+    assert empty.tool == Tool("flat", 3.0) and empty.top_mm == 4.0
+    a, b = empty.cutting()
+    assert a.shape == b.shape == (0, 3)
+    full = roughing(surface, 3.0, stepdown_mm=1.0, allowance_mm=0.4, top_mm=6.5)
+    assert full.levels == 3 and len(full.points) == len(full.moves) > 0  # 5.5, 4.5 and 4.4
 
 
 def test_merge_keeps_every_skipped_sample_within_the_tolerance():

@@ -194,3 +194,48 @@ def test_drop_cutter_heights_do_not_depend_on_the_order_of_the_points():
         one = np.array([drop_cutter(s, tool, x[k:k + 1], y[k:k + 1])[0] for k in range(0, 1000, 97)])
         np.testing.assert_array_equal(one, along[::97])
     assert dropcutter.RUN < 500  # the line spans several runs
+
+
+def blend_share(pic, grey, colour):
+    """Per pixel the share ``a`` with pic = grey (1 - a) + colour a, from the channel where
+    the colour differs most from the grey, and what the other channels miss it by."""
+    c = np.asarray(picture._bytes(colour), np.float32) / 255  # as drawn, on 8 bits
+    k = int(np.argmax(np.abs(c - grey)))
+    a = (pic[..., k] - grey) / (c[k] - grey)
+    miss = np.abs(pic - (grey * (1 - a[..., None]) + c * a[..., None])).max(axis=2)
+    return a, miss
+
+
+@pytest.mark.parametrize("name", ["finishing", "roughing"])
+def test_the_moves_are_their_colour_blended_over_the_shading(name):
+    """On a flat relief every pixel is the shading's grey blended with the program's colour by
+    a share from 0 (far from the lines) to ALPHA (on a line), anti-aliased in between: the
+    lines' coverage and their colour go together; a rapid is drawn in its own colour, a plunge
+    as a dot."""
+    h, w, s = 24, 30, 0.5
+    t = np.full((h, w), 3.0)
+    grey = float(0.15 + 0.85 * lambert_shade(t / s)[0, 0])
+    y = (h - 10 - 0.5) * s  # along row 10's centres, then a slanted line
+    pts = np.array([[1.0, y, 3.0], [12.0, y, 3.0], [14.0, 3.0, 3.0], [14.0, 3.0, 2.0]])
+    moves = np.array([RAPID, FEED, FEED, PLUNGE], np.int8)
+    path = Toolpath(Tool("flat", 1.0), pts[:3], moves[:3], 3.0, 5.0, 1000.0, 300.0, 1e4, 1,
+                    name=name)
+    got = picture.path_picture(t, s, [path])
+    a, miss = blend_share(got, grey, picture.COLOURS[name])
+    assert np.all(miss[a > 0.02] < 5e-3)  # the 8 bits' rounding of colour and coverage
+    assert np.all(a > -1e-6) and np.all(a < picture.ALPHA + 1e-6)
+    assert np.all(a[10, 4:22] > 0.5)  # the horizontal line, nearly all covered
+    np.testing.assert_allclose(a[[8, 12], 4:22], 0.0, atol=1e-6)  # nothing two rows off
+    # the rapid's colour: a move at the safe height from the first point
+    up = Toolpath(Tool("flat", 1.0), pts[:2], np.array([FEED, RAPID], np.int8), 3.0, 5.0,
+                  1000.0, 300.0, 1e4, 1, name=name)
+    a, miss = blend_share(picture.path_picture(t, s, [up]), grey, picture.RAPID_COLOUR)
+    assert np.all(miss[a > 0.02] < 5e-3) and np.all(a[10, 4:22] > 0.5)
+    # a plunge alone is a dot of the rapids' colour around its point
+    dot = Toolpath(Tool("flat", 1.0), pts[2:], np.array([RAPID, PLUNGE], np.int8), 3.0, 5.0,
+                   1000.0, 300.0, 1e4, 1, name=name)
+    a, miss = blend_share(picture.path_picture(t, s, [dot]), grey, picture.RAPID_COLOUR)
+    r, c = h - 3.0 / s - 0.5, 14.0 / s - 0.5  # its point, between four pixels
+    assert a[int(r), int(c)] == pytest.approx(picture.ALPHA, abs=1e-6)
+    ring = np.hypot(*(np.mgrid[0:h, 0:w] - np.array([r, c])[:, None, None]))
+    assert np.all(a[ring > 4.5] < 1e-6) and np.all(miss[a > 0.02] < 5e-3)
