@@ -275,7 +275,8 @@ def _dilate(src, order, half, prof, p, seg, active, dst):
                     else:
                         a = max(x0, -dx)
                         e = min(x1, w - dx)
-                        _raise(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                        if a < e:  # (e < 0 when the offset is wider than the picture)
+                            _raise(row[a + dx:e + dx], out[a:e], pr[dx + p])
                         dx += 1
                 m = out[x0]
                 for x in range(x0 + 1, x1):
@@ -332,7 +333,8 @@ def _erode(src, floor, order, half, prof, p, seg, dst):
                     else:
                         a = max(x0, -dx)
                         e = min(x1, w - dx)
-                        _lower(row[a + dx:e + dx], out[a:e], pr[dx + p])
+                        if a < e:  # (e < 0 when the offset is wider than the picture)
+                            _lower(row[a + dx:e + dx], out[a:e], pr[dx + p])
                         dx += 1
                 m = -np.inf
                 for x in range(x0, x1):
