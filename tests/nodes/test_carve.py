@@ -12,7 +12,7 @@ from scipy import ndimage
 from graph.errors import InputDataError
 from graph.node import Out, declare
 from graph.types import Table
-from nodes.carve.dropcutter import drop_cutter, relief_surface, sweep_segments
+from nodes.carve.dropcutter import clearance, drop_cutter, relief_surface, sweep_segments
 from nodes.carve.gcode import gcode
 from nodes.carve.morphology import closing, closing_at, swept, tip_heights
 from nodes.carve.reach import PRECISION, ball_bracket, target_mm
@@ -109,6 +109,31 @@ def test_the_closing_is_scipy_grey_closing_and_never_below_the_target(tool, seed
     # the two halves on their own
     np.testing.assert_allclose(swept(tip_heights(t, s, tool), s, tool, floor=t), cut, rtol=0,
                                atol=0)
+
+
+@pytest.mark.parametrize("width", [1, 3, 63, 64, 65, 129])
+def test_the_closing_is_scipy_s_across_the_kernels_segments_of_columns(width):
+    """The kernels take an output row in segments of 64 columns: a picture one column either
+    side of a segment's end, or narrower than the tool's radius (offsets wider than the whole
+    row), is closed as scipy closes it; the drop-cutter (the tips) and the closing at a few
+    points too."""
+    s = 0.1
+    t = rough_surface((9, width + 4), width, sigma=1.0)[:, 2:-2]
+    t[4, -1] += 1.0  # a spike in the last column
+    t[2, 0] -= 1.0  # a pit in the first
+    ulp = float(np.spacing(np.float32(np.abs(t).max())))
+    where = np.zeros(t.shape, bool)
+    where[::3, ::7] = True
+    where[:, -1] = True
+    for tool in (Tool("ball", 0.9), Tool("vbit", 0.5, 90.0)):
+        fp, st = structure(tool, s)
+        tips = ndimage.grey_dilation(t, footprint=fp, structure=st, mode="constant",
+                                     cval=-np.inf)
+        np.testing.assert_allclose(tip_heights(t, s, tool), tips, rtol=0, atol=2 * ulp)
+        cut = closing(t, s, tool)
+        np.testing.assert_allclose(cut, np.maximum(scipy_carve(t, s, tool), t), rtol=0,
+                                   atol=2 * ulp)
+        np.testing.assert_array_equal(closing_at(t, where, s, tool)[where], cut[where])
 
 
 @pytest.mark.parametrize("tool", TOOLS, ids=lambda t: f"{t.kind}{t.diameter_mm:g}")
@@ -314,6 +339,57 @@ def test_a_recipe_writes_the_cut_and_the_table(tmp_path, capsys):
     assert cut.dtype == np.float32 and cut.min() >= 2.0 - 1e-6
     text = (tmp_path / "out" / "t.csv").read_text().splitlines()
     assert text[0] == "max_left_mm,mean_left_mm,area_left_pct,smallest_tool_mm"
+
+
+def test_carve_s_figures_are_those_of_the_material_left_on_the_foreground():
+    from nodes.carve.reach import carve, smallest_ball
+
+    t = rough_surface((30, 40), 11)
+    fg = np.zeros(t.shape, bool)
+    fg[3:25, 5:33] = True
+    tool = Tool("ball", 1.2)
+    got = carve(t, fg, 0.1, tool, 0.02)  # searching by default
+    cut = closing(t, 0.1, tool)
+    np.testing.assert_array_equal(got.cut, cut)
+    np.testing.assert_array_equal(got.left, cut - t)
+    left = (cut - t)[fg].astype(np.float64)
+    assert got.max_left_mm == left.max() > 0.02
+    assert got.mean_left_mm == pytest.approx(left.mean(), rel=1e-9)
+    assert got.area_left_pct == pytest.approx(100.0 * np.mean(left > 0.02), rel=1e-12)
+    assert got.smallest_tool_mm == smallest_ball(t, fg, 0.1, 0.02) > 0
+    # tolerance 0: every point left above the target counts, none of those it fits
+    zero = carve(t, fg, 0.1, tool, 0.0, search=False)
+    assert zero.area_left_pct == pytest.approx(100.0 * np.mean(left > 0))
+    assert 0 < zero.area_left_pct < 100
+    assert math.isnan(zero.smallest_tool_mm)
+    # no foreground: nothing left, nothing counted
+    none = carve(t, np.zeros(t.shape, bool), 0.1, tool, 0.02, search=False)
+    assert (none.max_left_mm, none.mean_left_mm, none.area_left_pct) == (0.0, 0.0, 0.0)
+
+
+def test_the_largest_ball_searched_is_the_shorter_side_and_128_pixels():
+    from nodes.carve.reach import largest_ball
+
+    assert largest_ball((300, 400), 0.1) == pytest.approx(12.8)  # 128 pixels across
+    assert largest_ball((50, 400), 0.1) == pytest.approx(5.0)  # the plate's height
+    assert largest_ball((400, 70), 0.1) == pytest.approx(7.0)  # its width
+    # a plane every ball finishes, even at tolerance 0: the largest ball, no failing one
+    plane = np.full((140, 150), 2.5)
+    fg = np.ones(plane.shape, bool)
+    assert ball_bracket(plane, fg, 1.0, 0.0) == (128.0, None)
+    assert ball_bracket(plane[:20], fg[:20], 1.0, 0.0) == (20.0, None)
+
+
+def test_a_tool_as_wide_as_the_plate_fits_and_a_wider_one_is_refused():
+    from nodes.carve.reach import check_tool
+
+    check_tool(Tool("ball", 4.0), (8, 10), 0.5)  # 4 mm by 5 mm: it fits, just
+    with pytest.raises(InputDataError) as e:
+        check_tool(Tool("ball", 4.001), (8, 10), 0.5)
+    assert e.value.field == "tool_mm" and "plate's height (4 mm)" in str(e.value)
+    with pytest.raises(InputDataError) as e:
+        check_tool(Tool("flat", 5.5), (20, 10), 0.5, field="rough_tool_mm")
+    assert e.value.field == "rough_tool_mm" and "plate's width (5 mm)" in str(e.value)
 
 
 # -- drop-cutter and toolpaths ----------------------------------------------------------------
@@ -593,6 +669,103 @@ def test_summary_counts_lengths_and_time_at_the_feeds():
     assert got["minutes"] == pytest.approx(expect)
     assert got["passes"] == path.passes == math.ceil(24 * s / 1.0) + 1
     assert got["path_mm"] == pytest.approx(seg[mv != RAPID].sum())
+
+
+@pytest.mark.parametrize("direction", ["x", "y", "both"])
+def test_a_finishing_path_enters_at_the_corner_stays_on_its_lines_and_leaves_at_the_safe_height(
+        direction):
+    """Each raster: a rapid at the safe height to the plate's lower-left corner, a plunge there
+    to its drop-cutter height, then lines on the plate (on the raster's lines or along the
+    plate's edges between them), and at the end straight up to the safe height."""
+    from nodes.carve.toolpath import finishing
+
+    t = rough_surface((16, 22), 12, amp=1.0).astype(np.float64)
+    s, step = 0.25, 0.7
+    surface = relief_surface(t, s)
+    tool = Tool("ball", 1.5)
+    top, safe = float(t.max()), 3.0
+    path = finishing(surface, tool, direction=direction, stepover_mm=step, top_mm=top,
+                     safe_mm=safe)
+    pts, mv = path.points, path.moves
+    assert len(pts) == len(mv) and mv[0] == RAPID
+    W, H = 22 * s, 16 * s
+    assert np.all((pts[:, 0] >= 0) & (pts[:, 0] <= W) & (pts[:, 1] >= 0) & (pts[:, 1] <= H))
+    entries = np.nonzero(mv == RAPID)[0]
+    assert len(entries) == (2 if direction == "both" else 1)
+    corner = drop_cutter(surface, tool, [0.0], [0.0])[0]
+    for k in entries:
+        np.testing.assert_array_equal(pts[k], [0.0, 0.0, top + safe])
+        assert mv[k + 1] == PLUNGE and np.array_equal(pts[k + 1], [0.0, 0.0, corner])
+        if k:  # up from where the last raster ended, at the feed, before the rapid
+            assert mv[k - 1] == FEED and pts[k - 1, 2] == top + safe
+            assert np.array_equal(pts[k - 1, :2], pts[k - 2, :2])
+    assert mv[-1] == FEED and pts[-1, 2] == top + safe
+    assert np.array_equal(pts[-1, :2], pts[-2, :2])
+    below = pts[:, 2] < top + safe
+    xy = pts[below, :2]
+    # every point on a raster line or on the plate's edge joining two lines
+    n_lines = math.ceil(H / step - 1e-9) + 1 if direction != "y" else 0
+    m_lines = math.ceil(W / step - 1e-9) + 1 if direction != "x" else 0
+    on = np.zeros(len(xy), bool)
+    if n_lines:
+        on |= np.isclose(xy[:, 1:2], np.linspace(0, H, n_lines)[None], atol=1e-12).any(1)
+        on |= np.isin(xy[:, 0], [0.0, W])
+    if m_lines:
+        on |= np.isclose(xy[:, 0:1], np.linspace(0, W, m_lines)[None], atol=1e-12).any(1)
+        on |= np.isin(xy[:, 1], [0.0, H])
+    assert on.all()
+    assert path.passes == n_lines + m_lines
+    # every point below the safe height is the drop-cutter there, at most the stock's top
+    np.testing.assert_array_equal(pts[below, 2], np.minimum(
+        drop_cutter(surface, tool, xy[:, 0], xy[:, 1]), top))
+    # and the moves between them clear the surface's vertices
+    excess, _ = clearance(surface, tool, pts[:-1], pts[1:])
+    assert excess.max() <= CLEAR_MM
+
+
+def test_bends_are_the_segments_beside_a_bend_and_the_ends():
+    from nodes.carve.toolpath import bends
+
+    z = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 3.0, 3.0, 3.0])
+    # second differences at samples 1..8: 0 0 1 0 0 -1 0 0; the segments beside 3 and 6
+    np.testing.assert_array_equal(bends(z, 0.5),
+                                  [True, False, True, True, False, True, True, False, True])
+    np.testing.assert_array_equal(bends(z, 1.0), [True] + [False] * 7 + [True])
+    np.testing.assert_array_equal(bends(np.array([1.0, 2.0, 4.0]), 5.0), [True, True])
+    np.testing.assert_array_equal(bends(np.array([1.0, 2.0]), 5.0), [True])
+    assert bends(np.array([1.0]), 5.0).shape == (0,)
+
+
+def test_a_move_that_cuts_into_a_vertex_is_split_at_its_lowest_place():
+    from nodes.carve.toolpath import _clear
+
+    t = np.full((9, 13), 2.0)
+    t[4, 6] = 3.0  # a spike at (1.625, 1.125) mm
+    surface = relief_surface(t, 0.25)
+    tool = Tool("ball", 1.0)
+    height = lambda xy: drop_cutter(surface, tool, xy[:, 0], xy[:, 1])  # noqa: E731
+    line = np.array([[0.2, 1.125, 2.0], [3.0, 1.125, 2.0]])  # straight through the spike
+    for pts in (line, np.vstack([[[0.1, 0.1, 5.0]], line])):  # the only move, the last
+        out = _clear(surface, tool, pts, height, surface.z)
+        assert len(out) > len(pts) and np.array_equal(out[0], pts[0])
+        assert np.array_equal(out[-1], pts[-1])
+        new = out[len(pts) - 2 + 1:-1]
+        assert np.all(np.abs(new[:, 1] - 1.125) < 1e-12)  # on the move
+        assert np.all((new[:, 0] > 0.2) & (new[:, 0] < 3.0))
+        np.testing.assert_array_equal(new[:, 2], height(new[:, :2]))
+        excess, _ = clearance(surface, tool, out[:-1], out[1:])
+        assert excess.max() <= CLEAR_MM
+    # a move that clears everything is kept as it is
+    high = line + [0.0, 0.0, 1.5]
+    np.testing.assert_array_equal(_clear(surface, tool, high, height, surface.z), high)
+
+
+def test_the_program_of_an_empty_path_moves_nothing():
+    from nodes.carve.toolpath import Toolpath
+
+    empty = Toolpath(Tool("flat", 3.0), np.zeros((0, 3)), np.zeros(0, np.int8), 4.0, 5.0,
+                     1000.0, 300.0, 12000.0, 0, 0, "roughing")
+    assert gcode(empty) == "G21\nG90\nG17\nG0 Z5\nM3 S12000\nM5\nM30\n"
 
 
 def test_a_flat_relief_is_cut_down_from_the_stock_top():

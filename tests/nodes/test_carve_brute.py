@@ -257,7 +257,7 @@ def test_clearance_is_the_deepest_dip_below_a_vertex_along_the_move(tool):
 
 @pytest.mark.parametrize("radius_px", [0.5, 1.0, 1.7, 2.0, 3.0, 3.5, 4.2])
 def test_a_tool_s_disc_is_every_offset_within_its_radius(radius_px):
-    spacing = 0.1
+    spacing = 0.25  # radius_px * spacing exact
     tool = Tool("ball", 2 * radius_px * spacing)
     half, prof, p = disc(tool, spacing)
     assert p == int(math.floor(radius_px + 1e-9))
@@ -272,6 +272,13 @@ def test_a_tool_s_disc_is_every_offset_within_its_radius(radius_px):
     on, st = structure(tool, spacing)
     np.testing.assert_array_equal(on, np.isfinite(prof))
     np.testing.assert_array_equal(st, np.where(on, -prof, 0.0))
+
+
+def test_a_disc_whose_radius_is_a_whole_number_of_pixels_by_a_rounding_holds_its_rim():
+    """0.3 mm / 0.1 mm is 2.9999999999999996 in floats: the offsets 3 pixels away are in."""
+    half, prof, p = disc(Tool("flat", 0.6), 0.1)
+    assert p == 3 and list(half) == [0, 2, 2, 3, 2, 2, 0]
+    assert np.isfinite(prof[0, 3]) and np.isfinite(prof[3, 0]) and np.isinf(prof[0, 2])
 
 
 def test_the_profiles_are_the_documented_shapes():

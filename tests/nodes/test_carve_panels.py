@@ -199,7 +199,7 @@ def test_drop_cutter_heights_do_not_depend_on_the_order_of_the_points():
 def blend_share(pic, grey, colour):
     """Per pixel the share ``a`` with pic = grey (1 - a) + colour a, from the channel where
     the colour differs most from the grey, and what the other channels miss it by."""
-    c = np.asarray(picture._bytes(colour), np.float32) / 255  # as drawn, on 8 bits
+    c = np.round(np.asarray(colour) * 255).astype(np.float32) / 255  # as drawn, on 8 bits
     k = int(np.argmax(np.abs(c - grey)))
     a = (pic[..., k] - grey) / (c[k] - grey)
     miss = np.abs(pic - (grey * (1 - a[..., None]) + c * a[..., None])).max(axis=2)
