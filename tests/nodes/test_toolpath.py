@@ -15,6 +15,7 @@ from graph.errors import InputDataError
 from graph.types import Table
 from nodes.carve.gcode import IDLE
 from nodes.carve.morphology import closing
+from nodes.carve.node import TOOLPATH_COLUMNS
 from nodes.carve.reach import target_mm
 from nodes.carve.toolpath import CLEAR_MM
 from nodes.carve.tools import Tool
@@ -294,3 +295,93 @@ def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
     assert out["rough"] == IDLE and out["gcode"] == alone["gcode"]
     assert out["table"].rows == alone["table"].rows  # no roughing pass nor level counted
     assert any("moves nothing" in w for w in warned) and not quiet
+
+
+def test_only_an_empty_mask_is_warned_about():
+    from graph.context import Context
+
+    h = np.outer(np.hanning(16), np.hanning(20)).astype(np.float32) * 10
+    said = {}
+    for name, mask in (("none", None), ("some", h > 2), ("empty", np.zeros(h.shape, bool))):
+        ctx = Context(quiet=True)
+        run_node("toolpath", {"height": h, "mask": mask}, ctx, width_mm=10.0, tool="ball",
+                 tool_mm=2.0, stepover_mm=1.0)
+        said[name] = ctx.warnings
+    assert said["none"] == [] and said["some"] == []
+    assert len(said["empty"]) == 1 and "mask is empty" in said["empty"][0]
+
+
+def test_the_minutes_take_the_rapids_at_the_default_rate():
+    """docs/carving.md: rapids at rapid_mm_min, default 5000 mm/min."""
+    h = np.outer(np.hanning(16), np.hanning(20)).astype(np.float32) * 10
+    kw = dict(width_mm=10.0, tool="ball", tool_mm=2.0, stepover_mm=1.0, direction="xy")
+    rows = {}
+    for rate in (None, 5000.0, 2500.0):
+        extra = {} if rate is None else {"rapid_mm_min": rate}
+        rows[rate] = dict(zip(TOOLPATH_COLUMNS, run_node("toolpath", {"height": h},
+                                                         **kw, **extra)["table"].rows[0]))
+    assert rows[None] == rows[5000.0]
+    rapid = rows[None]["rapid_mm"]
+    assert rapid > 10.0  # across from the x raster's end to the y raster's start, and up
+    assert rows[2500.0]["minutes"] - rows[None]["minutes"] == pytest.approx(
+        rapid / 2500.0 - rapid / 5000.0, rel=1e-9)
+
+
+def test_the_work_estimate_follows_the_samples_and_the_pixels_under_the_tool():
+    """An upper estimate of the work: at least the raster's samples, each with the pixels under
+    its tool (the disc's, at least the pixel under the tip, at most the picture), plus the
+    finishing tool's closing, a pixel under the tool for each pixel of the picture."""
+    from nodes.carve.node import (CLOSING_SECONDS, DISC_SECONDS, SAMPLE_SECONDS,
+                                  work_seconds)
+    from nodes.carve.toolpath import raster
+    from nodes.carve.tools import disc
+
+    shape, spacing = (60, 90), 0.1  # 9 x 6 mm
+    h, w = shape
+
+    def samples(direction, step):
+        dirs = {"x": ["x"], "y": ["y"], "xy": ["x", "y"]}[direction]
+        return sum(sum(len(line) for line in raster(w * spacing, h * spacing, d, step,
+                                                    spacing)) for d in dirs)
+
+    for tool in (Tool("ball", 0.002), Tool("flat", 2.0), Tool("vbit", 3.1, 60.0),
+                 Tool("flat", 30.0)):
+        under = min(int(np.isfinite(disc(tool, spacing)[1]).sum()), h * w)
+        for direction in ("x", "y", "xy"):
+            n = samples(direction, 0.5)
+            least = (n * (SAMPLE_SECONDS + DISC_SECONDS[tool.kind] * under)
+                     + h * w * under * CLOSING_SECONDS)
+            fin, rough = work_seconds(shape, spacing, tool, 0.5, direction)
+            assert rough == 0.0
+            # pi r^2 + 1 pixels under a disc of r pixels: exact for a tool within a pixel
+            low = 1.0 if under == 1 else 0.97
+            assert least * low <= fin <= least * 1.3, (tool, direction)
+    tiny = work_seconds(shape, spacing, Tool("ball", 0.002), 0.5, "x")[0]
+    pixel = work_seconds(shape, spacing, Tool("ball", 0.02), 0.5, "x")[0]
+    assert tiny == pytest.approx(pixel, rel=1e-3)  # narrower than a pixel: one pixel
+    # roughing: the flat mill 2 allowances wider over its raster at 40% of it, once a level
+    fin, rough = work_seconds(shape, spacing, Tool("ball", 1.0), 0.5, "x", 2.0, 0.5, 0.25,
+                              1.5)
+    n = samples("x", 0.8)
+    under = int(np.isfinite(disc(Tool("flat", 2.5), spacing)[1]).sum())
+    least = 4 * n * (SAMPLE_SECONDS + DISC_SECONDS["flat"] * under)  # 1.5 / 0.5 + 1 levels
+    assert least * 0.97 <= rough <= least * 1.3
+    assert fin == work_seconds(shape, spacing, Tool("ball", 1.0), 0.5, "x")[0]
+
+
+@pytest.mark.parametrize("node,param", [("carve", "tool_mm"), ("toolpath", "tool_mm"),
+                                        ("toolpath", "rough_tool_mm")])
+def test_a_tool_wider_than_the_default_plate_is_refused_before_any_work(tmp_path, capsys,
+                                                                        node, param):
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          s: {{type: sample, params: {{name: torus, size: 32}}}}
+          c: {{type: {node}, in: {{height: s.height}}, params: {{{param}: 100.5}}}}
+        outputs:
+          t.csv: c.table
+        """)
+    code, _, err = run_cli(["validate", recipe], capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "(width_mm 100)" in lines[0], err
+    assert "node 'c'" in lines[0] and param in lines[0]
