@@ -362,9 +362,32 @@ def test_carve_s_figures_are_those_of_the_material_left_on_the_foreground():
     assert zero.area_left_pct == pytest.approx(100.0 * np.mean(left > 0))
     assert 0 < zero.area_left_pct < 100
     assert math.isnan(zero.smallest_tool_mm)
+    # one pixel of foreground: its own figures
+    one = np.zeros(t.shape, bool)
+    one[10, 12] = True
+    single = carve(t, one, 0.1, tool, 0.0, search=False)
+    assert single.mean_left_mm == pytest.approx(float(cut[10, 12] - t[10, 12]), rel=1e-6)
+    assert single.max_left_mm == single.mean_left_mm
     # no foreground: nothing left, nothing counted
     none = carve(t, np.zeros(t.shape, bool), 0.1, tool, 0.02, search=False)
     assert (none.max_left_mm, none.mean_left_mm, none.area_left_pct) == (0.0, 0.0, 0.0)
+
+
+def test_a_pit_no_ball_of_two_pixels_enters_brackets_the_smallest_ball_below_it():
+    """A one-pixel pit deeper than a pixel's radius: a ball two pixels across leaves it, one
+    less than that touches the pit's pixel alone and leaves nothing."""
+    s = 0.1
+    t = np.full((12, 14), 3.0)
+    t[6, 7] = 2.0
+    lo, hi = ball_bracket(t, np.ones(t.shape, bool), s, 0.01)
+    assert hi == 2 * s and 0 < hi - lo <= PRECISION * hi
+
+
+def test_heights_too_far_apart_to_place_in_mm_are_refused():
+    h = np.array([[-1e308, 0.0], [1e308, 1.0]])
+    with pytest.raises(InputDataError) as e, np.errstate(all="ignore"):
+        target_mm(h, None, 10.0, 5.0, 2.0)
+    assert e.value.field == "height" and "range is too large" in str(e.value)
 
 
 def test_the_largest_ball_searched_is_the_shorter_side_and_128_pixels():
@@ -653,6 +676,22 @@ def test_merge_keeps_every_skipped_sample_within_the_tolerance():
     assert len(kept) < len(pts) // 3 and np.all(kept[[0, -1]] == pts[[0, -1]])
     line = np.interp(x, kept[:, 0], kept[:, 2])
     assert np.abs(line - z).max() <= 0.002 + 1e-12
+
+
+@pytest.mark.parametrize("at", [1, 2, 5, 8])
+def test_merge_keeps_a_spike_wherever_it_is(at):
+    """A sample standing off a straight line by more than the tolerance is kept, next to
+    either end or inside, with its neighbours (a move from further away would pass them too
+    far); no move passes more than the tolerance from a sample it skips."""
+    x = np.linspace(0.0, 9.0, 10)
+    z = 0.5 * x
+    z[at] += 0.01
+    kept = merge(np.column_stack([x, np.zeros_like(x), z]), 0.002)
+    assert {0.0, x[at], 9.0} <= set(kept[:, 0]) and len(kept) <= 5
+    assert set(kept[:, 0]) <= {0.0, x[at - 1], x[at], x[at + 1], 9.0}
+    assert np.abs(np.interp(x, kept[:, 0], kept[:, 2]) - z).max() <= 0.002 + 1e-12
+    both = merge(np.column_stack([x, np.zeros_like(x), 0.5 * x]), 0.002)
+    np.testing.assert_array_equal(both[:, 0], [0.0, 9.0])
 
 
 def test_summary_counts_lengths_and_time_at_the_feeds():

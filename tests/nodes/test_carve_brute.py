@@ -295,6 +295,7 @@ def test_the_profiles_are_the_documented_shapes():
     assert ball.profile(-0.6) == pytest.approx(0.2) and ball.radius == 1.0
     assert Tool("ball", 1.0).slope == 0.0 and Tool("flat", 1.0).slope == 0.0
     assert Tool("vbit", 1.0, 1e-12).slope == MAX_SLOPE  # a needle: the cap
+    assert Tool("vbit", 2.0).angle_deg == 60.0  # the default V (docs/nodes.md)
 
 
 @pytest.mark.parametrize("args,words", [

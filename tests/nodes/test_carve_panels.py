@@ -225,6 +225,8 @@ def test_the_moves_are_their_colour_blended_over_the_shading(name):
     assert np.all(miss[a > 0.02] < 5e-3)  # the 8 bits' rounding of colour and coverage
     assert np.all(a > -1e-6) and np.all(a < picture.ALPHA + 1e-6)
     assert np.all(a[10, 4:22] > 0.5)  # the horizontal line, nearly all covered
+    rows = np.arange(h)[:, None]
+    assert (a[:, 4:22] * rows).sum() / a[:, 4:22].sum() == pytest.approx(10.0, abs=0.05)
     np.testing.assert_allclose(a[[8, 12], 4:22], 0.0, atol=1e-6)  # nothing two rows off
     # the rapid's colour: a move at the safe height from the first point
     up = Toolpath(Tool("flat", 1.0), pts[:2], np.array([FEED, RAPID], np.int8), 3.0, 5.0,
@@ -239,3 +241,18 @@ def test_the_moves_are_their_colour_blended_over_the_shading(name):
     assert a[int(r), int(c)] == pytest.approx(picture.ALPHA, abs=1e-6)
     ring = np.hypot(*(np.mgrid[0:h, 0:w] - np.array([r, c])[:, None, None]))
     assert np.all(a[ring > 4.5] < 1e-6) and np.all(miss[a > 0.02] < 5e-3)
+    # on a pixel's centre, the dot's weight is there
+    at = np.array([[10.25, 4.75, 5.0], [10.25, 4.75, 3.0]])  # column 20, row 14
+    dot = Toolpath(Tool("flat", 1.0), at, np.array([RAPID, PLUNGE], np.int8), 3.0, 5.0,
+                   1000.0, 300.0, 1e4, 1, name=name)
+    a, _ = blend_share(picture.path_picture(t, s, [dot]), grey, picture.RAPID_COLOUR)
+    yy, xx = np.mgrid[0:h, 0:w]
+    assert a[14, 20] == pytest.approx(picture.ALPHA, abs=1e-6)
+    assert (a * yy).sum() / a.sum() == pytest.approx(14.0, abs=0.3)
+    assert (a * xx).sum() / a.sum() == pytest.approx(20.0, abs=0.3)
+    # moves that go nowhere but down draw nothing: a rapid in place, a lift
+    still = Toolpath(Tool("flat", 1.0), np.array([at[0], at[0], at[0] + [0, 0, 1.0]]),
+                     np.array([RAPID, RAPID, FEED], np.int8), 3.0, 5.0, 1000.0, 300.0, 1e4,
+                     1, name=name)
+    np.testing.assert_array_equal(picture.path_picture(t, s, [still]),
+                                  picture.path_picture(t, s, []))

@@ -278,7 +278,8 @@ def test_the_work_estimate_grows_with_the_tool_until_it_covers_the_picture():
     assert three == pytest.approx(2.0 * one)  # deep / stepdown + 1 levels: 4 against 2
 
 
-def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
+@pytest.mark.parametrize("mill", [4.0, 0.8])
+def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear(mill):
     # a relief at the stock's top but for a dip of 0.2 mm (heights 1 map to the top, 0 to the
     # base 2 mm below): every point is within the 0.4 mm allowance of the top, so the flat
     # mill has no level to clear (an idle program, no pass, no level)
@@ -289,7 +290,7 @@ def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
     kw = dict(width_mm=16.0, depth_mm=2.0, base_mm=1.0, tool="ball", tool_mm=2.0,
               stepdown_mm=1.0, allowance_mm=0.4)
     ctx, ctx_alone = Context(quiet=True), Context(quiet=True)
-    out = run_node("toolpath", {"height": flat}, ctx, rough_tool_mm=4.0, **kw)
+    out = run_node("toolpath", {"height": flat}, ctx, rough_tool_mm=mill, **kw)
     alone = run_node("toolpath", {"height": flat}, ctx_alone, **kw)
     warned, quiet = ctx.warnings, ctx_alone.warnings
     assert out["rough"] == IDLE and out["gcode"] == alone["gcode"]
@@ -385,3 +386,17 @@ def test_a_tool_wider_than_the_default_plate_is_refused_before_any_work(tmp_path
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code == 2 and len(lines) == 1 and "(width_mm 100)" in lines[0], err
     assert "node 'c'" in lines[0] and param in lines[0]
+
+
+@pytest.mark.parametrize("node", ["carve", "toolpath"])
+def test_the_nodes_report_their_two_steps_of_progress(node):
+    from graph.context import Context
+
+    h = np.outer(np.hanning(12), np.hanning(16)).astype(np.float32) * 10
+    seen = []
+    ctx = Context(node="c", quiet=True, on_progress=lambda *a: seen.append(a))
+    params = dict(width_mm=8.0, tool_mm=1.0)
+    if node == "toolpath":
+        params["stepover_mm"] = 1.0
+    run_node(node, {"height": h}, ctx, **params)
+    assert seen == [("c", 1, 2), ("c", 2, 2)]
