@@ -356,18 +356,66 @@ def test_the_work_estimate_follows_the_samples_and_the_pixels_under_the_tool():
             assert rough == 0.0
             # pi r^2 + 1 pixels under a disc of r pixels: exact for a tool within a pixel
             low = 1.0 if under == 1 else 0.97
-            assert least * low <= fin <= least * 1.3, (tool, direction)
+            assert least * low <= fin <= least * 1.12, (tool, direction)
     tiny = work_seconds(shape, spacing, Tool("ball", 0.002), 0.5, "x")[0]
     pixel = work_seconds(shape, spacing, Tool("ball", 0.02), 0.5, "x")[0]
     assert tiny == pytest.approx(pixel, rel=1e-3)  # narrower than a pixel: one pixel
-    # roughing: the flat mill 2 allowances wider over its raster at 40% of it, once a level
-    fin, rough = work_seconds(shape, spacing, Tool("ball", 1.0), 0.5, "x", 2.0, 0.5, 0.25,
-                              1.5)
-    n = samples("x", 0.8)
-    under = int(np.isfinite(disc(Tool("flat", 2.5), spacing)[1]).sum())
-    least = 4 * n * (SAMPLE_SECONDS + DISC_SECONDS["flat"] * under)  # 1.5 / 0.5 + 1 levels
-    assert least * 0.97 <= rough <= least * 1.3
-    assert fin == work_seconds(shape, spacing, Tool("ball", 1.0), 0.5, "x")[0]
+    # roughing: the flat mill 2 allowances wider over its raster at 40% of it (along x, or
+    # y for y), once a level
+    long = (100, 200)  # 10 x 20 mm
+    for direction in ("x", "y", "xy"):
+        fin, rough = work_seconds(long, spacing, Tool("ball", 1.0), 0.5, direction, 4.0, 0.5,
+                                  1.0, 1.5)
+        n = sum(sum(len(line) for line in raster(20.0, 10.0, d, 1.6, spacing))
+                for d in ("y" if direction == "y" else "x"))
+        under = int(np.isfinite(disc(Tool("flat", 6.0), spacing)[1]).sum())
+        least = 4 * n * (SAMPLE_SECONDS + DISC_SECONDS["flat"] * under)  # 1.5/0.5 + 1 levels
+        assert least * 0.97 <= rough <= least * 1.1, direction
+        assert fin == work_seconds(long, spacing, Tool("ball", 1.0), 0.5, direction)[0]
+    # the defaults: no allowance, no depth (one level)
+    assert (work_seconds(long, spacing, Tool("ball", 1.0), 0.5, "x", 4.0)
+            == work_seconds(long, spacing, Tool("ball", 1.0), 0.5, "x", 4.0, 2.0, 0.0, 0.0))
+
+
+def test_the_work_limit_is_30_seconds_a_512_square_and_grows_with_the_pixels():
+    """docs/carving.md: more than 30 s per 512 x 512 pixels is refused."""
+    from nodes.carve.node import work_limit
+
+    assert work_limit(100 * 100) == work_limit(512 * 512) == 30.0
+    assert work_limit(1024 * 1024) == pytest.approx(120.0)
+    assert work_limit(512 * 768) == pytest.approx(45.0)
+
+
+def test_the_work_check_refuses_what_the_estimate_puts_beyond_the_limit():
+    """Just within the limit passes; just beyond it the message names the param to raise and
+    the minutes the estimate gives (the relief's depth below the stock's top makes the
+    levels)."""
+    from nodes.carve.node import _check_work, work_limit, work_seconds
+
+    target = np.full((64, 64), 3.0)
+    target[10, 20] = 1.0  # 5 mm below the top at 6
+    spacing, tool, step, mill = 0.25, Tool("ball", 2.0), 0.5, 3.0
+    fin, one = work_seconds(target.shape, spacing, tool, step, "x", mill, 1.0, 0.3, 0.0)
+    limit = work_limit(target.size)
+    for share, refused in ((0.9, False), (1.1, True)):
+        # levels = 5 / stepdown + 1 such that the estimate is that share of the limit
+        stepdown = 5.0 / ((share * limit - fin) / one - 1.0)
+        args = (target, spacing, 6.0, tool, step, "x", mill, stepdown, 0.3)
+        total = sum(work_seconds(target.shape, spacing, tool, step, "x", mill, stepdown, 0.3,
+                                 5.0))
+        assert total == pytest.approx(share * limit)
+        if not refused:
+            _check_work(*args)
+            continue
+        with pytest.raises(InputDataError) as e:
+            _check_work(*args)
+        assert e.value.field == "stepdown_mm"
+        assert f"about {total / 60:.3g} min" in str(e.value) and "raise stepdown_mm" in str(
+            e.value) and "64 x 64 px" in str(e.value)
+    # a roughing mill taller than the plate is refused before the estimate
+    with pytest.raises(InputDataError) as e:
+        _check_work(target[:2], spacing, 6.0, Tool("ball", 0.2), step, "x", 0.8, 1.0, 0.3)
+    assert e.value.field == "rough_tool_mm"
 
 
 @pytest.mark.parametrize("node,param", [("carve", "tool_mm"), ("toolpath", "tool_mm"),
@@ -400,3 +448,54 @@ def test_the_nodes_report_their_two_steps_of_progress(node):
         params["stepover_mm"] = 1.0
     run_node(node, {"height": h}, ctx, **params)
     assert seen == [("c", 1, 2), ("c", 2, 2)]
+
+
+def test_the_reused_params_are_the_mesh_node_s_and_the_carve_node_s():
+    from nodes.carve.node import carve_node, toolpath_node
+    from nodes.mesh.node import mesh_node
+
+    carve, path, mesh = carve_node.spec.param, toolpath_node.spec.param, mesh_node.spec.param
+    assert carve("base_mm") == mesh("base_mm")
+    assert carve("width_mm").doc == "X extent of the plate in mm (Y follows the aspect)"
+    assert carve("width_mm").default == mesh("width_mm").default
+    for name in ("width_mm", "tool", "angle_deg"):
+        assert path(name) == carve(name)
+    assert path("tool_mm").doc == "the finishing tool's diameter in mm"
+    assert path("tool_mm").default == carve("tool_mm").default
+    assert path("depth_mm").doc.startswith("relief depth in mm above the plate (the stock")
+
+
+@pytest.mark.parametrize("node,params", [
+    ("carve", "width_mm: 3.5"),  # the default 3.175 mm tool fits
+    ("carve", "width_mm: 10, tool_mm: 10"),  # as wide as the plate
+    ("toolpath", "width_mm: 3.5"),
+    ("toolpath", "width_mm: 10, tool_mm: 10, rough_tool_mm: 10"),
+    ("toolpath", "tool_mm: 2, stepover_mm: 2"),  # a stepover of the whole tool
+])
+def test_params_at_their_bounds_validate(tmp_path, capsys, node, params):
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          s: {{type: sample, params: {{name: torus, size: 32}}}}
+          c: {{type: {node}, in: {{height: s.height}}, params: {{{params}}}}}
+        outputs:
+          t.csv: c.table
+        """)
+    code, _, err = run_cli(["validate", recipe], capsys)
+    assert code == 0, err
+
+
+def test_the_carve_node_searches_the_smallest_ball_once(monkeypatch):
+    from nodes.carve import node, reach
+
+    calls = []
+
+    def counted(*args):
+        calls.append(args[2:])
+        return reach.ball_bracket(*args)[0]
+
+    monkeypatch.setattr(reach, "smallest_ball", counted)
+    monkeypatch.setattr(node, "smallest_ball", counted)
+    h = np.outer(np.hanning(12), np.hanning(16)).astype(np.float32) * 10
+    out = run_node("carve", {"height": h}, width_mm=8.0, tool_mm=1.0, tolerance_mm=0.05)
+    assert calls == [(0.5, 0.05)] and out["table"].rows[0][3] > 0
