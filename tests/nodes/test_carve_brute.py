@@ -320,3 +320,72 @@ def test_a_tool_once_made_cannot_be_changed():
         tool.diameter_mm = -1.0
     assert Tool("flat", 0.2, 30.0).code == 1 and Tool("vbit", 0.2, 30.0).code == 2
     assert {Tool("ball", 0.5): 1}[Tool("ball", 0.5)] == 1  # equal tools are one key
+
+
+# -- the surface and the morphology's edges -------------------------------------------------
+
+def test_the_surface_is_a_vertex_a_pixel_centre_and_a_ring_on_the_edge():
+    import dataclasses
+
+    t = np.arange(12.0).reshape(3, 4) ** 1.5
+    s = relief_surface(t, 0.5)
+    np.testing.assert_array_equal(s.xs, [0.0, 0.25, 0.75, 1.25, 1.75, 2.0])
+    np.testing.assert_array_equal(s.vs, [0.0, 0.25, 0.75, 1.25, 1.5])
+    np.testing.assert_array_equal(s.z[1:-1, 1:-1], t)
+    np.testing.assert_array_equal(s.z, np.pad(t, 1, mode="edge"))
+    assert (s.width_mm, s.height_mm, s.spacing) == (2.0, 1.5, 0.5)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.z = t  # the cells' bounds are those of these heights
+
+
+def test_offsets_just_within_the_surface_s_range_still_win():
+    """The kernels leave out the offsets whose profile exceeds the surface's range: one just
+    within it still lifts the tip at a point next to the lowest (a spike a little higher than
+    the profile between them)."""
+    from nodes.carve.morphology import tip_heights
+
+    # a V-bit's spike over a millimetre high (the relative slack), a small ball's under a
+    # tenth (the absolute one)
+    for tool, s, off, rise in ((Tool("vbit", 2.0, 60.0), 0.25, 3, 5e-6),
+                               (Tool("ball", 0.5), 0.1, 1, 0.0)):
+        f = float(tool.profile(off * s))
+        height = f * (1 + rise) if rise else f + 2e-7
+        t = np.zeros((9, 9), np.float32)
+        t[4, 4 + off] = height
+        tips = tip_heights(t, s, tool)
+        fp, st = structure(tool, s)
+        ref = ndimage.grey_dilation(t, footprint=fp, structure=st, mode="constant",
+                                    cval=-np.inf)
+        assert tips[4, 4] > 0 and ref[4, 4] > 0
+        np.testing.assert_allclose(tips, ref, rtol=0, atol=2e-8)
+
+
+def test_the_sweep_of_the_tips_alone_and_above_a_floor():
+    from nodes.carve.morphology import swept, tip_heights
+
+    t = field((12, 15), seed=2).astype(np.float32)
+    tool, s = Tool("ball", 0.9), 0.1
+    tips = tip_heights(t, s, tool)
+    fp, st = structure(tool, s)
+    ref = ndimage.grey_erosion(tips, footprint=fp, structure=st, mode="constant", cval=np.inf)
+    ulp = float(np.spacing(np.float32(np.abs(t).max())))
+    np.testing.assert_allclose(swept(tips, s, tool), ref, rtol=0, atol=2 * ulp)
+    floor = np.full(t.shape, float(np.median(ref)), np.float32)
+    np.testing.assert_allclose(swept(tips, s, tool, floor=floor), np.maximum(ref, floor),
+                               rtol=0, atol=2 * ulp)
+
+
+def test_the_morphology_refuses_what_is_not_a_finite_picture():
+    from nodes.carve.morphology import closing, swept
+
+    tool = Tool("ball", 0.5)
+    for bad in (np.zeros(5), np.zeros((0, 3)), np.zeros((2, 3, 1))):
+        with pytest.raises(ValueError, match="surface must be a non-empty H x W array"):
+            closing(bad, 0.1, tool)
+    with pytest.raises(ValueError, match="surface holds non-finite values"):
+        closing(np.array([[1.0, np.nan]]), 0.1, tool)
+    with pytest.raises(ValueError, match=r"floor is \(2, 2\), tips \(2, 3\)"):
+        swept(np.zeros((2, 3)), 0.1, tool, floor=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="tips holds non-finite values"):
+        swept(np.full((2, 3), np.inf), 0.1, tool)
+    np.testing.assert_array_equal(closing(np.full((1, 1), 2.0), 0.1, tool), [[2.0]])
