@@ -34,10 +34,15 @@ def _mesh_param(name: str, doc: str | None = None):
     return decl if doc is None else dataclasses.replace(decl, doc=doc)
 
 
+def _defaults(params, spec):
+    """The params, each missing one at its declared default."""
+    return {p.name: params.get(p.name, p.default) for p in spec.params}
+
+
 def _check_carve(params, inputs):
     """Plan-time check: a tool no wider than the plate (its height is checked when run)."""
-    p = params.get
-    width, tool = p("width_mm", 100.0), p("tool_mm", 3.175)
+    p = _defaults(params, carve_node.spec)
+    width, tool = p["width_mm"], p["tool_mm"]
     if tool > width:
         raise ParamError(f"a {tool:g} mm tool is wider than the plate (width_mm {width:g})",
                          field="tool_mm")
@@ -122,10 +127,6 @@ def stepover_of(stepover_mm, tool_mm: float) -> float:
     """The finishing stepover: ``stepover_mm``, or :data:`STEPOVER_SHARE` of the tool when
     None."""
     return STEPOVER_SHARE * float(tool_mm) if stepover_mm is None else float(stepover_mm)
-
-
-def _defaults(params, spec):
-    return {p.name: params.get(p.name, p.default) for p in spec.params}
 
 
 def _check_toolpath(params, inputs):

@@ -499,3 +499,14 @@ def test_the_carve_node_searches_the_smallest_ball_once(monkeypatch):
     h = np.outer(np.hanning(12), np.hanning(16)).astype(np.float32) * 10
     out = run_node("carve", {"height": h}, width_mm=8.0, tool_mm=1.0, tolerance_mm=0.05)
     assert calls == [(0.5, 0.05)] and out["table"].rows[0][3] > 0
+
+
+def test_the_plan_time_checks_take_the_declared_defaults_of_missing_params():
+    from graph.errors import ParamError
+    from nodes.carve.node import carve_node, toolpath_node
+
+    for spec in (carve_node.spec, toolpath_node.spec):
+        spec.check({"width_mm": 3.5}, set())  # the default 3.175 mm tool fits
+        with pytest.raises(ParamError) as e:
+            spec.check({"tool_mm": 100.5}, set())  # wider than the default 100 mm plate
+        assert e.value.field == "tool_mm" and "(width_mm 100)" in str(e.value)
