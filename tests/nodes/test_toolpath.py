@@ -360,6 +360,12 @@ def test_the_work_estimate_follows_the_samples_and_the_pixels_under_the_tool():
     tiny = work_seconds(shape, spacing, Tool("ball", 0.002), 0.5, "x")[0]
     pixel = work_seconds(shape, spacing, Tool("ball", 0.02), 0.5, "x")[0]
     assert tiny == pytest.approx(pixel, rel=1e-3)  # narrower than a pixel: one pixel
+    # the kinds' costs differ by the pixels under the tool alone: one pixel against the
+    # whole picture for a tool wider than it
+    by_kind = [work_seconds(shape, spacing, Tool(kind, d), 0.5, "x")[0]
+               for d in (0.002, 30.0) for kind in ("ball", "flat")]
+    one, whole = by_kind[0] - by_kind[1], by_kind[2] - by_kind[3]
+    assert whole / one == pytest.approx(h * w, rel=1e-3)
     # roughing: the flat mill 2 allowances wider over its raster at 40% of it (along x, or
     # y for y), once a level
     long = (100, 200)  # 10 x 20 mm
