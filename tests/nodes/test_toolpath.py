@@ -15,6 +15,7 @@ from graph.errors import InputDataError
 from graph.types import Table
 from nodes.carve.gcode import IDLE
 from nodes.carve.morphology import closing
+from nodes.carve.node import TOOLPATH_COLUMNS
 from nodes.carve.reach import target_mm
 from nodes.carve.toolpath import CLEAR_MM
 from nodes.carve.tools import Tool
@@ -277,7 +278,8 @@ def test_the_work_estimate_grows_with_the_tool_until_it_covers_the_picture():
     assert three == pytest.approx(2.0 * one)  # deep / stepdown + 1 levels: 4 against 2
 
 
-def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
+@pytest.mark.parametrize("mill", [4.0, 0.8])
+def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear(mill):
     # a relief at the stock's top but for a dip of 0.2 mm (heights 1 map to the top, 0 to the
     # base 2 mm below): every point is within the 0.4 mm allowance of the top, so the flat
     # mill has no level to clear (an idle program, no pass, no level)
@@ -288,9 +290,229 @@ def test_roughing_a_relief_within_its_allowance_has_nothing_to_clear():
     kw = dict(width_mm=16.0, depth_mm=2.0, base_mm=1.0, tool="ball", tool_mm=2.0,
               stepdown_mm=1.0, allowance_mm=0.4)
     ctx, ctx_alone = Context(quiet=True), Context(quiet=True)
-    out = run_node("toolpath", {"height": flat}, ctx, rough_tool_mm=4.0, **kw)
+    out = run_node("toolpath", {"height": flat}, ctx, rough_tool_mm=mill, **kw)
     alone = run_node("toolpath", {"height": flat}, ctx_alone, **kw)
     warned, quiet = ctx.warnings, ctx_alone.warnings
     assert out["rough"] == IDLE and out["gcode"] == alone["gcode"]
     assert out["table"].rows == alone["table"].rows  # no roughing pass nor level counted
     assert any("moves nothing" in w for w in warned) and not quiet
+
+
+def test_only_an_empty_mask_is_warned_about():
+    from graph.context import Context
+
+    h = np.outer(np.hanning(16), np.hanning(20)).astype(np.float32) * 10
+    said = {}
+    for name, mask in (("none", None), ("some", h > 2), ("empty", np.zeros(h.shape, bool))):
+        ctx = Context(quiet=True)
+        run_node("toolpath", {"height": h, "mask": mask}, ctx, width_mm=10.0, tool="ball",
+                 tool_mm=2.0, stepover_mm=1.0)
+        said[name] = ctx.warnings
+    assert said["none"] == [] and said["some"] == []
+    assert len(said["empty"]) == 1 and "mask is empty" in said["empty"][0]
+
+
+def test_the_minutes_take_the_rapids_at_the_default_rate():
+    """docs/carving.md: rapids at rapid_mm_min, default 5000 mm/min."""
+    h = np.outer(np.hanning(16), np.hanning(20)).astype(np.float32) * 10
+    kw = dict(width_mm=10.0, tool="ball", tool_mm=2.0, stepover_mm=1.0, direction="xy")
+    rows = {}
+    for rate in (None, 5000.0, 2500.0):
+        extra = {} if rate is None else {"rapid_mm_min": rate}
+        rows[rate] = dict(zip(TOOLPATH_COLUMNS, run_node("toolpath", {"height": h},
+                                                         **kw, **extra)["table"].rows[0]))
+    assert rows[None] == rows[5000.0]
+    rapid = rows[None]["rapid_mm"]
+    assert rapid > 10.0  # across from the x raster's end to the y raster's start, and up
+    assert rows[2500.0]["minutes"] - rows[None]["minutes"] == pytest.approx(
+        rapid / 2500.0 - rapid / 5000.0, rel=1e-9)
+
+
+def test_the_work_estimate_follows_the_samples_and_the_pixels_under_the_tool():
+    """An upper estimate of the work: at least the raster's samples, each with the pixels under
+    its tool (the disc's, at least the pixel under the tip, at most the picture), plus the
+    finishing tool's closing, a pixel under the tool for each pixel of the picture."""
+    from nodes.carve.node import (CLOSING_SECONDS, DISC_SECONDS, SAMPLE_SECONDS,
+                                  work_seconds)
+    from nodes.carve.toolpath import raster
+    from nodes.carve.tools import disc
+
+    shape, spacing = (60, 90), 0.1  # 9 x 6 mm
+    h, w = shape
+
+    def samples(direction, step):
+        dirs = {"x": ["x"], "y": ["y"], "xy": ["x", "y"]}[direction]
+        return sum(sum(len(line) for line in raster(w * spacing, h * spacing, d, step,
+                                                    spacing)) for d in dirs)
+
+    for tool in (Tool("ball", 0.002), Tool("flat", 2.0), Tool("vbit", 3.1, 60.0),
+                 Tool("flat", 30.0)):
+        under = min(int(np.isfinite(disc(tool, spacing)[1]).sum()), h * w)
+        for direction in ("x", "y", "xy"):
+            n = samples(direction, 0.5)
+            least = (n * (SAMPLE_SECONDS + DISC_SECONDS[tool.kind] * under)
+                     + h * w * under * CLOSING_SECONDS)
+            fin, rough = work_seconds(shape, spacing, tool, 0.5, direction)
+            assert rough == 0.0
+            # pi r^2 + 1 pixels under a disc of r pixels: exact for a tool within a pixel
+            low = 1.0 if under == 1 else 0.97
+            assert least * low <= fin <= least * 1.12, (tool, direction)
+    tiny = work_seconds(shape, spacing, Tool("ball", 0.002), 0.5, "x")[0]
+    pixel = work_seconds(shape, spacing, Tool("ball", 0.02), 0.5, "x")[0]
+    assert tiny == pytest.approx(pixel, rel=1e-3)  # narrower than a pixel: one pixel
+    # the kinds' costs differ by the pixels under the tool alone: one pixel against the
+    # whole picture for a tool wider than it
+    by_kind = [work_seconds(shape, spacing, Tool(kind, d), 0.5, "x")[0]
+               for d in (0.002, 30.0) for kind in ("ball", "flat")]
+    one, whole = by_kind[0] - by_kind[1], by_kind[2] - by_kind[3]
+    assert whole / one == pytest.approx(h * w, rel=1e-3)
+    # roughing: the flat mill 2 allowances wider over its raster at 40% of it (along x, or
+    # y for y), once a level
+    long = (100, 200)  # 10 x 20 mm
+    for direction in ("x", "y", "xy"):
+        fin, rough = work_seconds(long, spacing, Tool("ball", 1.0), 0.5, direction, 4.0, 0.5,
+                                  1.0, 1.5)
+        n = sum(sum(len(line) for line in raster(20.0, 10.0, d, 1.6, spacing))
+                for d in ("y" if direction == "y" else "x"))
+        under = int(np.isfinite(disc(Tool("flat", 6.0), spacing)[1]).sum())
+        least = 4 * n * (SAMPLE_SECONDS + DISC_SECONDS["flat"] * under)  # 1.5/0.5 + 1 levels
+        assert least * 0.97 <= rough <= least * 1.1, direction
+        assert fin == work_seconds(long, spacing, Tool("ball", 1.0), 0.5, direction)[0]
+    # the defaults: no allowance, no depth (one level)
+    assert (work_seconds(long, spacing, Tool("ball", 1.0), 0.5, "x", 4.0)
+            == work_seconds(long, spacing, Tool("ball", 1.0), 0.5, "x", 4.0, 2.0, 0.0, 0.0))
+
+
+def test_the_work_limit_is_30_seconds_a_512_square_and_grows_with_the_pixels():
+    """docs/carving.md: more than 30 s per 512 x 512 pixels is refused."""
+    from nodes.carve.node import work_limit
+
+    assert work_limit(100 * 100) == work_limit(512 * 512) == 30.0
+    assert work_limit(1024 * 1024) == pytest.approx(120.0)
+    assert work_limit(512 * 768) == pytest.approx(45.0)
+
+
+def test_the_work_check_refuses_what_the_estimate_puts_beyond_the_limit():
+    """Just within the limit passes; just beyond it the message names the param to raise and
+    the minutes the estimate gives (the relief's depth below the stock's top makes the
+    levels)."""
+    from nodes.carve.node import _check_work, work_limit, work_seconds
+
+    target = np.full((64, 64), 3.0)
+    target[10, 20] = 1.0  # 5 mm below the top at 6
+    spacing, tool, step, mill = 0.25, Tool("ball", 2.0), 0.5, 3.0
+    fin, one = work_seconds(target.shape, spacing, tool, step, "x", mill, 1.0, 0.3, 0.0)
+    limit = work_limit(target.size)
+    for share, refused in ((0.9, False), (1.1, True)):
+        # levels = 5 / stepdown + 1 such that the estimate is that share of the limit
+        stepdown = 5.0 / ((share * limit - fin) / one - 1.0)
+        args = (target, spacing, 6.0, tool, step, "x", mill, stepdown, 0.3)
+        total = sum(work_seconds(target.shape, spacing, tool, step, "x", mill, stepdown, 0.3,
+                                 5.0))
+        assert total == pytest.approx(share * limit)
+        if not refused:
+            _check_work(*args)
+            continue
+        with pytest.raises(InputDataError) as e:
+            _check_work(*args)
+        assert e.value.field == "stepdown_mm"
+        assert f"about {total / 60:.3g} min" in str(e.value) and "raise stepdown_mm" in str(
+            e.value) and "64 x 64 px" in str(e.value)
+    # a roughing mill taller than the plate is refused before the estimate
+    with pytest.raises(InputDataError) as e:
+        _check_work(target[:2], spacing, 6.0, Tool("ball", 0.2), step, "x", 0.8, 1.0, 0.3)
+    assert e.value.field == "rough_tool_mm"
+
+
+@pytest.mark.parametrize("node,param", [("carve", "tool_mm"), ("toolpath", "tool_mm"),
+                                        ("toolpath", "rough_tool_mm")])
+def test_a_tool_wider_than_the_default_plate_is_refused_before_any_work(tmp_path, capsys,
+                                                                        node, param):
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          s: {{type: sample, params: {{name: torus, size: 32}}}}
+          c: {{type: {node}, in: {{height: s.height}}, params: {{{param}: 100.5}}}}
+        outputs:
+          t.csv: c.table
+        """)
+    code, _, err = run_cli(["validate", recipe], capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "(width_mm 100)" in lines[0], err
+    assert "node 'c'" in lines[0] and param in lines[0]
+
+
+@pytest.mark.parametrize("node", ["carve", "toolpath"])
+def test_the_nodes_report_their_two_steps_of_progress(node):
+    from graph.context import Context
+
+    h = np.outer(np.hanning(12), np.hanning(16)).astype(np.float32) * 10
+    seen = []
+    ctx = Context(node="c", quiet=True, on_progress=lambda *a: seen.append(a))
+    params = dict(width_mm=8.0, tool_mm=1.0)
+    if node == "toolpath":
+        params["stepover_mm"] = 1.0
+    run_node(node, {"height": h}, ctx, **params)
+    assert seen == [("c", 1, 2), ("c", 2, 2)]
+
+
+def test_the_reused_params_are_the_mesh_node_s_and_the_carve_node_s():
+    from nodes.carve.node import carve_node, toolpath_node
+    from nodes.mesh.node import mesh_node
+
+    carve, path, mesh = carve_node.spec.param, toolpath_node.spec.param, mesh_node.spec.param
+    assert carve("base_mm") == mesh("base_mm")
+    assert carve("width_mm").doc == "X extent of the plate in mm (Y follows the aspect)"
+    assert carve("width_mm").default == mesh("width_mm").default
+    for name in ("width_mm", "tool", "angle_deg"):
+        assert path(name) == carve(name)
+    assert path("tool_mm").doc == "the finishing tool's diameter in mm"
+    assert path("tool_mm").default == carve("tool_mm").default
+    assert path("depth_mm").doc.startswith("relief depth in mm above the plate (the stock")
+
+
+@pytest.mark.parametrize("node,params", [
+    ("carve", "width_mm: 3.5"),  # the default 3.175 mm tool fits
+    ("carve", "width_mm: 10, tool_mm: 10"),  # as wide as the plate
+    ("toolpath", "width_mm: 3.5"),
+    ("toolpath", "width_mm: 10, tool_mm: 10, rough_tool_mm: 10"),
+    ("toolpath", "tool_mm: 2, stepover_mm: 2"),  # a stepover of the whole tool
+])
+def test_params_at_their_bounds_validate(tmp_path, capsys, node, params):
+    recipe = write_recipe(tmp_path, f"""
+        version: 1
+        nodes:
+          s: {{type: sample, params: {{name: torus, size: 32}}}}
+          c: {{type: {node}, in: {{height: s.height}}, params: {{{params}}}}}
+        outputs:
+          t.csv: c.table
+        """)
+    code, _, err = run_cli(["validate", recipe], capsys)
+    assert code == 0, err
+
+
+def test_the_carve_node_searches_the_smallest_ball_once(monkeypatch):
+    from nodes.carve import node, reach
+
+    calls = []
+
+    def counted(*args):
+        calls.append(args[2:])
+        return reach.ball_bracket(*args)[0]
+
+    monkeypatch.setattr(reach, "smallest_ball", counted)
+    monkeypatch.setattr(node, "smallest_ball", counted)
+    h = np.outer(np.hanning(12), np.hanning(16)).astype(np.float32) * 10
+    out = run_node("carve", {"height": h}, width_mm=8.0, tool_mm=1.0, tolerance_mm=0.05)
+    assert calls == [(0.5, 0.05)] and out["table"].rows[0][3] > 0
+
+
+def test_the_plan_time_checks_take_the_declared_defaults_of_missing_params():
+    from graph.errors import ParamError
+    from nodes.carve.node import carve_node, toolpath_node
+
+    for spec in (carve_node.spec, toolpath_node.spec):
+        spec.check({"width_mm": 3.5}, set())  # the default 3.175 mm tool fits
+        with pytest.raises(ParamError) as e:
+            spec.check({"tool_mm": 100.5}, set())  # wider than the default 100 mm plate
+        assert e.value.field == "tool_mm" and "(width_mm 100)" in str(e.value)
