@@ -202,7 +202,8 @@ def _usable(vertices: np.ndarray, name: str, to_view: bool = True) -> np.ndarray
     under- or overflow (a model in coordinates of about 1e-300)."""
     if not np.isfinite(vertices).all():
         raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
-    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
+    with np.errstate(over="ignore"):  # an extent past the largest float: refused below
+        extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
     if not extent > 0:
         raise InputFileError(f"{name}: every vertex is at the same point", field="path")
     if not math.isfinite(extent):

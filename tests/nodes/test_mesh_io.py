@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import struct
 import xml.etree.ElementTree as ET
+import warnings
 import zipfile
 
 import numpy as np
@@ -299,7 +300,9 @@ def test_off_files_declaring_more_than_they_hold_are_refused(tmp_path):
 def test_vertices_no_view_can_use_are_refused(tmp_path, verts, says):
     path = tmp_path / "t.obj"
     path.write_text(verts + "f 1 2 3\n")
-    assert _refusal(path) == says
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the one line only: no numpy warning beside it
+        assert _refusal(path) == says
 
 
 def test_a_model_of_extreme_size_is_brought_near_1_by_a_power_of_two(tmp_path):
