@@ -16,6 +16,7 @@ from graph.errors import InputDataError
 from nodes.gradient import normals_to_gradient
 from nodes.h_function import h_function
 from nodes.solve import screened_poisson, solve_node, system_matrix, system_rhs
+from tests.nodes.test_solve_multigrid import level_matrix
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -492,16 +493,7 @@ def test_banded_sweeps_are_gauss_seidel_in_band_then_separator_order(bands):
     assert len(lv.lo) == bands
     onc = lv.act > 0
     ci, cj = np.nonzero(onc)
-    idx = -np.ones(onc.shape, np.int64)
-    idx[ci, cj] = np.arange(len(ci))
-    rows, cols, vals = [], [], []
-    for k in range(9):
-        t = idx[ci + k // 3 - 1, cj + k % 3 - 1]
-        ok = t >= 0
-        rows += list(np.nonzero(ok)[0])
-        cols += list(t[ok])
-        vals += list(lv.S[ci, cj, k][ok].astype(np.float64))
-    Ac = sp.csr_matrix((vals, (rows, cols)), shape=(len(ci), len(ci)))
+    Ac = level_matrix(lv)  # unknowns in reading order, as ci, cj list them
     seps = set(lv.seps.tolist())
     order = [k for k in range(len(ci)) if ci[k] not in seps]
     order += [k for k in range(len(ci)) if ci[k] in seps]

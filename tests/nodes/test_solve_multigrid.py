@@ -19,7 +19,7 @@ def _hierarchy(mask, lam, boundary):
     return Multigrid(act, diag, d0=4.0 + lam * lam), act, diag
 
 
-def _level_matrix(lev):
+def level_matrix(lev):
     """The sparse matrix of a 9-point level, unknowns its active points in reading order."""
     on = lev.act > 0
     ci, cj = np.nonzero(on)
@@ -75,7 +75,7 @@ def test_coarse_operators_are_galerkin_products(boundary, lam):
         d = np.diag(G)
         con = nxt.act.ravel() > 0
         assert np.array_equal(con, d > 1e-12)
-        Ac = _level_matrix(nxt)
+        Ac = level_matrix(nxt)
         np.testing.assert_allclose(Ac.toarray(), G[np.ix_(con, con)], rtol=0,
                                    atol=1e-5 * np.abs(d).max())  # float32 stencils
         assert (Ac != Ac.T).nnz == 0
@@ -197,5 +197,5 @@ def test_restriction_and_interpolation_are_transposes_written_from_their_definit
     G = (P.T @ A @ P).toarray()
     d = np.diag(G)
     assert np.array_equal(con.ravel(), d > 1e-12)
-    np.testing.assert_allclose(_level_matrix(nxt).toarray(), G[np.ix_(con.ravel(), con.ravel())],
+    np.testing.assert_allclose(level_matrix(nxt).toarray(), G[np.ix_(con.ravel(), con.ravel())],
                                rtol=0, atol=1e-5 * d.max())
