@@ -263,3 +263,28 @@ def test_everything_but_get_and_put_is_the_wrapped_stores():
         ("has", ("k", PORTS)), ("map_sizes", ("k", PORTS)), ("get_side_files", ("k",)),
         ("put_side_files", ("k", [1])), ("code_fingerprint", (len,)), ("flush", (3,)),
         ("path_of", ("k",)), ("pause_writes", ()), ("resume_writes", (0.5,))]
+
+
+def test_an_entry_stored_after_a_wait_and_before_the_claim_is_read_and_counted_as_waited(
+        tmp_path):
+    disk = DiskStore(tmp_path)
+    other = InflightStore(DiskStore(tmp_path))
+    assert other.get(KEY, PORTS) is None  # another run holds the key
+
+    class Late(DiskStore):
+        calls = 0
+
+        def get(self, key, ports):
+            Late.calls += 1
+            if Late.calls == 2:  # the look after the wait: a miss, then the entry lands
+                disk.put(key, ports, _value())
+                return None
+            return super().get(key, ports)
+
+    store = InflightStore(Late(tmp_path), poll=0.01)
+    timer = threading.Timer(0.1, other.release_all)  # the other run lets its claim go
+    timer.start()
+    got = store.get(KEY, PORTS)
+    timer.join()
+    assert np.array_equal(got["height"], _value()["height"]) and Late.calls == 3
+    assert store.waited == [KEY] and store.claims == set() and not store.marker(KEY).exists()

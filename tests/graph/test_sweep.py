@@ -735,3 +735,11 @@ def test_a_sweeps_exit_code_is_its_worst_failure(kinds, code):
     entries = [{"status": "ok", "error_kind": None}]
     entries += [{"status": "failed" if k else "ok", "error_kind": k} for k in kinds]
     assert sweep.SweepSummary(entries).exit_code == code
+
+
+@pytest.mark.parametrize("flag, parse", [("--grid", parse_grid), ("--over", parse_over)])
+def test_a_long_bad_assignment_is_quoted_to_its_first_80_characters(flag, parse):
+    for text in ("q" * 300, "a.b.c" + "q" * 300 + "=1"):  # no '=', then no ID.PARAM
+        with pytest.raises(OverrideError) as err:
+            parse(text)
+        assert f"{flag} {text[:80]!r}: expected ID.PARAM=" in str(err.value)
