@@ -96,6 +96,21 @@ def test_write_behind_returns_at_once_and_flush_waits_for_the_disk():
     mem.close()
 
 
+def test_an_idle_writer_wakes_for_each_new_entry_without_a_flush():
+    import time
+
+    inner = _SlowStore()
+    inner.go.set()
+    mem = MemoryStore(inner, max_bytes=1 << 20, write_behind=True)
+    for k in ("a", "b"):  # the second put finds the writer idle, waiting for work
+        mem.put(k * 32, PORTS, _val(8))
+        t0 = time.monotonic()
+        while k * 32 not in inner.stored and time.monotonic() - t0 < 10:
+            time.sleep(0.01)
+        assert k * 32 in inner.stored and mem.pending == 0
+    mem.close()
+
+
 def test_write_behind_past_its_budget_writes_in_the_caller(tmp_path):
     one = value_bytes(_val(16))
     inner = _SlowStore()
