@@ -1092,3 +1092,14 @@ def test_normals_of_any_length_are_renormalised_first():
     bg[3, 4] = 0.0
     np.testing.assert_allclose(got, bilateral_filter(bg, 1.5, 0.9), atol=2e-6)
     assert np.all(got[3, 4] == 0)
+
+
+def test_the_sphere_basis_holds_every_monomial_of_its_degree_once_and_no_more():
+    from nodes.bilateral.series import _sphere_exponents
+
+    for degree in range(0, 9):
+        exps = _sphere_exponents(degree)
+        assert len(exps) == len(set(exps)) == (degree + 1) ** 2
+        want = {(a, b, c) for c in (0, 1) for a in range(degree + 1) for b in range(degree + 1)
+                if a + b + c <= degree}  # z^2 = 1 - x^2 - y^2 on the sphere: c <= 1
+        assert set(exps) == want
