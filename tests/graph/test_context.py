@@ -151,3 +151,28 @@ def test_the_null_context_is_quiet_and_unwatched():
     ctx = null_context()
     assert isinstance(ctx, Context) and ctx.quiet and ctx.node is None
     assert ctx.max_pixels == DEFAULT_MAX_PIXELS
+
+
+def test_the_default_pixel_limit_is_the_documented_100_million_and_the_limit_itself_passes(
+        tmp_path):
+    import struct
+    import zlib
+
+    from nodes.imageio import check_pixels
+
+    assert Context().max_pixels == DEFAULT_MAX_PIXELS == 100 * 10**6  # docs/conventions.md
+    png = tmp_path / "wide.png"  # a header alone: 10,000 x 10,000, then one pixel more
+    assert 5_882_353 * 17 == 100 * 10**6 + 1
+    for w, h, ok in ((10_000, 10_000, True), (5_882_353, 17, False)):
+        def chunk(kind, data):
+            return (struct.pack(">I", len(data)) + kind + data
+                    + struct.pack(">I", zlib.crc32(kind + data)))
+
+        png.write_bytes(b"\x89PNG\r\n\x1a\n"
+                        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+                        + chunk(b"IDAT", zlib.compress(b"")) + chunk(b"IEND", b""))
+        if ok:
+            assert check_pixels(png, Context().max_pixels) == (h, w)
+        else:
+            with pytest.raises(Exception, match="exceeds the limit of 100000000"):
+                check_pixels(png, Context().max_pixels)
