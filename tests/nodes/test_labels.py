@@ -108,3 +108,13 @@ def test_the_node_takes_its_thresholds_over_the_count():
     mask = np.array([[False, True], [True, True]])
     np.testing.assert_array_equal(quantize_node.spec.call(height=h, mask=mask, count=2),
                                   [[0, 0], [1, 1]])  # the range of the foreground: 5..15
+
+
+def test_the_function_s_default_count_is_the_node_s():
+    import inspect
+
+    from graph.registry import default_registry
+
+    spec = default_registry().get("quantize")
+    declared = {p.name: p.default for p in spec.params}
+    assert inspect.signature(quantize).parameters["count"].default == declared["count"] == 2

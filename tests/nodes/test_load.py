@@ -365,3 +365,16 @@ def test_a_loader_without_a_file_is_refused_while_planning(tmp_path, loader):
     from tests.nodes._plan import assert_refused
 
     assert_refused(tmp_path, f"  x: {{type: {loader}}}\n", "path")
+
+
+def test_green_curls_count_every_cell_of_four_foreground_pixels_across_the_row_chunks():
+    from nodes.load import CURL_ROWS, green_curls
+
+    for h in (5, CURL_ROWS + 3):  # one chunk, then two sharing a row
+        flat = np.zeros((h, 7, 3), np.float32)
+        flat[..., 2] = 1.0
+        mask = np.ones((h, 7), bool)
+        assert green_curls(flat, mask) == (0.0, 0.0, (h - 1) * 6)
+        mask[2, 3] = False  # an inner pixel: the four cells around it go
+        assert green_curls(flat, mask)[2] == (h - 1) * 6 - 4
+    assert green_curls(flat[:1], mask[:1]) == (0.0, 0.0, 0)  # one row: no cell
