@@ -147,3 +147,11 @@ def test_h_is_read_in_the_gradients_precision():
     bx, _, _ = system_rhs(g64, mask, h.astype(np.float32).astype(np.float64), 0.9, "free")
     assert np.array_equal(b, bx)
     assert not np.array_equal(b, system_rhs(g64, mask, h, 0.9, "free")[0])  # not rounded
+
+
+def test_the_system_matrix_screens_nothing_unless_asked():
+    mask = np.ones((5, 6), bool)
+    mask[2, 1:4] = False
+    plain = system_matrix(mask)  # lambda 0 by default: L alone
+    assert abs(plain - system_matrix(mask, 0.0)).max() == 0
+    assert abs(system_matrix(mask, 0.5) - plain).max() == pytest.approx(0.25)
