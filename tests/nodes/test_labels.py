@@ -110,11 +110,8 @@ def test_the_node_takes_its_thresholds_over_the_count():
                                   [[0, 0], [1, 1]])  # the range of the foreground: 5..15
 
 
-def test_the_function_s_default_count_is_the_node_s():
-    import inspect
+def test_the_function_s_defaults_are_the_node_s():
+    from tests.nodes.classic._ref import assert_defaults_are_the_nodes
 
-    from graph.registry import default_registry
-
-    spec = default_registry().get("quantize")
-    declared = {p.name: p.default for p in spec.params}
-    assert inspect.signature(quantize).parameters["count"].default == declared["count"] == 2
+    assert_defaults_are_the_nodes(quantize, quantize_node,
+                                  {"thresholds": "thresholds", "count": "count"})
