@@ -143,6 +143,26 @@ def relief_child(*args, cwd, limit_mib: int = 2048, timeout: float = 120,
                      time.perf_counter() - t0)
 
 
+def relief_in_process(*args, cwd, capsys, monkeypatch) -> Child:
+    """Run ``relief ARGS`` in this process (``cli.main``) with the environment ``relief_child``
+    gives its child: for the cases that bound no memory and cannot block. Its ``peak_mib``
+    is NaN, so that a memory bound asserted on it fails instead of passing unmeasured."""
+    import math
+    import time
+
+    monkeypatch.chdir(cwd)
+    monkeypatch.delenv("RELIEF_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(pathlib.Path(cwd) / ".xdg-cache"))
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    try:
+        code = cli.main([str(a) for a in args])
+    except SystemExit as exc:  # argparse's usage errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    return Child(code, out, err, math.nan, time.perf_counter() - t0)
+
+
 def digests(folder: pathlib.Path) -> dict[str, str]:
     """sha256 of every file in ``folder`` (recursively) by relative path, hidden files (the
     output index) left out."""

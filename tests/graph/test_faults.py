@@ -1,7 +1,10 @@
-"""The fault corpus: hostile or careless inputs and broken surroundings, each run as a real
+"""The fault corpus: hostile or careless inputs and broken surroundings, run as a real
 ``relief`` process under an address-space limit. Every case asserts the exit code, exactly one
 ``error:`` line of bounded length (or none), the child's peak memory, that nothing was written
-where the run failed, and for cache cases that the next run succeeds with the same bytes.
+where the run failed, and for cache cases that the next run succeeds with the same bytes. The
+cases about what a later run finds on disk (a damaged cache, a changed side file, an edited
+output) bound no memory and cannot block: their runs go through ``cli.main`` in this process,
+a second a run less.
 
 Read-only folders are a read-only tmpfs where the tests run as root and may mount (root
 ignores file permissions), else a folder made read-only with chmod; a full disk is a tiny
@@ -19,12 +22,21 @@ import subprocess
 import pytest
 
 from tests.helpers import (LIGHT_RECIPE, alias_bomb, files_in, huge_image_headers,
-                           relief_child, write_recipe)
+                           relief_child, relief_in_process, write_recipe)
 
 PEAK_MIB = 600  # no case here needs more than a small run does
 
 LIGHT = LIGHT_RECIPE
 _bomb = alias_bomb
+
+
+@pytest.fixture
+def relief_here(capsys, monkeypatch):
+    """``relief_child``'s call, run in this process (the cases whose point is what a run
+    finds on disk, not its memory or a blocking read)."""
+    def run(*args, cwd):
+        return relief_in_process(*args, cwd=cwd, capsys=capsys, monkeypatch=monkeypatch)
+    return run
 
 
 def _v(cache: pathlib.Path) -> pathlib.Path:
@@ -241,13 +253,13 @@ def _outputs(folder):
     return {p.name: p.read_bytes() for p in files_in(folder) if not p.name.startswith(".")}
 
 
-def test_damaged_cache_entries_are_repaired(tmp_path):
+def test_damaged_cache_entries_are_repaired(tmp_path, relief_here):
     names = sorted(DAMAGES)
     recipe = write_recipe(tmp_path, _damage_recipe(len(names)))
     cache, report = tmp_path / "cache", tmp_path / "r.json"
     args = ("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache, "-q",
             "--report", report)
-    first = relief_child(*args, cwd=tmp_path)
+    first = relief_here(*args, cwd=tmp_path)
     assert first.code == 0, first.stderr
     before = _outputs(tmp_path / "out")
     keys = {nid: r["key"] for nid, r in json.loads(report.read_text())["nodes"].items()}
@@ -260,7 +272,7 @@ def test_damaged_cache_entries_are_repaired(tmp_path):
     assert len(warned) == len(names), second.stderr
     assert all("damaged" in w or "removed the file" in w for w in warned), warned
     assert _outputs(tmp_path / "out") == before
-    third = relief_child(*args, cwd=tmp_path)
+    third = relief_here(*args, cwd=tmp_path)
     assert third.code == 0 and third.stderr == "", third.stderr
     statuses = {r["status"] for r in json.loads(report.read_text())["nodes"].values()}
     assert statuses == {"cached"}
@@ -268,12 +280,12 @@ def test_damaged_cache_entries_are_repaired(tmp_path):
 
 
 @pytest.mark.parametrize("where", ["shard", "v1", "tmp"])
-def test_a_file_where_the_cache_needs_a_folder_is_fixed_once(tmp_path, where):
+def test_a_file_where_the_cache_needs_a_folder_is_fixed_once(tmp_path, where, relief_here):
     recipe = write_recipe(tmp_path, LIGHT)
     cache, report = tmp_path / "cache", tmp_path / "r.json"
     args = ("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache, "-q",
             "--report", report)
-    assert relief_child(*args, cwd=tmp_path).code == 0
+    assert relief_here(*args, cwd=tmp_path).code == 0
     before = _outputs(tmp_path / "out")
     key = json.loads(report.read_text())["nodes"]["h"]["key"]
     target = {"shard": _v(cache) / key[:2], "v1": _v(cache), "tmp": cache / "tmp"}[where]
@@ -282,20 +294,20 @@ def test_a_file_where_the_cache_needs_a_folder_is_fixed_once(tmp_path, where):
     if where == "tmp":  # an entry to rewrite, so that the store needs its tmp folder
         _rmtree(_v(cache))
     target.write_text("not a folder")
-    second = relief_child(*args, cwd=tmp_path)
+    second = relief_here(*args, cwd=tmp_path)
     assert second.code == 0, second.stderr
     assert "removed the file" in second.stderr
-    third = relief_child(*args, cwd=tmp_path)
+    third = relief_here(*args, cwd=tmp_path)
     assert third.code == 0 and third.stderr == "", third.stderr
     assert {r["status"] for r in json.loads(report.read_text())["nodes"].values()} == {"cached"}
     assert _outputs(tmp_path / "out") == before
 
 
-def test_prune_and_clear_on_a_read_only_cache_fail(tmp_path):
+def test_prune_and_clear_on_a_read_only_cache_fail(tmp_path, relief_here):
     recipe = write_recipe(tmp_path, LIGHT)
     cache = tmp_path / "cache"
-    assert relief_child("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache, "-q",
-                        cwd=tmp_path).code == 0
+    assert relief_here("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache, "-q",
+                       cwd=tmp_path).code == 0
     import shutil
 
     def fill(p):
@@ -305,7 +317,7 @@ def test_prune_and_clear_on_a_read_only_cache_fail(tmp_path):
         count = len(_entries(ro))
         assert count == 2
         for action in (["clear"], ["prune", "--max-bytes", "0"]):
-            child = relief_child("cache", *action, "--cache-dir", ro, cwd=tmp_path)
+            child = relief_here("cache", *action, "--cache-dir", ro, cwd=tmp_path)
             assert child.code == 2, child.stdout + child.stderr
             assert "could not remove" in child.the_error()
             assert len(_entries(ro)) == count
@@ -409,18 +421,18 @@ def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
     assert mine.exists() and other.exists()
 
 
-def test_an_output_edited_in_place_is_rewritten(tmp_path):
+def test_an_output_edited_in_place_is_rewritten(tmp_path, relief_here):
     recipe = write_recipe(tmp_path, LIGHT)
     out, report = tmp_path / "out", tmp_path / "r.json"
     args = ("run", recipe, "--out", out, "--cache-dir", tmp_path / "cache", "-q", "--report",
             report)
-    assert relief_child(*args, cwd=tmp_path).code == 0
+    assert relief_here(*args, cwd=tmp_path).code == 0
     good = (out / "h.npy").read_bytes()
     st = (out / "h.npy").stat()
     edited = good[:-4] + b"\0\0\0\0" if good[-4:] != b"\0\0\0\0" else good[:-4] + b"\1\1\1\1"
     (out / "h.npy").write_bytes(edited)
     os.utime(out / "h.npy", ns=(st.st_atime_ns, st.st_mtime_ns))
-    child = relief_child(*args, cwd=tmp_path)
+    child = relief_here(*args, cwd=tmp_path)
     assert child.code == 0, child.stderr
     assert (out / "h.npy").read_bytes() == good
     import hashlib
@@ -437,7 +449,7 @@ def _mesh_recipe(tmp_path, mesh, name="recipe.yaml"):
                         f"m.height}}}}\noutputs:\n  n.npy: m.normals\n  look.png: look\n", name)
 
 
-def test_a_changed_side_file_recomputes_the_loader_and_what_follows(tmp_path):
+def test_a_changed_side_file_recomputes_the_loader_and_what_follows(tmp_path, relief_here):
     """A glTF's external buffer and an OBJ's material library enter the loader's key."""
     import trimesh
 
@@ -456,8 +468,8 @@ def test_a_changed_side_file_recomputes_the_loader_and_what_follows(tmp_path):
     cache, report = tmp_path / "cache", tmp_path / "r.json"
 
     def run(recipe):
-        child = relief_child("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache,
-                             "-q", "--report", report, cwd=tmp_path)
+        child = relief_here("run", recipe, "--out", tmp_path / "out", "--cache-dir", cache,
+                            "-q", "--report", report, cwd=tmp_path)
         assert child.code == 0, child.stderr
         rep = json.loads(report.read_text())["nodes"]
         return {n: (r["status"], r["key"]) for n, r in rep.items()}
@@ -510,12 +522,12 @@ def test_mesh_files_that_promise_more_than_they_hold(tmp_path, case):
     assert files_in(tmp_path / "out") == []
 
 
-def test_a_model_in_tiny_coordinates_renders(tmp_path):
+def test_a_model_in_tiny_coordinates_renders(tmp_path, relief_here):
     (tmp_path / "tiny.obj").write_text("v 0 0 0\nv 1e-300 0 0\nv 0 1e-300 0\nv 0 0 1e-300\n"
                                        "f 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n")
     recipe = _mesh_recipe(tmp_path, "tiny.obj")
-    child = relief_child("run", recipe, "--out", tmp_path / "out", "--no-cache", "-q",
-                         cwd=tmp_path)
+    child = relief_here("run", recipe, "--out", tmp_path / "out", "--no-cache", "-q",
+                        cwd=tmp_path)
     assert child.code == 0 and child.stderr == "", child.stderr
     import numpy as np
 
