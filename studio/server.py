@@ -65,8 +65,10 @@ from .recipe_edit import edit_nodes, edit_values
 STATIC = pathlib.Path(__file__).resolve().parent / "static"
 MAX_BODY = 32 << 20  # a painted mask of a large picture, base64, fits
 PREVIEW_TIMEOUT = 600.0
-EVENTS_SECONDS = 300.0
-EVENTS_GAP = 0.1  # one event stream lasts this long; the page's EventSource reconnects
+EVENTS_SECONDS = 300.0  # one event stream lasts this long; the page's EventSource reconnects
+#: at most one status event in this many seconds: each one the page draws is a frame, which a
+#: software-rendered browser paid ~0.1 s of CPU for (beside the computing nodes, on 2 cores)
+EVENTS_GAP = 0.25
 EVENTS_POLL = 0.05  # how often a stream looks at the session's status version
 MAX_STREAMS = 16  # event streams open at once (each page keeps one)
 # file names the studio writes beside the recipe, matched whole (fullmatch: no final newline)
@@ -747,7 +749,7 @@ class Studio:
                         continue
                     seen = session.version
                     yield f"data: {json.dumps(session.status())}\n\n"
-                    await asyncio.sleep(EVENTS_GAP)  # at most ~10 a second: progress is chatty
+                    await asyncio.sleep(EVENTS_GAP)  # progress is chatty
             finally:
                 self.streams -= 1
 

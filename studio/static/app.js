@@ -4,6 +4,14 @@
 
 const TOKEN = document.querySelector('meta[name="relief-token"]').content;
 const $ = (id) => document.getElementById(id);
+// what a status event changes is written only where it differs: an unchanged page then draws
+// no new frame (a software-rendered browser spends tens of ms on each)
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+function setAttr(el, name, value) {
+  const v = String(value);
+  if (el.getAttribute(name) !== v) el.setAttribute(name, v);
+}
+function setHidden(el, on) { if (el.hidden !== on) el.hidden = on; }
 
 const state = {
   graph: null,        // GET /api/graph
@@ -17,6 +25,7 @@ const state = {
   fieldErrors: {},    // "node.param" -> message
   view: "2d",         // "2d" | "3d": how the preview shows a mesh or a height
   previewBusy: false, // a preview request is in flight
+  busyShown: false,   // ... for long enough to be shown (dimmed, with its percent)
   shownType: null,    // the port type of the picture shown
   messages: [],       // {el, change}: messages that hold while the change number stays
 };
@@ -175,27 +184,27 @@ function paintStatus() {
     const by = blocked[id];
     const shown = by && st && st.state !== "running" && st.state !== "computed" && st.state !== "cached" ?
       "blocked" : (st ? st.state : "idle");
-    g.setAttribute("class", `node ${shown}${id === state.selected ? " selected" : ""}`);
-    g.dataset.state = shown;
+    setAttr(g, "class", `node ${shown}${id === state.selected ? " selected" : ""}`);
+    if (g.dataset.state !== shown) g.dataset.state = shown;
     const secs = g.querySelector("text.secs");
     const bar = g.querySelector("rect.bar");
     if (!st) continue;
-    secs.textContent = shown === "blocked" ? `blocked by ${by}` : st.state === "running" ?
+    setText(secs, shown === "blocked" ? `blocked by ${by}` : st.state === "running" ?
       (st.total > 1 ? `${Math.round(100 * st.done / st.total)}%` : "…") :
       (st.state === "computed" || st.state === "cached" || st.state === "stale") ?
         (st.state === "cached" ? "cached" : `${st.seconds.toFixed(2)} s`) :
-        (st.state === "idle" ? "" : st.state);
-    bar.setAttribute("width", st.state === "running" && st.total > 1 ? NODE_W * st.done / st.total : 0);
-    g.querySelector("rect.box title").textContent =
-      `${id}: ${shown}` + (by ? ` by ${by}` : "") + (st.error ? `\n${st.error.error}` : "");
+        (st.state === "idle" ? "" : st.state));
+    setAttr(bar, "width", st.state === "running" && st.total > 1 ? NODE_W * st.done / st.total : 0);
+    setText(g.querySelector("rect.box title"),
+      `${id}: ${shown}` + (by ? ` by ${by}` : "") + (st.error ? `\n${st.error.error}` : ""));
   }
   if (s) {
     clearStaleMessages(s.change);
     paintHistory(s.history);
     const st = $("startup");
-    st.hidden = !(s.startup && s.startup.length);
-    st.textContent = st.hidden ? "" : `start-up values (not in the file): ${s.startup.join(", ")}`;
-    st.title = "given with --set when the studio started: session values; Save asks before writing them";
+    setHidden(st, !(s.startup && s.startup.length));
+    setText(st, st.hidden ? "" : `start-up values (not in the file): ${s.startup.join(", ")}`);
+    setAttr(st, "title", "given with --set when the studio started: session values; Save asks before writing them");
     showBusy();
     showBlocked();
     for (const f of hooks.status) f(s);
@@ -203,14 +212,19 @@ function paintStatus() {
   if (s && state.selected && s.nodes[state.selected]) {
     const err = s.nodes[state.selected].error;
     const box = $("node-error");
-    box.hidden = !err || s.nodes[state.selected].state !== "failed";
-    box.textContent = err ? err.error : "";
+    setHidden(box, !err || s.nodes[state.selected].state !== "failed");
+    setText(box, err ? err.error : "");
   }
   if (s) {
     const w = $("warnings");
-    w.textContent = "";
-    for (const text of s.warnings) { const li = document.createElement("li"); li.textContent = text; w.appendChild(li); }
-    $("undo").disabled = !s.undo; $("redo").disabled = !s.redo;
+    const key = JSON.stringify(s.warnings);
+    if (w.dataset.key !== key) {
+      w.dataset.key = key;
+      w.textContent = "";
+      for (const text of s.warnings) { const li = document.createElement("li"); li.textContent = text; w.appendChild(li); }
+    }
+    if ($("undo").disabled !== !s.undo) $("undo").disabled = !s.undo;
+    if ($("redo").disabled !== !s.redo) $("redo").disabled = !s.redo;
   }
 }
 
@@ -258,8 +272,8 @@ function showBusy() {
   // the running one's own progress (ctx.progress)
   const stage = $("stage"), busy = $("busy");
   const s = state.status;
-  stage.classList.toggle("busy", state.previewBusy);
-  if (!state.previewBusy || !s || !previewNode()) { busy.hidden = true; return; }
+  stage.classList.toggle("busy", state.busyShown);
+  if (!state.busyShown || !s || !previewNode()) { setHidden(busy, true); return; }
   const need = [...upstream(previewNode())];
   let done = 0;
   for (const id of need) {
@@ -269,9 +283,9 @@ function showBusy() {
     else if (st.state === "running" && st.total) done += st.done / st.total;
   }
   const pct = Math.min(99, Math.floor(100 * done / Math.max(1, need.length)));
-  busy.hidden = false;
-  busy.textContent = `computing… ${pct}%` + (s.running ? ` (${s.running})` : "");
-  busy.dataset.percent = pct;
+  setHidden(busy, false);
+  setText(busy, `computing… ${pct}%` + (s.running ? ` (${s.running})` : ""));
+  if (busy.dataset.percent !== String(pct)) busy.dataset.percent = pct;
 }
 
 function showBlocked() {
@@ -282,13 +296,13 @@ function showBlocked() {
   const st = s.nodes[node];
   const pane = $("pane-error");
   if (st && st.state === "failed" && st.error) {
-    pane.hidden = false; pane.className = ""; pane.textContent = `${node} failed: ${st.error.error}`;
+    setHidden(pane, false); setAttr(pane, "class", ""); setText(pane, `${node} failed: ${st.error.error}`);
   } else if (by && !(st && (st.state === "computed" || st.state === "cached" || st.state === "running"))) {
     const e = s.nodes[by] && s.nodes[by].error;
-    pane.hidden = false; pane.className = "blocked";
-    pane.textContent = `blocked by ${by}` + (e ? `: ${e.error}` : "");
+    setHidden(pane, false); setAttr(pane, "class", "blocked");
+    setText(pane, `blocked by ${by}` + (e ? `: ${e.error}` : ""));
   } else if (pane.dataset.sticky !== "1") {
-    pane.hidden = true;
+    setHidden(pane, true);
   }
 }
 
@@ -328,16 +342,16 @@ function portType() {
 function showLight() {
   const t = portType();
   const solid = t === "height" || t === "mesh";
-  $("views").hidden = !solid;
+  setHidden($("views"), !solid);
   if (state.viewFor !== previewNode()) state.view = t === "mesh" ? "3d" : "2d";  // a new node
   if (!solid) state.view = "2d";
   state.viewFor = previewNode();
   $("view-2d").classList.toggle("on", state.view === "2d");
   $("view-3d").classList.toggle("on", state.view === "3d");
   const lit = solid;
-  for (const id of ["light-az", "light-el"]) $(id).hidden = !lit;
-  $("shading-box").hidden = state.view !== "3d";
-  $("measure-tools").hidden = !(state.view === "2d" && (t === "height" || t === "normals"));
+  for (const id of ["light-az", "light-el"]) setHidden($(id), !lit);
+  setHidden($("shading-box"), state.view !== "3d");
+  setHidden($("measure-tools"), !(state.view === "2d" && (t === "height" || t === "normals")));
 }
 
 function bounds(p) {
@@ -517,9 +531,24 @@ function buildForm(n) {
 function maskInputs(n) { return n.inputs.filter((i) => i.type === "mask"); }
 
 // -- the preview --------------------------------------------------------------------------------
+// A preview is shown as computing (dimmed, "computing…", its percent) once it has taken
+// BUSY_MS: a quicker one just replaces the picture, without the two extra frames between
+const BUSY_MS = 250;
+let busyTimer = null;
 function setBusy(on) {
   state.previewBusy = on;
-  showBusy();
+  clearTimeout(busyTimer);
+  if (on) {
+    busyTimer = setTimeout(() => {
+      if (!state.previewBusy) return;
+      state.busyShown = true;
+      setText($("preview-state"), "computing…");
+      showBusy();
+    }, BUSY_MS);
+  } else if (state.busyShown) {
+    state.busyShown = false;
+    showBusy();
+  }
 }
 
 function paneError(text) {
@@ -535,8 +564,8 @@ async function refreshPreview() {
   showLight();
   const node = previewNode();
   const port = $("port").value;
-  $("view2d").hidden = state.view === "3d";
-  $("view3d").hidden = state.view !== "3d";
+  setHidden($("view2d"), state.view === "3d");
+  setHidden($("view3d"), state.view !== "3d");
   state.previewAfter = state.change;
   for (const f of hooks.view) f(state.view);
   if (state.view === "3d") { show3d(node, port); return; }
@@ -545,7 +574,6 @@ async function refreshPreview() {
   state.previewAbort = ctl;
   const q = new URLSearchParams({ node, after: state.change, port, azimuth: $("azimuth").value,
                                   elevation: $("elevation").value, token: TOKEN });
-  $("preview-state").textContent = "computing…";
   setBusy(true);
   try {
     const resp = await fetch(`/api/preview?${q}`, { signal: ctl.signal });
@@ -621,7 +649,9 @@ window.addEventListener("resize", fitPicture);
 
 function fitOverlay() {
   const [w, h] = pictureSize();
-  overlay.width = w; overlay.height = h;
+  // a canvas given a size anew is cleared and made again, even at the same size
+  if (overlay.width !== w) overlay.width = w;
+  if (overlay.height !== h) overlay.height = h;
   fitPicture();
   drawOverlay();
 }
@@ -1046,7 +1076,7 @@ function listen() {
   es.onmessage = (ev) => {
     state.status = JSON.parse(ev.data);
     state.change = Math.max(state.change, state.status.change);
-    $("change").textContent = `change ${state.status.change}`;
+    setText($("change"), `change ${state.status.change}`);
     paintStatus();
   };
 }

@@ -188,7 +188,6 @@ async function show(node, port, after) {
   request = ctl;
   const key = `${node}|${port}`;
   if (shownKey !== key) fitted = false;  // another object: framed anew; the same: camera kept
-  $("preview-state").textContent = "computing…";
   $("preview-title").textContent = node;
   setBusy(true);
   try {
