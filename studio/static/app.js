@@ -175,8 +175,12 @@ function drawGraph() {
   paintStatus();
 }
 
+let statusHeld = false;  // a status event not drawn yet (listen)
+function releaseStatus() { if (statusHeld) { statusHeld = false; paintStatus(); } }
+
 function paintStatus() {
   const s = state.status;
+  if (s) setText($("change"), `change ${s.change}`);
   const blocked = (s && s.blocked) || {};
   for (const g of document.querySelectorAll("#graph .node")) {
     const id = g.getAttribute("data-node");
@@ -531,9 +535,10 @@ function buildForm(n) {
 function maskInputs(n) { return n.inputs.filter((i) => i.type === "mask"); }
 
 // -- the preview --------------------------------------------------------------------------------
-// A preview is shown as computing (dimmed, "computing…", its percent) once it has taken
-// BUSY_MS: a quicker one just replaces the picture, without the two extra frames between
-const BUSY_MS = 250;
+// A preview is shown as computing (dimmed, "computing…", its percent, the status events)
+// once it has taken BUSY_MS: a quicker one replaces the picture, and the graph's states, in
+// one frame (docs/studio.md)
+const BUSY_MS = 500;
 let busyTimer = null;
 function setBusy(on) {
   state.previewBusy = on;
@@ -544,18 +549,19 @@ function setBusy(on) {
       state.busyShown = true;
       setText($("preview-state"), "computing…");
       showBusy();
+      releaseStatus();
     }, BUSY_MS);
-  } else if (state.busyShown) {
-    state.busyShown = false;
-    showBusy();
+  } else {
+    if (state.busyShown) { state.busyShown = false; showBusy(); }
+    releaseStatus();
   }
 }
 
 function paneError(text) {
   // a failed preview: its one-line error in the pane, in place of a picture
   const pane = $("pane-error");
-  pane.hidden = !text; pane.className = ""; pane.textContent = text || "";
-  pane.dataset.sticky = text ? "1" : "";
+  setHidden(pane, !text); setAttr(pane, "class", ""); setText(pane, text || "");
+  if (pane.dataset.sticky !== (text ? "1" : "")) pane.dataset.sticky = text ? "1" : "";
   $("preview").style.visibility = text ? "hidden" : "";
 }
 
@@ -597,14 +603,19 @@ async function refreshPreview() {
       $("preview-state").textContent = `change ${img.dataset.change}`;
       fitOverlay();
       for (const f of hooks.shown) f(node, port, +img.dataset.change, state.shownType);
+      // the page's own changes, drawn in the picture's frame
+      paneError(null);
+      setHidden($("preview-error"), true);
+      setText($("preview-title"), `${node}`);
+      if (state.previewAbort === ctl) setBusy(false);
       // the time the new picture reached the screen (read by bench/bench_studio.py)
       requestAnimationFrame(() => { img.dataset.paintedAt = performance.now().toFixed(1); });
     };
+    img.onerror = () => {
+      if (state.previewAbort === ctl) setBusy(false);
+      paneError(`${node}: the picture sent could not be shown`);
+    };
     img.src = URL.createObjectURL(blob);
-    paneError(null);
-    $("preview-error").hidden = true;
-    $("preview-title").textContent = `${node}`;
-    if (state.previewAbort === ctl) setBusy(false);
   } catch (e) {
     if (e.name === "AbortError") return;
     if (state.previewAbort === ctl) setBusy(false);
@@ -1076,7 +1087,9 @@ function listen() {
   es.onmessage = (ev) => {
     state.status = JSON.parse(ev.data);
     state.change = Math.max(state.change, state.status.change);
-    setText($("change"), `change ${state.status.change}`);
+    // while a preview is pending and not yet shown as computing, the status waits for the
+    // picture and is drawn in its frame
+    if (state.previewBusy && !state.busyShown) { statusHeld = true; return; }
     paintStatus();
   };
 }
