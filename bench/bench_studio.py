@@ -7,7 +7,8 @@ lambda (solve -> shade), beta (tune -> compose -> gradient -> solve -> shade), a
 never used before, each timed:
 
 - over the JSON API: POST /api/set, then GET /api/preview?node=look&after=N until the PNG's last
-  byte (a client in this process, over 127.0.0.1, one keep-alive connection);
+  byte (a client in this process, over 127.0.0.1, one keep-alive connection), with no page
+  open on the studio (the page is parked on about:blank: it would draw every status event);
 - in the real browser (Debian's chromium through Playwright): the slider's input event until
   the new picture is painted (the page records the animation frame after the image loaded);
 - the baseline: the same kind of change made with `relief run RECIPE --set ... -q` as a user
@@ -257,9 +258,10 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
         api.call("GET", "/api/preview?node=look&after=0")
         first = time.perf_counter() - t0
         page = None
+        url = f"http://127.0.0.1:{port}/?token={studio.token}"
         if browser is not None:
             page = browser.new_page(viewport={"width": 1500, "height": 1000}, bypass_csp=True)
-            page.goto(f"http://127.0.0.1:{port}/?token={studio.token}")
+            page.goto(url)
             page.locator('#preview[data-change="0"]').wait_for(timeout=600000)
             page.locator('#graph g[data-node="look"]').click()
             page.locator("#pin").click()
@@ -267,10 +269,11 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
             if only and label not in only:
                 continue
             api_v, web_v, run_v = change_values(start, step)
+            park(page)
             api_s, nodes_s = api_latency(api, node, param, api_v)
             web_s = None
             if page is not None:
-                page.reload()
+                page.goto(url)
                 page.locator("#preview[data-change]").wait_for(timeout=600000)
                 page.locator('#graph g[data-node="look"]').click()
                 page.locator("#pin").click()
@@ -284,9 +287,8 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
                          max(api_s, web_s or 0) <= 0.25 * base else "no"])
             print(rows[-1], flush=True)
         if not only or "mesh" in only:
-            rows += mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache)
+            rows += mesh_rows(name, recipe, tmp, api, page, url, store, cache)
         if page is not None:
-            url = f"http://127.0.0.1:{port}/?token={studio.token}"
             warm = first_picture(page, url)
             page.close()
     finally:
@@ -296,16 +298,25 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
     return rows, first, warm
 
 
-def mesh_rows(name, recipe, tmp, api, page, port, studio, store, cache):
+def park(page):
+    """The page away from the studio while the API is timed: an open page draws every status
+    event, and in this software-rendered chromium a frame costs ~0.1 s of CPU beside the
+    nodes (the browser rows include what their own page costs)."""
+    if page is not None:
+        page.goto("about:blank")
+
+
+def mesh_rows(name, recipe, tmp, api, page, url, store, cache):
     """The 3D rows: a lambda change to the solid shown (display copy, exact solid)."""
     start, step = MESH_LAMBDA
     api_v, web_v, run_v = change_values(start, step)
     api.fresh()
     api.call("GET", "/api/mesh?node=solid&after=0&exact=1")  # the solid made once (warm)
+    park(page)
     api_d, api_e, nodes_s = api_mesh_latency(api, api_v)
     web_d = web_e = None
     if page is not None:
-        page.reload()
+        page.goto(url)
         page.locator("#preview[data-change]").wait_for(timeout=600000)
         page.locator('#graph g[data-node="solid"]').click()
         page.locator('#canvas3d[data-exact="1"]').wait_for(state="attached", timeout=600000)
@@ -403,7 +414,9 @@ def main(argv=None):
              f"the same range, interleaved); the baseline is the median of {BASELINE_N} runs of "
              "`relief run --set` on the same disk cache (a new process: start-up, kernels "
              "loaded, the changed nodes, the mesh and the outputs written). \"nodes s\" is "
-             "the time of the nodes the studio computed for an API change (median): the rest "
+             "the time of the nodes the studio computed for an API change (median; no page "
+             "open meanwhile: in this software-rendered chromium each status event a page "
+             "draws costs ~0.1 s of CPU beside the nodes, which the browser rows include): the rest "
              "of the API figure is the studio's own cost (HTTP, planning, the PNG; for the 3D rows "
              "the nodes of the exact solid: the solve and the mesh). Goals: "
              "lambda, beta and alpha <= 0.5 s, sigma_c <= 1.5 s, and at most 0.25 x the "

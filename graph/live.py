@@ -592,14 +592,18 @@ class Session:
         def on_start(step):
             with self._lock:
                 st = self.nodes.get(step.id)
-                if st is not None:
+                if st is not None and not (st.state == "computed" and st.change == change):
                     st.state, st.done, st.total, st.error = "running", 0, 0, None
                     self._bump()
 
         def on_done(step, result, values):
             with self._lock:
                 st = self.nodes.get(step.id)
-                if st is not None:
+                # a node computed for this change and read back for another request of the
+                # same change stays "computed", with the seconds it took (on_start left it)
+                again = result.status == "cached" and st is not None and \
+                    st.state == "computed" and st.change == change
+                if st is not None and not again:
                     st.state, st.seconds, st.change = result.status, result.seconds, change
                     self._bump()
             if step.id == nid:

@@ -105,6 +105,27 @@ def test_only_the_nodes_upstream_of_the_preview_run(recipe, registry, tmp_path):
         s.close()
 
 
+def test_a_node_read_back_for_the_same_change_stays_computed(recipe, registry, tmp_path):
+    """A second request of the same change reads the node from memory; its state stays
+    what the change did to it (computed, with its seconds), not "cached"; a new change
+    that finds it in the cache says cached."""
+    s = _session(recipe, registry, tmp_path)
+    try:
+        s.result("other", 0, timeout=60)
+        first = s.status()["nodes"]["flat"]
+        assert first["state"] == "computed" and first["change"] == 0
+        s.result("look", 0, timeout=60)  # reads flat back from memory
+        again = s.status()["nodes"]["flat"]
+        assert (again["state"], again["seconds"], again["change"]) == \
+            ("computed", first["seconds"], 0)
+        n = s.set("other", "azimuth", 30.0)
+        s.result("other", n, timeout=60)
+        later = s.status()["nodes"]["flat"]
+        assert later["state"] == "cached" and later["change"] == n
+    finally:
+        s.close()
+
+
 def test_change_cancels_running_work_and_reruns_with_newest_params(recipe, registry, tmp_path):
     CALLS.clear()
     STARTED.clear()
