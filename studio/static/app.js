@@ -11,7 +11,7 @@ function setAttr(el, name, value) {
   const v = String(value);
   if (el.getAttribute(name) !== v) el.setAttribute(name, v);
 }
-function setHidden(el, on) { if (el.hidden !== on) el.hidden = on; }
+function setHidden(el, on) { if (el.hidden !== !!on) el.hidden = !!on; }
 
 const state = {
   graph: null,        // GET /api/graph
@@ -88,8 +88,7 @@ async function pump(node, param, slot) {
       const r = await api("POST", "/api/set", { node, param, value, gesture });
       state.change = Math.max(state.change, r.change);
       delete state.fieldErrors[`${node}.${param}`];
-      markField(node, param, null);
-      $("change").textContent = `change ${state.change}`;
+      markField(node, param, null);  // (the change's number is shown with its status)
       updateValue(node, param, value);
       refreshPreview();
     } catch (e) {
@@ -112,8 +111,8 @@ function markField(node, param, message) {
   const f = document.querySelector(`.field[data-param="${CSS.escape(param)}"]`);
   if (!f) return;
   f.classList.toggle("bad", !!message);
-  f.querySelector(".error").textContent = message || "";
-  f.querySelector(".error").hidden = !message;
+  setText(f.querySelector(".error"), message || "");
+  setHidden(f.querySelector(".error"), !message);
 }
 
 // -- the graph ----------------------------------------------------------------------------------
@@ -536,9 +535,9 @@ function maskInputs(n) { return n.inputs.filter((i) => i.type === "mask"); }
 
 // -- the preview --------------------------------------------------------------------------------
 // A preview is shown as computing (dimmed, "computing…", its percent, the status events)
-// once it has taken BUSY_MS: a quicker one replaces the picture, and the graph's states, in
-// one frame (docs/studio.md)
-const BUSY_MS = 500;
+// once it has taken BUSY_MS, the delay up to which an answer still feels part of the gesture:
+// a quicker one replaces the picture, and the graph's states, in one frame (docs/studio.md)
+const BUSY_MS = 1000;
 let busyTimer = null;
 function setBusy(on) {
   state.previewBusy = on;

@@ -82,9 +82,9 @@ function picturePixel(ev) {
 
 async function readout(ev) {
   const out = $("readout");
-  if (state.view !== "2d") { out.textContent = ""; return; }
+  if (state.view !== "2d") { setText(out, ""); return; }
   const px = picturePixel(ev);
-  if (!px) { out.textContent = ""; return; }
+  if (!px) { setText(out, ""); return; }
   const v = await loadValues();
   if (!v || v.w !== pictureSize()[0]) { out.textContent = `x ${px[0]}, y ${px[1]} px`; return; }
   const [x, y] = px;
@@ -101,7 +101,7 @@ async function readout(ev) {
   out.textContent = text;
 }
 $("stage").addEventListener("pointermove", (ev) => { readout(ev); });
-$("stage").addEventListener("pointerleave", () => { $("readout").textContent = ""; });
+$("stage").addEventListener("pointerleave", () => { setText($("readout"), ""); });
 
 // -- the profile ------------------------------------------------------------------------------
 function linePixels(a, b) {
@@ -185,9 +185,9 @@ function axes(ctx, box, xr, yr, xlabel, ylabel) {
 
 async function plotProfile() {
   const canvas = $("profile-plot");
-  if (!measure.line) { canvas.hidden = true; return; }
+  if (!measure.line) { setHidden(canvas, true); return; }
   const v = await loadValues();
-  if (!v || v.type !== "height") { canvas.hidden = true; return; }
+  if (!v || v.type !== "height") { setHidden(canvas, true); return; }
   const pixels = linePixels(...measure.line);
   const raw = pixels.map(([x, y]) => v.raw[y * v.w + x]);
   const mm = v.mm ? pixels.map(([x, y]) => v.mm[y * v.w + x]) : null;
@@ -199,7 +199,7 @@ async function plotProfile() {
   const finite = ys.filter(Number.isFinite);
   window.reliefProfile = { node: v.node, port: v.port, change: v.change, from: a, to: b,
                            pixels, values: raw, mm, along, unit };
-  canvas.hidden = false;
+  setHidden(canvas, false);
   canvas.dataset.samples = pixels.length;
   canvas.dataset.change = v.change;
   const ctx = canvas.getContext("2d");
@@ -231,19 +231,19 @@ $("profile").addEventListener("click", () => {
 // -- the histogram -----------------------------------------------------------------------------
 async function plotHistogram() {
   const canvas = $("hist-plot");
-  if (!measure.hist) { canvas.hidden = true; return; }
+  if (!measure.hist) { setHidden(canvas, true); return; }
   const v = await loadValues();
-  if (!v) { canvas.hidden = true; return; }
+  if (!v) { setHidden(canvas, true); return; }
   const n = v.w * v.h;
   const data = new Float32Array(n);
   for (let i = 0; i < n; i++) data[i] = v.type === "normals" ? normalAt(v, i % v.w, Math.floor(i / v.w)).tilt : (v.mm ? v.mm[i] : v.raw[i]);
   let lo = Infinity, hi = -Infinity;
   for (const x of data) if (Number.isFinite(x)) { if (x < lo) lo = x; if (x > hi) hi = x; }
-  if (!Number.isFinite(lo)) { canvas.hidden = true; return; }
+  if (!Number.isFinite(lo)) { setHidden(canvas, true); return; }
   if (hi - lo < 1e-9) { lo -= 0.5; hi += 0.5; }
   const bins = new Array(64).fill(0);
   for (const x of data) if (Number.isFinite(x)) bins[Math.min(63, Math.floor((x - lo) / (hi - lo) * 64))] += 1;
-  canvas.hidden = false;
+  setHidden(canvas, false);
   const ctx = canvas.getContext("2d");
   ctx.clearRect(0, 0, canvas.width, canvas.height);
   const top = Math.max(...bins);
@@ -274,9 +274,9 @@ function colourOf(t) {
 
 async function drawColour() {
   const heat = $("heat"), legend = $("legend");
-  if (!measure.colour || state.view !== "2d") { heat.hidden = true; legend.hidden = true; return; }
+  if (!measure.colour || state.view !== "2d") { setHidden(heat, true); setHidden(legend, true); return; }
   const v = await loadValues();
-  if (!v || v.type !== "height") { heat.hidden = true; legend.hidden = true; return; }
+  if (!v || v.type !== "height") { setHidden(heat, true); setHidden(legend, true); return; }
   const src = v.mm || v.raw;
   let lo = Infinity, hi = -Infinity;
   for (const x of src) if (Number.isFinite(x)) { if (x < lo) lo = x; if (x > hi) hi = x; }
@@ -290,7 +290,7 @@ async function drawColour() {
     img.data[4 * i] = c[0]; img.data[4 * i + 1] = c[1]; img.data[4 * i + 2] = c[2]; img.data[4 * i + 3] = 255;
   }
   ctx.putImageData(img, 0, 0);
-  heat.hidden = false;
+  setHidden(heat, false);
   const bar = legend.querySelector("canvas");
   const bctx = bar.getContext("2d");
   for (let y = 0; y < bar.height; y++) {
@@ -299,11 +299,11 @@ async function drawColour() {
   }
   const unit = v.mm ? "mm" : "px units";
   const ticks = legend.querySelector(".ticks");
-  ticks.textContent = "";
+  if (ticks.firstChild) ticks.textContent = "";
   for (const t of [hi, (hi + lo) / 2, lo]) {
     const s = document.createElement("span"); s.textContent = `${fmt(t, 2)} ${unit}`; ticks.appendChild(s);
   }
-  legend.hidden = false;
+  setHidden(legend, false);
   legend.dataset.lo = lo; legend.dataset.hi = hi;
 }
 $("colour").addEventListener("click", () => {
@@ -317,7 +317,7 @@ function drawScaleBar() {
   const el = $("scalebar");
   const [w] = pictureSize();
   const r = $("preview").getBoundingClientRect();
-  if (state.view !== "2d" || !w || !r.width) { el.hidden = true; return; }
+  if (state.view !== "2d" || !w || !r.width) { setHidden(el, true); return; }
   const v = measure.values;
   const mine = v && v.node === $("preview").dataset.node && v.w === w;
   const perPx = mine && v.pxmm ? v.pxmm : 1;  // mm (or px) per pixel of the picture
@@ -326,7 +326,7 @@ function drawScaleBar() {
   const len = niceStep(110 * perCss, 1);
   el.querySelector(".bar").style.width = `${len / perCss}px`;
   el.querySelector("span").textContent = `${+len.toPrecision(3)} ${unit}`;
-  el.hidden = false;
+  setHidden(el, false);
 }
 
 // -- zoom, pan, fit ----------------------------------------------------------------------------
@@ -387,21 +387,21 @@ function heldElement() { return state.view === "3d" ? $("held3d") : $("held2d");
 
 function placeSplit() {
   const line = $("split-line");
-  if (!measure.held) { line.hidden = true; return; }
+  if (!measure.held) { setHidden(line, true); return; }
   const el = heldElement();
   const pct = +$("split").value;
   el.style.clipPath = `inset(0 ${100 - pct}% 0 0)`;
   const r = el.getBoundingClientRect(), s = $("stage").getBoundingClientRect();
-  line.hidden = el.hidden || !r.width;
+  setHidden(line, el.hidden || !r.width);
   line.style.left = `${r.left - s.left + r.width * pct / 100 - 1}px`;
 }
 
 function listAB() {
   const box = $("ab");
-  if (!measure.held) { box.hidden = true; box.textContent = ""; return; }
+  if (!measure.held) { setHidden(box, true); if (box.firstChild) box.textContent = ""; return; }
   const a = measure.held.params, b = paramSet();
   const keys = Object.keys(b).filter((k) => JSON.stringify(a[k]) !== JSON.stringify(b[k]));
-  box.hidden = false; box.textContent = "";
+  setHidden(box, false); if (box.firstChild) box.textContent = "";
   const col = (title, set, other) => {
     const div = document.createElement("div");
     const h = document.createElement("strong"); h.textContent = title; div.appendChild(h);
@@ -428,10 +428,10 @@ function listAB() {
 
 function release() {
   measure.held = null;
-  for (const id of ["held2d", "held3d"]) { $(id).hidden = true; $(id).removeAttribute("src"); }
+  for (const id of ["held2d", "held3d"]) { setHidden($(id), true); $(id).removeAttribute("src"); }
   if (state.heldUrl) { URL.revokeObjectURL(state.heldUrl); state.heldUrl = null; }
   $("hold").classList.remove("on"); $("hold").textContent = "Hold";
-  $("split-box").hidden = true;
+  setHidden($("split-box"), true);
   placeSplit(); listAB();
 }
 
@@ -452,9 +452,9 @@ $("hold").addEventListener("click", () => {
                    node: previewNode() };
   if (state.view === "3d") measure.held.change = +($("canvas3d").dataset.change || state.change);
   const el = heldElement();
-  el.src = src; el.hidden = false;
+  el.src = src; setHidden(el, false);
   $("hold").classList.add("on"); $("hold").textContent = "Release A";
-  $("split-box").hidden = false;
+  setHidden($("split-box"), false);
   el.onload = placeSplit;
   placeSplit(); listAB();
 });
@@ -465,10 +465,10 @@ let eager = null;
 hooks.shown.push((node, port, change, type) => {
   // a new picture: what is measured on it follows
   const v = measure.values;
-  if (v && v.node !== node) { measure.line = null; $("profile-plot").hidden = true; }
+  if (v && v.node !== node) { measure.line = null; setHidden($("profile-plot"), true); }
   if (measure.held) {
-    $("held2d").hidden = measure.held.view !== "2d" || state.view !== "2d";
-    $("held3d").hidden = measure.held.view !== "3d" || state.view !== "3d";
+    setHidden($("held2d"), measure.held.view !== "2d" || state.view !== "2d");
+    setHidden($("held3d"), measure.held.view !== "3d" || state.view !== "3d");
   }
   clearTimeout(eager);
   const wanted = measure.line || measure.colour || measure.hist;
@@ -483,7 +483,7 @@ hooks.shown.push((node, port, change, type) => {
       if (measure.hist) plotHistogram();
     }, wanted ? 0 : 250);
   } else {
-    $("heat").hidden = true; $("legend").hidden = true; $("hist-plot").hidden = true;
+    setHidden($("heat"), true); setHidden($("legend"), true); setHidden($("hist-plot"), true);
   }
   drawScaleBar(); placeSplit(); listAB();
 });
@@ -491,12 +491,12 @@ hooks.status.push(() => { if (measure.held) listAB(); });
 hooks.view.push((view) => {
   // what belongs to the picture is hidden in 3D, and shown again with the picture
   if (view === "3d") {
-    for (const id of ["scalebar", "legend", "heat", "held2d"]) $(id).hidden = true;
-    $("readout").textContent = "";
+    for (const id of ["scalebar", "legend", "heat", "held2d"]) setHidden($(id), true);
+    setText($("readout"), "");
   } else {
-    $("held3d").hidden = true;
-    if (measure.held && measure.held.view === "2d") $("held2d").hidden = false;
+    setHidden($("held3d"), true);
+    if (measure.held && measure.held.view === "2d") setHidden($("held2d"), false);
   }
-  if (measure.held && measure.held.view === "3d" && view === "3d") $("held3d").hidden = false;
+  if (measure.held && measure.held.view === "3d" && view === "3d") setHidden($("held3d"), false);
   placeSplit();
 });
