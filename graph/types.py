@@ -37,6 +37,19 @@ class Mesh:
         object.__setattr__(self, "faces", f)
 
 
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest and the largest coordinate of (N, D) points (N >= 1) along each axis.
+
+    The same values as ``points.min(axis=0)`` and ``points.max(axis=0)``, reduced one column at
+    a time: numpy's axis-0 reduction of a C array of three columns is ~25 times slower (it
+    steps through the rows three values at a time).
+    """
+    p = np.asarray(points)
+    lo = np.array([p[:, k].min() for k in range(p.shape[1])], dtype=p.dtype)
+    hi = np.array([p[:, k].max() for k in range(p.shape[1])], dtype=p.dtype)
+    return lo, hi
+
+
 MAX_TABLE_CELLS = 100_000  # a table is a small summary, never a data set
 REPORT_TABLE_CELLS = 2_000  # tables up to this size are copied into the run report
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from graph.errors import InputFileError, clip
 from graph.registry import writer
-from graph.types import Mesh
+from graph.types import Mesh, bounds
 
 # -- reading -----------------------------------------------------------------------------------
 
@@ -203,13 +203,14 @@ def _usable(vertices: np.ndarray, name: str, to_view: bool = True) -> np.ndarray
     if not np.isfinite(vertices).all():
         raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
     with np.errstate(over="ignore"):  # an extent past the largest float: refused below
-        extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0
+        lo, hi = bounds(vertices) if len(vertices) else (np.zeros(3), np.zeros(3))
+        extent = float(np.max(hi - lo))
     if not extent > 0:
         raise InputFileError(f"{name}: every vertex is at the same point", field="path")
     if not math.isfinite(extent):
         raise InputFileError(f"{name}: the model is too large to measure", field="path")
     if to_view and not 1e-30 < extent < 1e30:
-        centre = (vertices.max(axis=0) + vertices.min(axis=0)) / 2
+        centre = (hi + lo) / 2
         exponent = -math.frexp(extent)[1]
         vertices = np.ldexp(vertices - centre, exponent)
     return vertices
@@ -447,8 +448,7 @@ def glb_bytes(mesh: Mesh, meta=None) -> bytes:
     pad = (-len(pos_b)) % 4
     blob = pos_b + b"\0" * pad + idx_b
     blob += b"\0" * ((-len(blob)) % 4)
-    lo = pos.min(axis=0).tolist() if len(pos) else [0.0, 0.0, 0.0]
-    hi = pos.max(axis=0).tolist() if len(pos) else [0.0, 0.0, 0.0]
+    lo, hi = (b.tolist() for b in bounds(pos)) if len(pos) else ([0.0] * 3, [0.0] * 3)
     doc = {
         "asset": {"version": "2.0", "generator": _APP,
                   "extras": {"units": "metres, +y up (mm source / 1000)",

@@ -37,6 +37,7 @@ import numpy as np
 
 from graph.errors import InputDataError
 from graph.node import Bool, Choice, Float, Int, Out, Path, declare
+from graph.types import bounds
 
 from .jit import njit
 from .mesh_io import load_mesh
@@ -84,7 +85,7 @@ def base_shares(vertices, faces) -> dict[tuple[int, int], float]:
         return {k: 0.0 for k in _STANDS_ON}
     cross, area, centre = cross[ok], area[ok], ((a + b + c) / 3.0)[ok]
     corners = np.concatenate([a[ok], b[ok], c[ok]])
-    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    lo, hi = bounds(corners)
     tol = 0.02 * float((hi - lo).max())
     parallel = np.abs(cross) > np.cos(np.radians(10.0)) * area[:, None]
     total = float(area.sum())
@@ -116,7 +117,8 @@ def find_up(vertices, faces, path=None) -> str:
     if best >= BASE_SHARE and best >= BASE_LEAD * second:
         v = np.asarray(vertices, dtype=np.float64)
         v = v[np.isfinite(v).all(axis=1)]
-        extent = v.max(axis=0) - v.min(axis=0)
+        lo, hi = bounds(v)
+        extent = hi - lo
         across = min(extent[i] for i in range(3) if i != face[0])
         if extent[face[0]] < FLAT_RATIO * across:
             if face in _LIES_ON:
@@ -219,10 +221,11 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tol: float | None = None):
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     f = remap[faces]
-    diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) if len(v) else 0.0
+    lo, hi = bounds(v) if len(v) else (np.zeros(3), np.zeros(3))
+    diag = float(np.linalg.norm(hi - lo))
     tol = diag * 1e-7 if tol is None else tol
     if tol > 0:
-        q = np.round((v - v.min(axis=0)) / tol).astype(np.int64)
+        q = np.round((v - lo) / tol).astype(np.int64)
         _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
         v = v[first]
         f = inverse.reshape(-1)[f]
@@ -512,8 +515,7 @@ def render_mesh(vertices, faces, size: int = 512, up: str = "y", yaw: float = 0.
     pv, fc = weld(vertices @ rot.T, faces)
     if len(fc) == 0:
         raise InputDataError("every triangle of the mesh is degenerate", field="path")
-    lo = pv.min(axis=0)
-    hi = pv.max(axis=0)
+    lo, hi = bounds(pv)
     w, h = hi[0] - lo[0], hi[1] - lo[1]
     if not w > 0:
         raise InputDataError("the model has no width in this view (seen edge-on)", field="path")

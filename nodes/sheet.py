@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from graph.types import bounds
+
 from .shade import lambert_shade
 
 _BG = 24  # cell background grey (8 bit)
@@ -65,7 +67,7 @@ def _mesh_top_view(mesh, size: int) -> np.ndarray | None:
     f = np.asarray(mesh.faces, dtype=np.int64)
     if len(v) == 0 or len(f) == 0:
         return None
-    lo, hi = v.min(axis=0), v.max(axis=0)
+    lo, hi = bounds(v)
     ext = hi[:2] - lo[:2]
     if not np.all(np.isfinite(ext)) or ext.max() <= 0:
         return None

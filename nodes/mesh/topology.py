@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graph.types import Mesh
+from graph.types import Mesh, bounds
 
 from ..jit import njit
 
@@ -208,7 +208,8 @@ def solid_problem(mesh: Mesh) -> str | None:
     if bad:
         return f"it is not watertight (open or repeated edges at {bad} vertices)"
     volume = _volume(v, f)
-    extent = float(np.ptp(v, axis=0).max())
+    lo, hi = bounds(v)
+    extent = float((hi - lo).max())
     if not volume > 1e-9 * extent ** 3:
         return (f"its volume is {volume:.3g} mm^3, not positive" if volume <= 0 else
                 f"its volume ({volume:.3g} mm^3) is next to nothing for its size ({extent:.3g} mm)")

@@ -40,7 +40,7 @@ from dataclasses import replace
 import numpy as np
 
 from graph.errors import InputDataError, InputFileError
-from graph.types import Mesh
+from graph.types import Mesh, bounds
 
 from ..jit import njit
 from .grid import cell_cases, cut_cells, cut_grid, grid_coords, grid_top, two_per_cell, whole_cells
@@ -188,7 +188,7 @@ def load_target(path):
     except InputFileError as exc:
         raise InputFileError(str(exc).split(": ", 1)[-1], field="target") from None
     name = os.path.basename(os.fspath(path))
-    extent = float(np.ptp(np.asarray(v, np.float64), axis=0).max()) if len(v) else 0.0
+    extent = float(np.subtract(*bounds(np.asarray(v, np.float64))[::-1]).max()) if len(v) else 0.0
     if not MIN_WIDTH_MM <= extent <= MAX_MM:
         raise InputFileError(f"{name[:80]} is {extent:.3g} mm across: a target between "
                              f"{MIN_WIDTH_MM:g} and {MAX_MM:g} mm is needed", field="target")

@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from graph.types import (ANY, MAX_TABLE_CELLS, REPORT_TABLE_CELLS, TYPES, Mesh, Table, freeze)
+from graph.types import (ANY, MAX_TABLE_CELLS, REPORT_TABLE_CELLS, TYPES, Mesh, Table, bounds,
+                         freeze)
 
 TRI = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
 
@@ -19,6 +20,25 @@ def test_a_mesh_keeps_its_arrays_as_float64_and_int64_contiguous():
     assert m.vertices.dtype == np.float64 and m.faces.dtype == np.int64
     assert m.vertices.flags.c_contiguous and m.faces.flags.c_contiguous
     np.testing.assert_array_equal(m.vertices, TRI)
+
+
+
+@pytest.mark.parametrize("shape, dtype", [((1, 3), np.float64), ((1000, 3), np.float64),
+                                          ((777, 3), np.float32), ((50, 2), np.float64),
+                                          ((40, 5), np.int64)])
+def test_bounds_are_the_smallest_and_largest_coordinate_of_each_axis(shape, dtype):
+    rng = np.random.default_rng(sum(shape))
+    p = (rng.normal(0, 1e3, shape)).astype(dtype)
+    lo, hi = bounds(p)
+    assert lo.dtype == p.dtype and hi.dtype == p.dtype and lo.shape == (shape[1],)
+    for k in range(shape[1]):  # one axis at a time, by sorting
+        col = np.sort(p[:, k])
+        assert lo[k] == col[0] and hi[k] == col[-1]
+    # a NaN in one axis makes that axis NaN, as numpy's reductions do
+    if p.dtype.kind == "f":
+        p[len(p) // 2, 1] = np.nan
+        lo, hi = bounds(p)
+        assert np.isnan(lo[1]) and np.isnan(hi[1]) and np.isfinite(lo[0]) and np.isfinite(hi[0])
 
 
 @pytest.mark.parametrize("v, f", [
