@@ -20,7 +20,7 @@ import numpy as np
 from graph.types import Mesh
 
 from ..jit import njit, prange
-from .topology import boundary_edges, close_top
+from .topology import close_top, edges_used_once, face_edges
 
 # numba kernels (compiled on first use, see nodes.jit)
 
@@ -175,13 +175,29 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
                 err[m] = e
 
 
+@njit(cache=True)
+def _edge2_exceeds(z, ax, ay, bx, by, cx, cy, tol):
+    """1 if :func:`_tri_error` exceeds ``tol``, else 0, for a triangle of the edge level of
+    side 2 inside the grid on unit spacing. It covers its corners and its hypotenuse's
+    midpoint only, where the weights of b and c are exact in floating point (0 and 0 at a,
+    1 and 0 at b, 0 and 1 at c, 1/2 and 0 at the midpoint): each distance is
+    :func:`_tri_error`'s expression with them, rounding included (at a it is 0)."""
+    za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
+    dm = abs(za + 0.5 * (zb - za) + 0.0 * (zc - za) - z[(ay + by) // 2, (ax + bx) // 2])
+    db = abs(za + 1.0 * (zb - za) + 0.0 * (zc - za) - zb)
+    dc = abs(za + 0.0 * (zb - za) + 1.0 * (zc - za) - zc)
+    return 1 if dm > tol or db > tol or dc > tol else 0
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
     """:func:`_rtin_level` clipped at the grid's far edges and measured at every sample,
     keeping of each error only whether it exceeds ``tol`` (``split``: 1 if so, else 0, at the
     split points), which is all that the extraction and the next levels ask of it: the max of
     errors exceeds tol when one of them does, and a triangle is measured only when neither
-    its own entry nor its children's exceeds it.
+    its own entry nor its children's exceeds it. ``xs``: the positions 0, 1, 2, ... of rows
+    and columns alike (one spacing); the finest edge level's triangles inside the grid are
+    measured by :func:`_edge2_exceeds`.
 
     Rows of blocks run side by side. Two triangles of a level may share a split point (a
     block's diagonal, or the side between two blocks); a flag is only ever set, never
@@ -192,6 +208,7 @@ def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
     nb_y = min(n // s, (hp - 2) // s + 1)
     for bi in prange(nb_y):
         for bj in range(nb_x):
+            inside = (bj + 1) * s <= wp - 1 and (bi + 1) * s <= hp - 1
             for t in range(2 if diagonal else 4):
                 ax, ay, bx, by, cx, cy = _level_triangle(bi, bj, s, t, diagonal)
                 m = ((ay + by) // 2) * n1 + (ax + bx) // 2
@@ -199,9 +216,14 @@ def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
                 if (ax + cx) % 2 == 0 and (ay + cy) % 2 == 0:
                     f |= split[((ay + cy) // 2) * n1 + (ax + cx) // 2]
                     f |= split[((by + cy) // 2) * n1 + (bx + cx) // 2]
-                if f == 0 and _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
-                                         sat_any, True, tol) > tol:
-                    f = 1
+                if f == 0:
+                    if s == 2 and not diagonal and inside and sat_any.size == 0 and \
+                            _count(sat_fine, min(ax, bx, cx), min(ay, by, cy),
+                                   max(ax, bx, cx), max(ay, by, cy)) == 0:
+                        f = _edge2_exceeds(z, ax, ay, bx, by, cx, cy, tol)
+                    elif _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
+                                    sat_any, True, tol) > tol:
+                        f = 1
                 if f:
                     split[m] = 1
 
@@ -363,6 +385,14 @@ def _clip_to_grid(tris, X, Y, z, faces, zright, zbottom):
     qz = np.empty(8)
     m = 0
     for t in range(tris.shape[0]):
+        if max(tris[t, 0], tris[t, 2], tris[t, 4]) < X and max(tris[t, 1], tris[t, 3],
+                                                                tris[t, 5]) < Y:
+            # inside the grid, clear of its far edges: nothing to clip or record
+            faces[m, 0] = tris[t, 1] * w1 + tris[t, 0]
+            faces[m, 1] = tris[t, 3] * w1 + tris[t, 2]
+            faces[m, 2] = tris[t, 5] * w1 + tris[t, 4]
+            m += 1
+            continue
         cnt = 3
         for i in range(3):
             px[i], py[i] = tris[t, 2 * i], tris[t, 2 * i + 1]
@@ -465,8 +495,13 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     on_bottom = (row == Y) & (col < X)
     zv[on_bottom] = zbottom[col[on_bottom]]
     verts = np.stack([(col + 0.5) * spacing, (h - row - 0.5) * spacing, zv], 1)
-    # the ledge between the outer pixel centres and the picture's edge
-    seg = boundary_edges(faces, len(verts))
+    # the ledge between the outer pixel centres and the picture's edge, along the plate's
+    # boundary: the edges used once among those between two vertices of the grid's border
+    # (the plate covers the whole grid, so no other edge can be one)
+    rim = (col == 0) | (col == X) | (row == 0) | (row == Y)
+    e = face_edges(faces[rim[faces].any(1)])
+    seg = edges_used_once(e[rim[e[:, 0]] & rim[e[:, 1]]], len(verts))
+    del e
     a, b = seg[:, 0], seg[:, 1]
     ca, ra = col[a], row[a]
     cb, rb = col[b], row[b]
@@ -501,8 +536,13 @@ def plate_adaptive(zmm: np.ndarray, spacing: float, tol: float) -> Mesh:
     e2 = allv[cf[:, 2], :2] - allv[cf[:, 0], :2]
     flip = (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) < 0
     cf[flip] = cf[flip][:, [0, 2, 1]]
-    top_faces = np.concatenate([faces] + strips + [cf])
-    return close_top(allv, top_faces, (0.5 * w * spacing, 0.5 * h * spacing))
+    ledge = np.concatenate(strips + [cf])
+    top_faces = np.concatenate([faces, ledge])
+    # the top's boundary is the ledge's, less its inner side (the plate's boundary reversed:
+    # the ledge's only edges between two vertices of the plate)
+    outer = edges_used_once(face_edges(ledge), len(allv))
+    outer = outer[(outer >= nv).any(1)]
+    return close_top(allv, top_faces, (0.5 * w * spacing, 0.5 * h * spacing), outer)
 
 
 def rtin_triangles(z: np.ndarray, tol: float, cells: np.ndarray | None = None,

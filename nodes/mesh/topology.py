@@ -80,10 +80,15 @@ def flat_polygons(xy: np.ndarray, wa: np.ndarray, wb: np.ndarray,
     return np.concatenate(out) if out else np.zeros((0, 3), dtype=np.int64)
 
 
-def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Directed edges (a, b) of ``faces`` whose reverse (b, a) no face holds."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    # in a surface every inner edge is used twice (once each way), a boundary edge once
+def face_edges(faces: np.ndarray) -> np.ndarray:
+    """The directed edges (a, b) of ``faces``: every triangle's three, its first edges, then
+    its second ones, then its third ones."""
+    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+
+
+def edges_used_once(e: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The rows of the directed edges ``e`` whose pair of vertices no other row holds (either
+    way round), ordered by that pair (smaller id, then larger)."""
     key = np.minimum(e[:, 0], e[:, 1]) * n_vertices + np.maximum(e[:, 0], e[:, 1])
     order = np.argsort(key, kind="stable")
     ks = key[order]
@@ -92,6 +97,13 @@ def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     once[1:] &= ~same
     once[:-1] &= ~same
     return e[order[once]]
+
+
+def boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The directed edges (a, b) of ``faces`` that one face alone uses: a surface's boundary,
+    where every inner edge is used twice (once each way). Ordered as :func:`edges_used_once`.
+    """
+    return edges_used_once(face_edges(faces), n_vertices)
 
 
 def close_top(top: np.ndarray, top_faces: np.ndarray, centre_xy, seg=None) -> Mesh:

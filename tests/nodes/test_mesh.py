@@ -282,6 +282,46 @@ def test_simplified_plate_is_the_same_on_one_thread_and_on_all():
         assert len(want.faces) < 2 * h * w
 
 
+
+@pytest.mark.parametrize("h, w", [(9, 9), (20, 33), (47, 64)])
+def test_the_plates_finest_edge_level_decides_as_the_measure_of_every_sample(h, w):
+    """The plate's level of side 2 (edges) takes a short way for triangles inside the grid;
+    its split flags are those of the general measure (every covered sample, the grid's far
+    edge clipped, the cells kept at full resolution), even where a corner's plane misses the
+    corner's height by a rounding (heights of many magnitudes, tolerances below them)."""
+    from nodes.mesh import rtin
+
+    rng = np.random.default_rng(h * w)
+    z = 10.0 ** rng.uniform(-18, 2, (h, w))
+    z[: h // 2, : w // 3] = 0.25  # a flat patch: its triangles stay whole
+    n = 2
+    while n < max(h, w) - 1:
+        n *= 2
+    xs = np.arange(n + 1, dtype=np.float64)
+    fine = np.zeros((h - 1, w - 1), bool)
+    r, c = h // 2, w // 2
+    fine[r - 1:r + 1, c - 1:c + 1] = True  # kept at full resolution, as the highest sample's
+    sat_fine = np.zeros((h, w), np.uint8)
+    sat_fine[1:, 1:] = fine.cumsum(0).cumsum(1)
+    sat_any = np.zeros((0, 0), np.int32)  # every cell of the surface
+    nb_x, nb_y = min(n // 2, (w - 2) // 2 + 1), min(n // 2, (h - 2) // 2 + 1)
+    outcomes = set()
+    for tol in (1e-300, 1e-16, 0.5, 30.0):
+        split = np.zeros((n + 1) * (n + 1), np.uint8)
+        rtin._split_level(split, n, 2, False, z, xs, h, w, sat_fine, sat_any, tol)
+        want = np.zeros_like(split)
+        for bi in range(nb_y):
+            for bj in range(nb_x):
+                for t in range(4):
+                    ax, ay, bx, by, cx, cy = rtin._level_triangle(bi, bj, 2, t, False)
+                    if rtin._tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, h, w, sat_fine,
+                                       sat_any, True, tol) > tol:
+                        want[((ay + by) // 2) * (n + 1) + (ax + bx) // 2] = 1
+        np.testing.assert_array_equal(split, want)
+        outcomes.add((int(want.sum()) > 0, int(want.sum()) < 2 * nb_x * nb_y))
+    assert (True, True) in outcomes  # some triangles split, some kept, at some tolerance
+
+
 def test_simplified_mask_crop():
     h, w = 80, 80
     yy, xx = np.mgrid[0:h, 0:w]

@@ -71,3 +71,32 @@ def test_a_closed_shell_of_no_volume_is_named_as_not_positive():
     # a tetrahedron folded flat (its apex in the base's plane) is the same
     folded = Mesh(TETRA.vertices * np.array([1.0, 1.0, 0.0]), TETRA.faces)
     assert "not positive" in solid_problem(folded)
+
+
+def _once_by_counting(faces):
+    """The directed edges no other edge of ``faces`` joins the same two vertices with (either
+    way round), by counting the unordered pairs in a dictionary."""
+    count = {}
+    edges = [(int(f[i]), int(f[(i + 1) % 3])) for f in faces for i in range(3)]
+    for a, b in edges:
+        count[frozenset((a, b))] = count.get(frozenset((a, b)), 0) + 1
+    return [(a, b) for a, b in edges if count[frozenset((a, b))] == 1]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_boundary_edges_are_the_edges_one_face_alone_uses_ordered_by_their_pair(seed):
+    from nodes.mesh.topology import boundary_edges
+
+    rng = np.random.default_rng(seed)
+    n = 9  # a grid of n x n vertices, two triangles a cell, some cells cut out
+    gid = np.arange(n * n).reshape(n, n)
+    a, b, c, d = gid[:-1, :-1], gid[:-1, 1:], gid[1:, 1:], gid[1:, :-1]
+    keep = (rng.random((n - 1, n - 1)) > 0.3).ravel()
+    faces = np.concatenate([np.stack([a.ravel(), b.ravel(), c.ravel()], 1)[keep],
+                            np.stack([a.ravel(), c.ravel(), d.ravel()], 1)[keep]])
+    got = boundary_edges(faces, n * n)
+    want = _once_by_counting(faces)
+    assert sorted(map(tuple, got.tolist())) == sorted(want)
+    pairs = [(min(p), max(p)) for p in got.tolist()]
+    assert pairs == sorted(pairs)
+    assert len(boundary_edges(TETRA.faces, 4)) == 0  # a closed solid has none
