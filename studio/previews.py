@@ -22,7 +22,7 @@ import io
 
 import numpy as np
 
-from graph.types import Mesh
+from graph.types import Mesh, bounds
 
 BACKGROUND = 40
 
@@ -134,15 +134,17 @@ def relief_solid(height, mask, params: dict, step: int = 1) -> Mesh:
     return relief_mesh(height, mask, **params)
 
 
-def glb_answer(mesh: Mesh) -> tuple[bytes, dict]:
+def glb_answer(mesh: Mesh, checked: bool = False) -> tuple[bytes, dict]:
     """The mesh as the GLB writer writes it (metres, +y up) and the facts the page shows:
-    triangles, watertight (``yes`` or ``no: why``), the binary STL's size, the extent in mm."""
+    triangles, watertight (``yes`` or ``no: why``), the binary STL's size, the extent in mm.
+    ``checked``: the mesh is known to be a printable solid (a ``mesh`` node's: that node fails
+    on any other), so it is not checked again."""
     from nodes.mesh.topology import solid_problem
     from nodes.mesh_io import glb_bytes
 
-    why = solid_problem(mesh)
+    why = None if checked else solid_problem(mesh)
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    ext = np.ptp(v, axis=0) if len(v) else np.zeros(3)
+    ext = np.subtract(*bounds(v)[::-1]) if len(v) else np.zeros(3)
     n = int(len(mesh.faces))
     headers = {"X-Relief-Triangles": str(n),
                "X-Relief-Watertight": "yes" if why is None else _ascii(f"no: {why}"),

@@ -240,6 +240,8 @@ def test_glb_answer_gives_the_writers_bytes_and_the_facts():
     assert facts["X-Relief-Triangles"] == "12" and facts["X-Relief-Watertight"] == "yes"
     assert facts["X-Relief-STL-Bytes"] == str(len(stl_bytes(cube)))
     assert facts["X-Relief-Extent-mm"] == "2 3 4.5"
+    # a solid known to be one (a mesh node's) is not checked again: the same answer
+    assert previews.glb_answer(cube, checked=True) == (data, facts)
     # an open surface: watertight says why not, on one ASCII line
     half = Mesh(cube.vertices, cube.faces[:10])
     _, facts = previews.glb_answer(half)

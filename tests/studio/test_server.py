@@ -778,9 +778,9 @@ def test_meshes_kept_for_the_3d_view_are_the_most_recently_used(client, studio, 
     made = []
     real = previews.glb_answer
 
-    def counted(mesh):
+    def counted(mesh, checked=False):
         made.append(len(mesh.faces))
-        return real(mesh)
+        return real(mesh, checked)
 
     monkeypatch.setattr(previews, "glb_answer", counted)
     monkeypatch.setattr(previews, "DISPLAY_SAMPLES", 32)  # display copies of the 96 px scene
