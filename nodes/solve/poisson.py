@@ -12,10 +12,10 @@ from .multigrid import Multigrid
 from .transforms import solve_dct, solve_dst
 
 
-#: the last multigrid hierarchies (with their work arrays), by mask, boundary and lambda; one
-#: solve uses one at a time (taken out while it runs). About 50 bytes a pixel (62 for the free
-#: boundary with lambda > 0): 85 MB at 1655 x 1024; 512 MB keeps two up to about 2200^2 and
-#: one up to about 3000^2.
+#: the last multigrid hierarchy (with its work arrays), by mask, boundary and lambda; a solve
+#: takes it out while it runs, and building another lets every kept one go first (below), so
+#: one is kept at a time. About 50 bytes a pixel (62 for the free boundary with lambda > 0):
+#: 85 MB at 1655 x 1024; 512 MB keeps one up to about 3000^2.
 _HIERARCHIES = Recent(2, 512 << 20)
 
 
