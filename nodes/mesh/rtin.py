@@ -176,17 +176,31 @@ def _rtin_level(err, n, s, diagonal, z, xs, ys, hp, wp, sat_fine, sat_any, clip,
 
 
 @njit(cache=True)
-def _edge2_exceeds(z, ax, ay, bx, by, cx, cy, tol):
-    """1 if :func:`_tri_error` exceeds ``tol``, else 0, for a triangle of the edge level of
-    side 2 inside the grid on unit spacing. It covers its corners and its hypotenuse's
-    midpoint only, where the weights of b and c are exact in floating point (0 and 0 at a,
-    1 and 0 at b, 0 and 1 at c, 1/2 and 0 at the midpoint): each distance is
-    :func:`_tri_error`'s expression with them, rounding included (at a it is 0)."""
+def _plane_misses(z, za, zb, zc, l1, l2, x, y, tol):
+    """Whether the plane through heights za, zb, zc, at the weights l1 (of b) and l2 (of c),
+    misses the height at grid point (x, y) by more than ``tol`` (:func:`_tri_error`'s
+    expression)."""
+    return abs(za + l1 * (zb - za) + l2 * (zc - za) - z[y, x]) > tol
+
+
+@njit(cache=True)
+def _side2_exceeds(z, ax, ay, bx, by, cx, cy, diagonal, tol):
+    """1 if :func:`_tri_error` exceeds ``tol``, else 0, for a triangle of a level of side 2
+    inside the grid on unit spacing. It covers its corners and the midpoints of its edges that
+    are grid points only (the hypotenuse's; on the diagonal level, the legs' too), where the
+    weights of b and c are exact in floating point: 0 and 0 at a, 1 and 0 at b, 0 and 1 at c,
+    1/2 and 0 between a and b, 0 and 1/2 between a and c, 1/2 and 1/2 between b and c. Each
+    distance is then :func:`_tri_error`'s, rounding included (at a it is 0)."""
     za, zb, zc = z[ay, ax], z[by, bx], z[cy, cx]
-    dm = abs(za + 0.5 * (zb - za) + 0.0 * (zc - za) - z[(ay + by) // 2, (ax + bx) // 2])
-    db = abs(za + 1.0 * (zb - za) + 0.0 * (zc - za) - zb)
-    dc = abs(za + 0.0 * (zb - za) + 1.0 * (zc - za) - zc)
-    return 1 if dm > tol or db > tol or dc > tol else 0
+    if _plane_misses(z, za, zb, zc, 0.5, 0.0, (ax + bx) // 2, (ay + by) // 2, tol) or \
+            _plane_misses(z, za, zb, zc, 1.0, 0.0, bx, by, tol) or \
+            _plane_misses(z, za, zb, zc, 0.0, 1.0, cx, cy, tol):
+        return 1
+    if diagonal and (_plane_misses(z, za, zb, zc, 0.0, 0.5, (ax + cx) // 2, (ay + cy) // 2, tol)
+                     or _plane_misses(z, za, zb, zc, 0.5, 0.5, (bx + cx) // 2, (by + cy) // 2,
+                                      tol)):
+        return 1
+    return 0
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -196,8 +210,8 @@ def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
     split points), which is all that the extraction and the next levels ask of it: the max of
     errors exceeds tol when one of them does, and a triangle is measured only when neither
     its own entry nor its children's exceeds it. ``xs``: the positions 0, 1, 2, ... of rows
-    and columns alike (one spacing); the finest edge level's triangles inside the grid are
-    measured by :func:`_edge2_exceeds`.
+    and columns alike (one spacing); the triangles of side 2 inside the grid are measured by
+    :func:`_side2_exceeds`.
 
     Rows of blocks run side by side. Two triangles of a level may share a split point (a
     block's diagonal, or the side between two blocks); a flag is only ever set, never
@@ -217,10 +231,10 @@ def _split_level(split, n, s, diagonal, z, xs, hp, wp, sat_fine, sat_any, tol):
                     f |= split[((ay + cy) // 2) * n1 + (ax + cx) // 2]
                     f |= split[((by + cy) // 2) * n1 + (bx + cx) // 2]
                 if f == 0:
-                    if s == 2 and not diagonal and inside and sat_any.size == 0 and \
+                    if s == 2 and inside and sat_any.size == 0 and \
                             _count(sat_fine, min(ax, bx, cx), min(ay, by, cy),
                                    max(ax, bx, cx), max(ay, by, cy)) == 0:
-                        f = _edge2_exceeds(z, ax, ay, bx, by, cx, cy, tol)
+                        f = _side2_exceeds(z, ax, ay, bx, by, cx, cy, diagonal, tol)
                     elif _tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, hp, wp, sat_fine,
                                     sat_any, True, tol) > tol:
                         f = 1

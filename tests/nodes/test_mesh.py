@@ -284,11 +284,12 @@ def test_simplified_plate_is_the_same_on_one_thread_and_on_all():
 
 
 @pytest.mark.parametrize("h, w", [(9, 9), (20, 33), (47, 64)])
-def test_the_plates_finest_edge_level_decides_as_the_measure_of_every_sample(h, w):
-    """The plate's level of side 2 (edges) takes a short way for triangles inside the grid;
-    its split flags are those of the general measure (every covered sample, the grid's far
-    edge clipped, the cells kept at full resolution), even where a corner's plane misses the
-    corner's height by a rounding (heights of many magnitudes, tolerances below them)."""
+def test_the_plates_levels_of_side_2_decide_as_the_measure_of_every_sample(h, w):
+    """The plate's two levels of side 2 take a short way for triangles inside the grid; their
+    split flags are those of the general measure (every covered sample, the grid's far edge
+    clipped, the cells kept at full resolution, a split child splitting its parent), even
+    where a plane misses a corner's height by a rounding (heights of many magnitudes,
+    tolerances below them)."""
     from nodes.mesh import rtin
 
     rng = np.random.default_rng(h * w)
@@ -297,7 +298,8 @@ def test_the_plates_finest_edge_level_decides_as_the_measure_of_every_sample(h, 
     n = 2
     while n < max(h, w) - 1:
         n *= 2
-    xs = np.arange(n + 1, dtype=np.float64)
+    n1 = n + 1
+    xs = np.arange(n1, dtype=np.float64)
     fine = np.zeros((h - 1, w - 1), bool)
     r, c = h // 2, w // 2
     fine[r - 1:r + 1, c - 1:c + 1] = True  # kept at full resolution, as the highest sample's
@@ -307,18 +309,23 @@ def test_the_plates_finest_edge_level_decides_as_the_measure_of_every_sample(h, 
     nb_x, nb_y = min(n // 2, (w - 2) // 2 + 1), min(n // 2, (h - 2) // 2 + 1)
     outcomes = set()
     for tol in (1e-300, 1e-16, 0.5, 30.0):
-        split = np.zeros((n + 1) * (n + 1), np.uint8)
-        rtin._split_level(split, n, 2, False, z, xs, h, w, sat_fine, sat_any, tol)
+        split = np.zeros(n1 * n1, np.uint8)
         want = np.zeros_like(split)
-        for bi in range(nb_y):
-            for bj in range(nb_x):
-                for t in range(4):
-                    ax, ay, bx, by, cx, cy = rtin._level_triangle(bi, bj, 2, t, False)
-                    if rtin._tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, h, w, sat_fine,
-                                       sat_any, True, tol) > tol:
-                        want[((ay + by) // 2) * (n + 1) + (ax + bx) // 2] = 1
-        np.testing.assert_array_equal(split, want)
-        outcomes.add((int(want.sum()) > 0, int(want.sum()) < 2 * nb_x * nb_y))
+        for diagonal in (False, True):
+            rtin._split_level(split, n, 2, diagonal, z, xs, h, w, sat_fine, sat_any, tol)
+            before = want.copy()  # the level before, complete
+            for bi in range(nb_y):
+                for bj in range(nb_x):
+                    for t in range(2 if diagonal else 4):
+                        ax, ay, bx, by, cx, cy = rtin._level_triangle(bi, bj, 2, t, diagonal)
+                        m = ((ay + by) // 2) * n1 + (ax + bx) // 2
+                        kids = diagonal and (before[((ay + cy) // 2) * n1 + (ax + cx) // 2]
+                                             or before[((by + cy) // 2) * n1 + (bx + cx) // 2])
+                        if kids or rtin._tri_error(ax, ay, bx, by, cx, cy, z, xs, xs, h, w,
+                                                   sat_fine, sat_any, True, tol) > tol:
+                            want[m] = 1
+            np.testing.assert_array_equal(split, want)
+        outcomes.add((int(want.sum()) > 0, int(want.sum()) < 3 * nb_x * nb_y))
     assert (True, True) in outcomes  # some triangles split, some kept, at some tolerance
 
 
