@@ -415,7 +415,7 @@ function buildForm(n) {
     const row = document.createElement("div");
     row.className = "row";
     f.appendChild(row);
-    const send = (v, gesture) => { src.textContent = "studio"; setParam(n.id, p.name, v, gesture); };
+    const send = (v, gesture) => { setText(src, "studio"); setParam(n.id, p.name, v, gesture); };
     const reset = document.createElement("button");
     reset.type = "button"; reset.className = "reset"; reset.textContent = "↺";
     reset.title = `reset to the default (${JSON.stringify(p.default)})`;
@@ -449,7 +449,8 @@ function buildForm(n) {
             if (!keys || performance.now() - keysAt > 800) keys = newGesture();
             keysAt = performance.now(); g = keys;
           }
-          num.value = v; send(v, g);
+          // the field shows the value sent, which is no longer typing (see typing)
+          num.value = v; num.defaultValue = num.value; send(v, g);
         });
         num.addEventListener("change", () => { s.value = sc.to(+num.value); });
         row.appendChild(s);
@@ -950,12 +951,6 @@ function typing(el) {
 // a value sent is no longer typing: Ctrl+Z then undoes the session's step
 $("params").addEventListener("change", (ev) => {
   if (ev.target.tagName === "INPUT") ev.target.defaultValue = ev.target.value;
-}, true);
-$("params").addEventListener("input", (ev) => {
-  if (ev.target.type === "range") {
-    const num = ev.target.parentElement.querySelector("input[type=number]");
-    if (num) setTimeout(() => { num.defaultValue = num.value; }, 0);
-  }
 }, true);
 
 function toggleShortcuts(on) {
