@@ -588,22 +588,23 @@ class Session:
                 st.done, st.total = done, total
                 self._bump()
 
+        # a node computed for this change and read back for another request of the same
+        # change stays "computed", with the seconds it took
+        def computed_now(st):
+            return st.state == "computed" and st.change == change
+
         # a restructure may remove a node while this older plan still runs (it is cancelled)
         def on_start(step):
             with self._lock:
                 st = self.nodes.get(step.id)
-                if st is not None and not (st.state == "computed" and st.change == change):
+                if st is not None and not computed_now(st):
                     st.state, st.done, st.total, st.error = "running", 0, 0, None
                     self._bump()
 
         def on_done(step, result, values):
             with self._lock:
                 st = self.nodes.get(step.id)
-                # a node computed for this change and read back for another request of the
-                # same change stays "computed", with the seconds it took (on_start left it)
-                again = result.status == "cached" and st is not None and \
-                    st.state == "computed" and st.change == change
-                if st is not None and not again:
+                if st is not None and not (result.status == "cached" and computed_now(st)):
                     st.state, st.seconds, st.change = result.status, result.seconds, change
                     self._bump()
             if step.id == nid:
