@@ -529,7 +529,8 @@ class Studio:
         try:
             if ptype == "mesh":
                 key = ("exact", result.key, port)
-                checked = self._step(nid).spec.type == previews.MESH_NODE
+                entry = s.entry(nid)  # a mesh node's solid is checked by the node
+                checked = entry is not None and entry.type == previews.MESH_NODE
                 got = await run_in_threadpool(self._glb_cached, key,
                                               lambda: previews.glb_answer(value, checked))
             else:
@@ -543,10 +544,6 @@ class Studio:
             self._exact[(nid, port)] = (s.lineage(nid), key)
         return self._glb_response(got, result.change, None)
 
-    def _step(self, nid):
-        """The step of node ``nid`` in the session's current plan."""
-        return next(st for st in self.session.snapshot().plan.steps if st.id == nid)
-
     def _mesh_defaults(self) -> dict:
         spec = self.session.registry.get(previews.MESH_NODE)
         return {d.name: d.default for d in spec.params}
@@ -557,7 +554,8 @@ class Studio:
         a mesh made by another kind of node). The exact solid is asked for once the copy is
         sent, so that it follows."""
         s = self.session
-        step = self._step(nid)
+        now = s.snapshot()
+        step = next(st for st in now.plan.steps if st.id == nid)
         if ptype == "mesh":
             if step.spec.type != previews.MESH_NODE or "height" not in step.inputs:
                 return None
