@@ -188,7 +188,7 @@ function paintStatus() {
     const shown = by && st && st.state !== "running" && st.state !== "computed" && st.state !== "cached" ?
       "blocked" : (st ? st.state : "idle");
     setAttr(g, "class", `node ${shown}${id === state.selected ? " selected" : ""}`);
-    if (g.dataset.state !== shown) g.dataset.state = shown;
+    setAttr(g, "data-state", shown);
     const secs = g.querySelector("text.secs");
     const bar = g.querySelector("rect.bar");
     if (!st) continue;
@@ -288,7 +288,7 @@ function showBusy() {
   const pct = Math.min(99, Math.floor(100 * done / Math.max(1, need.length)));
   setHidden(busy, false);
   setText(busy, `computing… ${pct}%` + (s.running ? ` (${s.running})` : ""));
-  if (busy.dataset.percent !== String(pct)) busy.dataset.percent = pct;
+  setAttr(busy, "data-percent", pct);
 }
 
 function showBlocked() {
@@ -561,7 +561,7 @@ function paneError(text) {
   // a failed preview: its one-line error in the pane, in place of a picture
   const pane = $("pane-error");
   setHidden(pane, !text); setAttr(pane, "class", ""); setText(pane, text || "");
-  if (pane.dataset.sticky !== (text ? "1" : "")) pane.dataset.sticky = text ? "1" : "";
+  setAttr(pane, "data-sticky", text ? "1" : "");
   $("preview").style.visibility = text ? "hidden" : "";
 }
 
