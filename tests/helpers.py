@@ -93,6 +93,12 @@ PEAK_WRAPPER = (
     "runpy.run_path(sys.argv[0], run_name='__main__')\n")
 
 
+def run_environment(cwd) -> tuple[tuple[str, ...], dict[str, str]]:
+    """What a test's run of relief changes in the environment: the variables it drops, and
+    the ones it sets (a cache home of its own, under ``cwd``)."""
+    return ("RELIEF_CACHE_DIR",), {"XDG_CACHE_HOME": str(pathlib.Path(cwd) / ".xdg-cache")}
+
+
 def relief_child(*args, cwd, limit_mib: int = 2048, timeout: float = 120,
                  stdin=None) -> Child:
     """Run ``relief ARGS`` as a child process under an address-space limit of ``limit_mib``
@@ -111,9 +117,8 @@ def relief_child(*args, cwd, limit_mib: int = 2048, timeout: float = 120,
     def limit():
         resource.setrlimit(resource.RLIMIT_AS, (limit_mib << 20, limit_mib << 20))
 
-    env = dict(os.environ)
-    env.pop("RELIEF_CACHE_DIR", None)
-    env["XDG_CACHE_HOME"] = str(pathlib.Path(cwd) / ".xdg-cache")
+    drop, put = run_environment(cwd)
+    env = {k: v for k, v in os.environ.items() if k not in drop} | put
     peak_file = tempfile.NamedTemporaryFile(delete=False)
     peak_file.close()
     import time
@@ -151,8 +156,11 @@ def relief_in_process(*args, cwd, capsys, monkeypatch) -> Child:
     import time
 
     monkeypatch.chdir(cwd)
-    monkeypatch.delenv("RELIEF_CACHE_DIR", raising=False)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(pathlib.Path(cwd) / ".xdg-cache"))
+    drop, put = run_environment(cwd)
+    for name in drop:
+        monkeypatch.delenv(name, raising=False)
+    for name, value in put.items():
+        monkeypatch.setenv(name, value)
     capsys.readouterr()
     t0 = time.perf_counter()
     try:
