@@ -124,6 +124,16 @@ def api_latency(api, node, param, values):
     return statistics.median(times), statistics.median(nodes)
 
 
+#: ``until(el, ok)``: a promise resolved once ``ok()`` holds, tested whenever one of ``el``'s
+#: attributes changes (the page sets data-painted-at in the frame that shows a result), so the
+#: measuring costs the page nothing while it waits (a timer loop woke it every 4 ms).
+UNTIL = """const until = (el, ok) => new Promise((resolve) => {
+  if (ok()) { resolve(); return; }
+  const seen = new MutationObserver(() => { if (ok()) { seen.disconnect(); resolve(); } });
+  seen.observe(el, {attributes: true});
+});"""
+
+
 def browser_latency(page, node, param, values):
     """Slider input event -> the new preview painted, measured inside the page."""
     page.locator(f'#graph g[data-node="{node}"]').click()
@@ -133,6 +143,7 @@ def browser_latency(page, node, param, values):
     for v in values:  # the sliders of these params are linear: position = value
         took = page.evaluate(
             """async ([param, value]) => {
+              %s
               const img = document.getElementById("preview");
               const s = document.querySelector(`input[type=range][data-param="${param}"]`);
               const change = +img.dataset.change;
@@ -141,11 +152,9 @@ def browser_latency(page, node, param, values):
               s.value = String(value);
               s.dispatchEvent(new Event("input", {bubbles: true}));
               const want = change + 1;
-              while (!(+img.dataset.change >= want && +img.dataset.paintedAt > t0)) {
-                await new Promise((r) => setTimeout(r, 2));
-              }
+              await until(img, () => +img.dataset.change >= want && +img.dataset.paintedAt > t0);
               return (+img.dataset.paintedAt - t0) / 1000;
-            }""", [param, v])
+            }""" % UNTIL, [param, v])
         times.append(took)
         shown = float(page.locator(f'.field[data-param="{param}"] input[type=number]')
                       .input_value())
@@ -188,18 +197,18 @@ def browser_mesh_latency(page, values):
     for v in values:
         d, e = page.evaluate(
             """async (value) => {
+              %s
               const c = document.getElementById("canvas3d");
               const s = document.querySelector('input[type=range][data-param="lambda"]');
               const want = +c.dataset.change + 1;
               const t0 = performance.now();
               s.value = String(value);
               s.dispatchEvent(new Event("input", {bubbles: true}));
-              const wait = async (ok) => { while (!ok()) await new Promise((r) => setTimeout(r, 2)); };
-              await wait(() => +c.dataset.change >= want && +c.dataset.paintedAt > t0);
+              await until(c, () => +c.dataset.change >= want && +c.dataset.paintedAt > t0);
               const d = +c.dataset.paintedAt - t0;
-              await wait(() => +c.dataset.change >= want && +c.dataset.exactAt > t0);
+              await until(c, () => +c.dataset.change >= want && +c.dataset.exactAt > t0);
               return [d / 1000, (+c.dataset.exactAt - t0) / 1000];
-            }""", v)
+            }""" % UNTIL, v)
         disp.append(d)
         exact.append(e)
     return statistics.median(disp), statistics.median(exact)
