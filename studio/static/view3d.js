@@ -197,6 +197,11 @@ async function show(node, port, after) {
     let got = await fetchMesh(node, port, after, false, ctl);
     for (;;) {
       if (request !== ctl) return;
+      // the exact solid is asked for before the copy is drawn: it comes as soon as the
+      // server has it, and its bytes arrive while the copy is drawn (the copy's answer set it
+      // computing already)
+      const next = got.facts.display ? fetchMesh(node, port, after, true, ctl) : null;
+      if (next) next.catch(() => {});  // a failure is met where it is awaited
       const t0 = performance.now();
       const { pos, idx } = parseGlb(got.buf);
       place(pos, idx, got.facts);
@@ -211,8 +216,8 @@ async function show(node, port, after) {
         canvas.dataset.paintedAt = performance.now().toFixed(1);
         if (exact) canvas.dataset.exactAt = canvas.dataset.paintedAt;
       });
-      if (!got.facts.display) break;
-      got = await fetchMesh(node, port, after, true, ctl);
+      if (!next) break;
+      got = await next;
     }
     if (request === ctl) { setBusy(false); request = null; }
   } catch (e) {

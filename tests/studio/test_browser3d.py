@@ -2,11 +2,12 @@
 through Playwright, WebGL through SwiftShader (no GPU). Skips, saying why, where chromium or
 playwright is absent (as tests/studio/test_browser.py does).
 
-Two tests, each on a small demo-like recipe: the 3D view renders and follows an orbit drag and
-a lambda change (one slider drag, one undo step; Ctrl+Z with the focus on the slider), a
+Three tests, each on a small demo-like recipe: the 3D view renders and follows an orbit drag
+and a lambda change (one slider drag, one undo step; Ctrl+Z with the focus on the slider), a
 profile samples every pixel its line crosses, Hold then a change shows two different halves;
-and a missing mask file shows its error in the pane and "blocked" below, and Save after a
-start-up --set leaves the file alone unless confirmed.
+a missing mask file shows its error in the pane and "blocked" below, and Save after a
+start-up --set leaves the file alone unless confirmed; on a larger picture a display copy shows
+first, then the exact solid.
 """
 
 from __future__ import annotations
@@ -282,6 +283,56 @@ def test_failed_input_is_said_in_the_pane_and_save_asks_about_startup_values(tmp
         pg.locator("#save").click()
         pg.locator("#msg-save", has_text="with the start-up values").wait_for(timeout=20000)
         assert "lambda: 0.2" in recipe.read_text()
+        assert pg.errors == []
+    finally:
+        close()
+
+
+def test_a_display_copy_shows_first_then_the_exact_solid(tmp_path, browser):
+    """On a picture over 256 samples a side the view shows a display copy, then the exact
+    solid (the one the mesh node made), for the first show and after a change."""
+    size = 300  # every second sample makes the display copy
+    recipe = _demo(tmp_path)
+    recipe.write_text(recipe.read_text().replace(f"size: {SIZE}}}", f"size: {size}}}"))
+    studio, url, close = _serve(tmp_path, recipe)
+    s = studio.session
+    try:
+        pg = _page(browser)
+        pg.goto(url)
+        pg.locator('#preview[data-change="0"]').wait_for(timeout=60000)
+        # every mesh the canvas shows, in order: (change, exact, triangles, display label)
+        pg.evaluate("""() => {
+          const c = document.getElementById("canvas3d");
+          window.shownMeshes = [];
+          new MutationObserver(() => {
+            const last = window.shownMeshes[window.shownMeshes.length - 1];
+            const now = [c.dataset.change, c.dataset.exact, c.dataset.triangles,
+                         c.dataset.display];
+            if (c.dataset.change && (!last || last.join() !== now.join()))
+              window.shownMeshes.push(now);
+          }).observe(c, {attributes: true});
+        }""")
+        pg.locator('#graph g[data-node="solid"]').click()
+        _wait_mesh(pg, 0)
+        faces = {0: len(s.result("solid", 0).values["mesh"].faces)}
+        pg.locator("#pin").click()
+        pg.locator('#graph g[data-node="relief"]').click()
+        num = pg.locator('.field[data-param="lambda"] input[type=number]')
+        num.fill("0.4")
+        num.press("Enter")
+        for _ in range(100):
+            if s.value("relief", "lambda") == pytest.approx(0.4):
+                break
+            pg.wait_for_timeout(100)
+        n = s.change
+        _wait_mesh(pg, n)
+        faces[n] = len(s.result("solid", n).values["mesh"].faces)
+        assert faces[n] != faces[0]
+        shown = pg.evaluate("() => window.shownMeshes")
+        for change, exact in faces.items():
+            seen = [m for m in shown if m[0] == str(change)]
+            assert seen[0][1] == "0" and "simplified to" in seen[0][3]  # the copy first ...
+            assert seen[-1][1:3] == ["1", str(exact)] and seen[-1][3] == ""  # ... then the solid
         assert pg.errors == []
     finally:
         close()
