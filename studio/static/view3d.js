@@ -48,8 +48,9 @@ controls.enableDamping = false;
 scene.add(new THREE.HemisphereLight(0xffffff, 0x303038, 0.55));
 const sun = new THREE.DirectionalLight(0xffffff, 2.2);
 scene.add(sun, sun.target);
-const material = new THREE.MeshStandardMaterial({ color: 0xd9d2c3, roughness: 0.75, metalness: 0.0,
-                                                  flatShading: true });
+// matte (Lambert), as the 2D shading: a relief is judged by its diffuse light, and in WebGL drawn
+// by the CPU a physically based material costs about 2.5 times as much a pixel
+const material = new THREE.MeshLambertMaterial({ color: 0xd9d2c3, flatShading: true });
 let mesh = null, grid = null, box = null, shownKey = null, fitted = false, center = new THREE.Vector3();
 let request = null;  // the AbortController of the request in flight
 
