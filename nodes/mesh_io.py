@@ -314,7 +314,9 @@ def _width(a: np.ndarray) -> int:
 
 
 def _fixed(x: np.ndarray):
-    """Numbers with six decimals, like ``%.6f`` (rounded half to even on the micro-unit)."""
+    """Numbers with six decimals, like ``%.6f`` (rounded half to even on the micro-unit),
+    except that a negative number that rounds to zero is written ``0.000000``, without the
+    sign ``%.6f`` keeps."""
     q = np.rint(np.abs(x) * 1e6).astype(np.int64)
     ip, fp = q // 1_000_000, q % 1_000_000
     sign = np.full((len(x), 1), ord("-"), dtype=np.uint8)

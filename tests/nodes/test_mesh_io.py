@@ -141,6 +141,13 @@ def test_obj_numbers_match_printf_formatting():
     flines = [ln for ln in text.splitlines() if ln.startswith("f ")]
     assert vlines == ["v %.6f %.6f %.6f" % tuple(row) for row in v]
     assert flines == ["f %d %d %d" % tuple(row + 1) for row in f]
+    # the one difference: a negative number that rounds to zero loses its sign
+    tiny = np.array([[-1e-9, -4.9e-7, -5.1e-7], [-1.4e-6, 2e-7, -3e-7]])
+    text = mesh_bytes(Mesh(tiny, np.zeros((0, 3), int)), "obj").decode()
+    vlines = [ln for ln in text.splitlines() if ln.startswith("v ")]
+    printf = ["v %.6f %.6f %.6f" % tuple(row) for row in tiny]
+    assert printf == ["v -0.000000 -0.000000 -0.000001", "v -0.000001 0.000000 -0.000000"]
+    assert vlines == ["v 0.000000 0.000000 -0.000001", "v -0.000001 0.000000 0.000000"]
 
 
 def test_a_degenerate_triangle_gets_a_zero_normal_not_nan():
