@@ -47,13 +47,13 @@ def _serve(tmp_path, recipe, sets=()):
     return studio, f"http://127.0.0.1:{port}/?token={studio.token}", close
 
 
-def _demo(tmp_path, extra=""):
+def _demo(tmp_path, extra="", size=SIZE):
     folder = tmp_path / "work"
     folder.mkdir()
     recipe = folder / "demo.yaml"
     shutil.copy(ROOT / "graphs" / "demo.yaml", recipe)
     text = recipe.read_text().replace("params: {name: scene, size: 512}",
-                                      f"params: {{name: scene, size: {SIZE}}}")
+                                      f"params: {{name: scene, size: {size}}}")
     recipe.write_text(text + extra)
     return recipe
 
@@ -77,6 +77,14 @@ def _page(browser):
     pg = browser.new_page(viewport={"width": 1400, "height": 950})
     pg.errors = []
     pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    return pg
+
+
+def _opened(browser, url):
+    """A new page on the studio at ``url``, once its first preview is there."""
+    pg = _page(browser)
+    pg.goto(url)
+    pg.locator('#preview[data-change="0"]').wait_for(timeout=60000)
     return pg
 
 
@@ -119,6 +127,18 @@ def _drag_slider(pg, param, to_frac, moves=12):
     return slider
 
 
+def _type_lambda(pg, session, value: float) -> int:
+    """Type ``value`` into the shown lambda field; the change number once the session has it."""
+    num = pg.locator('.field[data-param="lambda"] input[type=number]')
+    num.fill(str(value))
+    num.press("Enter")
+    for _ in range(100):
+        if session.value("relief", "lambda") == pytest.approx(value):
+            break
+        pg.wait_for_timeout(100)
+    return session.change
+
+
 def _settled(studio, pg, timeout=60.0):
     """Wait until the page's sends are done (the session's change stops moving)."""
     import time
@@ -137,9 +157,7 @@ def test_3d_view_profile_hold_and_one_step_per_drag(tmp_path, browser):
     studio, url, close = _serve(tmp_path, recipe)
     s = studio.session
     try:
-        pg = _page(browser)
-        pg.goto(url)
-        pg.locator('#preview[data-change="0"]').wait_for(timeout=60000)
+        pg = _opened(browser, url)
 
         # the 3D view of the mesh node renders: over 10% of the canvas is not background
         pg.locator('#graph g[data-node="solid"]').click()
@@ -215,14 +233,7 @@ def test_3d_view_profile_hold_and_one_step_per_drag(tmp_path, browser):
         held = _shot(stage)
         pg.locator("#hold").click()
         pg.locator("#split-box").wait_for()
-        num = pg.locator('.field[data-param="lambda"] input[type=number]')
-        num.fill("0.6")
-        num.press("Enter")
-        for _ in range(100):
-            if s.value("relief", "lambda") == pytest.approx(0.6):
-                break
-            pg.wait_for_timeout(100)
-        n2 = s.change
+        n2 = _type_lambda(pg, s, 0.6)
         pg.locator(f'#preview[data-change="{n2}"]').wait_for(timeout=60000)
         pg.wait_for_timeout(200)
         split = _shot(stage)
@@ -254,9 +265,7 @@ def test_failed_input_is_said_in_the_pane_and_save_asks_about_startup_values(tmp
     original = recipe.read_bytes()
     studio, url, close = _serve(tmp_path, recipe, sets=["relief.lambda=0.2"])
     try:
-        pg = _page(browser)
-        pg.goto(url)
-        pg.locator('#preview[data-change="0"]').wait_for(timeout=60000)
+        pg = _opened(browser, url)
         assert "relief.lambda=0.2" in pg.locator("#startup").inner_text()
 
         # the mask file is gone before the solid is made: its error in the pane, the solid
@@ -291,15 +300,11 @@ def test_failed_input_is_said_in_the_pane_and_save_asks_about_startup_values(tmp
 def test_a_display_copy_shows_first_then_the_exact_solid(tmp_path, browser):
     """On a picture over 256 samples a side the view shows a display copy, then the exact
     solid (the one the mesh node made), for the first show and after a change."""
-    size = 300  # every second sample makes the display copy
-    recipe = _demo(tmp_path)
-    recipe.write_text(recipe.read_text().replace(f"size: {SIZE}}}", f"size: {size}}}"))
+    recipe = _demo(tmp_path, size=300)  # every second sample makes the display copy
     studio, url, close = _serve(tmp_path, recipe)
     s = studio.session
     try:
-        pg = _page(browser)
-        pg.goto(url)
-        pg.locator('#preview[data-change="0"]').wait_for(timeout=60000)
+        pg = _opened(browser, url)
         # every mesh the canvas shows, in order: (change, exact, triangles, display label)
         pg.evaluate("""() => {
           const c = document.getElementById("canvas3d");
@@ -317,14 +322,7 @@ def test_a_display_copy_shows_first_then_the_exact_solid(tmp_path, browser):
         faces = {0: len(s.result("solid", 0).values["mesh"].faces)}
         pg.locator("#pin").click()
         pg.locator('#graph g[data-node="relief"]').click()
-        num = pg.locator('.field[data-param="lambda"] input[type=number]')
-        num.fill("0.4")
-        num.press("Enter")
-        for _ in range(100):
-            if s.value("relief", "lambda") == pytest.approx(0.4):
-                break
-            pg.wait_for_timeout(100)
-        n = s.change
+        n = _type_lambda(pg, s, 0.4)
         _wait_mesh(pg, n)
         faces[n] = len(s.result("solid", n).values["mesh"].faces)
         assert faces[n] != faces[0]
