@@ -106,8 +106,8 @@ class Api:
 
 
 def api_latency(api, node, param, values):
-    """Median seconds from POST /api/set to the preview's last byte, and the median seconds
-    of the nodes computed for it (the rest is the studio's own cost and the picture)."""
+    """Seconds from POST /api/set to the preview's last byte, and seconds of the nodes
+    computed for it (the rest is the studio's own cost and the picture), for each value."""
     api.fresh()
     api.call("GET", "/api/status")
     times, nodes = [], []
@@ -121,7 +121,7 @@ def api_latency(api, node, param, values):
         status = json.loads(api.call("GET", "/api/status")[1])
         nodes.append(sum(st["seconds"] for st in status["nodes"].values()
                          if st["state"] == "computed" and st["change"] == n))
-    return statistics.median(times), statistics.median(nodes)
+    return times, nodes
 
 
 #: ``until(el, ok)``: a promise resolved once ``ok()`` holds, tested whenever one of ``el``'s
@@ -135,7 +135,8 @@ UNTIL = """const until = (el, ok) => new Promise((resolve) => {
 
 
 def browser_latency(page, node, param, values):
-    """Slider input event -> the new preview painted, measured inside the page."""
+    """Slider input event -> the new preview painted, measured inside the page, seconds for
+    each value."""
     page.locator(f'#graph g[data-node="{node}"]').click()
     slider = page.locator(f'input[type=range][data-param="{param}"]')
     slider.wait_for()
@@ -159,12 +160,12 @@ def browser_latency(page, node, param, values):
         shown = float(page.locator(f'.field[data-param="{param}"] input[type=number]')
                       .input_value())
         assert abs(shown - v) <= 0.01 * abs(v), (param, v, shown)  # the value really changed
-    return statistics.median(times)
+    return times
 
 
 def api_mesh_latency(api, values):
-    """Median seconds from POST /api/set to the display copy's last byte, and to the exact
-    solid's (asked for after the display copy, as the page does)."""
+    """Seconds from POST /api/set to the display copy's last byte, to the exact solid's
+    (asked for after the display copy), and of the nodes computed, for each value."""
     api.fresh()
     disp, exact, nodes = [], [], []
     for v in values:
@@ -187,12 +188,13 @@ def api_mesh_latency(api, values):
         exact.append(time.perf_counter() - t0)
         assert glb[:4] == b"glTF" and r.getheader("X-Relief-Display") is None
         nodes.append(sum({**seen, **computed()}.values()))
-    return statistics.median(disp), statistics.median(exact), statistics.median(nodes)
+    return disp, exact, nodes
 
 
 def browser_mesh_latency(page, values):
     """The lambda slider's input event -> the canvas drew the display copy, and the exact
-    solid (the solid node pinned in 3D, the relief node's params shown)."""
+    solid (the solid node pinned in 3D, the relief node's params shown), seconds for each
+    value."""
     disp, exact = [], []
     for v in values:
         d, e = page.evaluate(
@@ -211,7 +213,7 @@ def browser_mesh_latency(page, values):
             }""" % UNTIL, v)
         disp.append(d)
         exact.append(e)
-    return statistics.median(disp), statistics.median(exact)
+    return disp, exact
 
 
 def first_picture(page, url, n=5):
@@ -230,6 +232,15 @@ def relief_run(recipe, cache, out, node, param, value):
                     f"{node}.{param}={value}", "--cache-dir", str(cache), "--out", str(out), "-q"],
                    check=True, cwd=ROOT)
     return time.perf_counter() - t0
+
+
+def rounds(api_v, web_v, run_v):
+    """The values in ``BASELINE_N`` rounds, each a share of the API's and the browser's
+    changes and one baseline run: the baseline is timed among the studio's changes, not after
+    them (the machine's speed drifts within minutes, and a ratio of two figures timed apart
+    drifts with it)."""
+    for j in range(BASELINE_N):
+        yield api_v[j::BASELINE_N], web_v[j::BASELINE_N], run_v[j]
 
 
 def change_values(start, step):
@@ -277,19 +288,22 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
         for label, node, param, start, step, goal in PARAMS:
             if only and label not in only:
                 continue
-            api_v, web_v, run_v = change_values(start, step)
-            park(page)
-            api_s, nodes_s = api_latency(api, node, param, api_v)
-            web_s = None
-            if page is not None:
-                page.goto(url)
-                page.locator("#preview[data-change]").wait_for(timeout=600000)
-                page.locator('#graph g[data-node="look"]').click()
-                page.locator("#pin").click()
-                web_s = browser_latency(page, node, param, web_v)
-            store.flush()  # the studio's cache writes wait for idle moments: not during these
-            base = statistics.median(
-                relief_run(recipe, cache, tmp / f"cli-{name}", node, param, v) for v in run_v)
+            api_t, nodes_t, web_t, base_t = [], [], [], []
+            for api_v, web_v, run_v in rounds(*change_values(start, step)):
+                park(page)
+                times, nodes = api_latency(api, node, param, api_v)
+                api_t += times
+                nodes_t += nodes
+                if page is not None:
+                    page.goto(url)
+                    page.locator("#preview[data-change]").wait_for(timeout=600000)
+                    page.locator('#graph g[data-node="look"]').click()
+                    page.locator("#pin").click()
+                    web_t += browser_latency(page, node, param, web_v)
+                store.flush()  # the studio's cache writes wait for idle moments: not now
+                base_t.append(relief_run(recipe, cache, tmp / f"cli-{name}", node, param, run_v))
+            api_s, nodes_s, base = map(statistics.median, (api_t, nodes_t, base_t))
+            web_s = statistics.median(web_t) if web_t else None
             rows.append([name, label, nodes_s, api_s, web_s if web_s is not None else "n/a", base,
                          api_s / base, (web_s / base) if web_s is not None else "n/a", goal,
                          "yes" if max(api_s, web_s or 0) <= goal and
@@ -318,24 +332,29 @@ def park(page):
 def mesh_rows(name, recipe, tmp, api, page, url, store, cache):
     """The 3D rows: a lambda change to the solid shown (display copy, exact solid)."""
     start, step = MESH_LAMBDA
-    api_v, web_v, run_v = change_values(start, step)
     api.fresh()
     api.call("GET", "/api/mesh?node=solid&after=0&exact=1")  # the solid made once (warm)
-    park(page)
-    api_d, api_e, nodes_s = api_mesh_latency(api, api_v)
-    web_d = web_e = None
-    if page is not None:
-        page.goto(url)
-        page.locator("#preview[data-change]").wait_for(timeout=600000)
-        page.locator('#graph g[data-node="solid"]').click()
-        page.locator('#canvas3d[data-exact="1"]').wait_for(state="attached", timeout=600000)
-        page.locator("#pin").click()
-        page.locator('#graph g[data-node="relief"]').click()
-        page.locator('input[type=range][data-param="lambda"]').wait_for()
-        web_d, web_e = browser_mesh_latency(page, web_v)
-    store.flush()
-    base = statistics.median(
-        relief_run(recipe, cache, tmp / f"cli-{name}", "relief", "lambda", v) for v in run_v)
+    got = {k: [] for k in ("api_d", "api_e", "nodes", "web_d", "web_e", "base")}
+    for api_v, web_v, run_v in rounds(*change_values(start, step)):
+        park(page)
+        for k, v in zip(("api_d", "api_e", "nodes"), api_mesh_latency(api, api_v)):
+            got[k] += v
+        if page is not None:
+            page.goto(url)
+            page.locator("#preview[data-change]").wait_for(timeout=600000)
+            page.locator('#graph g[data-node="solid"]').click()
+            page.locator('#canvas3d[data-exact="1"]').wait_for(state="attached", timeout=600000)
+            page.locator("#pin").click()
+            page.locator('#graph g[data-node="relief"]').click()
+            page.locator('input[type=range][data-param="lambda"]').wait_for()
+            for k, v in zip(("web_d", "web_e"), browser_mesh_latency(page, web_v)):
+                got[k] += v
+        store.flush()
+        got["base"].append(relief_run(recipe, cache, tmp / f"cli-{name}", "relief", "lambda",
+                                      run_v))
+    med = {k: statistics.median(v) if v else None for k, v in got.items()}
+    api_d, api_e, nodes_s, base = med["api_d"], med["api_e"], med["nodes"], med["base"]
+    web_d, web_e = med["web_d"], med["web_e"]
     goal_d, goal_e, ratio = MESH_GOALS
     rows = []
     for label, a, w, goal in (("lambda -> 3D display copy", api_d, web_d, goal_d),
@@ -421,7 +440,9 @@ def main(argv=None):
     body += (f"\n\nMedians of {N} changes each (values never used before, so the changed "
              "nodes really compute; the API, the browser and the baseline take values from "
              f"the same range, interleaved); the baseline is the median of {BASELINE_N} runs of "
-             "`relief run --set` on the same disk cache (a new process: start-up, kernels "
+             "`relief run --set` on the same disk cache, each timed after a share of the "
+             "API's and the browser's changes (in rounds, so that the machine's drift meets "
+             "the three alike) (a new process: start-up, kernels "
              "loaded, the changed nodes, the mesh and the outputs written). \"nodes s\" is "
              "the time of the nodes the studio computed for an API change (median; no page "
              "open meanwhile: in this software-rendered chromium each status event a page "
