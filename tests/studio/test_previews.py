@@ -185,6 +185,19 @@ def test_png_reads_back_as_the_picture():
         assert (np.asarray(Image.open(io.BytesIO(data))) == arr).all()
 
 
+def test_a_grey_png_is_one_channel_and_the_same_picture():
+    rng = np.random.default_rng(1)
+    grey = np.repeat(rng.integers(0, 256, (7, 9, 1), dtype=np.uint8), 3, axis=2)
+    for arr, mode in ((grey, "L"), (grey[:, ::-2], "L")):
+        img = Image.open(io.BytesIO(previews.encode_png(arr)))
+        assert img.mode == mode and (np.asarray(img.convert("RGB")) == arr).all()
+    for k in range(3):  # one channel off by one in one pixel: a colour picture
+        near = grey.copy()
+        near[3, 4, k] ^= 1
+        img = Image.open(io.BytesIO(previews.encode_png(near)))
+        assert img.mode == "RGB" and (np.asarray(img) == near).all()
+
+
 # -- the 3D view -----------------------------------------------------------------------------
 def test_display_step_keeps_at_most_display_samples_a_side():
     n = previews.DISPLAY_SAMPLES

@@ -23,9 +23,10 @@ ENDPOINTS = [("GET", "/"), ("GET", "/static/app.js"), ("GET", "/api/graph"),
 
 
 def _png(resp) -> np.ndarray:
+    """The preview as the page shows it: RGB (a grey one is sent as one channel)."""
     assert resp.status_code == 200, resp.text
     assert resp.headers["content-type"] == "image/png"
-    return np.asarray(Image.open(io.BytesIO(resp.content)))
+    return np.asarray(Image.open(io.BytesIO(resp.content)).convert("RGB"))
 
 
 def _one_line_error(resp, status):
