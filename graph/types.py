@@ -38,13 +38,16 @@ class Mesh:
 
 
 def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smallest and the largest coordinate of (N, D) points (N >= 1) along each axis.
+    """The smallest and the largest coordinate of (N, D) points along each axis; zeros for no
+    points (an extent of 0, which the callers refuse or skip).
 
     The same values as ``points.min(axis=0)`` and ``points.max(axis=0)``, reduced one column at
     a time: numpy's axis-0 reduction of a C array of three columns is ~25 times slower (it
     steps through the rows three values at a time).
     """
     p = np.asarray(points)
+    if len(p) == 0:
+        return np.zeros(p.shape[1], p.dtype), np.zeros(p.shape[1], p.dtype)
     lo = np.array([p[:, k].min() for k in range(p.shape[1])], dtype=p.dtype)
     hi = np.array([p[:, k].max() for k in range(p.shape[1])], dtype=p.dtype)
     return lo, hi

@@ -203,7 +203,7 @@ def _usable(vertices: np.ndarray, name: str, to_view: bool = True) -> np.ndarray
     if not np.isfinite(vertices).all():
         raise InputFileError(f"{name}: some vertex coordinates are not finite", field="path")
     with np.errstate(over="ignore"):  # an extent past the largest float: refused below
-        lo, hi = bounds(vertices) if len(vertices) else (np.zeros(3), np.zeros(3))
+        lo, hi = bounds(vertices)
         extent = float(np.max(hi - lo))
     if not extent > 0:
         raise InputFileError(f"{name}: every vertex is at the same point", field="path")
@@ -450,7 +450,7 @@ def glb_bytes(mesh: Mesh, meta=None) -> bytes:
     pad = (-len(pos_b)) % 4
     blob = pos_b + b"\0" * pad + idx_b
     blob += b"\0" * ((-len(blob)) % 4)
-    lo, hi = (b.tolist() for b in bounds(pos)) if len(pos) else ([0.0] * 3, [0.0] * 3)
+    lo, hi = (b.tolist() for b in bounds(pos))
     doc = {
         "asset": {"version": "2.0", "generator": _APP,
                   "extras": {"units": "metres, +y up (mm source / 1000)",

@@ -221,7 +221,7 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tol: float | None = None):
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     f = remap[faces]
-    lo, hi = bounds(v) if len(v) else (np.zeros(3), np.zeros(3))
+    lo, hi = bounds(v)
     diag = float(np.linalg.norm(hi - lo))
     tol = diag * 1e-7 if tol is None else tol
     if tol > 0:

@@ -151,7 +151,7 @@ def glb_answer(mesh: Mesh, checked: bool = False) -> tuple[bytes, dict]:
 
     why = None if checked else solid_problem(mesh)
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    lo, hi = bounds(v) if len(v) else (np.zeros(3), np.zeros(3))
+    lo, hi = bounds(v)
     ext = hi - lo
     n = int(len(mesh.faces))
     headers = {"X-Relief-Triangles": str(n),

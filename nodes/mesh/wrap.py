@@ -188,7 +188,7 @@ def load_target(path):
     except InputFileError as exc:
         raise InputFileError(str(exc).split(": ", 1)[-1], field="target") from None
     name = os.path.basename(os.fspath(path))
-    lo, hi = bounds(np.asarray(v, np.float64)) if len(v) else (np.zeros(3), np.zeros(3))
+    lo, hi = bounds(np.asarray(v, np.float64))
     extent = float((hi - lo).max())
     if not MIN_WIDTH_MM <= extent <= MAX_MM:
         raise InputFileError(f"{name[:80]} is {extent:.3g} mm across: a target between "

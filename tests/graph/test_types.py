@@ -39,6 +39,10 @@ def test_bounds_are_the_smallest_and_largest_coordinate_of_each_axis(shape, dtyp
         p[len(p) // 2, 1] = np.nan
         lo, hi = bounds(p)
         assert np.isnan(lo[1]) and np.isnan(hi[1]) and np.isfinite(lo[0]) and np.isfinite(hi[0])
+    # no points: zeros, an extent of 0
+    lo, hi = bounds(p[:0])
+    assert lo.dtype == hi.dtype == p.dtype and (lo == 0).all() and (hi == 0).all()
+    assert lo.shape == hi.shape == (shape[1],)
 
 
 @pytest.mark.parametrize("v, f", [
