@@ -7,6 +7,8 @@ const $ = (id) => document.getElementById(id);
 // what a status event changes is written only where it differs: an unchanged page then draws
 // no new frame (a software-rendered browser spends tens of ms on each)
 function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+// children removed, where there are any (setText(el, "") keeps children that hold no text)
+function empty(el) { if (el.firstChild) el.textContent = ""; }
 function setAttr(el, name, value) {
   const v = String(value);
   if (el.getAttribute(name) !== v) el.setAttribute(name, v);

@@ -299,7 +299,7 @@ async function drawColour() {
   }
   const unit = v.mm ? "mm" : "px units";
   const ticks = legend.querySelector(".ticks");
-  if (ticks.firstChild) ticks.textContent = "";
+  empty(ticks);
   for (const t of [hi, (hi + lo) / 2, lo]) {
     const s = document.createElement("span"); s.textContent = `${fmt(t, 2)} ${unit}`; ticks.appendChild(s);
   }
@@ -398,10 +398,10 @@ function placeSplit() {
 
 function listAB() {
   const box = $("ab");
-  if (!measure.held) { setHidden(box, true); if (box.firstChild) box.textContent = ""; return; }
+  if (!measure.held) { setHidden(box, true); empty(box); return; }
   const a = measure.held.params, b = paramSet();
   const keys = Object.keys(b).filter((k) => JSON.stringify(a[k]) !== JSON.stringify(b[k]));
-  setHidden(box, false); if (box.firstChild) box.textContent = "";
+  setHidden(box, false); empty(box);
   const col = (title, set, other) => {
     const div = document.createElement("div");
     const h = document.createElement("strong"); h.textContent = title; div.appendChild(h);
