@@ -281,10 +281,6 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
         url = f"http://127.0.0.1:{port}/?token={studio.token}"
         if browser is not None:
             page = browser.new_page(viewport={"width": 1500, "height": 1000}, bypass_csp=True)
-            page.goto(url)
-            page.locator('#preview[data-change="0"]').wait_for(timeout=600000)
-            page.locator('#graph g[data-node="look"]').click()
-            page.locator("#pin").click()
         for label, node, param, start, step, goal in PARAMS:
             if only and label not in only:
                 continue
@@ -295,10 +291,7 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
                 api_t += times
                 nodes_t += nodes
                 if page is not None:
-                    page.goto(url)
-                    page.locator("#preview[data-change]").wait_for(timeout=600000)
-                    page.locator('#graph g[data-node="look"]').click()
-                    page.locator("#pin").click()
+                    open_pinned(page, url, "look")
                     web_t += browser_latency(page, node, param, web_v)
                 store.flush()  # the studio's cache writes wait for idle moments: not now
                 base_t.append(relief_run(recipe, cache, tmp / f"cli-{name}", node, param, run_v))
@@ -321,6 +314,17 @@ def run_case(name, recipe, tmp: pathlib.Path, browser, only=()):
     return rows, first, warm
 
 
+def open_pinned(page, url, node, shown=None):
+    """The studio's page opened at ``url`` with ``node`` shown (``shown``: the selector that
+    tells it is, if any) and pinned, so that it stays shown while another node's params are."""
+    page.goto(url)
+    page.locator("#preview[data-change]").wait_for(timeout=600000)
+    page.locator(f'#graph g[data-node="{node}"]').click()
+    if shown:
+        page.locator(shown).wait_for(state="attached", timeout=600000)
+    page.locator("#pin").click()
+
+
 def park(page):
     """The page away from the studio while the API is timed: an open page draws every status
     event, and in this software-rendered chromium a frame costs ~0.1 s of CPU beside the
@@ -340,11 +344,7 @@ def mesh_rows(name, recipe, tmp, api, page, url, store, cache):
         for k, v in zip(("api_d", "api_e", "nodes"), api_mesh_latency(api, api_v)):
             got[k] += v
         if page is not None:
-            page.goto(url)
-            page.locator("#preview[data-change]").wait_for(timeout=600000)
-            page.locator('#graph g[data-node="solid"]').click()
-            page.locator('#canvas3d[data-exact="1"]').wait_for(state="attached", timeout=600000)
-            page.locator("#pin").click()
+            open_pinned(page, url, "solid", '#canvas3d[data-exact="1"]')
             page.locator('#graph g[data-node="relief"]').click()
             page.locator('input[type=range][data-param="lambda"]').wait_for()
             for k, v in zip(("web_d", "web_e"), browser_mesh_latency(page, web_v)):
