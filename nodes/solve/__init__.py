@@ -36,7 +36,7 @@ from .assembly import system_matrix, system_rhs
 from .cg import component_mean_zero
 from .multigrid import Multigrid
 from .node import solve_node
-from .poisson import screened_poisson
+from .poisson import NonFinite, screened_poisson
 
-__all__ = ["Multigrid", "component_mean_zero", "screened_poisson", "solve_node",
+__all__ = ["Multigrid", "NonFinite", "component_mean_zero", "screened_poisson", "solve_node",
            "system_matrix", "system_rhs"]

@@ -14,9 +14,11 @@ def _assemble(gx, gy, fg, h, use_h, lam2, zero, act, diag, b):
     """Fill the ghost-framed level-0 arrays: ``b = lambda^2 h - div g`` and ``diag`` = counted
     edges + lambda^2 on foreground pixels; ``act`` marks pixels with an equation.
 
-    Returns the number of foreground pixels whose gradient (or h) is not finite."""
+    Returns how many foreground pixels have a non-finite gradient, and how many others a
+    non-finite h."""
     H, W = fg.shape
-    bad = 0
+    bad_g = 0
+    bad_h = 0
     for i in range(H):
         for j in range(W):
             if not fg[i, j]:
@@ -24,7 +26,7 @@ def _assemble(gx, gy, fg, h, use_h, lam2, zero, act, diag, b):
             gxc = gx[i, j]
             gyc = gy[i, j]
             if not (np.isfinite(gxc) and np.isfinite(gyc)):
-                bad += 1
+                bad_g += 1
                 continue
             cnt = 0.0
             div = 0.0
@@ -60,7 +62,7 @@ def _assemble(gx, gy, fg, h, use_h, lam2, zero, act, diag, b):
             if use_h:
                 hv = h[i, j]
                 if not np.isfinite(hv):
-                    bad += 1
+                    bad_h += 1
                     continue
                 v += lam2 * hv
             d = cnt + lam2
@@ -68,22 +70,7 @@ def _assemble(gx, gy, fg, h, use_h, lam2, zero, act, diag, b):
                 act[i + 1, j + 1] = 1
                 diag[i + 1, j + 1] = d
                 b[i + 1, j + 1] = v
-    return bad
-
-
-@njit(cache=True)
-def count_nonfinite(fg, a):
-    """How many foreground pixels of ``a`` (H x W x C) hold a non-finite value: one pass, no
-    gathered copy (``np.isfinite(a[fg])`` took 25 ms at 1655 x 1024)."""
-    bad = 0
-    for i in range(fg.shape[0]):
-        for j in range(fg.shape[1]):
-            if fg[i, j]:
-                for k in range(a.shape[2]):
-                    if not np.isfinite(a[i, j, k]):
-                        bad += 1
-                        break
-    return bad
+    return bad_g, bad_h
 
 
 def _padded_size(n):
@@ -92,6 +79,9 @@ def _padded_size(n):
 
 
 def assemble_padded(gradient, fg, h, lam, boundary):
+    """The ghost-framed arrays ``act, diag, b`` of :func:`_assemble`, and ``bad``: how many
+    foreground pixels have a non-finite gradient, and how many others (lambda > 0) a non-finite
+    h, as a pair."""
     H, W = fg.shape
     na, ma = _padded_size(H), _padded_size(W)
     act = ghost(na, ma, np.uint8)

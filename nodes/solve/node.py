@@ -9,10 +9,7 @@ import numpy as np
 from graph.errors import InputDataError
 from graph.node import Choice, Float, In, Int, Out, declare
 
-from ..jit import readonly
-from .assembly import count_nonfinite
-from .poisson import screened_poisson
-
+from .poisson import NonFinite, screened_poisson
 
 
 @declare(
@@ -39,16 +36,15 @@ def solve_node(gradient, h, mask, lambda_, boundary, tol, maxiter, ctx):
         if value is not None and np.shape(value)[:2] != size:
             raise InputDataError(f"{name} is {np.shape(value)[1]} x {np.shape(value)[0]}, the "
                                  f"gradient {size[1]} x {size[0]}", field=name)
-    fgc = readonly(np.ascontiguousarray(fg, dtype=bool))  # one compiled version (nodes/jit.py)
-    if count_nonfinite(fgc, readonly(np.asarray(gradient))):
-        raise InputDataError("the gradient has non-finite values on the foreground",
-                             field="gradient")
-    if h is not None and lambda_ > 0 and count_nonfinite(fgc, readonly(np.asarray(h)[..., None])):
-        raise InputDataError("h has non-finite values on the foreground", field="h")
     info = {}
-    with nullcontext() if fg.all() else ctx.progress(maxiter, "solve") as bar:
-        z = screened_poisson(gradient, mask, h, lambda_, boundary, tol=tol, maxiter=maxiter,
-                             progress=bar, info=info)
+    try:
+        with nullcontext() if fg.all() else ctx.progress(maxiter, "solve") as bar:
+            z = screened_poisson(gradient, mask, h, lambda_, boundary, tol=tol,
+                                 maxiter=maxiter, progress=bar, info=info)
+    except NonFinite as exc:  # the assembly counts them, before any iteration
+        what = "the gradient" if exc.field == "gradient" else "h"
+        raise InputDataError(f"{what} has non-finite values on the foreground",
+                             field=exc.field) from None
     if info["residual"] > max(10 * tol, 1e-5):
         ctx.warn(f"solve stopped after {info['iterations']} iterations at relative residual "
                  f"{info['residual']:.2g} (tol {tol:g})")

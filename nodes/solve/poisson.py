@@ -19,6 +19,16 @@ from .transforms import solve_dct, solve_dst
 _HIERARCHIES = Recent(2, 512 << 20)
 
 
+class NonFinite(ValueError):
+    """Foreground pixels of an input of the solve are not finite: ``field`` is ``"gradient"``
+    (checked first) or ``"h"``, ``count`` how many pixels."""
+
+    def __init__(self, field: str, count: int):
+        super().__init__(f"{count} foreground pixels have a non-finite {field}")
+        self.field = field
+        self.count = count
+
+
 def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, tol=1e-6,
                      maxiter=200, method="auto", progress=None, info=None):
     """Height z minimising equation (variational), by solving equation (screened).
@@ -51,14 +61,19 @@ def screened_poisson(gradient, mask=None, h=None, lam=0.0, boundary="zero", *, t
     Returns
     -------
     z : (H, W) float64 array, zero on the background.
+
+    Raises
+    ------
+    NonFinite
+        When a foreground pixel's gradient, or (lambda > 0) h, is not finite.
     """
     g = np.asarray(gradient)
     H, W = g.shape[:2]
     fg = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     lam2 = float(lam) ** 2
-    act, diag, b, bad = assemble_padded(g, fg, h, lam, boundary)
-    if bad:
-        raise ValueError(f"{bad} foreground pixels have a non-finite gradient or h")
+    act, diag, b, (bad_g, bad_h) = assemble_padded(g, fg, h, lam, boundary)
+    if bad_g or bad_h:
+        raise NonFinite("gradient" if bad_g else "h", bad_g or bad_h)
     inner = (slice(1, H + 1), slice(1, W + 1))
     if method == "auto":
         method = "transform" if fg.all() else "multigrid"

@@ -294,7 +294,10 @@ def test_node_refuses_bad_data():
     hbad[0, 0] = np.inf
     with pytest.raises(InputDataError) as e:
         solve_node.spec.call(gradient=g, h=hbad, lambda_=0.5)
-    assert e.value.field == "h"
+    assert e.value.field == "h" and "h has non-finite values" in str(e.value)
+    with pytest.raises(InputDataError) as e:  # both: the gradient is named
+        solve_node.spec.call(gradient=bad, h=hbad, lambda_=0.5)
+    assert e.value.field == "gradient" and "the gradient has" in str(e.value)
 
 
 def test_solve_is_declared_as_the_spec_says():
@@ -561,21 +564,6 @@ def test_the_v_cycle_is_a_symmetric_positive_operator(boundary, lam, bands):
     assert abs(np.sum(u * Vv) - np.sum(v * Vu)) < 1e-6 * np.sqrt(np.sum(u * Vu) * np.sum(v * Vv))
     assert np.sum(u * Vu) > 0 and np.sum(v * Vv) > 0
     assert np.all(Vu[~on] == 0)
-
-
-def test_count_nonfinite_counts_foreground_pixels_only():
-    from nodes.solve.assembly import count_nonfinite
-
-    rng = np.random.default_rng(4)
-    a = rng.normal(size=(9, 11, 2)).astype(np.float32)
-    a[rng.random((9, 11, 2)) < 0.2] = np.nan
-    a[0, 0] = (np.inf, -np.inf)
-    fg = rng.random((9, 11)) < 0.6
-    fg[0, 0] = True
-    want = int((~np.isfinite(a[fg])).any(axis=-1).sum())
-    assert want > 0 and count_nonfinite(fg, a) == want
-    assert count_nonfinite(fg, a[..., :1].astype(np.float64)) == int((~np.isfinite(a[..., 0][fg])).sum())
-    assert count_nonfinite(np.zeros((9, 11), bool), a) == 0
 
 
 def test_node_refuses_a_mask_or_h_of_another_size():

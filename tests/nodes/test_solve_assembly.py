@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nodes.solve import screened_poisson, system_matrix, system_rhs
+from nodes.solve import NonFinite, screened_poisson, system_matrix, system_rhs
 from nodes.solve.assembly import assemble_padded
 
 
@@ -97,8 +97,9 @@ def test_the_whole_picture_and_other_dtypes():
 
 
 def test_non_finite_inputs_are_counted_on_the_foreground_only():
-    """Each foreground pixel with a non-finite gradient or (lambda > 0) h counts once; the
-    background and, at lambda 0, h are not read; the solve refuses with the count."""
+    """Each foreground pixel with a non-finite gradient counts once, and each other one with a
+    non-finite h (lambda > 0); the background and, at lambda 0, h are not read; the solve
+    refuses with the field (the gradient first) and its count."""
     rng = np.random.default_rng(24)
     H, W = 10, 11
     mask = rng.random((H, W)) < 0.6
@@ -109,13 +110,20 @@ def test_non_finite_inputs_are_counted_on_the_foreground_only():
     h[rng.random((H, W)) < 0.2] = -np.inf
     mask[0, 0] = True
     bad_g = ~np.isfinite(g).all(axis=-1)
-    want = int((mask & (bad_g | ~np.isfinite(h))).sum())
-    assert 0 < int((mask & bad_g).sum()) < want
-    assert assemble_padded(g, mask, h, 0.5, "zero")[3] == want
-    assert assemble_padded(g, mask, h, 0.0, "free")[3] == int((mask & bad_g).sum())
-    assert assemble_padded(g, ~mask & ~bad_g, h, 0.0, "zero")[3] == 0
-    with pytest.raises(ValueError, match=f"^{want} foreground pixels have a non-finite"):
+    n_g = int((mask & bad_g).sum())
+    n_h = int((mask & ~bad_g & ~np.isfinite(h)).sum())
+    assert n_g > 0 and n_h > 0 and int((mask & bad_g & ~np.isfinite(h)).sum()) > 0
+    assert assemble_padded(g, mask, h, 0.5, "zero")[3] == (n_g, n_h)
+    assert assemble_padded(g, mask, h, 0.0, "free")[3] == (n_g, 0)
+    assert assemble_padded(g, ~mask & ~bad_g, h, 0.0, "zero")[3] == (0, 0)
+    with pytest.raises(NonFinite, match=f"^{n_g} foreground pixels have a non-finite gradient$") as e:
         screened_poisson(g, mask, h, 0.5, "zero")
+    assert (e.value.field, e.value.count) == ("gradient", n_g) and isinstance(e.value, ValueError)
+    good = np.where(bad_g[..., None], 0.0, g)
+    all_h = int((mask & ~np.isfinite(h)).sum())
+    with pytest.raises(NonFinite, match=f"^{all_h} foreground pixels have a non-finite h$") as e:
+        screened_poisson(good, mask, h, 0.5, "free")
+    assert (e.value.field, e.value.count) == ("h", all_h) and all_h > n_h
 
 
 @pytest.mark.parametrize("H,W", [(1, 1), (3, 4), (4, 3), (8, 9), (10, 17), (33, 2)])
@@ -124,7 +132,7 @@ def test_the_grid_is_padded_to_odd_sizes_with_inactive_pixels(H, W):
     more than 3 pixels (the multigrid coarsens those), the extra row or column inactive."""
     mask = np.ones((H, W), bool)
     act, diag, b, bad = assemble_padded(np.ones((H, W, 2)), mask, None, 0.0, "zero")
-    assert bad == 0 and act.shape == diag.shape == b.shape
+    assert bad == (0, 0) and act.shape == diag.shape == b.shape
     n, m = act.shape[0] - 2, act.shape[1] - 2
     for size, got in ((H, n), (W, m)):
         assert got == (size + 1 if size > 3 and size % 2 == 0 else size)
