@@ -224,6 +224,29 @@ def test_a_kernel_loaded_from_numba_s_cache_skips_the_compiler_s_registries():
     assert out.stdout.split() == ["False", "False"]
 
 
+def test_a_cached_kernel_that_hashes_strings_loads_without_the_registries(tmp_path):
+    # code that hashes strings links against numba's hash secret, whose symbols the skipped
+    # refresh would have registered (nodes/jit.py): loaded from the cache in a new process,
+    # such a kernel gives Python's own hash (linking it without them would end the process)
+    (tmp_path / "hashkernel.py").write_text(
+        "from nodes.jit import njit\n\n"
+        "@njit(cache=True)\n"
+        "def hashed(s):\n"
+        "    return hash(s)\n")
+    code = ("import sys\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "import hashkernel\n"
+            "a = hashkernel.hashed('relief')\n"
+            "k = hashkernel.hashed  # numba's dispatcher once called (nodes/jit.py)\n"
+            "print(a, hash('relief'), sum(k.stats.cache_hits.values()),\n"
+            "      'numba.np.linalg' in sys.modules)")
+    run = [sys.executable, "-c", code]
+    first = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, check=True)
+    assert first.stdout.split()[2] == "0"  # compiled, and now cached
+    out = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == out[1] and out[2:] == ["1", "False"]
+
+
 def test_a_kernel_calling_another_compiles_afresh(tmp_path):
     # a lazy kernel's module globals are bound to numba's dispatchers on first call, so a
     # kernel that calls another compiles (here without numba's cache: compiled every time)
