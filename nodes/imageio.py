@@ -274,8 +274,10 @@ def _text_chunks(meta: dict) -> bytes:
     return out
 
 
-def encode_png(arr: np.ndarray, meta: dict | None = None) -> bytes:
-    """PNG bytes of an 8- or 16-bit grey/RGB/RGBA array (RGB order), with tEXt metadata."""
+def encode_png(arr: np.ndarray, meta: dict | None = None, level: int = 6) -> bytes:
+    """PNG bytes of an 8- or 16-bit grey/RGB/RGBA array (RGB order), with tEXt metadata;
+    ``level``: zlib's compression, 0 to 9 (outputs 6; the studio's previews, sent once over
+    loopback, 1)."""
     import cv2
 
     img = np.ascontiguousarray(arr)
@@ -283,7 +285,7 @@ def encode_png(arr: np.ndarray, meta: dict | None = None) -> bytes:
         img = img[:, :, ::-1]
     elif img.ndim == 3 and img.shape[2] == 4:
         img = img[:, :, [2, 1, 0, 3]]
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, int(level)])
     if not ok:
         raise RuntimeError("PNG encoding failed")
     data = buf.tobytes()

@@ -18,8 +18,6 @@ and heights in mm as the ``mesh`` node maps them (:func:`height_mm`).
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 from graph.types import Mesh, bounds
@@ -101,20 +99,17 @@ def _mesh_picture(mesh: Mesh, azimuth, elevation, longest) -> np.ndarray:
     return rgb
 
 
-def encode_png(rgb: np.ndarray) -> bytes:
-    """PNG bytes, fast compression (previews are sent once over loopback). A grey picture (its
+def preview_png(rgb: np.ndarray) -> bytes:
+    """PNG bytes of a preview, fast compression (sent once over loopback). A grey picture (its
     three channels equal: the shading of a height, a mask) is written as one channel, the same
-    picture in a third of the bytes to compress and to decode (828 x 512: 10 ms instead of
-    21)."""
-    from PIL import Image
+    picture in a third of the bytes to compress and to decode."""
+    from nodes.imageio import encode_png
 
     arr = np.asarray(rgb)
     if arr.ndim == 3 and arr.shape[2] == 3 and np.array_equal(arr[..., 0], arr[..., 1]) \
             and np.array_equal(arr[..., 1], arr[..., 2]):
         arr = arr[..., 0]
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(arr)).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
+    return encode_png(arr, level=1)
 
 
 # -- meshes for the 3D view ------------------------------------------------------------------

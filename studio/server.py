@@ -380,7 +380,7 @@ class Studio:
             rgb = await run_in_threadpool(previews.picture, result.types[port],
                                           result.values[port], azimuth=azimuth,
                                           elevation=elevation, longest=size)
-            png = await run_in_threadpool(previews.encode_png, rgb)
+            png = await run_in_threadpool(previews.preview_png, rgb)
             with self._png_lock:
                 self._png[ckey] = png
                 while len(self._png) > 64:

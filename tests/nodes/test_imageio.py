@@ -234,6 +234,13 @@ def test_grey_scale_and_channel_order():
     rgba = np.array([[[10, 20, 30, 40], [50, 60, 70, 0]]], np.uint8)
     back = np.asarray(Image.open(io.BytesIO(encode_png(rgba))))
     assert (back == rgba).all()
+    # the compression level changes the bytes, never the picture
+    y, x = np.mgrid[0:64, 0:96]
+    smooth = np.dstack([(x * 2) % 256, (y * 3) % 256, (x + y) % 256]).astype(np.uint8)
+    fast, small = encode_png(smooth, level=1), encode_png(smooth, level=9)
+    assert len(small) < len(fast)
+    for data in (fast, small):
+        assert (np.asarray(Image.open(io.BytesIO(data))) == smooth).all()
 
 
 def test_exception_text_is_cut_to_its_first_line():

@@ -180,7 +180,7 @@ def test_a_mesh_is_rendered_and_lit_with_a_floor_of_light():
 def test_png_reads_back_as_the_picture():
     rgb = np.random.default_rng(0).integers(0, 256, (7, 9, 3), dtype=np.uint8)
     for arr in (rgb, rgb[:, ::2], rgb[::-1]):  # a view that is not contiguous too
-        data = previews.encode_png(arr)
+        data = previews.preview_png(arr)
         assert data[:8] == b"\x89PNG\r\n\x1a\n"
         assert (np.asarray(Image.open(io.BytesIO(data))) == arr).all()
 
@@ -189,12 +189,12 @@ def test_a_grey_png_is_one_channel_and_the_same_picture():
     rng = np.random.default_rng(1)
     grey = np.repeat(rng.integers(0, 256, (7, 9, 1), dtype=np.uint8), 3, axis=2)
     for arr, mode in ((grey, "L"), (grey[:, ::-2], "L")):
-        img = Image.open(io.BytesIO(previews.encode_png(arr)))
+        img = Image.open(io.BytesIO(previews.preview_png(arr)))
         assert img.mode == mode and (np.asarray(img.convert("RGB")) == arr).all()
     for k in range(3):  # one channel off by one in one pixel: a colour picture
         near = grey.copy()
         near[3, 4, k] ^= 1
-        img = Image.open(io.BytesIO(previews.encode_png(near)))
+        img = Image.open(io.BytesIO(previews.preview_png(near)))
         assert img.mode == "RGB" and (np.asarray(img) == near).all()
 
 
