@@ -433,7 +433,7 @@ def _show_ref(plan, show):
         if o.name == show:
             return o.source.node, o.source.port, o.type
     node, _, port = show.partition(".")
-    step = next((s for s in plan.steps if s.id == node), None)
+    step = plan.step(node)
     if step is None:
         raise SettingError(f"--show {show[:60]!r} names neither an output nor a node this recipe "
                            "runs", field="--show")

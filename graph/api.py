@@ -69,7 +69,7 @@ class Result:
         if name in self.values:
             return self.values[name]
         if self.plan is not None and name in self.plan.recipe.nodes:
-            step = next((s for s in self.plan.steps if s.id == name), None)
+            step = self.plan.step(name)
             if step is not None:
                 ref = f"{name}.{step.spec.outputs[0].name}"
                 if ref in self.values:
@@ -130,7 +130,7 @@ def run(recipe, *, presets: Iterable[str] = (), sets=None, out=None, cache_dir=N
         wanted = set()
         for ref in ([] if keep in (None, "outputs") else list(keep)):
             node, _, port = str(ref).partition(".")
-            step = next((s for s in plan.steps if s.id == node), None)
+            step = plan.step(node)
             if step is None:
                 raise UserError(f"keep: {quote(ref, 80)} names no node that this run computes",
                                 file=plan.recipe.file, field="keep")

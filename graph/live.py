@@ -183,8 +183,7 @@ class Session:
             return Snapshot(self.change, self.recipe, self.plan)
 
     def value(self, nid: str, pname: str):
-        step = next(s for s in self.plan.steps if s.id == nid)
-        return step.params[pname]
+        return self.plan.step(nid).params[pname]
 
     def source(self, nid: str, pname: str) -> str:
         return self.plan.resolved.sources[nid][pname]
@@ -435,7 +434,7 @@ class Session:
             return Wired(new_id, True, change, replaced=ref)
 
     def _params_of(self, nid: str) -> dict:
-        return dict(next(s for s in self.plan.steps if s.id == nid).params)
+        return dict(self.plan.step(nid).params)
 
     def _sync_states(self):
         for nid in self.recipe.nodes:

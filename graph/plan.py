@@ -64,6 +64,11 @@ class Plan:
     graph: nx.DiGraph
     wiring: dict[str, dict[str, Source]]  # every node's connected inputs, skipped ones too
 
+    def step(self, nid: str) -> Step | None:
+        """The step of node ``nid``, or None when the plan does not compute it (skipped, or
+        no such node)."""
+        return next((s for s in self.steps if s.id == nid), None)
+
 
 def safe_output_name(name: str) -> str | None:
     """The normalised relative path of an output name, or None if it would leave the folder."""

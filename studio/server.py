@@ -420,7 +420,7 @@ class Studio:
 
         s = self.session
         now = s.snapshot()
-        step = next((st for st in now.plan.steps if st.id == nid), None)
+        step = now.plan.step(nid)
         if step is None:
             return False
         painted, sizes = [], set()
@@ -428,8 +428,7 @@ class Studio:
             up = now.recipe.nodes.get(src.node)
             spec = s.registry.get(up.type) if up else None
             if spec is not None and spec.type == LOADER:
-                p = pathlib.Path(next(x for x in now.plan.steps if x.id == src.node)
-                                 .params["path"] or "").resolve()
+                p = pathlib.Path(now.plan.step(src.node).params["path"] or "").resolve()
                 if p in self.painted:
                     painted.append(p)
                     continue
@@ -554,8 +553,7 @@ class Studio:
         a mesh made by another kind of node). The exact solid is asked for once the copy is
         sent, so that it follows."""
         s = self.session
-        now = s.snapshot()
-        step = next(st for st in now.plan.steps if st.id == nid)
+        step = s.snapshot().plan.step(nid)
         if ptype == "mesh":
             if step.spec.type != previews.MESH_NODE or "height" not in step.inputs:
                 return None

@@ -48,6 +48,9 @@ def test_steps_follow_the_wires_and_skip_what_no_output_needs(tmp_path):
     assert plan.steps[1].inputs == {"normals": Source("src", "normals")}  # first output port
     assert plan.wiring["unused"] == {"normals": Source("src", "normals")}
     assert plan.steps[1].params == plan.resolved.values["split"]
+    # a node's step by its id; none for a skipped node or an unknown name
+    assert [plan.step(n) for n in ("src", "split", "back")] == plan.steps
+    assert plan.step("unused") is None and plan.step("nothing") is None
     assert [(o.name, o.ref, o.type, o.writer.ext) for o in plan.outputs] == [
         ("detail.png", "split.detail", "normals", "png"), ("sub/back.npy", "back.normals",
                                                             "normals", "npy")]
